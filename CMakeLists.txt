@@ -1,0 +1,56 @@
+cmake_minimum_required(VERSION 3.25)
+project(splatpose VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "" FORCE)
+endif()
+
+option(SPLATPOSE_WERROR "Treat warnings as errors (CI turns this on)" OFF)
+option(SPLATPOSE_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(SPLATPOSE_BUILD_BENCH "Build the Google Benchmark executables" ON)
+
+# ASan + UBSan build type: cmake -DCMAKE_BUILD_TYPE=Sanitize
+set(CMAKE_CXX_FLAGS_SANITIZE "-O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=undefined"
+    CACHE STRING "" FORCE)
+set(CMAKE_EXE_LINKER_FLAGS_SANITIZE "-fsanitize=address,undefined" CACHE STRING "" FORCE)
+set(CMAKE_SHARED_LINKER_FLAGS_SANITIZE "-fsanitize=address,undefined" CACHE STRING "" FORCE)
+
+add_compile_options(-Wall -Wextra -Wpedantic -Wshadow=local -Wno-missing-field-initializers)
+if(SPLATPOSE_WERROR)
+  add_compile_options(-Werror)
+endif()
+
+find_package(Vulkan REQUIRED)
+find_package(Threads REQUIRED)
+find_package(nlohmann_json REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(OpenImageIO REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc features2d calib3d)
+
+# Tools and helpers shared by the subdirectories.
+include(shaders/EmbedShaders.cmake)
+
+# Every module library adds itself here, so tests, benchmarks and the CLI link one target.
+add_library(splatpose_libs INTERFACE)
+
+add_subdirectory(core)
+add_subdirectory(shaders)
+add_subdirectory(engine)
+add_subdirectory(dataset)
+foreach(dir synth sfm scoring)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
+    add_subdirectory(${dir})
+  endif()
+endforeach()
+add_subdirectory(cli)
+
+if(SPLATPOSE_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

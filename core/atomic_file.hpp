@@ -1,0 +1,23 @@
+#pragma once
+// Writes that never leave a half-written file under the final name: the data goes to
+// "<name>.tmp-<pid>" beside the target and is renamed over it only once complete.
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <span>
+#include <string_view>
+
+namespace splatpose {
+
+// Calls `write(tmp_path)`, which must create tmp_path; renames it to `path` on success,
+// removes it if `write` throws. Creates missing parent directories.
+void write_atomically(const std::filesystem::path& path,
+                      const std::function<void(const std::filesystem::path& tmp)>& write);
+
+void write_file_atomically(const std::filesystem::path& path, std::span<const std::uint8_t> bytes);
+void write_text_atomically(const std::filesystem::path& path, std::string_view text);
+
+// Reads a whole file; throws Error naming the file if it is missing or unreadable.
+std::string read_text_file(const std::filesystem::path& path);
+
+}  // namespace splatpose

@@ -1,0 +1,101 @@
+#include "dataset/image.hpp"
+
+#include <OpenImageIO/imagebuf.h>
+#include <OpenImageIO/imagebufalgo.h>
+#include <OpenImageIO/imageio.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "core/atomic_file.hpp"
+#include "core/error.hpp"
+
+namespace splatpose {
+namespace fs = std::filesystem;
+
+Image read_image(const fs::path& path) {
+  std::error_code ec;
+  if (!fs::exists(path, ec)) fail_file(path, "file not found");
+  auto in = OIIO::ImageInput::open(path.string());
+  if (!in) {
+    std::string why = OIIO::geterror();
+    fail_file(path, "cannot read image" + (why.empty() ? std::string() : " (" + why + ")"));
+  }
+  const OIIO::ImageSpec& spec = in->spec();
+  if (spec.width <= 0 || spec.height <= 0 || spec.nchannels <= 0 || spec.nchannels > 4)
+    fail_file(path, "unsupported image shape " + std::to_string(spec.width) + "x" +
+                        std::to_string(spec.height) + "x" + std::to_string(spec.nchannels));
+  Image image(spec.width, spec.height, spec.nchannels);
+  if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, image.pixels.data())) {
+    std::string why = in->geterror();
+    fail_file(path, "corrupt image data" + (why.empty() ? std::string() : " (" + why + ")"));
+  }
+  in->close();
+  for (float& v : image.pixels)
+    if (!std::isfinite(v)) fail_file(path, "image contains NaN or Inf");
+  return image;
+}
+
+Image to_rgb_over(const Image& image, float background) {
+  if (image.channels == 3) return image;
+  Image out(image.width, image.height, 3);
+  for (int y = 0; y < image.height; ++y)
+    for (int x = 0; x < image.width; ++x) {
+      if (image.channels == 4) {
+        float a = image.at(x, y, 3);
+        for (int c = 0; c < 3; ++c) out.at(x, y, c) = image.at(x, y, c) * a + background * (1.0f - a);
+      } else {
+        // 1 channel grey, or 2 channels grey + alpha.
+        float a = image.channels == 2 ? image.at(x, y, 1) : 1.0f;
+        float g = image.at(x, y, 0) * a + background * (1.0f - a);
+        for (int c = 0; c < 3; ++c) out.at(x, y, c) = g;
+      }
+    }
+  return out;
+}
+
+static OIIO::ImageSpec spec_of(const Image& image, OIIO::TypeDesc type) {
+  return OIIO::ImageSpec(image.width, image.height, image.channels, type);
+}
+
+Image resize_image(const Image& image, int width, int height) {
+  if (width == image.width && height == image.height) return image;
+  OIIO::ImageBuf src(spec_of(image, OIIO::TypeDesc::FLOAT), const_cast<float*>(image.pixels.data()));
+  OIIO::ImageSpec dst_spec = spec_of(image, OIIO::TypeDesc::FLOAT);
+  dst_spec.width = width;
+  dst_spec.height = height;
+  OIIO::ImageBuf dst(dst_spec);
+  if (!OIIO::ImageBufAlgo::resize(dst, src)) throw Error("image resize failed: " + dst.geterror());
+  Image out(width, height, image.channels);
+  dst.get_pixels(OIIO::ROI::All(), OIIO::TypeDesc::FLOAT, out.pixels.data());
+  return out;
+}
+
+static void write_with_oiio(const fs::path& path, const Image& image, OIIO::TypeDesc file_type,
+                            const void* data, OIIO::TypeDesc data_type) {
+  write_atomically(path, [&](const fs::path& tmp) {
+    auto out = OIIO::ImageOutput::create(tmp.string());
+    if (!out) fail_file(path, "no image writer for this extension");
+    OIIO::ImageSpec spec = spec_of(image, file_type);
+    if (!out->open(tmp.string(), spec)) fail_file(path, "cannot open for writing (" + out->geterror() + ")");
+    if (!out->write_image(data_type, data)) fail_file(path, "write failed (" + out->geterror() + ")");
+    if (!out->close()) fail_file(path, "write failed (" + out->geterror() + ")");
+  });
+}
+
+void write_png(const fs::path& path, const Image& image) {
+  if (image.empty()) fail_file(path, "refusing to write an empty image");
+  std::vector<std::uint8_t> bytes(image.pixels.size());
+  for (size_t i = 0; i < bytes.size(); ++i) {
+    float v = std::clamp(image.pixels[i], 0.0f, 1.0f);
+    bytes[i] = static_cast<std::uint8_t>(std::lround(v * 255.0f));
+  }
+  write_with_oiio(path, image, OIIO::TypeDesc::UINT8, bytes.data(), OIIO::TypeDesc::UINT8);
+}
+
+void write_float_image(const fs::path& path, const Image& image) {
+  if (image.empty()) fail_file(path, "refusing to write an empty image");
+  write_with_oiio(path, image, OIIO::TypeDesc::FLOAT, image.pixels.data(), OIIO::TypeDesc::FLOAT);
+}
+
+}  // namespace splatpose

@@ -1,0 +1,42 @@
+#pragma once
+// Images as the rest of splatpose sees them: float samples in [0, 1], row-major,
+// channels interleaved, values as stored in the file (sRGB-encoded, no linearisation).
+#include <cstdint>
+#include <filesystem>
+#include <vector>
+
+namespace splatpose {
+
+struct Image {
+  int width = 0;
+  int height = 0;
+  int channels = 0;
+  std::vector<float> pixels;  // width * height * channels
+
+  Image() = default;
+  Image(int w, int h, int c, float fill = 0.0f)
+      : width(w), height(h), channels(c), pixels(static_cast<size_t>(w) * h * c, fill) {}
+
+  float& at(int x, int y, int c) { return pixels[(static_cast<size_t>(y) * width + x) * channels + c]; }
+  float at(int x, int y, int c) const { return pixels[(static_cast<size_t>(y) * width + x) * channels + c]; }
+  bool empty() const { return pixels.empty(); }
+};
+
+// Reads PNG/JPEG/EXR/... through OpenImageIO. Throws Error("<path>: <problem>") for a
+// missing, unreadable or corrupt file.
+Image read_image(const std::filesystem::path& path);
+
+// RGBA -> RGB composited over `background` (straight alpha); RGB and grey pass through
+// (grey is expanded to RGB).
+Image to_rgb_over(const Image& image, float background = 1.0f);
+
+// Bilinear resize with antialiasing when shrinking (OpenImageIO's resize filter).
+Image resize_image(const Image& image, int width, int height);
+
+// 8-bit PNG (rounded, clamped), written atomically.
+void write_png(const std::filesystem::path& path, const Image& image);
+
+// float32 EXR or TIFF (by extension), written atomically: for maps that must read back exactly.
+void write_float_image(const std::filesystem::path& path, const Image& image);
+
+}  // namespace splatpose
