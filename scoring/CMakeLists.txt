@@ -1,0 +1,3 @@
+add_library(splatpose_scoring STATIC safetensors.cpp network.cpp reference_cnn.cpp anomaly_map.cpp)
+target_link_libraries(splatpose_scoring PUBLIC splatpose_dataset nlohmann_json::nlohmann_json)
+target_link_libraries(splatpose_libs INTERFACE splatpose_scoring)

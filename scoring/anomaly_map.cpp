@@ -1,0 +1,135 @@
+#include "scoring/anomaly_map.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "core/error.hpp"
+#include "scoring/reference_cnn.hpp"
+
+namespace splatpose::scoring {
+
+std::vector<float> squared_difference(const Tensor& a, const Tensor& b) {
+  if (!a.same_shape(b)) throw Error("anomaly map: query and render features differ in shape");
+  std::vector<double> acc(a.plane_size(), 0.0);
+  for (int c = 0; c < a.channels; ++c) {
+    const float* pa = a.plane(c);
+    const float* pb = b.plane(c);
+    for (size_t p = 0; p < acc.size(); ++p) {
+      const double d = static_cast<double>(pa[p]) - pb[p];
+      acc[p] += d * d;
+    }
+  }
+  return {acc.begin(), acc.end()};
+}
+
+namespace {
+
+// Source coordinate of one output pixel: index pair and weight of the second.
+struct Sample {
+  int i0, i1;
+  float t;
+};
+
+std::vector<Sample> bilinear_samples(int in, int out) {
+  std::vector<Sample> s(out);
+  const double scale = static_cast<double>(in) / out;
+  for (int d = 0; d < out; ++d) {
+    const double src = std::max((d + 0.5) * scale - 0.5, 0.0);
+    const int i0 = std::min(static_cast<int>(src), in - 1);
+    s[d] = {i0, std::min(i0 + 1, in - 1), static_cast<float>(src - i0)};
+  }
+  return s;
+}
+
+int reflect(int i, int n) {
+  if (n == 1) return 0;
+  const int period = 2 * (n - 1);
+  i %= period;
+  if (i < 0) i += period;
+  return i < n ? i : period - i;
+}
+
+}  // namespace
+
+std::vector<float> resize_bilinear(const std::vector<float>& plane, int in_h, int in_w, int out_h, int out_w) {
+  if (in_h <= 0 || in_w <= 0 || out_h <= 0 || out_w <= 0 || plane.size() != static_cast<size_t>(in_h) * in_w)
+    throw Error("resize_bilinear: bad sizes");
+  const auto ys = bilinear_samples(in_h, out_h), xs = bilinear_samples(in_w, out_w);
+  std::vector<float> out(static_cast<size_t>(out_h) * out_w);
+  for (int y = 0; y < out_h; ++y) {
+    const float* r0 = plane.data() + static_cast<size_t>(ys[y].i0) * in_w;
+    const float* r1 = plane.data() + static_cast<size_t>(ys[y].i1) * in_w;
+    const double ty = ys[y].t;
+    for (int x = 0; x < out_w; ++x) {
+      const Sample& sx = xs[x];
+      const double top = r0[sx.i0] + (static_cast<double>(r0[sx.i1]) - r0[sx.i0]) * sx.t;
+      const double bottom = r1[sx.i0] + (static_cast<double>(r1[sx.i1]) - r1[sx.i0]) * sx.t;
+      out[static_cast<size_t>(y) * out_w + x] = static_cast<float>(top + (bottom - top) * ty);
+    }
+  }
+  return out;
+}
+
+std::vector<float> gaussian_kernel(int taps, float sigma) {
+  if (taps < 1 || taps % 2 == 0 || !(sigma > 0.0f)) throw Error("gaussian_kernel: need an odd tap count and sigma > 0");
+  std::vector<double> k(taps);
+  double sum = 0.0;
+  for (int i = 0; i < taps; ++i) {
+    const double x = i - taps / 2;
+    k[i] = std::exp(-x * x / (2.0 * static_cast<double>(sigma) * sigma));
+    sum += k[i];
+  }
+  std::vector<float> out(taps);
+  for (int i = 0; i < taps; ++i) out[i] = static_cast<float>(k[i] / sum);
+  return out;
+}
+
+std::vector<float> gaussian_blur(const std::vector<float>& plane, int h, int w, int taps, float sigma) {
+  if (h <= 0 || w <= 0 || plane.size() != static_cast<size_t>(h) * w) throw Error("gaussian_blur: bad sizes");
+  const auto k = gaussian_kernel(taps, sigma);
+  const int r = taps / 2;
+  std::vector<double> tmp(plane.size());
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      double acc = 0.0;
+      for (int i = -r; i <= r; ++i) acc += static_cast<double>(k[i + r]) * plane[static_cast<size_t>(y) * w + reflect(x + i, w)];
+      tmp[static_cast<size_t>(y) * w + x] = acc;
+    }
+  std::vector<float> out(plane.size());
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      double acc = 0.0;
+      for (int i = -r; i <= r; ++i) acc += k[i + r] * tmp[static_cast<size_t>(reflect(y + i, h)) * w + x];
+      out[static_cast<size_t>(y) * w + x] = static_cast<float>(acc);
+    }
+  return out;
+}
+
+AnomalyMap anomaly_map_from_features(const Tensor& query_input, const Tensor& render_input,
+                                     const std::vector<Tensor>& query_taps, const std::vector<Tensor>& render_taps) {
+  if (query_taps.size() != render_taps.size()) throw Error("anomaly map: query and render have different tap counts");
+  const int h = query_input.height, w = query_input.width;
+  std::vector<float> sum = squared_difference(query_input, render_input);
+  for (size_t t = 0; t < query_taps.size(); ++t) {
+    const Tensor& q = query_taps[t];
+    const auto up = resize_bilinear(squared_difference(q, render_taps[t]), q.height, q.width, h, w);
+    for (size_t p = 0; p < sum.size(); ++p) sum[p] += up[p];
+  }
+  AnomalyMap map;
+  map.width = w;
+  map.height = h;
+  map.values = gaussian_blur(sum, h, w);
+  map.score = *std::max_element(map.values.begin(), map.values.end());
+  return map;
+}
+
+AnomalyMap anomaly_map_reference(const Network& net, const Image& query, const Image& render) {
+  const Tensor qi = prepare_input(query, net.input);
+  const Tensor ri = prepare_input(render, net.input);
+  const auto qf = forward_reference(net, qi);
+  const auto rf = forward_reference(net, ri);
+  return anomaly_map_from_features(qi, ri, qf.taps, rf.taps);
+}
+
+}  // namespace splatpose::scoring

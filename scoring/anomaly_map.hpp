@@ -1,0 +1,51 @@
+#pragma once
+// The anomaly map of ../shared/reference/pipeline.md, on the CPU: the reference the
+// device version is tested against.
+//   map = sum_c (q_c - r_c)^2 over the normalised 224 px inputs
+//       + for each tap: upsample_224(sum_c (qtap_c - rtap_c)^2)   (bilinear, align_corners=false)
+//   map = gaussian_blur(map, 9 taps, sigma 4, reflect padding); score = max(map)
+// Min-max normalisation over a test set is eval's job; one pair is scored alone.
+#include <vector>
+
+#include "dataset/image.hpp"
+#include "scoring/network.hpp"
+#include "scoring/tensor.hpp"
+
+namespace splatpose::scoring {
+
+struct AnomalyMap {
+  int width = 0;
+  int height = 0;
+  std::vector<float> values;  // row-major, height * width
+  float score = 0.0f;         // max of values
+
+  float at(int x, int y) const { return values[static_cast<size_t>(y) * width + x]; }
+};
+
+inline constexpr int kBlurTaps = 9;
+inline constexpr float kBlurSigma = 4.0f;
+
+// sum over channels of (a - b)^2 -> one plane (a.height x a.width). Shapes must match.
+std::vector<float> squared_difference(const Tensor& a, const Tensor& b);
+
+// Bilinear resize of one plane, PyTorch interpolate(mode="bilinear", align_corners=False):
+// source = (dst + 0.5) * in / out - 0.5, clamped at 0 (no antialiasing: used to grow).
+std::vector<float> resize_bilinear(const std::vector<float>& plane, int in_h, int in_w, int out_h, int out_w);
+
+// Normalised 1-D Gaussian, exp(-x^2 / (2 sigma^2)) for x = -(taps/2)..taps/2.
+std::vector<float> gaussian_kernel(int taps, float sigma);
+
+// Separable Gaussian blur with reflect padding (mirror without repeating the edge pixel,
+// torch/kornia "reflect"): index -1 reads 1, index n reads n - 2.
+std::vector<float> gaussian_blur(const std::vector<float>& plane, int h, int w, int taps = kBlurTaps,
+                                 float sigma = kBlurSigma);
+
+// The map from already-computed features: normalised inputs (3 x S x S) and taps of the
+// same network for query and render. Output is S x S.
+AnomalyMap anomaly_map_from_features(const Tensor& query_input, const Tensor& render_input,
+                                     const std::vector<Tensor>& query_taps, const std::vector<Tensor>& render_taps);
+
+// Full reference: prepare both images, run the reference forward, build the map.
+AnomalyMap anomaly_map_reference(const Network& net, const Image& query, const Image& render);
+
+}  // namespace splatpose::scoring
