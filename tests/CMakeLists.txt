@@ -5,6 +5,8 @@ include(GoogleTest)
 add_library(splatpose_testing STATIC testing/testing.cpp)
 target_include_directories(splatpose_testing PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(splatpose_testing PUBLIC splatpose_libs GTest::gtest)
+target_compile_definitions(splatpose_testing PRIVATE SPLATPOSE_BINARY_DIR="${PROJECT_BINARY_DIR}"
+                          SPLATPOSE_CLI="$<TARGET_FILE:splatpose>")
 
 # One executable per tests/test_*.cpp, so modules add tests without editing this file.
 file(GLOB test_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)

@@ -1,0 +1,44 @@
+// splatpose: one binary, one verb per stage (see README and cli.md).
+// Exit codes: 0 success, 1 runtime failure (one line on stderr), 2 usage error.
+#include <spdlog/spdlog.h>
+
+#include <csignal>
+#include <iostream>
+
+#include "cli/verbs.hpp"
+#include "core/error.hpp"
+
+int main(int argc, char** argv) {
+  using namespace splatpose::cli;
+  CLI::App app{"splatpose: pose-agnostic 3D anomaly detection with Gaussian splatting on Vulkan"};
+  app.require_subcommand(1);
+  GlobalOptions global;
+  app.add_option("--device", global.device, "Vulkan device: index or name substring (default: discrete > integrated > CPU)");
+  app.add_option("--log-level", global.log_level, "trace, debug, info, warn, error, off")
+      ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
+  app.add_flag("--quiet", global.quiet, "only errors");
+
+  Action action;
+  add_devices_verb(app, global, action);
+  add_pending_verbs(app, action);
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  spdlog::set_level(global.quiet ? spdlog::level::err : spdlog::level::from_str(global.log_level));
+  spdlog::set_pattern("%^[%l]%$ %v");
+  try {
+    return action ? action() : 2;
+  } catch (const splatpose::Error& e) {
+    std::cerr << "splatpose: error: " << e.what() << "\n";
+    return 1;
+  } catch (const std::bad_alloc&) {
+    std::cerr << "splatpose: error: out of host memory\n";
+    return 1;
+  } catch (const std::exception& e) {
+    std::cerr << "splatpose: error: " << e.what() << "\n";
+    return 1;
+  }
+}

@@ -1,0 +1,178 @@
+#include "engine/commands.hpp"
+
+#include <algorithm>
+
+#include "core/error.hpp"
+
+namespace splatpose::gpu {
+
+static constexpr std::uint32_t kSetsPerPool = 256;
+static constexpr std::uint32_t kMaxBindings = 16;
+
+Groups groups_1d(std::uint64_t count, const DeviceInfo& info) {
+  const std::uint64_t max_x = std::max<std::uint32_t>(1, info.max_workgroup_count[0]);
+  const std::uint64_t max_y = std::max<std::uint32_t>(1, info.max_workgroup_count[1]);
+  count = std::max<std::uint64_t>(count, 1);
+  if (count <= max_x) return {std::uint32_t(count), 1, 1};
+  const std::uint64_t y = ceil_div(count, max_x);
+  if (y > max_y) throw Error("dispatch of " + std::to_string(count) + " workgroups exceeds the device limits");
+  return {std::uint32_t(ceil_div(count, y)), std::uint32_t(y), 1};
+}
+
+Commands::Commands(const Context& ctx, std::uint32_t max_stages) : ctx_(&ctx), max_stages_(max_stages) {
+  buffers_ = vk::raii::CommandBuffers(
+      ctx.device(), vk::CommandBufferAllocateInfo(*ctx.command_pool(), vk::CommandBufferLevel::ePrimary, 1));
+  fence_ = vk::raii::Fence(ctx.device(), vk::FenceCreateInfo());
+  if (ctx.info().timestamps)
+    queries_ = vk::raii::QueryPool(ctx.device(),
+                                   vk::QueryPoolCreateInfo({}, vk::QueryType::eTimestamp, max_stages_ + 1));
+}
+
+void Commands::begin_if_needed() {
+  if (recording_) return;
+  const vk::raii::CommandBuffer& cmd = buffers_[0];
+  cmd.begin(vk::CommandBufferBeginInfo(vk::CommandBufferUsageFlagBits::eOneTimeSubmit));
+  if (*queries_) cmd.resetQueryPool(*queries_, 0, max_stages_ + 1);
+  recording_ = true;
+}
+
+vk::DescriptorSet Commands::allocate_set(const Kernel& kernel) {
+  if (pools_.empty() || sets_in_last_pool_ == kSetsPerPool) {
+    vk::DescriptorPoolSize size(vk::DescriptorType::eStorageBuffer, kSetsPerPool * kMaxBindings);
+    pools_.emplace_back(ctx_->device(), vk::DescriptorPoolCreateInfo({}, kSetsPerPool, size));
+    sets_in_last_pool_ = 0;
+  }
+  ++sets_in_last_pool_;
+  vk::DescriptorSetLayout layout = kernel.set_layout();
+  vk::DescriptorSetAllocateInfo info(*pools_.back(), layout);
+  vk::DescriptorSet set;
+  vk::Result r = static_cast<vk::Result>(ctx_->device().getDispatcher()->vkAllocateDescriptorSets(
+      *ctx_->device(), reinterpret_cast<const VkDescriptorSetAllocateInfo*>(&info),
+      reinterpret_cast<VkDescriptorSet*>(&set)));
+  if (r != vk::Result::eSuccess) throw Error("kernel " + kernel.name() + ": descriptor set allocation failed");
+  return set;  // freed with its pool
+}
+
+void Commands::barrier() {
+  const auto access = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite |
+                      vk::AccessFlagBits::eTransferRead | vk::AccessFlagBits::eTransferWrite;
+  const auto stages = vk::PipelineStageFlagBits::eComputeShader | vk::PipelineStageFlagBits::eTransfer;
+  vk::MemoryBarrier b(access, access);
+  buffers_[0].pipelineBarrier(stages, stages, {}, b, {}, {});
+}
+
+void Commands::dispatch(const Kernel& kernel, std::initializer_list<const Buffer*> buffers, const void* push,
+                        std::size_t push_bytes, Groups groups) {
+  if (buffers.size() != kernel.buffer_count())
+    throw Error("kernel " + kernel.name() + ": bound " + std::to_string(buffers.size()) + " buffers, it takes " +
+                std::to_string(kernel.buffer_count()));
+  if (push_bytes != kernel.push_bytes())
+    throw Error("kernel " + kernel.name() + ": push constants of " + std::to_string(push_bytes) + " bytes, it takes " +
+                std::to_string(kernel.push_bytes()));
+  const DeviceInfo& info = ctx_->info();
+  if (groups.x > info.max_workgroup_count[0] || groups.y > info.max_workgroup_count[1] ||
+      groups.z > info.max_workgroup_count[2])
+    throw Error("kernel " + kernel.name() + ": dispatch exceeds the device's workgroup-count limit");
+  if (groups.x == 0 || groups.y == 0 || groups.z == 0) return;
+  begin_if_needed();
+
+  vk::DescriptorSet set = allocate_set(kernel);
+  std::vector<vk::DescriptorBufferInfo> infos;
+  infos.reserve(buffers.size());
+  for (const Buffer* b : buffers) infos.emplace_back(b->handle(), 0, VK_WHOLE_SIZE);
+  std::vector<vk::WriteDescriptorSet> writes;
+  for (std::uint32_t i = 0; i < infos.size(); ++i)
+    writes.emplace_back(set, i, 0, 1, vk::DescriptorType::eStorageBuffer, nullptr, &infos[i]);
+  ctx_->device().updateDescriptorSets(writes, {});
+
+  const vk::raii::CommandBuffer& cmd = buffers_[0];
+  cmd.bindPipeline(vk::PipelineBindPoint::eCompute, kernel.pipeline());
+  cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, kernel.layout(), 0, set, {});
+  if (push_bytes > 0)
+    cmd.pushConstants<std::uint8_t>(kernel.layout(), vk::ShaderStageFlagBits::eCompute, 0,
+                                    vk::ArrayProxy<const std::uint8_t>(std::uint32_t(push_bytes),
+                                                                       static_cast<const std::uint8_t*>(push)));
+  cmd.dispatch(groups.x, groups.y, groups.z);
+  barrier();
+  ++dispatches_;
+}
+
+void Commands::fill(const Buffer& buffer, std::uint32_t value) {
+  begin_if_needed();
+  buffers_[0].fillBuffer(buffer.handle(), 0, VK_WHOLE_SIZE, value);
+  barrier();
+}
+
+void Commands::copy(const Buffer& src, const Buffer& dst, std::size_t bytes, std::size_t src_offset,
+                    std::size_t dst_offset) {
+  if (src_offset + bytes > src.size() || dst_offset + bytes > dst.size())
+    throw Error("copy " + src.label() + " -> " + dst.label() + ": range out of bounds");
+  if (bytes == 0) return;
+  begin_if_needed();
+  buffers_[0].copyBuffer(src.handle(), dst.handle(), vk::BufferCopy(src_offset, dst_offset, bytes));
+  barrier();
+}
+
+void Commands::stage(const std::string& name) {
+  if (!*queries_) return;
+  if (stage_names_.size() >= max_stages_) throw Error("too many timing stages in one submission");
+  begin_if_needed();
+  buffers_[0].writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *queries_, std::uint32_t(stage_names_.size()));
+  stage_names_.push_back(name);
+}
+
+void Commands::submit_and_wait() {
+  begin_if_needed();
+  const vk::raii::CommandBuffer& cmd = buffers_[0];
+  const std::uint32_t marks = std::uint32_t(stage_names_.size());
+  if (*queries_ && marks > 0) cmd.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, *queries_, marks);
+  vk::MemoryBarrier to_host(vk::AccessFlagBits::eShaderWrite | vk::AccessFlagBits::eTransferWrite,
+                            vk::AccessFlagBits::eHostRead);
+  cmd.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader | vk::PipelineStageFlagBits::eTransfer,
+                      vk::PipelineStageFlagBits::eHost, {}, to_host, {}, {});
+  cmd.end();
+  recording_ = false;
+  vk::CommandBuffer raw = *cmd;
+  try {
+    ctx_->queue().submit(vk::SubmitInfo({}, {}, raw), *fence_);
+    if (ctx_->device().waitForFences(*fence_, VK_TRUE, UINT64_MAX) != vk::Result::eSuccess)
+      throw Error("Vulkan: waiting for the device failed");
+  } catch (const vk::DeviceLostError&) {
+    throw Error(ctx_->info().name + ": the Vulkan device was lost while running a submission");
+  }
+  ctx_->device().resetFences(*fence_);
+
+  times_.clear();
+  if (*queries_ && marks > 0) {
+    std::vector<std::uint64_t> ticks(marks + 1);
+    vk::Result r = static_cast<vk::Result>(ctx_->device().getDispatcher()->vkGetQueryPoolResults(
+        *ctx_->device(), *queries_, 0, marks + 1, ticks.size() * sizeof(std::uint64_t), ticks.data(),
+        sizeof(std::uint64_t), VK_QUERY_RESULT_64_BIT | VK_QUERY_RESULT_WAIT_BIT));
+    if (r == vk::Result::eSuccess) {
+      for (std::uint32_t i = 0; i < marks; ++i) {
+        double ms = double(ticks[i + 1] - ticks[i]) * ctx_->info().timestamp_period_ns * 1e-6;
+        auto it = std::find_if(times_.begin(), times_.end(), [&](const StageTime& t) { return t.name == stage_names_[i]; });
+        if (it == times_.end()) times_.push_back({stage_names_[i], ms});
+        else it->ms += ms;
+      }
+    }
+  }
+  // The submission is complete: its descriptor sets may go, and the object records anew.
+  pools_.clear();
+  sets_in_last_pool_ = 0;
+  stage_names_.clear();
+}
+
+void Commands::reset() {
+  if (recording_) {
+    buffers_[0].end();
+    recording_ = false;
+  }
+  buffers_[0].reset();
+  pools_.clear();
+  sets_in_last_pool_ = 0;
+  stage_names_.clear();
+  dispatches_ = 0;
+}
+
+}  // namespace splatpose::gpu

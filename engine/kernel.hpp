@@ -1,0 +1,41 @@
+#pragma once
+// A compute pipeline built from embedded SPIR-V. Its interface is deliberately uniform:
+// bindings 0..N-1 of set 0 are storage buffers, plus one push-constant block, plus
+// specialisation constants with ids 0..K-1 (workgroup size, tile size, variants).
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "engine/context.hpp"
+
+namespace splatpose::gpu {
+
+struct KernelDesc {
+  std::string name;                      // for errors and timings
+  std::span<const std::uint32_t> spirv;  // from <shaders/spirv.hpp>
+  std::uint32_t buffers = 0;             // storage-buffer bindings
+  std::uint32_t push_bytes = 0;          // size of the push-constant block (multiple of 4)
+  std::vector<std::uint32_t> spec;       // specialisation constants, by id
+};
+
+class Kernel {
+ public:
+  Kernel(const Context& context, KernelDesc desc);
+
+  const std::string& name() const { return desc_.name; }
+  std::uint32_t buffer_count() const { return desc_.buffers; }
+  std::uint32_t push_bytes() const { return desc_.push_bytes; }
+  vk::Pipeline pipeline() const { return *pipeline_; }
+  vk::PipelineLayout layout() const { return *layout_; }
+  vk::DescriptorSetLayout set_layout() const { return *set_layout_; }
+
+ private:
+  KernelDesc desc_;
+  vk::raii::DescriptorSetLayout set_layout_{nullptr};
+  vk::raii::PipelineLayout layout_{nullptr};
+  vk::raii::ShaderModule module_{nullptr};
+  vk::raii::Pipeline pipeline_{nullptr};
+};
+
+}  // namespace splatpose::gpu

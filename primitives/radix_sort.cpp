@@ -1,0 +1,60 @@
+#include "primitives/radix_sort.hpp"
+
+#include <shaders/spirv.hpp>
+
+#include "core/error.hpp"
+
+namespace splatpose::gpu {
+
+namespace {
+struct RadixPush {
+  std::uint32_t n, blocks, shift, word, key_words;
+};
+constexpr std::uint32_t kRadix = 256;
+}  // namespace
+
+RadixSorter::RadixSorter(const Context& ctx)
+    : ctx_(&ctx),
+      histogram_(ctx, {"radix_histogram", spirv::primitives_radix_histogram, 2, sizeof(RadixPush), {kThreads, kItems}}),
+      scatter_(ctx, {"radix_scatter", spirv::primitives_radix_scatter, 5, sizeof(RadixPush), {kThreads, kItems}}),
+      scan_(ctx),
+      keys_tmp_(ctx, "radix keys (ping-pong)"),
+      values_tmp_(ctx, "radix values (ping-pong)"),
+      hist_(ctx, "radix histogram") {}
+
+void RadixSorter::record(Commands& cmd, const Buffer& keys, const Buffer& values, std::uint32_t n,
+                         std::uint32_t key_words, std::uint32_t key_bits) {
+  if (key_words != 1 && key_words != 2) throw Error("radix sort: key_words must be 1 or 2");
+  if (key_bits == 0 || key_bits > 32 * key_words) throw Error("radix sort: key_bits out of range");
+  const std::size_t key_bytes = std::size_t(n) * 4 * key_words;
+  if (keys.size() < key_bytes || values.size() < std::size_t(n) * 4)
+    throw Error("radix sort of " + std::to_string(n) + " pairs: buffer " + keys.label() + " or " + values.label() +
+                " is too small");
+  if (n <= 1) return;
+  const std::uint32_t blocks = std::uint32_t(ceil_div(n, kThreads * kItems));
+  if (std::uint64_t(blocks) * kRadix > 0xffffffffull) throw Error("radix sort: too many pairs");
+  const Buffer& keys_tmp = keys_tmp_.at_least(key_bytes);
+  const Buffer& values_tmp = values_tmp_.at_least(std::size_t(n) * 4);
+  const Buffer& hist = hist_.at_least(std::size_t(blocks) * kRadix * 4);
+  const Groups groups = groups_1d(blocks, ctx_->info());
+
+  const std::uint32_t passes = (key_bits + 7) / 8;
+  const Buffer* src_k = &keys;
+  const Buffer* src_v = &values;
+  const Buffer* dst_k = &keys_tmp;
+  const Buffer* dst_v = &values_tmp;
+  for (std::uint32_t p = 0; p < passes; ++p) {
+    const RadixPush push{n, blocks, (p % 4) * 8, p / 4, key_words};
+    cmd.dispatch(histogram_, {src_k, &hist}, push, groups);
+    scan_.record(cmd, hist, hist, blocks * kRadix);
+    cmd.dispatch(scatter_, {src_k, src_v, &hist, dst_k, dst_v}, push, groups);
+    std::swap(src_k, dst_k);
+    std::swap(src_v, dst_v);
+  }
+  if (src_k != &keys) {  // odd number of passes: the result sits in the scratch pair
+    cmd.copy(*src_k, keys, key_bytes);
+    cmd.copy(*src_v, values, std::size_t(n) * 4);
+  }
+}
+
+}  // namespace splatpose::gpu

@@ -1,0 +1,4 @@
+# Benchmarks: numbers, never pass/fail. Run: build/tests/bench/bench_primitives
+find_package(benchmark REQUIRED)
+add_executable(bench_primitives bench_primitives.cpp)
+target_link_libraries(bench_primitives PRIVATE splatpose_libs benchmark::benchmark)

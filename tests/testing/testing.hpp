@@ -1,0 +1,39 @@
+#pragma once
+// Test helpers: the shared Vulkan context (validation layer on; any message fails the
+// test), per-test temporary directories, and running the CLI binary.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "engine/context.hpp"
+
+namespace splatpose::testkit {
+
+// One validated context per test process (device creation is slow on lavapipe).
+gpu::Context& context();
+
+// Fixture for device tests: fails the test if the validation layer said anything.
+class DeviceTest : public ::testing::Test {
+ protected:
+  void SetUp() override;
+  void TearDown() override;
+  gpu::Context& ctx() { return context(); }
+};
+
+// Fresh empty directory under the build tree's test scratch area, removed at exit of the test.
+std::filesystem::path temp_dir(const std::string& name);
+
+struct CliResult {
+  int exit_code = -1;
+  std::string output;  // stdout and stderr together
+};
+// Runs the splatpose binary with `args` (shell-quoted here) and a time limit in seconds.
+CliResult run_cli(const std::vector<std::string>& args, int timeout_s = 120);
+
+// Files below `dir`, relative, sorted (to check that a failed run left nothing behind).
+std::vector<std::string> list_files(const std::filesystem::path& dir);
+
+}  // namespace splatpose::testkit
