@@ -13,14 +13,22 @@ struct RadixPush {
 constexpr std::uint32_t kRadix = 256;
 }  // namespace
 
-RadixSorter::RadixSorter(const Context& ctx)
+static std::uint32_t pick_items(const Context& ctx, std::uint32_t wanted) {
+  if (wanted > 1024) throw Error("radix sort: at most 1024 items per thread");
+  if (wanted) return wanted;
+  return ctx.info().type == DeviceType::cpu ? 1024 : 256;
+}
+
+RadixSorter::RadixSorter(const Context& ctx, std::uint32_t items_per_thread)
     : ctx_(&ctx),
-      histogram_(ctx, {"radix_histogram", spirv::primitives_radix_histogram, 2, sizeof(RadixPush), {kThreads, kItems}}),
-      scatter_(ctx, {"radix_scatter", spirv::primitives_radix_scatter, 5, sizeof(RadixPush), {kThreads, kItems}}),
+      items_(pick_items(ctx, items_per_thread)),
+      histogram_(ctx, {"radix_histogram", spirv::primitives_radix_histogram, 3, sizeof(RadixPush), {kThreads, items_}}),
+      scatter_(ctx, {"radix_scatter", spirv::primitives_radix_scatter, 6, sizeof(RadixPush), {kThreads, items_}}),
       scan_(ctx),
       keys_tmp_(ctx, "radix keys (ping-pong)"),
       values_tmp_(ctx, "radix values (ping-pong)"),
-      hist_(ctx, "radix histogram") {}
+      hist_(ctx, "radix histogram"),
+      thread_offsets_(ctx, "radix per-thread offsets") {}
 
 void RadixSorter::record(Commands& cmd, const Buffer& keys, const Buffer& values, std::uint32_t n,
                          std::uint32_t key_words, std::uint32_t key_bits) {
@@ -31,11 +39,12 @@ void RadixSorter::record(Commands& cmd, const Buffer& keys, const Buffer& values
     throw Error("radix sort of " + std::to_string(n) + " pairs: buffer " + keys.label() + " or " + values.label() +
                 " is too small");
   if (n <= 1) return;
-  const std::uint32_t blocks = std::uint32_t(ceil_div(n, kThreads * kItems));
+  const std::uint32_t blocks = std::uint32_t(ceil_div(n, block_size()));
   if (std::uint64_t(blocks) * kRadix > 0xffffffffull) throw Error("radix sort: too many pairs");
   const Buffer& keys_tmp = keys_tmp_.at_least(key_bytes);
   const Buffer& values_tmp = values_tmp_.at_least(std::size_t(n) * 4);
   const Buffer& hist = hist_.at_least(std::size_t(blocks) * kRadix * 4);
+  const Buffer& thread_offsets = thread_offsets_.at_least(std::size_t(blocks) * (kRadix / 2) * kThreads * 4);
   const Groups groups = groups_1d(blocks, ctx_->info());
 
   const std::uint32_t passes = (key_bits + 7) / 8;
@@ -45,9 +54,9 @@ void RadixSorter::record(Commands& cmd, const Buffer& keys, const Buffer& values
   const Buffer* dst_v = &values_tmp;
   for (std::uint32_t p = 0; p < passes; ++p) {
     const RadixPush push{n, blocks, (p % 4) * 8, p / 4, key_words};
-    cmd.dispatch(histogram_, {src_k, &hist}, push, groups);
+    cmd.dispatch(histogram_, {src_k, &hist, &thread_offsets}, push, groups);
     scan_.record(cmd, hist, hist, blocks * kRadix);
-    cmd.dispatch(scatter_, {src_k, src_v, &hist, dst_k, dst_v}, push, groups);
+    cmd.dispatch(scatter_, {src_k, src_v, &hist, &thread_offsets, dst_k, dst_v}, push, groups);
     std::swap(src_k, dst_k);
     std::swap(src_v, dst_v);
   }

@@ -8,20 +8,25 @@ namespace splatpose::gpu {
 
 class RadixSorter {
  public:
-  explicit RadixSorter(const Context& ctx);
+  // items_per_thread: keys each thread counts serially (block = 32 threads x items).
+  // 0 picks by device: large blocks on CPU drivers, where per-block overhead dominates,
+  // small ones on GPUs, which need many workgroups. At most 1024 (16-bit counters).
+  explicit RadixSorter(const Context& ctx, std::uint32_t items_per_thread = 0);
+  std::uint32_t block_size() const { return kThreads * items_; }
 
   // Sorts keys/values in place (the result ends in the caller's buffers). key_words is 1
   // or 2; key_bits (1..32*key_words) limits the passes to ceil(key_bits / 8).
   void record(Commands& cmd, const Buffer& keys, const Buffer& values, std::uint32_t n, std::uint32_t key_words,
               std::uint32_t key_bits);
 
-  static constexpr std::uint32_t kThreads = 32, kItems = 64;  // 2048 keys per block
+  static constexpr std::uint32_t kThreads = 32;
 
  private:
   const Context* ctx_;
+  std::uint32_t items_;
   Kernel histogram_, scatter_;
   PrefixSum scan_;
-  ScratchBuffer keys_tmp_, values_tmp_, hist_;
+  ScratchBuffer keys_tmp_, values_tmp_, hist_, thread_offsets_;
 };
 
 }  // namespace splatpose::gpu

@@ -7,7 +7,7 @@
 namespace splatpose::gpu {
 
 namespace {
-constexpr std::uint32_t kWG = 256, kItems = 4;
+constexpr std::uint32_t kWG = 64, kItems = 16;  // few barriers: each is costly on CPU drivers
 static_assert(kWG * kItems == PrefixSum::kBlock);
 
 struct ScanBlocksPush {

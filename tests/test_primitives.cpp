@@ -138,6 +138,15 @@ TEST_F(Primitives, RadixSort32MatchesStableSort) {
     for (std::uint32_t bits : {32u, 13u}) check_sort<std::uint32_t>(ctx(), sorter, n, bits, seed++);
 }
 
+TEST_F(Primitives, RadixSortSmallBlocksAsOnGpus) {
+  RadixSorter sorter(ctx(), 64);
+  std::uint64_t seed = 50;
+  for (std::uint32_t n : {3u, 2049u, 100003u, 1048576u + 7u}) {
+    check_sort<std::uint32_t>(ctx(), sorter, n, 32, seed++);
+    check_sort<std::uint64_t>(ctx(), sorter, n, 64, seed++);
+  }
+}
+
 TEST_F(Primitives, RadixSort64MatchesStableSort) {
   RadixSorter sorter(ctx());
   std::uint64_t seed = 10;

@@ -1,4 +1,4 @@
-// Shared by radix_histogram.comp and radix_scatter.comp: the per-block digit counting.
+// Shared by radix_histogram.comp and radix_scatter.comp: the per-block digit counters.
 //
 // A block is WG threads x ITEMS consecutive keys per thread. Thread t counts the 8-bit
 // digits of its own ITEMS keys into its own column of `counts`, so no atomics are needed
