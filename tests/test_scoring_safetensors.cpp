@@ -2,6 +2,7 @@
 // reader must reject with "<path>: <problem>".
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstring>
 #include <fstream>
 #include <string>
@@ -18,11 +19,11 @@ using namespace splatpose::scoring;
 namespace {
 
 std::vector<std::uint8_t> raw_file(const std::string& header, const std::vector<std::uint8_t>& data) {
-  std::vector<std::uint8_t> out(8);
+  std::vector<std::uint8_t> out(8 + header.size() + data.size());
   const std::uint64_t n = header.size();
   std::memcpy(out.data(), &n, 8);
-  out.insert(out.end(), header.begin(), header.end());
-  out.insert(out.end(), data.begin(), data.end());
+  std::copy(header.begin(), header.end(), out.begin() + 8);
+  std::copy(data.begin(), data.end(), out.begin() + 8 + static_cast<std::ptrdiff_t>(header.size()));
   return out;
 }
 
