@@ -538,9 +538,53 @@ std::vector<TensorNeed> b4_tensors() {
   return t;
 }
 
+// timm names the same tensors by stage and index within the stage, with the BN/conv
+// numbering depending on whether the block expands. Returns the timm name of an
+// efficientnet_pytorch name.
+std::string timm_name_of(const std::string& name) {
+  const auto dot = name.rfind('.');
+  const std::string module = name.substr(0, dot), param = name.substr(dot);
+  if (module == "_conv_stem") return "conv_stem" + param;
+  if (module == "_bn0") return "bn1" + param;
+  // "_blocks.<b>.<part>"
+  const auto second = module.find('.', 8);
+  const int b = std::stoi(module.substr(8, second - 8));
+  const std::string part = module.substr(second + 1);
+  const auto blocks = b4_blocks();
+  int stage = 0, index = b;
+  const int repeats[] = {2, 4, 4, 6, 6, 8, 2};
+  while (index >= repeats[stage]) index -= repeats[stage++];
+  const bool expands = blocks[b].expand != 1;
+  const std::map<std::string, std::string> expanding = {
+      {"_expand_conv", "conv_pw"},       {"_bn0", "bn1"},          {"_depthwise_conv", "conv_dw"},
+      {"_bn1", "bn2"},                   {"_se_reduce", "se.conv_reduce"}, {"_se_expand", "se.conv_expand"},
+      {"_project_conv", "conv_pwl"},     {"_bn2", "bn3"}};
+  const std::map<std::string, std::string> separable = {
+      {"_depthwise_conv", "conv_dw"}, {"_bn1", "bn1"},           {"_se_reduce", "se.conv_reduce"},
+      {"_se_expand", "se.conv_expand"}, {"_project_conv", "conv_pw"}, {"_bn2", "bn2"}};
+  const auto& table = expands ? expanding : separable;
+  return "blocks." + std::to_string(stage) + "." + std::to_string(index) + "." + table.at(part) + param;
+}
+
+// A timm state dict renamed to the efficientnet_pytorch names the builder reads.
+SafetensorsFile from_timm_names(const SafetensorsFile& w) {
+  SafetensorsFile out;
+  out.source = w.source;
+  out.metadata = w.metadata;
+  for (const auto& need : b4_tensors()) out.tensors[need.name] = w.get(timm_name_of(need.name));
+  return out;
+}
+
 }  // namespace
 
-Network efficientnet_b4(const SafetensorsFile& w) {
+Network efficientnet_b4(const SafetensorsFile& weights) {
+  if (!weights.contains("_conv_stem.weight")) {
+    if (!weights.contains("conv_stem.weight"))
+      throw Error((weights.source.empty() ? "weights" : weights.source) +
+                  ": not an EfficientNet state dict (neither '_conv_stem.weight' nor timm's 'conv_stem.weight')");
+    return efficientnet_b4(from_timm_names(weights));
+  }
+  const SafetensorsFile& w = weights;
   Network net;
   net.name = "efficientnet_b4";
   net.input = InputSpec{};  // ImageNet mean/std at 224
@@ -630,6 +674,8 @@ Network efficientnet_b4(const SafetensorsFile& w) {
   net.validate();
   return net;
 }
+
+std::string efficientnet_b4_timm_name(const std::string& name) { return timm_name_of(name); }
 
 Network efficientnet_b4_from_safetensors(const std::filesystem::path& path) { return efficientnet_b4(read_safetensors(path)); }
 

@@ -130,9 +130,15 @@ Network network_from_keras(const std::string& model_config_json, const Safetenso
 // _se_expand.{weight,bias}, _project_conv.weight, _bn2.* (BN: weight, bias, running_mean,
 // running_var; eps 1e-3). Static "same" padding computed for 380 px. Taps: outputs of
 // blocks 1, 5, 9, 21 (24, 32, 56, 160 channels at strides 2, 4, 8, 16). ImageNet
-// normalisation. Only the layers up to block 21 are built (and read).
+// normalisation. Only the layers up to block 21 are built (and read). timm's names for
+// the same tensors (conv_stem, bn1, blocks.<stage>.<index>.conv_dw / conv_pw / conv_pwl /
+// se.conv_reduce ..., as in tf_efficientnet_b4) are accepted too; the architecture (static
+// 380 px padding, eps 1e-3) stays the reference's either way.
 Network efficientnet_b4_from_safetensors(const std::filesystem::path& path);
 Network efficientnet_b4(const SafetensorsFile& weights);
+// The timm name of an efficientnet_pytorch tensor name ("_blocks.3._bn1.weight" ->
+// "blocks.1.1.bn2.weight").
+std::string efficientnet_b4_timm_name(const std::string& name);
 // A file of that layout with random (but well-scaled) weights, for tests and benchmarks.
 SafetensorsFile efficientnet_b4_random_weights(std::uint32_t seed = 1);
 

@@ -371,6 +371,30 @@ TEST(ScoringEfficientNetB4, LoadsFromFileAndNamesMissingTensors) {
   }
 }
 
+TEST(ScoringEfficientNetB4, AcceptsTimmNames) {
+  EXPECT_EQ(efficientnet_b4_timm_name("_conv_stem.weight"), "conv_stem.weight");
+  EXPECT_EQ(efficientnet_b4_timm_name("_bn0.running_var"), "bn1.running_var");
+  EXPECT_EQ(efficientnet_b4_timm_name("_blocks.1._project_conv.weight"), "blocks.0.1.conv_pw.weight");
+  EXPECT_EQ(efficientnet_b4_timm_name("_blocks.1._bn2.bias"), "blocks.0.1.bn2.bias");
+  EXPECT_EQ(efficientnet_b4_timm_name("_blocks.3._bn1.weight"), "blocks.1.1.bn2.weight");
+  EXPECT_EQ(efficientnet_b4_timm_name("_blocks.6._se_expand.bias"), "blocks.2.0.se.conv_expand.bias");
+  EXPECT_EQ(efficientnet_b4_timm_name("_blocks.21._project_conv.weight"), "blocks.4.5.conv_pwl.weight");
+  EXPECT_EQ(efficientnet_b4_timm_name("_blocks.21._bn2.running_mean"), "blocks.4.5.bn3.running_mean");
+
+  const SafetensorsFile w = efficientnet_b4_random_weights(9);
+  SafetensorsFile timm;
+  for (const auto& [name, t] : w.tensors) timm.tensors[efficientnet_b4_timm_name(name)] = t;
+  ASSERT_EQ(timm.tensors.size(), w.tensors.size());  // the renaming is one-to-one
+  const Network a = efficientnet_b4(w), b = efficientnet_b4(timm);
+  ASSERT_EQ(a.layers.size(), b.layers.size());
+  for (size_t i = 0; i < a.layers.size(); ++i) {
+    EXPECT_EQ(a.layers[i].weights, b.layers[i].weights) << a.layers[i].name;
+    EXPECT_EQ(a.layers[i].bias, b.layers[i].bias) << a.layers[i].name;
+    EXPECT_EQ(a.layers[i].se_expand_b, b.layers[i].se_expand_b) << a.layers[i].name;
+  }
+  EXPECT_THROW(efficientnet_b4(SafetensorsFile{}), Error);
+}
+
 TEST(ScoringEfficientNetB4, FirstBlockMatchesDirectPytorchSemantics) {
   // Stem + block 0 recomputed from the raw (unfolded) tensors with efficientnet_pytorch's
   // order of operations, at 40 px to stay fast.
