@@ -20,6 +20,7 @@ int main(int argc, char** argv) {
 
   Action action;
   add_devices_verb(app, global, action);
+  add_inspect_verb(app, action);
   add_pending_verbs(app, action);
 
   try {

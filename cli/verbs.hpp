@@ -15,6 +15,7 @@ struct GlobalOptions {
 using Action = std::function<int()>;  // exit code
 
 void add_devices_verb(CLI::App& app, const GlobalOptions& global, Action& action);
+void add_inspect_verb(CLI::App& app, Action& action);
 void add_pending_verbs(CLI::App& app, Action& action);
 
 }  // namespace splatpose::cli

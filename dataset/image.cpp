@@ -6,6 +6,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <fstream>
+#include <iterator>
 
 #include "core/atomic_file.hpp"
 #include "core/error.hpp"
@@ -13,12 +15,77 @@
 namespace splatpose {
 namespace fs = std::filesystem;
 
+namespace {
+
+// OpenImageIO messages may span lines; ours are one line each.
+std::string one_line(std::string s) {
+  for (char& c : s)
+    if (c == '\n' || c == '\r') c = ' ';
+  while (!s.empty() && s.back() == ' ') s.pop_back();
+  return s;
+}
+
+std::uint32_t crc32(const unsigned char* data, std::size_t n, std::uint32_t crc = 0xffffffffu) {
+  for (std::size_t i = 0; i < n; ++i) {
+    crc ^= data[i];
+    for (int k = 0; k < 8; ++k) crc = (crc >> 1) ^ (0xedb88320u & (0u - (crc & 1u)));
+  }
+  return crc;
+}
+
+std::uint32_t be32(const unsigned char* p) { return (std::uint32_t(p[0]) << 24) | (p[1] << 16) | (p[2] << 8) | p[3]; }
+
+// Walks the chunks of a PNG file and checks lengths, CRCs and the final IEND, so that a
+// truncated or damaged file is reported precisely (and before libpng, which prints its
+// own complaints to stderr, sees it).
+void check_png_structure(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::vector<unsigned char> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  static const unsigned char signature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  if (bytes.size() < 8 || !std::equal(signature, signature + 8, bytes.begin())) fail_file(path, "not a PNG file (bad signature)");
+  std::size_t pos = 8;
+  bool first = true;
+  while (true) {
+    if (bytes.size() - pos < 12) fail_file(path, "truncated PNG (file ends inside a chunk)");
+    const std::uint32_t length = be32(&bytes[pos]);
+    if (length > bytes.size() - pos - 12) fail_file(path, "truncated PNG (file ends inside a chunk)");
+    const unsigned char* type = &bytes[pos + 4];
+    const std::string name(reinterpret_cast<const char*>(type), 4);
+    if (first && name != "IHDR") fail_file(path, "corrupt PNG (first chunk is not IHDR)");
+    first = false;
+    const std::uint32_t crc = crc32(type, 4 + std::size_t(length)) ^ 0xffffffffu;
+    if (crc != be32(type + 4 + length)) fail_file(path, "corrupt PNG (checksum mismatch in chunk " + name + ")");
+    pos += 12 + std::size_t(length);
+    if (name == "IEND") return;
+  }
+}
+
+bool has_png_extension(const fs::path& path) {
+  std::string ext = path.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
+  return ext == ".png";
+}
+
+}  // namespace
+
+ImageShape read_image_shape(const fs::path& path) {
+  std::error_code ec;
+  if (!fs::exists(path, ec)) fail_file(path, "file not found");
+  if (has_png_extension(path)) check_png_structure(path);
+  auto in = OIIO::ImageInput::open(path.string());
+  if (!in) fail_file(path, "cannot read image (" + one_line(OIIO::geterror()) + ")");
+  ImageShape shape{in->spec().width, in->spec().height, in->spec().nchannels};
+  in->close();
+  return shape;
+}
+
 Image read_image(const fs::path& path) {
   std::error_code ec;
   if (!fs::exists(path, ec)) fail_file(path, "file not found");
+  if (has_png_extension(path)) check_png_structure(path);
   auto in = OIIO::ImageInput::open(path.string());
   if (!in) {
-    std::string why = OIIO::geterror();
+    std::string why = one_line(OIIO::geterror());
     fail_file(path, "cannot read image" + (why.empty() ? std::string() : " (" + why + ")"));
   }
   const OIIO::ImageSpec& spec = in->spec();
@@ -27,7 +94,7 @@ Image read_image(const fs::path& path) {
                         std::to_string(spec.height) + "x" + std::to_string(spec.nchannels));
   Image image(spec.width, spec.height, spec.nchannels);
   if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, image.pixels.data())) {
-    std::string why = in->geterror();
+    std::string why = one_line(in->geterror());
     fail_file(path, "corrupt image data" + (why.empty() ? std::string() : " (" + why + ")"));
   }
   in->close();
@@ -65,7 +132,7 @@ Image resize_image(const Image& image, int width, int height) {
   dst_spec.width = width;
   dst_spec.height = height;
   OIIO::ImageBuf dst(dst_spec);
-  if (!OIIO::ImageBufAlgo::resize(dst, src)) throw Error("image resize failed: " + dst.geterror());
+  if (!OIIO::ImageBufAlgo::resize(dst, src)) throw Error("image resize failed: " + one_line(dst.geterror()));
   Image out(width, height, image.channels);
   dst.get_pixels(OIIO::ROI::All(), OIIO::TypeDesc::FLOAT, out.pixels.data());
   return out;
@@ -77,9 +144,9 @@ static void write_with_oiio(const fs::path& path, const Image& image, OIIO::Type
     auto out = OIIO::ImageOutput::create(tmp.string());
     if (!out) fail_file(path, "no image writer for this extension");
     OIIO::ImageSpec spec = spec_of(image, file_type);
-    if (!out->open(tmp.string(), spec)) fail_file(path, "cannot open for writing (" + out->geterror() + ")");
-    if (!out->write_image(data_type, data)) fail_file(path, "write failed (" + out->geterror() + ")");
-    if (!out->close()) fail_file(path, "write failed (" + out->geterror() + ")");
+    if (!out->open(tmp.string(), spec)) fail_file(path, "cannot open for writing (" + one_line(out->geterror()) + ")");
+    if (!out->write_image(data_type, data)) fail_file(path, "write failed (" + one_line(out->geterror()) + ")");
+    if (!out->close()) fail_file(path, "write failed (" + one_line(out->geterror()) + ")");
   });
 }
 

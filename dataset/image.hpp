@@ -22,7 +22,13 @@ struct Image {
   bool empty() const { return pixels.empty(); }
 };
 
-// Reads PNG/JPEG/EXR/... through OpenImageIO. Throws Error("<path>: <problem>") for a
+// Reads the header only: (width, height, channels). Same errors as read_image.
+struct ImageShape {
+  int width = 0, height = 0, channels = 0;
+};
+ImageShape read_image_shape(const std::filesystem::path& path);
+
+// Reads PNG/JPEG/EXR/... through OpenImageIO (PNG chunk structure and CRCs are checked first). Throws Error("<path>: <problem>") for a
 // missing, unreadable or corrupt file.
 Image read_image(const std::filesystem::path& path);
 

@@ -1,7 +1,5 @@
 #include "dataset/madsim.hpp"
 
-#include <OpenImageIO/imageio.h>
-
 #include <algorithm>
 #include <cmath>
 
@@ -12,13 +10,8 @@ namespace splatpose {
 namespace fs = std::filesystem;
 
 std::pair<int, int> image_size(const fs::path& path) {
-  std::error_code ec;
-  if (!fs::exists(path, ec)) fail_file(path, "file not found");
-  auto in = OIIO::ImageInput::open(path.string());
-  if (!in) fail_file(path, "cannot read image (" + OIIO::geterror() + ")");
-  auto size = std::make_pair(in->spec().width, in->spec().height);
-  in->close();
-  return size;
+  ImageShape shape = read_image_shape(path);
+  return {shape.width, shape.height};
 }
 
 // transforms.json file_path may be "train/good/3", "./train/good/3.png", ...

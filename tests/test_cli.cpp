@@ -1,0 +1,101 @@
+// The command-line contract: exit codes, one-line errors, devices --json, inspect.
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "dataset/image.hpp"
+#include "dataset/transforms.hpp"
+#include "testing/testing.hpp"
+
+using namespace splatpose;
+using testkit::run_cli;
+namespace fs = std::filesystem;
+
+namespace {
+
+int count_lines(const std::string& s) { return int(std::count(s.begin(), s.end(), '\n')); }
+
+TEST(Cli, HelpAndUsageErrors) {
+  EXPECT_EQ(run_cli({"--help"}).exit_code, 0);
+  EXPECT_EQ(run_cli({"devices", "--help"}).exit_code, 0);
+  EXPECT_EQ(run_cli({}).exit_code, 2);
+  EXPECT_EQ(run_cli({"no-such-verb"}).exit_code, 2);
+  EXPECT_EQ(run_cli({"devices", "--no-such-flag"}).exit_code, 2);
+  EXPECT_EQ(run_cli({"inspect"}).exit_code, 2) << "missing --data";
+}
+
+TEST(Cli, DevicesJsonNamesSubgroupSizeAndFloatAtomics) {
+  auto r = run_cli({"devices", "--json"});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  auto j = nlohmann::json::parse(r.output);
+  ASSERT_FALSE(j["devices"].empty());
+  for (const auto& d : j["devices"]) {
+    EXPECT_TRUE(d["name"].is_string());
+    EXPECT_GT(d["subgroup_size"].get<int>(), 0);
+    EXPECT_TRUE(d["float_atomics"]["buffer_add_f32"].is_boolean());
+    EXPECT_TRUE(d["float_atomics"]["shared_add_f32"].is_boolean());
+    if (d["driver"] == "llvmpipe") {
+      EXPECT_EQ(d["subgroup_size"], 8);
+    }
+  }
+}
+
+TEST(Cli, NoVulkanDeviceIsOneLineError) {
+  // Point the loader at a driver manifest that does not exist.
+  auto r = run_cli({"devices"}, 60);
+  ASSERT_EQ(r.exit_code, 0);
+  std::string cmd = std::string("VK_DRIVER_FILES=/nonexistent.json VK_ICD_FILENAMES=/nonexistent.json ") +
+                    SPLATPOSE_CLI + " devices 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  ASSERT_NE(p, nullptr);
+  std::string out;
+  char buf[512];
+  while (fgets(buf, sizeof buf, p)) out += buf;
+  int status = pclose(p);
+  EXPECT_EQ(WEXITSTATUS(status), 1) << out;
+  EXPECT_NE(out.find("splatpose: error: no Vulkan"), std::string::npos) << out;
+  EXPECT_EQ(count_lines(out), 1) << out;
+}
+
+TEST(Cli, UnknownDeviceIsOneLineError) {
+  auto r = run_cli({"--device", "no-such-gpu", "devices"});
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.output.find("no-such-gpu"), std::string::npos) << r.output;
+  EXPECT_EQ(count_lines(r.output), 1) << r.output;
+}
+
+TEST(Cli, PendingVerbsSayTheyAreNotBuilt) {
+  for (const char* verb : {"train", "detect", "eval", "localize", "render", "features", "bench"}) {
+    auto r = run_cli({verb});
+    if (r.output.find("not implemented") == std::string::npos) continue;  // landed since
+    EXPECT_EQ(r.exit_code, 1) << verb;
+    EXPECT_EQ(count_lines(r.output), 1) << r.output;
+  }
+}
+
+TEST(Cli, InspectReportsBadInputInOneLine) {
+  fs::path root = testkit::temp_dir("obj");
+  Transforms t;
+  t.camera_angle_x = 0.69;
+  for (int i = 0; i < 2; ++i) {
+    t.frames.push_back({"train/good/" + std::to_string(i), Eigen::Matrix4d::Identity()});
+    write_png(root / "train/good" / (std::to_string(i) + ".png"), Image(16, 16, 3, 0.5f));
+  }
+  write_transforms(root / "transforms.json", t);
+  auto ok = run_cli({"inspect", "--data", root.string()});
+  ASSERT_EQ(ok.exit_code, 0) << ok.output;
+  EXPECT_NE(ok.output.find("2 reference views"), std::string::npos) << ok.output;
+
+  std::ofstream(root / "train/good/1.png", std::ios::binary) << "\x89PNG\r\n\x1a\n garbage";
+  auto bad = run_cli({"inspect", "--data", root.string()});
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.output.find("train/good/1.png"), std::string::npos) << bad.output;
+  EXPECT_EQ(count_lines(bad.output), 1) << bad.output;
+
+  std::ofstream(root / "transforms.json") << "{\"camera_angle_x\": 0.69, \"frames\": [";
+  bad = run_cli({"inspect", "--data", root.string()});
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.output.find("transforms.json: invalid JSON"), std::string::npos) << bad.output;
+  EXPECT_EQ(count_lines(bad.output), 1) << bad.output;
+}
+
+}  // namespace

@@ -1,0 +1,206 @@
+// Dataset I/O: camera conventions, transforms.json, the MAD-Sim layout, and bad input.
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "core/atomic_file.hpp"
+#include "core/error.hpp"
+#include "dataset/madsim.hpp"
+#include "dataset/transforms.hpp"
+#include "testing/testing.hpp"
+
+using namespace splatpose;
+namespace fs = std::filesystem;
+
+namespace {
+
+Eigen::Matrix4d look_at_origin_c2w(const Eigen::Vector3d& eye) {
+  // Blender camera: looks down -z, y up; world up is +z.
+  Eigen::Vector3d back = eye.normalized();
+  Eigen::Vector3d right = Eigen::Vector3d::UnitZ().cross(back);
+  if (right.norm() < 1e-9) right = Eigen::Vector3d::UnitX();
+  right.normalize();
+  Eigen::Vector3d up = back.cross(right);
+  Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
+  m.block<3, 1>(0, 0) = right;
+  m.block<3, 1>(0, 1) = up;
+  m.block<3, 1>(0, 2) = back;
+  m.block<3, 1>(0, 3) = eye;
+  return m;
+}
+
+// A 3-view object with 2 queries (one good, one Burrs with mask).
+fs::path write_object(const fs::path& root, int size = 32) {
+  Transforms t;
+  t.camera_angle_x = 0.6911;
+  for (int i = 0; i < 3; ++i) {
+    double az = i * 2.0;
+    t.frames.push_back({"train/good/" + std::to_string(i), look_at_origin_c2w({4 * std::cos(az), 4 * std::sin(az), 1.0})});
+    write_png(root / "train/good" / (std::to_string(i) + ".png"), Image(size, size, 3, 0.5f));
+  }
+  write_transforms(root / "transforms.json", t);
+  write_png(root / "test/good/0.png", Image(size, size, 3, 0.9f));
+  write_png(root / "test/Burrs/0.png", Image(size, size, 3, 0.1f));
+  Image mask(size, size, 1, 0.0f);
+  mask.at(3, 4, 0) = 1.0f;
+  write_png(root / "ground_truth/Burrs/0_mask.png", mask);
+  return root;
+}
+
+void expect_error_naming(const std::function<void()>& f, const std::string& file, const std::string& problem) {
+  try {
+    f();
+    ADD_FAILURE() << "expected an error about " << file;
+  } catch (const Error& e) {
+    std::string what = e.what();
+    EXPECT_NE(what.find(file), std::string::npos) << what;
+    EXPECT_NE(what.find(problem), std::string::npos) << what;
+    EXPECT_EQ(what.find('\n'), std::string::npos) << "one line: " << what;
+  }
+}
+
+TEST(Camera, BlenderToOpenCvConvention) {
+  const Eigen::Vector3d eye(0, -4, 0);  // on -y, looking at the origin, world z up
+  Pose p = pose_from_blender_c2w(look_at_origin_c2w(eye));
+  EXPECT_NEAR((p.center() - eye).norm(), 0, 1e-12);
+  Eigen::Vector3d origin = p.R * Eigen::Vector3d::Zero() + p.t;
+  EXPECT_NEAR(origin.z(), 4.0, 1e-12) << "origin in front of the camera at depth 4";
+  EXPECT_NEAR(origin.x(), 0, 1e-12);
+  // World up (+z) appears towards the top of the image: negative OpenCV y.
+  Eigen::Vector3d up = p.R * Eigen::Vector3d(0, 0, 1) + p.t;
+  EXPECT_LT(up.y(), 0);
+  // World +x is to the camera's right (camera on -y looking +y).
+  Eigen::Vector3d right = p.R * Eigen::Vector3d(1, 0, 0) + p.t;
+  EXPECT_GT(right.x(), 0);
+  EXPECT_NEAR((blender_c2w_from_pose(p) - look_at_origin_c2w(eye)).norm(), 0, 1e-12);
+}
+
+TEST(Camera, IntrinsicsFromFieldOfView) {
+  Intrinsics k = Intrinsics::from_fov_x(0.6911112070083618, 800, 800);
+  EXPECT_NEAR(k.fx, 1111.111, 0.01);
+  EXPECT_DOUBLE_EQ(k.cx, 400.0);
+  Intrinsics s = k.scaled_to(400, 400);
+  EXPECT_NEAR(s.fx, 555.5555, 0.01);
+  EXPECT_DOUBLE_EQ(s.cy, 200.0);
+}
+
+TEST(Dataset, LoadsMadSimLayout) {
+  fs::path root = write_object(testkit::temp_dir("obj"));
+  MadSimObject obj = open_madsim(root);
+  ASSERT_EQ(obj.references.size(), 3u);
+  EXPECT_EQ(obj.references[1].name, "train/good/1.png");
+  ASSERT_EQ(obj.queries.size(), 2u);
+  EXPECT_EQ(obj.queries[0].name, "test/Burrs/0.png");
+  EXPECT_EQ(obj.queries[0].type, "Burrs");
+  EXPECT_TRUE(obj.queries[0].mask_path.has_value());
+  EXPECT_FALSE(obj.queries[1].mask_path.has_value());
+  EXPECT_EQ(obj.intrinsics.width, 32);
+  Image mask = load_mask(obj, obj.queries[0]);
+  EXPECT_EQ(mask.at(3, 4, 0), 1.0f);
+  EXPECT_EQ(mask.at(4, 4, 0), 0.0f);
+  EXPECT_EQ(load_mask(obj, obj.queries[1]).pixels, std::vector<float>(32 * 32, 0.0f));
+
+  MadSimObject half = open_madsim(root, {16});
+  EXPECT_EQ(half.intrinsics.width, 16);
+  EXPECT_NEAR(half.intrinsics.fx, obj.intrinsics.fx / 2, 1e-9);
+  Image img = load_rgb(half, half.references[0].image_path);
+  EXPECT_EQ(img.width, 16);
+  EXPECT_NEAR(img.at(5, 5, 1), 128.0f / 255.0f, 1e-3);
+}
+
+TEST(Dataset, RgbaIsCompositedOntoWhite) {
+  fs::path dir = testkit::temp_dir("rgba");
+  Image rgba(4, 4, 4, 0.0f);  // fully transparent black
+  rgba.at(1, 1, 0) = 1.0f;    // one opaque red pixel
+  rgba.at(1, 1, 3) = 1.0f;
+  write_png(dir / "a.png", rgba);
+  Image rgb = to_rgb_over(read_image(dir / "a.png"));
+  ASSERT_EQ(rgb.channels, 3);
+  EXPECT_EQ(rgb.at(0, 0, 0), 1.0f);
+  EXPECT_EQ(rgb.at(0, 0, 2), 1.0f);
+  EXPECT_EQ(rgb.at(1, 1, 0), 1.0f);
+  EXPECT_EQ(rgb.at(1, 1, 1), 0.0f);
+}
+
+TEST(Dataset, TransformsRoundTrip) {
+  fs::path dir = testkit::temp_dir("tf");
+  Transforms t;
+  t.camera_angle_x = 0.5;
+  t.width = 64;
+  t.frames.push_back({"a/b", look_at_origin_c2w({1, 2, 3})});
+  write_transforms(dir / "t.json", t);
+  Transforms r = read_transforms(dir / "t.json");
+  EXPECT_DOUBLE_EQ(r.camera_angle_x, 0.5);
+  EXPECT_EQ(r.width, 64);
+  EXPECT_FALSE(r.height.has_value());
+  ASSERT_EQ(r.frames.size(), 1u);
+  EXPECT_EQ(r.frames[0].file_path, "a/b");
+  EXPECT_NEAR((r.frames[0].c2w_blender - t.frames[0].c2w_blender).norm(), 0, 1e-12);
+}
+
+TEST(DatasetBadInput, MissingDirectoryAndTransforms) {
+  fs::path root = testkit::temp_dir("missing");
+  expect_error_naming([&] { open_madsim(root / "nope"); }, "nope", "not found");
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "not found");
+}
+
+TEST(DatasetBadInput, TruncatedAndIllFormedJson) {
+  fs::path root = write_object(testkit::temp_dir("obj"));
+  std::string text = read_text_file(root / "transforms.json");
+  std::ofstream(root / "transforms.json") << text.substr(0, text.size() / 2);
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "invalid JSON");
+  std::ofstream(root / "transforms.json") << R"({"camera_angle_x": 0.7})";
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "frames");
+  std::ofstream(root / "transforms.json") << R"({"camera_angle_x": 0.7, "frames": [{"file_path": "x", "transform_matrix": [[1,0,0]]}]})";
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "4x4");
+  std::ofstream(root / "transforms.json") << R"({"frames": []})";
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "camera_angle_x");
+}
+
+TEST(DatasetBadInput, CorruptPng) {
+  fs::path root = write_object(testkit::temp_dir("obj"));
+  std::string png = read_text_file(root / "train/good/1.png");
+  std::ofstream(root / "train/good/1.png", std::ios::binary) << png.substr(0, 40);  // truncated
+  MadSimObject obj;
+  try {
+    obj = open_madsim(root);  // header may still parse; decoding must fail
+    load_rgb(obj, obj.references[1].image_path);
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("train/good/1.png: truncated PNG"), std::string::npos) << e.what();
+  }
+  // One flipped byte inside the image data: caught by the chunk checksum.
+  png[png.size() / 2] ^= 0x40;
+  std::ofstream(root / "train/good/1.png", std::ios::binary) << png;
+  expect_error_naming([&] { open_madsim(root); }, "train/good/1.png", "checksum mismatch");
+  std::ofstream(root / "train/good/1.png", std::ios::binary) << "this is not a png at all";
+  expect_error_naming([&] { open_madsim(root); }, "train/good/1.png", "not a PNG");
+}
+
+TEST(DatasetBadInput, SizeDiffersFromSiblings) {
+  fs::path root = write_object(testkit::temp_dir("obj"));
+  write_png(root / "train/good/2.png", Image(31, 32, 3, 0.5f));
+  expect_error_naming([&] { open_madsim(root); }, "train/good/2.png", "siblings are 32x32");
+}
+
+TEST(DatasetBadInput, MissingImageAndMask) {
+  fs::path root = write_object(testkit::temp_dir("obj"));
+  fs::remove(root / "train/good/0.png");
+  expect_error_naming([&] { open_madsim(root); }, "train/good/0.png", "not found");
+  root = write_object(testkit::temp_dir("obj2"));
+  fs::remove(root / "ground_truth/Burrs/0_mask.png");
+  expect_error_naming([&] { open_madsim(root); }, "0_mask.png", "mask not found");
+}
+
+TEST(AtomicWrite, FailureLeavesNothingBehind) {
+  fs::path dir = testkit::temp_dir("atomic");
+  EXPECT_THROW(write_atomically(dir / "out.txt", [](const fs::path& tmp) {
+                 std::ofstream(tmp) << "partial";
+                 throw Error("interrupted");
+               }),
+               Error);
+  EXPECT_TRUE(testkit::list_files(dir).empty());
+  write_text_atomically(dir / "out.txt", "done");
+  EXPECT_EQ(testkit::list_files(dir), std::vector<std::string>{"out.txt"});
+}
+
+}  // namespace

@@ -1,0 +1,168 @@
+// The Vulkan engine: probe, buffers (mapped and staged), kernels with push and
+// specialisation constants, large split dispatches, timestamps, errors, validation capture.
+#include <shaders/spirv.hpp>
+
+#include <cstring>
+#include <nlohmann/json.hpp>
+
+#include "core/error.hpp"
+#include "engine/commands.hpp"
+#include "engine/device_info.hpp"
+#include "testing/testing.hpp"
+
+using namespace splatpose;
+using namespace splatpose::gpu;
+
+namespace {
+
+class Engine : public testkit::DeviceTest {};
+
+struct AxpyPush {
+  float a;
+  std::uint32_t n;
+};
+
+TEST_F(Engine, ProbeReportsSaneCapabilities) {
+  const DeviceInfo& d = ctx().info();
+  EXPECT_FALSE(d.name.empty());
+  ASSERT_GT(d.subgroup_size, 0u);
+  EXPECT_EQ(d.subgroup_size & (d.subgroup_size - 1), 0u) << "subgroup size is a power of two";
+  EXPECT_GE(d.max_storage_buffer_range, 1u << 27);
+  EXPECT_GE(d.max_shared_memory_bytes, 16384u);
+  EXPECT_FALSE(d.memory_types.empty());
+  if (d.driver_name == "llvmpipe") {
+    EXPECT_EQ(d.subgroup_size, 8u);
+    EXPECT_EQ(d.type, DeviceType::cpu);
+    EXPECT_TRUE(d.float_atomic_add_buffer);
+    EXPECT_TRUE(d.unified_memory);
+  }
+  auto j = to_json(d);
+  EXPECT_EQ(j["subgroup_size"], d.subgroup_size);
+  EXPECT_EQ(j["float_atomics"]["buffer_add_f32"], d.float_atomic_add_buffer);
+}
+
+TEST_F(Engine, DeviceSelection) {
+  auto devices = enumerate_devices();
+  ASSERT_FALSE(devices.empty());
+  EXPECT_EQ(select_device(devices, "0").index, 0u);
+  EXPECT_EQ(select_device(devices, devices[0].name.substr(0, 4)).index, devices[0].index);
+  EXPECT_THROW(select_device(devices, "99"), Error);
+  EXPECT_THROW(select_device(devices, "no-such-gpu-name"), Error);
+  // Ranking: a discrete device beats a CPU one.
+  std::vector<DeviceInfo> fake(2);
+  fake[0].index = 0;
+  fake[0].type = DeviceType::cpu;
+  fake[1].index = 1;
+  fake[1].type = DeviceType::discrete;
+  EXPECT_EQ(select_device(fake, "").index, 1u);
+}
+
+TEST_F(Engine, BufferRoundTripMappedAndStaged) {
+  for (bool staged : {false, true}) {
+    Buffer b(ctx(), 4096, "round trip", BufferOptions{staged});
+    EXPECT_EQ(b.host_mapped(), !staged && ctx().info().unified_memory);
+    std::vector<std::uint32_t> data(1024);
+    for (std::uint32_t i = 0; i < 1024; ++i) data[i] = i * 2654435761u;
+    b.upload(data);
+    EXPECT_EQ(b.download<std::uint32_t>(1024), data);
+    std::vector<std::uint32_t> part = {7, 8, 9};
+    b.upload(part, 400);
+    EXPECT_EQ(b.download<std::uint32_t>(3, 400), part);
+    EXPECT_EQ(b.download<std::uint32_t>(1, 396)[0], data[99]);
+    EXPECT_THROW(b.upload(data, 4), Error);
+    EXPECT_THROW(b.download<std::uint32_t>(2, 4092), Error);
+  }
+}
+
+TEST_F(Engine, OversizedBufferIsAnErrorNamingIt) {
+  try {
+    Buffer b(ctx(), ctx().info().max_storage_buffer_range + 4, "huge thing");
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("huge thing"), std::string::npos) << e.what();
+  }
+}
+
+TEST_F(Engine, KernelPushAndSpecialisationConstants) {
+  const float bias = 0.25f;
+  std::uint32_t bias_bits;
+  std::memcpy(&bias_bits, &bias, 4);
+  Kernel axpy(ctx(), {"axpy", spirv::testing_axpy, 2, sizeof(AxpyPush), {64, bias_bits}});
+  // More workgroups than one dimension allows on lavapipe (65535), so groups_1d splits.
+  const std::uint32_t n = 65536 * 64 + 77;
+  std::vector<float> x(n), y(n);
+  for (std::uint32_t i = 0; i < n; ++i) {
+    x[i] = float(i % 1000) * 0.5f;
+    y[i] = float(i % 7);
+  }
+  for (bool staged : {false, true}) {
+    Buffer bx(ctx(), n * 4, "x", {staged}), by(ctx(), n * 4, "y", {staged});
+    bx.upload(x);
+    by.upload(y);
+    Commands cmd(ctx());
+    const Groups g = groups_1d(ceil_div(n, 64), ctx().info());
+    EXPECT_GT(g.y, 1u);
+    cmd.dispatch(axpy, {&bx, &by}, AxpyPush{2.0f, n}, g);
+    cmd.dispatch(axpy, {&bx, &by}, AxpyPush{-1.0f, n}, g);  // depends on the first: barrier
+    cmd.submit_and_wait();
+    auto out = by.download<float>(n);
+    std::size_t bad = 0;
+    for (std::uint32_t i = 0; i < n; ++i) bad += out[i] != x[i] + y[i] + 2 * bias;
+    EXPECT_EQ(bad, 0u);
+  }
+}
+
+TEST_F(Engine, DispatchChecksItsArguments) {
+  Kernel axpy(ctx(), {"axpy", spirv::testing_axpy, 2, sizeof(AxpyPush), {64, 0}});
+  Buffer b(ctx(), 64, "b");
+  Commands cmd(ctx());
+  EXPECT_THROW(cmd.dispatch(axpy, {&b}, AxpyPush{1, 1}, {1, 1, 1}), Error);
+  EXPECT_THROW(cmd.dispatch(axpy, {&b, &b}, std::uint32_t(1), {1, 1, 1}), Error);
+  EXPECT_THROW(cmd.dispatch(axpy, {&b, &b}, AxpyPush{1, 1}, {ctx().info().max_workgroup_count[0] + 1, 1, 1}), Error);
+  EXPECT_THROW(Kernel(ctx(), {"empty", {}, 1, 0, {}}), Error);
+  EXPECT_THROW(Kernel(ctx(), {"odd push", spirv::testing_axpy, 2, 6, {}}), Error);
+}
+
+TEST_F(Engine, StageTimestamps) {
+  if (!ctx().info().timestamps) GTEST_SKIP() << "device has no timestamps";
+  Kernel axpy(ctx(), {"axpy", spirv::testing_axpy, 2, sizeof(AxpyPush), {64, 0}});
+  const std::uint32_t n = 1 << 20;
+  Buffer bx(ctx(), n * 4, "x"), by(ctx(), n * 4, "y");
+  Commands cmd(ctx());
+  cmd.stage("fill");
+  cmd.fill(bx, 0);
+  cmd.fill(by, 0);
+  cmd.stage("axpy");
+  for (int i = 0; i < 3; ++i) cmd.dispatch(axpy, {&bx, &by}, AxpyPush{1, n}, groups_1d(n / 64, ctx().info()));
+  cmd.stage("fill");
+  cmd.fill(bx, 1);
+  cmd.submit_and_wait();
+  auto times = cmd.stage_times();
+  ASSERT_EQ(times.size(), 2u);
+  EXPECT_EQ(times[0].name, "fill");
+  EXPECT_EQ(times[1].name, "axpy");
+  EXPECT_GT(times[1].ms, 0.0);
+  EXPECT_GE(times[0].ms, 0.0);
+  // The object records anew after a submission.
+  cmd.stage("again");
+  cmd.fill(bx, 2);
+  cmd.submit_and_wait();
+  ASSERT_EQ(cmd.stage_times().size(), 1u);
+  EXPECT_EQ(bx.download<std::uint32_t>(1)[0], 2u);
+}
+
+TEST_F(Engine, ValidationMessagesAreCaptured) {
+  ASSERT_TRUE(ctx().validation_enabled());
+  // maxSets = 0 is invalid usage (VUID-VkDescriptorPoolCreateInfo-maxSets-00301).
+  VkDescriptorPoolSize size{VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, 1};
+  VkDescriptorPoolCreateInfo info{VK_STRUCTURE_TYPE_DESCRIPTOR_POOL_CREATE_INFO, nullptr, 0, 0, 1, &size};
+  VkDescriptorPool pool = VK_NULL_HANDLE;
+  const auto& d = ctx().device();
+  d.getDispatcher()->vkCreateDescriptorPool(*d, &info, nullptr, &pool);
+  if (pool) d.getDispatcher()->vkDestroyDescriptorPool(*d, pool, nullptr);
+  auto messages = ctx().take_validation_messages();
+  ASSERT_FALSE(messages.empty()) << "the validation layer's messages do not reach the test";
+  EXPECT_NE(messages[0].find("maxSets"), std::string::npos) << messages[0];
+}
+
+}  // namespace
