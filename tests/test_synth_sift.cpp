@@ -1,0 +1,44 @@
+// SfM needs texture: SIFT must find enough keypoints on a 400 px synthetic reference view.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <opencv2/features2d.hpp>
+#include <opencv2/core.hpp>
+
+#include "dataset/madsim.hpp"
+#include "synth/synth.hpp"
+
+namespace fs = std::filesystem;
+using namespace splatpose;
+
+TEST(SynthSift, EnoughKeypointsOn400pxReferences) {
+  const fs::path dir = fs::temp_directory_path() / ("splatpose_synth_sift_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  synth::SynthOptions o;
+  o.out = dir;
+  o.seed = 11;
+  o.size = 400;
+  o.views = 4;
+  o.queries = 0;
+  synth::generate_object(o);
+  const MadSimObject obj = open_madsim(dir);
+  ASSERT_EQ(obj.references.size(), 4u);
+  ASSERT_EQ(obj.file_width, 400);
+  cv::Ptr<cv::SIFT> sift = cv::SIFT::create();
+  for (const ReferenceView& v : obj.references) {
+    // 8-bit grey as a feature extractor would see the file (Rec. 601 luma).
+    const Image rgb = load_rgb(obj, v.image_path);
+    cv::Mat grey(rgb.height, rgb.width, CV_8UC1);
+    for (int y = 0; y < rgb.height; ++y)
+      for (int x = 0; x < rgb.width; ++x)
+        grey.at<unsigned char>(y, x) = cv::saturate_cast<unsigned char>(
+            255.0f * (0.299f * rgb.at(x, y, 0) + 0.587f * rgb.at(x, y, 1) + 0.114f * rgb.at(x, y, 2)));
+    std::vector<cv::KeyPoint> keypoints;
+    sift->detect(grey, keypoints);
+    EXPECT_GE(keypoints.size(), 500u) << v.name;
+    RecordProperty(v.name, int(keypoints.size()));
+    std::printf("%s: %zu SIFT keypoints\n", v.name.c_str(), keypoints.size());
+  }
+  fs::remove_all(dir);
+}
