@@ -47,7 +47,7 @@ void BM_DeviceRadixSort(benchmark::State& state) {
     cmd.stage("sort");
     sorter.record(cmd, kb, vb, n, sizeof(Key) / 4, 8 * sizeof(Key));
     cmd.submit_and_wait();
-    for (const auto& t : cmd.stage_times()) gpu_ms += t.ms;
+    for (const auto& t : cmd.stage_times()) {gpu_ms += t.ms; state.counters[t.name]=t.ms;}
   }
   state.SetItemsProcessed(state.iterations() * n);
   state.counters["gpu_ms"] = gpu_ms / double(state.iterations());
