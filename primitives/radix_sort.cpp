@@ -8,7 +8,7 @@ namespace splatpose::gpu {
 
 namespace {
 struct RadixPush {
-  std::uint32_t n, blocks, shift, word, key_words;
+  std::uint32_t n, blocks, shift, word, key_words, in_stride, out_stride, paired;
 };
 constexpr std::uint32_t kRadix = 256;
 }  // namespace
@@ -25,8 +25,8 @@ RadixSorter::RadixSorter(const Context& ctx, std::uint32_t items_per_thread)
       histogram_(ctx, {"radix_histogram", spirv::primitives_radix_histogram, 3, sizeof(RadixPush), {kThreads, items_}}),
       scatter_(ctx, {"radix_scatter", spirv::primitives_radix_scatter, 6, sizeof(RadixPush), {kThreads, items_}}),
       scan_(ctx),
-      keys_tmp_(ctx, "radix keys (ping-pong)"),
-      values_tmp_(ctx, "radix values (ping-pong)"),
+      keys_tmp_(ctx, "radix ping-pong A"),
+      values_tmp_(ctx, "radix ping-pong B"),
       hist_(ctx, "radix histogram"),
       thread_offsets_(ctx, "radix per-thread offsets") {}
 
@@ -41,29 +41,50 @@ void RadixSorter::record(Commands& cmd, const Buffer& keys, const Buffer& values
   if (n <= 1) return;
   const std::uint32_t blocks = std::uint32_t(ceil_div(n, block_size()));
   if (std::uint64_t(blocks) * kRadix > 0xffffffffull) throw Error("radix sort: too many pairs");
-  const Buffer& keys_tmp = keys_tmp_.at_least(key_bytes);
-  const Buffer& values_tmp = values_tmp_.at_least(std::size_t(n) * 4);
   const Buffer& hist = hist_.at_least(std::size_t(blocks) * kRadix * 4);
   const Buffer& thread_offsets = thread_offsets_.at_least(std::size_t(blocks) * (kRadix / 2) * kThreads * 4);
   const Groups groups = groups_1d(blocks, ctx_->info());
-
   const std::uint32_t passes = (key_bits + 7) / 8;
-  const Buffer* src_k = &keys;
-  const Buffer* src_v = &values;
-  const Buffer* dst_k = &keys_tmp;
-  const Buffer* dst_v = &values_tmp;
-  for (std::uint32_t p = 0; p < passes; ++p) {
-    const RadixPush push{n, blocks, (p % 4) * 8, p / 4, key_words};
-    cmd.dispatch(histogram_, {src_k, &hist, &thread_offsets}, push, groups);
+
+  // Pass p reads `in` and writes `out`; with two or more passes the first pass writes
+  // (key, value) pairs, the last one reads pairs and writes the caller's buffers.
+  struct Side {
+    const Buffer* keys;
+    const Buffer* values;
+    bool paired;
+  };
+  const std::uint32_t pair_words = key_words + 1;
+  auto run_pass = [&](std::uint32_t p, Side in, Side out) {
+    const RadixPush push{n,
+                         blocks,
+                         (p % 4) * 8,
+                         p / 4,
+                         key_words,
+                         in.paired ? pair_words : key_words,
+                         out.paired ? pair_words : key_words,
+                         (in.paired ? 1u : 0u) | (out.paired ? 2u : 0u)};
+    cmd.dispatch(histogram_, {in.keys, &hist, &thread_offsets}, push, groups);
     scan_.record(cmd, hist, hist, blocks * kRadix);
-    cmd.dispatch(scatter_, {src_k, src_v, &hist, &thread_offsets, dst_k, dst_v}, push, groups);
-    std::swap(src_k, dst_k);
-    std::swap(src_v, dst_v);
+    cmd.dispatch(scatter_, {in.keys, in.values, &hist, &thread_offsets, out.keys, out.values}, push, groups);
+  };
+  const Side user{&keys, &values, false};
+  if (passes == 1) {
+    const Buffer& keys_tmp = keys_tmp_.at_least(key_bytes);
+    const Buffer& values_tmp = values_tmp_.at_least(std::size_t(n) * 4);
+    run_pass(0, user, {&keys_tmp, &values_tmp, false});
+    cmd.copy(keys_tmp, keys, key_bytes);
+    cmd.copy(values_tmp, values, std::size_t(n) * 4);
+    return;
   }
-  if (src_k != &keys) {  // odd number of passes: the result sits in the scratch pair
-    cmd.copy(*src_k, keys, key_bytes);
-    cmd.copy(*src_v, values, std::size_t(n) * 4);
+  const Buffer& pairs_a = keys_tmp_.at_least(std::size_t(n) * 4 * pair_words);
+  const Buffer& pairs_b = values_tmp_.at_least(std::size_t(n) * 4 * pair_words);
+  Side a{&pairs_a, &pairs_a, true}, b{&pairs_b, &pairs_b, true};
+  run_pass(0, user, a);
+  for (std::uint32_t p = 1; p + 1 < passes; ++p) {
+    run_pass(p, a, b);
+    std::swap(a, b);
   }
+  run_pass(passes - 1, a, user);
 }
 
 }  // namespace splatpose::gpu

@@ -19,9 +19,12 @@ const uint RADIX = 256;
 layout(push_constant) uniform Push {
   uint n;
   uint blocks;
-  uint shift;      // bit position of the digit inside its key word
-  uint word;       // which 32-bit word of the key holds the digit
-  uint key_words;  // 1 for 32-bit keys, 2 for 64-bit keys (little-endian)
+  uint shift;       // bit position of the digit inside its key word
+  uint word;        // which 32-bit word of the key holds the digit
+  uint key_words;   // 1 for 32-bit keys, 2 for 64-bit keys (little-endian)
+  uint in_stride;   // uints per element in keys_in: key_words, or key_words + 1 when paired
+  uint out_stride;  // likewise for keys_out
+  uint paired;      // bit 0: input values follow their key; bit 1: output likewise
 };
 
 shared uint counts[(RADIX / 2) * WG];
@@ -37,7 +40,7 @@ void count_block(uint block, uint t) {
   for (uint w = 0; w < RADIX / 2; ++w) counts[w * WG + t] = 0u;
   const uint first = block * WG * ITEMS + t * ITEMS;
   const uint last = min(first + ITEMS, n);
-  for (uint i = first; i < last; ++i) count_add(digit_of(keys_in[i * key_words + word]), t, 1u);
+  for (uint i = first; i < last; ++i) count_add(digit_of(keys_in[i * in_stride + word]), t, 1u);
   barrier();
 }
 #endif

@@ -1,6 +1,7 @@
 #version 450
 // Radix sort, step 3 of a pass: stable scatter of keys and values to their place for this
-// digit, using the scanned histogram (global base per digit and block) and, inside the
+// digit. Between the first and the last pass a value travels right after its key
+// ("paired"), so each element is one contiguous write instead of two scattered ones; using the scanned histogram (global base per digit and block) and, inside the
 // block, the per-thread prefix of each digit that radix_histogram.comp stored.
 #extension GL_GOOGLE_include_directive : require
 
@@ -25,11 +26,16 @@ void main() {
 
   const uint first = block * WG * ITEMS + t * ITEMS;
   const uint last = min(first + ITEMS, n);
+  const bool in_paired = (paired & 1u) != 0u, out_paired = (paired & 2u) != 0u;
   for (uint i = first; i < last; ++i) {
-    const uint d = digit_of(keys_in[i * key_words + word]);
+    const uint src = i * in_stride;
+    const uint d = digit_of(keys_in[src + word]);
     const uint pos = base[d] + count_get(d, t);
     count_add(d, t, 1u);
-    for (uint w = 0; w < key_words; ++w) keys_out[pos * key_words + w] = keys_in[i * key_words + w];
-    values_out[pos] = values_in[i];
+    const uint value = in_paired ? keys_in[src + key_words] : values_in[i];
+    const uint dst = pos * out_stride;
+    for (uint w = 0; w < key_words; ++w) keys_out[dst + w] = keys_in[src + w];
+    if (out_paired) keys_out[dst + key_words] = value;
+    else values_out[pos] = value;
   }
 }
