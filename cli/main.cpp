@@ -21,6 +21,7 @@ int main(int argc, char** argv) {
   Action action;
   add_devices_verb(app, global, action);
   add_inspect_verb(app, action);
+  add_synth_verb(app, global, action);
   add_pending_verbs(app, action);
 
   try {
