@@ -228,10 +228,9 @@ std::array<int, 2> pair_of(const json& v, const std::string& what) {
 
 }  // namespace
 
-Network network_from_keras(const std::string& model_config_json, const SafetensorsFile& weights,
-                           const std::string& last_layer, const std::vector<std::string>& tap_layers,
-                           const InputSpec& input) {
-  const std::string src = weights.source.empty() ? "keras model" : weights.source;
+static Network keras_network(const std::string& model_config_json, const SafetensorsFile& weights,
+                             const std::string& last_layer, const std::vector<std::string>& tap_layers,
+                             const InputSpec& input, const std::string& src) {
   json cfg;
   try {
     cfg = json::parse(model_config_json);
@@ -308,6 +307,7 @@ Network network_from_keras(const std::string& model_config_json, const Safetenso
         tb = pair_of(p[0], "padding");
         lr = pair_of(p[1], "padding");
       } else throw Error(here + ": bad padding");
+      if (std::min({tb[0], tb[1], lr[0], lr[1]}) < 0) throw Error(here + ": negative padding");
       out.pad = {tb[0], lr[0], tb[1], lr[1]};
       out.padded = true;
       out.height += tb[0] + tb[1];
@@ -318,6 +318,7 @@ Network network_from_keras(const std::string& model_config_json, const Safetenso
       const auto k = pair_of(c.at("kernel_size"), "kernel_size");
       const auto s = pair_of(c.at("strides"), "strides");
       if (k[0] != k[1] || s[0] != s[1]) throw Error(here + ": only square kernels and strides");
+      if (k[0] < 1 || s[0] < 1) throw Error(here + ": kernel and stride must be positive");
       if (c.contains("dilation_rate") && pair_of(c["dilation_rate"], "dilation_rate") != std::array<int, 2>{1, 1})
         throw Error(here + ": dilation is not supported");
       if (c.value("activation", "linear") != "linear") throw Error(here + ": fused activation is not supported");
@@ -435,6 +436,18 @@ Network network_from_keras(const std::string& model_config_json, const Safetenso
   prune_to_taps(net);
   net.validate();
   return net;
+}
+
+Network network_from_keras(const std::string& model_config_json, const SafetensorsFile& weights,
+                           const std::string& last_layer, const std::vector<std::string>& tap_layers,
+                           const InputSpec& input) {
+  const std::string src = weights.source.empty() ? "keras model" : weights.source;
+  try {
+    return keras_network(model_config_json, weights, last_layer, tap_layers, input, src);
+  } catch (const json::exception& e) {
+    // A field of the wrong JSON type somewhere in the config: still one line naming the file.
+    throw Error(src + ": keras_model_config is malformed (" + e.what() + ")");
+  }
 }
 
 Network mobilenet_v2(const SafetensorsFile& weights) {

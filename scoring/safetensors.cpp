@@ -186,7 +186,12 @@ std::vector<std::uint8_t> serialize_safetensors(const SafetensorsFile& file) {
     header[name] = {{"dtype", "F32"}, {"shape", t.shape}, {"data_offsets", {offset, offset + n}}};
     offset += n;
   }
-  std::string text = header.dump();
+  std::string text;
+  try {
+    text = header.dump();
+  } catch (const json::exception& e) {  // invalid UTF-8 in a name or metadata value
+    throw Error(std::string("safetensors: cannot encode header (") + e.what() + ")");
+  }
   text.append((8 - text.size() % 8) % 8, ' ');  // spec allows trailing spaces; keeps data aligned
   std::vector<std::uint8_t> out(8 + text.size() + offset);
   const std::uint64_t len = text.size();
@@ -194,6 +199,7 @@ std::vector<std::uint8_t> serialize_safetensors(const SafetensorsFile& file) {
   std::memcpy(out.data() + 8, text.data(), text.size());
   std::uint8_t* p = out.data() + 8 + text.size();
   for (const auto& [name, t] : file.tensors) {
+    if (t.values.empty()) continue;  // data() may be null; memcpy must not see it
     std::memcpy(p, t.values.data(), 4 * t.values.size());
     p += 4 * t.values.size();
   }

@@ -320,6 +320,24 @@ TEST(ScoringKeras, TopologyReaderFoldsPadsAndFuses) {
   EXPECT_THROW(network_from_keras(cfg, w, "sum", {"sum"}, keras_minus1_1_input()), Error);
 }
 
+TEST(ScoringKeras, MalformedConfigIsAnError) {
+  SafetensorsFile w;
+  w.source = "m.safetensors";
+  for (const char* cfg : {"not json", R"({"layers": 3})", R"({"layers":[{"class_name":"InputLayer","config":5}]})",
+                          R"({"layers":[{"class_name":"InputLayer","name":"in","config":{"batch_input_shape":[null,4,4,1]},"inbound_nodes":[]},
+                                        {"class_name":"ReLU","name":"r","config":{"max_value":6},"inbound_nodes":"x"}]})",
+                          R"({"layers":[{"class_name":"InputLayer","name":"in","config":{"batch_input_shape":[null,4,4,1]},"inbound_nodes":[]},
+                                        {"class_name":"Conv2D","name":"c","config":{"filters":1,"kernel_size":3,"strides":0},"inbound_nodes":[[["in",0,0,{}]]]}]})",
+                          R"({"layers":[{"class_name":"Dense","name":"d","config":{},"inbound_nodes":[]}]})"}) {
+    try {
+      network_from_keras(cfg, w, "r", {"r"}, keras_minus1_1_input());
+      ADD_FAILURE() << cfg;
+    } catch (const Error& e) {
+      EXPECT_EQ(std::string(e.what()).rfind("m.safetensors: ", 0), 0u) << e.what();
+    }
+  }
+}
+
 TEST(ScoringEfficientNetB4, RandomWeightsGiveReferenceTapShapes) {
   const SafetensorsFile w = efficientnet_b4_random_weights(11);
   const Network net = efficientnet_b4(w);

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cstring>
 #include <fstream>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -175,4 +176,31 @@ TEST(ScoringSafetensors, RejectsMalformedFiles) {
   auto bytes = serialize_safetensors(f);
   bytes.resize(bytes.size() - 3);
   expect_rejected(write_raw(dir, "cut.safetensors", bytes), "out of range");
+}
+
+TEST(ScoringSafetensors, CorruptedBytesOnlyEverGiveError) {
+  // Random byte changes and cuts of a valid file: parse succeeds or throws Error, nothing else.
+  SafetensorsFile f;
+  f.tensors["weight"] = {{2, 3}, {1, 2, 3, 4, 5, 6}};
+  f.tensors["bias"] = {{3}, {7, 8, 9}};
+  f.metadata["k"] = "v";
+  const auto good = serialize_safetensors(f);
+  std::mt19937 gen(1);
+  const char alphabet[] = "{}[],:\"0123456789-eE.FBI6 ";
+  for (int trial = 0; trial < 3000; ++trial) {
+    auto bytes = good;
+    const int edits = 1 + static_cast<int>(gen() % 3);
+    for (int e = 0; e < edits; ++e) {
+      const size_t pos = gen() % bytes.size();
+      bytes[pos] = gen() % 2 ? static_cast<std::uint8_t>(alphabet[gen() % (sizeof alphabet - 1)]) : static_cast<std::uint8_t>(gen());
+    }
+    if (gen() % 4 == 0) bytes.resize(gen() % bytes.size());
+    try {
+      parse_safetensors(bytes, "fuzz");
+    } catch (const Error& e) {
+      EXPECT_EQ(std::string(e.what()).rfind("fuzz: ", 0), 0u) << e.what();
+    } catch (const std::exception& e) {
+      ADD_FAILURE() << "trial " << trial << ": non-Error exception " << e.what();
+    }
+  }
 }
