@@ -1,5 +1,6 @@
 #include "engine/buffer.hpp"
 
+#include <algorithm>
 #include <cstring>
 
 #include "core/error.hpp"
@@ -66,7 +67,7 @@ struct Staging {
   }
 };
 
-void Buffer::upload(const void* data, std::size_t bytes, std::size_t offset) {
+void Buffer::upload(const void* data, std::size_t bytes, std::size_t offset) const {
   check_range(bytes, offset, "upload");
   if (bytes == 0) return;
   if (mapped_) {
@@ -94,6 +95,15 @@ void Buffer::download(void* data, std::size_t bytes, std::size_t offset) const {
     cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eHost, {}, to_host, {}, {});
   });
   std::memcpy(data, staging.ptr, bytes);
+}
+
+const Buffer& ScratchBuffer::at_least(std::size_t bytes) {
+  if (buffers_.empty() || buffers_.back().size() < bytes) {
+    std::size_t grow = buffers_.empty() ? bytes : std::max(bytes, buffers_.back().size() + buffers_.back().size() / 2);
+    grow = std::min<std::size_t>(grow, ctx_->info().max_storage_buffer_range);
+    buffers_.emplace_back(*ctx_, std::max(grow, bytes), label_);
+  }
+  return buffers_.back();
 }
 
 }  // namespace splatpose::gpu

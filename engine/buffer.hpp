@@ -26,15 +26,16 @@ class Buffer {
   vk::Buffer handle() const { return *buffer_; }
   bool host_mapped() const { return mapped_ != nullptr; }
 
-  void upload(const void* data, std::size_t bytes, std::size_t offset = 0);
+  // const: the C++ object does not change, the device memory does (as with dispatches).
+  void upload(const void* data, std::size_t bytes, std::size_t offset = 0) const;
   void download(void* data, std::size_t bytes, std::size_t offset = 0) const;
 
   template <class T>
-  void upload(std::span<const T> values, std::size_t offset = 0) {
+  void upload(std::span<const T> values, std::size_t offset = 0) const {
     upload(values.data(), values.size_bytes(), offset);
   }
   template <class T>
-  void upload(const std::vector<T>& values, std::size_t offset = 0) {
+  void upload(const std::vector<T>& values, std::size_t offset = 0) const {
     upload(values.data(), values.size() * sizeof(T), offset);
   }
   template <class T>
@@ -53,6 +54,20 @@ class Buffer {
   vk::raii::Buffer buffer_{nullptr};
   vk::raii::DeviceMemory memory_{nullptr};
   void* mapped_ = nullptr;
+};
+
+// A buffer that grows on demand (by at least half, so repeated growth stays cheap). A
+// buffer it outgrows stays alive until the object dies, because work recorded earlier
+// in the same submission may still refer to it.
+class ScratchBuffer {
+ public:
+  ScratchBuffer(const Context& ctx, std::string label) : ctx_(&ctx), label_(std::move(label)) {}
+  const Buffer& at_least(std::size_t bytes);
+
+ private:
+  const Context* ctx_;
+  std::string label_;
+  std::vector<Buffer> buffers_;  // last one is current
 };
 
 }  // namespace splatpose::gpu

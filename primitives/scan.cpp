@@ -21,15 +21,6 @@ struct CompactPush {
 };
 }  // namespace
 
-const Buffer& ScratchBuffer::at_least(std::size_t bytes) {
-  if (buffers_.empty() || buffers_.back().size() < bytes) {
-    std::size_t grow = buffers_.empty() ? bytes : std::max(bytes, buffers_.back().size() + buffers_.back().size() / 2);
-    grow = std::min<std::size_t>(grow, ctx_->info().max_storage_buffer_range);
-    buffers_.emplace_back(*ctx_, std::max(grow, bytes), label_);
-  }
-  return buffers_.back();
-}
-
 PrefixSum::PrefixSum(const Context& ctx)
     : ctx_(&ctx),
       blocks_(ctx, {"scan_blocks", spirv::primitives_scan_blocks, 3, sizeof(ScanBlocksPush), {kWG, kItems, 0}}),

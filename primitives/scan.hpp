@@ -7,19 +7,6 @@
 
 namespace splatpose::gpu {
 
-// Grows on demand; a buffer it outgrows stays alive until the object dies, because work
-// recorded earlier may still refer to it.
-class ScratchBuffer {
- public:
-  ScratchBuffer(const Context& ctx, std::string label) : ctx_(&ctx), label_(std::move(label)) {}
-  const Buffer& at_least(std::size_t bytes);
-
- private:
-  const Context* ctx_;
-  std::string label_;
-  std::vector<Buffer> buffers_;  // last one is current
-};
-
 class PrefixSum {
  public:
   explicit PrefixSum(const Context& ctx);

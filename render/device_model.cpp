@@ -1,0 +1,36 @@
+#include "render/device_model.hpp"
+
+namespace splatpose::render {
+
+namespace {
+constexpr const char* kLabels[] = {"gaussian positions", "gaussian log-scales", "gaussian rotations",
+                                   "gaussian opacity logits", "gaussian SH DC", "gaussian SH rest (red)",
+                                   "gaussian SH rest (green)", "gaussian SH rest (blue)"};
+constexpr std::size_t kFloats[] = {3, 3, 4, 1, 3, 15, 15, 15};
+}  // namespace
+
+DeviceModel::DeviceModel(const gpu::Context& ctx) {
+  for (const char* label : kLabels) storage_.emplace_back(ctx, label);
+}
+
+void DeviceModel::upload(const splat::GaussianModel& model) {
+  model.validate();
+  count_ = model.size();
+  sh_degree_ = model.sh_degree;
+  for (int a = 0; a < kAttributes; ++a)
+    current_[a] = &storage_[a].at_least(std::max<std::size_t>(count_, 1) * kFloats[a] * sizeof(float));
+  current_[kPositions]->upload(model.positions);
+  current_[kLogScales]->upload(model.log_scales);
+  current_[kRotations]->upload(model.rotations);
+  current_[kOpacity]->upload(model.opacity_logits);
+  current_[kShDc]->upload(model.sh_dc);
+  // The .ply order is per Gaussian, channel-major; the device wants one array per channel.
+  std::vector<float> channel(count_ * 15);
+  for (int c = 0; c < 3; ++c) {
+    for (std::size_t g = 0; g < count_; ++g)
+      for (int k = 0; k < 15; ++k) channel[g * 15 + k] = model.sh_rest[g * 45 + c * 15 + k];
+    current_[kShRestR + c]->upload(channel);
+  }
+}
+
+}  // namespace splatpose::render

@@ -1,0 +1,143 @@
+#include "render/renderer.hpp"
+
+#include <shaders/spirv.hpp>
+
+#include <bit>
+
+#include "core/error.hpp"
+
+namespace splatpose::render {
+
+namespace {
+constexpr std::uint32_t kProjectWG = 128, kTile = 16;
+
+struct ProjectPush {
+  float r0[4], r1[4], r2[4], center_near[4], focal[4];
+  std::uint32_t sizes[4];
+};
+struct EmitPush {
+  std::uint32_t n, grid_x;
+};
+struct RangesPush {
+  std::uint32_t count;
+};
+struct CompositePush {
+  float background[4];
+  std::uint32_t sizes[4];
+};
+}  // namespace
+
+Renderer::Renderer(const gpu::Context& ctx)
+    : ctx_(&ctx),
+      project_(ctx, {"project", spirv::render_project, 10, sizeof(ProjectPush), {kProjectWG}}),
+      emit_(ctx, {"emit_keys", spirv::render_emit_keys, 4, sizeof(EmitPush), {kProjectWG}}),
+      ranges_(ctx, {"tile_ranges", spirv::render_tile_ranges, 2, sizeof(RangesPush), {256}}),
+      composite_(ctx, {"composite", spirv::render_composite, 7, sizeof(CompositePush), {}}),
+      scan_(ctx),
+      sort_(ctx),
+      projected_(ctx, "projected gaussians"),
+      tiles_(ctx, "tiles touched"),
+      offsets_(ctx, "intersection offsets"),
+      total_(ctx, "intersection count"),
+      keys_(ctx, "tile/depth keys"),
+      values_(ctx, "tile/depth values"),
+      tile_ranges_(ctx, "tile ranges"),
+      color_(ctx, "rendered colour"),
+      alpha_(ctx, "rendered alpha"),
+      depth_(ctx, "rendered depth"),
+      last_(ctx, "rendered walk length") {}
+
+RenderedImage Renderer::render(const DeviceModel& model, const Intrinsics& k, const Pose& pose,
+                               const RenderOptions& options) {
+  if (k.width <= 0 || k.height <= 0) throw Error("render: empty image size");
+  const std::uint32_t n = std::uint32_t(model.size());
+  const std::uint32_t W = std::uint32_t(k.width), H = std::uint32_t(k.height);
+  const std::uint32_t grid_x = (W + kTile - 1) / kTile, grid_y = (H + kTile - 1) / kTile;
+  const std::uint32_t tiles = grid_x * grid_y;
+  const gpu::DeviceInfo& info = ctx_->info();
+  stats_ = {};
+  stats_.gaussians = n;
+
+  const gpu::Buffer& projected = projected_.at_least(std::max<std::size_t>(n, 1) * 64);
+  const gpu::Buffer& touched = tiles_.at_least(std::max<std::size_t>(n, 1) * 4);
+  const gpu::Buffer& offsets = offsets_.at_least(std::max<std::size_t>(n, 1) * 4);
+  const gpu::Buffer& total = total_.at_least(4);
+  const gpu::Buffer& ranges = tile_ranges_.at_least(std::size_t(tiles) * 8);
+  const std::size_t pixels = std::size_t(W) * H;
+  const gpu::Buffer& color = color_.at_least(pixels * 12);
+  const gpu::Buffer& alpha = alpha_.at_least(pixels * 4);
+  const gpu::Buffer& depth = depth_.at_least(pixels * 4);
+  const gpu::Buffer& last = last_.at_least(pixels * 4);
+
+  // Phase 1: project and count; the count sizes the key buffers.
+  gpu::Commands cmd(*ctx_);
+  std::uint32_t count = 0;
+  if (n > 0) {
+    ProjectPush p{};
+    for (int c = 0; c < 3; ++c) {
+      p.r0[c] = float(pose.R(0, c));
+      p.r1[c] = float(pose.R(1, c));
+      p.r2[c] = float(pose.R(2, c));
+    }
+    p.r0[3] = float(pose.t.x());
+    p.r1[3] = float(pose.t.y());
+    p.r2[3] = float(pose.t.z());
+    const Eigen::Vector3d center = pose.center();
+    for (int c = 0; c < 3; ++c) p.center_near[c] = float(center[c]);
+    p.center_near[3] = options.near;
+    p.focal[0] = float(k.fx);
+    p.focal[1] = float(k.fy);
+    p.focal[2] = float(k.cx);
+    p.focal[3] = float(k.cy);
+    p.sizes[0] = n;
+    p.sizes[1] = std::uint32_t(model.sh_degree());
+    p.sizes[2] = W;
+    p.sizes[3] = H;
+    using A = DeviceModel;
+    cmd.stage("project");
+    cmd.dispatch(project_,
+                 {&model.buffer(A::kPositions), &model.buffer(A::kLogScales), &model.buffer(A::kRotations),
+                  &model.buffer(A::kOpacity), &model.buffer(A::kShDc), &model.buffer(A::kShRestR),
+                  &model.buffer(A::kShRestG), &model.buffer(A::kShRestB), &projected, &touched},
+                 p, gpu::groups_1d(gpu::ceil_div(n, kProjectWG), info));
+    cmd.stage("scan");
+    scan_.record(cmd, touched, offsets, n, &total);
+    cmd.submit_and_wait();
+    stats_.stages = cmd.stage_times();
+    count = total.download<std::uint32_t>(1)[0];
+  }
+  stats_.intersections = count;
+
+  // Phase 2: keys, sort, ranges, composite.
+  if (count > 0) {
+    const gpu::Buffer& keys = keys_.at_least(std::size_t(count) * 8);
+    const gpu::Buffer& values = values_.at_least(std::size_t(count) * 4);
+    cmd.stage("emit");
+    cmd.dispatch(emit_, {&projected, &offsets, &keys, &values}, EmitPush{n, grid_x},
+                 gpu::groups_1d(gpu::ceil_div(n, kProjectWG), info));
+    cmd.stage("sort");
+    const std::uint32_t tile_bits = std::uint32_t(std::bit_width(std::max<std::uint32_t>(tiles - 1, 1)));
+    sort_.record(cmd, keys, values, count, 2, 32 + tile_bits);
+    cmd.stage("ranges");
+    cmd.fill(ranges, 0);
+    cmd.dispatch(ranges_, {&keys, &ranges}, RangesPush{count}, gpu::groups_1d(gpu::ceil_div(count, 256), info));
+  } else {
+    cmd.stage("ranges");
+    cmd.fill(ranges, 0);
+  }
+  cmd.stage("composite");
+  CompositePush c{{options.background.x(), options.background.y(), options.background.z(), 0}, {W, H, grid_x, 0}};
+  const gpu::Buffer& sorted_values = count > 0 ? values_.at_least(std::size_t(count) * 4) : touched;
+  cmd.dispatch(composite_, {&projected, &sorted_values, &ranges, &color, &alpha, &depth, &last}, c,
+               gpu::groups_1d(tiles, info));
+  cmd.submit_and_wait();
+  for (const gpu::StageTime& t : cmd.stage_times()) stats_.stages.push_back(t);
+
+  RenderedImage out{Image(int(W), int(H), 3), Image(int(W), int(H), 1), Image(int(W), int(H), 1)};
+  color.download(out.rgb.pixels.data(), pixels * 12);
+  alpha.download(out.alpha.pixels.data(), pixels * 4);
+  depth.download(out.depth.pixels.data(), pixels * 4);
+  return out;
+}
+
+}  // namespace splatpose::render

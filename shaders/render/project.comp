@@ -1,0 +1,141 @@
+#version 450
+// Per Gaussian: view transform, near-plane cull, EWA projection with the 0.3 px low-pass,
+// 3-sigma tile rectangle, view-dependent SH colour.
+#extension GL_GOOGLE_include_directive : require
+#include "common.glsl"
+#include "splat_common.glsl"
+
+layout(constant_id = 0) const uint WG = 128;
+layout(local_size_x_id = 0) in;
+
+layout(std430, binding = 0) readonly buffer Positions { float positions[]; };
+layout(std430, binding = 1) readonly buffer LogScales { float log_scales[]; };
+layout(std430, binding = 2) readonly buffer Rotations { vec4 rotations[]; };  // w x y z
+layout(std430, binding = 3) readonly buffer Opacity { float opacity_logits[]; };
+layout(std430, binding = 4) readonly buffer ShDc { float sh_dc[]; };
+// Higher SH bands, one binding per colour channel (15 floats per Gaussian each), so that
+// 2 M Gaussians stay under a 128 MiB binding.
+layout(std430, binding = 5) readonly buffer ShRestR { float sh_rest_r[]; };
+layout(std430, binding = 6) readonly buffer ShRestG { float sh_rest_g[]; };
+layout(std430, binding = 7) readonly buffer ShRestB { float sh_rest_b[]; };
+layout(std430, binding = 8) writeonly buffer Out { Projected projected[]; };
+layout(std430, binding = 9) writeonly buffer Tiles { uint tiles_touched[]; };
+
+layout(push_constant) uniform Push {
+  vec4 r0;              // rows of R (world -> camera) with t in w
+  vec4 r1;
+  vec4 r2;
+  vec4 center_near;     // camera centre, near plane
+  vec4 focal;           // fx, fy, cx, cy (principal point, pixel centres at +0.5)
+  uvec4 sizes;          // n, sh_degree, width, height
+};
+
+const float C0 = 0.28209479177387814;
+const float C1 = 0.4886025119029199;
+const float C2[5] = float[](1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792,
+                            0.5462742152960396);
+const float C3[7] = float[](-0.5900435899266435, 2.890611442640554, -0.4570457994644658, 0.3731763325901154,
+                            -0.4570457994644658, 1.445305721320277, -0.5900435899266435);
+
+float rest(uint g, uint c, uint k) {  // coefficient k (1..15) of channel c
+  uint i = g * 15u + (k - 1u);
+  return c == 0u ? sh_rest_r[i] : (c == 1u ? sh_rest_g[i] : sh_rest_b[i]);
+}
+
+vec3 sh_color(uint g, vec3 dir, uint degree) {
+  vec3 result = C0 * vec3(sh_dc[3 * g], sh_dc[3 * g + 1], sh_dc[3 * g + 2]);
+  if (degree == 0u) return max(result + 0.5, 0.0);
+  for (uint c = 0; c < 3u; ++c) {
+    float x = dir.x, y = dir.y, z = dir.z;
+    float v = -C1 * y * rest(g, c, 1) + C1 * z * rest(g, c, 2) - C1 * x * rest(g, c, 3);
+    if (degree > 1u) {
+      float xx = x * x, yy = y * y, zz = z * z, xy = x * y, yz = y * z, xz = x * z;
+      v += C2[0] * xy * rest(g, c, 4) + C2[1] * yz * rest(g, c, 5) + C2[2] * (2.0 * zz - xx - yy) * rest(g, c, 6) +
+           C2[3] * xz * rest(g, c, 7) + C2[4] * (xx - yy) * rest(g, c, 8);
+      if (degree > 2u) {
+        v += C3[0] * y * (3.0 * xx - yy) * rest(g, c, 9) + C3[1] * xy * z * rest(g, c, 10) +
+             C3[2] * y * (4.0 * zz - xx - yy) * rest(g, c, 11) + C3[3] * z * (2.0 * zz - 3.0 * xx - 3.0 * yy) * rest(g, c, 12) +
+             C3[4] * x * (4.0 * zz - xx - yy) * rest(g, c, 13) + C3[5] * z * (xx - yy) * rest(g, c, 14) +
+             C3[6] * x * (xx - 3.0 * yy) * rest(g, c, 15);
+      }
+    }
+    result[c] += v;
+  }
+  return max(result + 0.5, 0.0);
+}
+
+void cull(uint g) {
+  tiles_touched[g] = 0u;
+  projected[g].tiles = 0u;
+}
+
+void main() {
+  const uint g = linear_group() * WG + gl_LocalInvocationID.x;
+  const uint n = sizes.x;
+  if (g >= n) return;
+  const vec3 p = vec3(positions[3 * g], positions[3 * g + 1], positions[3 * g + 2]);
+  const mat3 R = transpose(mat3(r0.xyz, r1.xyz, r2.xyz));  // GLSL matrices are column-major
+  const vec3 pc = R * p + vec3(r0.w, r1.w, r2.w);
+  if (pc.z <= center_near.w) {
+    cull(g);
+    return;
+  }
+
+  // World covariance Sigma = M M^T with M = R(q) S.
+  vec4 q = rotations[g];
+  q /= length(q);
+  const float w = q.x, x = q.y, y = q.z, z = q.w;
+  const mat3 Rq = transpose(mat3(1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                                 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                                 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)));
+  const vec3 s = exp(vec3(log_scales[3 * g], log_scales[3 * g + 1], log_scales[3 * g + 2]));
+  const mat3 M = Rq * mat3(s.x, 0, 0, 0, s.y, 0, 0, 0, s.z);
+  const mat3 sigma = M * transpose(M);
+
+  // EWA: Jacobian of the projection at the (clamped) view direction.
+  const float width = float(sizes.z), height = float(sizes.w);
+  const float limx = 1.3 * width / (2.0 * focal.x), limy = 1.3 * height / (2.0 * focal.y);
+  const float tx = clamp(pc.x / pc.z, -limx, limx) * pc.z;
+  const float ty = clamp(pc.y / pc.z, -limy, limy) * pc.z;
+  const float iz = 1.0 / pc.z;
+  // Rows of J: (fx/z, 0, -fx tx/z^2), (0, fy/z, -fy ty/z^2).
+  const vec3 j0 = vec3(focal.x * iz, 0, -focal.x * tx * iz * iz);
+  const vec3 j1 = vec3(0, focal.y * iz, -focal.y * ty * iz * iz);
+  const vec3 t0 = transpose(R) * j0;  // rows of T = J R
+  const vec3 t1 = transpose(R) * j1;
+  const float a = dot(t0, sigma * t0) + 0.3;
+  const float b = dot(t0, sigma * t1);
+  const float c = dot(t1, sigma * t1) + 0.3;
+  const float det = a * c - b * b;
+  if (!(det > 0.0)) {
+    cull(g);
+    return;
+  }
+  const vec3 conic = vec3(c, -b, a) / det;
+
+  const vec2 mean = vec2(focal.x * pc.x * iz + focal.z - 0.5, focal.y * pc.y * iz + focal.w - 0.5);
+  const float mid = 0.5 * (a + c);
+  const float lambda = mid + sqrt(max(0.1, mid * mid - det));
+  const float radius = ceil(3.0 * sqrt(lambda));
+  const ivec2 grid = ivec2((sizes.z + TILE - 1) / TILE, (sizes.w + TILE - 1) / TILE);
+  // Truncation toward zero, as the reference's int() does.
+  const ivec2 lo = min(grid, max(ivec2(0), ivec2((mean - radius) / float(TILE))));
+  const ivec2 hi = min(grid, max(ivec2(0), ivec2((mean + radius + float(TILE - 1)) / float(TILE))));
+  const uint tiles = uint((hi.x - lo.x) * (hi.y - lo.y));
+  if (tiles == 0u) {
+    cull(g);
+    return;
+  }
+
+  const vec3 dir = normalize(p - center_near.xyz);
+  const float opacity = 1.0 / (1.0 + exp(-opacity_logits[g]));
+  Projected o;
+  o.mean = mean;
+  o.depth = pc.z;
+  o.tiles = tiles;
+  o.conic_opacity = vec4(conic, opacity);
+  o.color = vec4(sh_color(g, dir, sizes.y), 0);
+  o.rect = uvec4(lo.x, hi.x, lo.y, hi.y);
+  projected[g] = o;
+  tiles_touched[g] = tiles;
+}

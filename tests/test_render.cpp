@@ -1,0 +1,110 @@
+// The device forward renderer against the float64 reference rasteriser
+// (splat/reference_rasterizer.hpp) on random scenes with the hard cases mixed in.
+#include <cmath>
+
+#include "render/renderer.hpp"
+#include "splat/reference_rasterizer.hpp"
+#include "testing/testing.hpp"
+
+using namespace splatpose;
+
+namespace {
+
+class Render : public testkit::DeviceTest {};
+
+double psnr(const Image& a, const Image& b) {
+  double se = 0;
+  for (std::size_t i = 0; i < a.pixels.size(); ++i) {
+    double d = double(a.pixels[i]) - double(b.pixels[i]);
+    se += d * d;
+  }
+  double mse = se / double(a.pixels.size());
+  return mse == 0 ? 200.0 : 10 * std::log10(1.0 / mse);
+}
+
+struct Case {
+  std::size_t n;
+  int width, height, sh_degree;
+};
+
+Intrinsics camera_for(int w, int h) {
+  Intrinsics k;
+  k.width = w;
+  k.height = h;
+  k.fx = k.fy = 0.5 * w / 0.55;  // populated cone slightly wider than the image
+  k.cx = 0.5 * w;
+  k.cy = 0.5 * h;
+  return k;
+}
+
+TEST_F(Render, MatchesReferenceOnRandomScenes) {
+  const Case cases[] = {{1, 40, 30, 0}, {12, 67, 45, 1}, {300, 100, 75, 2}, {5000, 129, 97, 3}, {50000, 96, 80, 3}};
+  render::DeviceModel model(ctx());
+  render::Renderer renderer(ctx());
+  std::uint64_t seed = 7;
+  for (const Case& c : cases) {
+    splat::RandomSceneOptions o;
+    o.tan_half_x = 0.6;
+    o.tan_half_y = 0.6 * c.height / c.width;
+    o.behind_fraction = 0.05;
+    o.large_fraction = 0.02;
+    o.small_fraction = 0.05;
+    o.flat_fraction = 0.05;
+    o.border_fraction = 0.1;
+    splat::GaussianModel scene = splat::random_scene(seed++, c.n, c.sh_degree, o);
+    const Intrinsics k = camera_for(c.width, c.height);
+    splat::RenderResult ref = splat::render_reference(scene, k, o.camera);
+    model.upload(scene);
+    render::RenderedImage got = renderer.render(model, k, o.camera);
+    const double p_rgb = psnr(got.rgb, ref.rgb), p_alpha = psnr(got.alpha, ref.alpha);
+    EXPECT_GE(p_rgb, 45.0) << c.n << " Gaussians at " << c.width << "x" << c.height;
+    EXPECT_GE(p_alpha, 45.0) << c.n << " Gaussians";
+    // Depth in units of the scene depth range (5): same 45 dB bar.
+    Image ref_depth = ref.depth, got_depth = got.depth;
+    for (float& v : ref_depth.pixels) v /= 5.0f;
+    for (float& v : got_depth.pixels) v /= 5.0f;
+    EXPECT_GE(psnr(got_depth, ref_depth), 45.0) << c.n << " Gaussians";
+
+    // Tile intersections: the sum of the reference's rectangles.
+    std::size_t expect = 0, visible = 0;
+    for (const auto& p : splat::project_all_reference(scene, k, o.camera)) {
+      if (!p.visible) continue;
+      ++visible;
+      expect += std::size_t(p.rect_max.x() - p.rect_min.x()) * std::size_t(p.rect_max.y() - p.rect_min.y());
+    }
+    EXPECT_NEAR(double(renderer.last_stats().intersections), double(expect), 0.001 * double(expect) + 2)
+        << c.n << " Gaussians";
+    std::printf("[render] %zu Gaussians %dx%d: PSNR rgb %.1f dB alpha %.1f dB, %zu visible, %zu intersections\n", c.n,
+                c.width, c.height, p_rgb, p_alpha, visible, renderer.last_stats().intersections);
+  }
+}
+
+TEST_F(Render, EmptyModelAndBackground) {
+  render::DeviceModel model(ctx());
+  render::Renderer renderer(ctx());
+  splat::GaussianModel empty;
+  model.upload(empty);
+  render::RenderOptions opt;
+  opt.background = {0.25f, 0.5f, 1.0f};
+  render::RenderedImage img = renderer.render(model, camera_for(33, 17), Pose{}, opt);
+  ASSERT_EQ(img.rgb.width, 33);
+  for (int y = 0; y < 17; ++y)
+    for (int x = 0; x < 33; ++x) {
+      EXPECT_EQ(img.rgb.at(x, y, 0), 0.25f);
+      EXPECT_EQ(img.rgb.at(x, y, 2), 1.0f);
+      EXPECT_EQ(img.alpha.at(x, y, 0), 0.0f);
+    }
+}
+
+TEST_F(Render, EverythingBehindTheCamera) {
+  render::DeviceModel model(ctx());
+  render::Renderer renderer(ctx());
+  splat::RandomSceneOptions o;
+  o.behind_fraction = 1.0;
+  model.upload(splat::random_scene(3, 500, 0, o));
+  render::RenderedImage img = renderer.render(model, camera_for(32, 32), o.camera);
+  EXPECT_EQ(renderer.last_stats().intersections, 0u);
+  for (float a : img.alpha.pixels) EXPECT_EQ(a, 0.0f);
+}
+
+}  // namespace
