@@ -76,6 +76,10 @@ struct Primitive {
   std::uint8_t print = 0;
   float print_period = 0.1f;
   Vec3 print_colour;
+  // Moulded detail drawn by shading: kHollowUnderside (tubes under a brick body, local
+  // box from local_bounds), kStudLogo (embossed ring on a stud top).
+  std::uint8_t detail = 0;
+  static constexpr std::uint8_t kHollowUnderside = 1, kStudLogo = 2;
 
   void add_plane(Vec3 n, float d) { planes[nplanes++] = Plane{n, d}; }
   Aabb world_bounds() const;

@@ -30,8 +30,13 @@ struct BuildPart {
   int colour = 0;
   std::vector<Primitive> prims;
   std::vector<int> codes;  // colour per primitive: palette index, or a Neutral code
+  std::vector<char> is_stud;
   std::set<int> links;
-  void add(const Primitive& p, int code) { prims.push_back(p); codes.push_back(code); }
+  void add(const Primitive& p, int code, bool stud = false) {
+    prims.push_back(p);
+    codes.push_back(code);
+    is_stud.push_back(stud);
+  }
 };
 
 Vec3 rot_z(Vec3 v, float c, float s) { return {c * v.x - s * v.y, s * v.x + c * v.y, v.z}; }
@@ -259,7 +264,7 @@ class Builder {
       stud_tops.insert({i, j, z + h - 1});
       Primitive s = make_cylinder_z(single_centre_stud ? kStudR * 0.9f : kStudR, -0.01f, kStudH);
       place(s, {i + 0.5f, j + 0.5f, top}, {1, 0, 0}, {0, 1, 0}, {0, 0, 1});
-      p.add(s, p.colour);
+      p.add(s, p.colour, true);
     }
     parts.push_back(std::move(p));
     return id;
@@ -402,39 +407,41 @@ void build_vehicle(Builder& b, Rng& rng, Roles c) {
 }
 
 void build_robot(Builder& b, Rng& rng, Roles c) {
-  const int W = rng.range(3, 4), lw = (W == 4 && rng.chance(0.5)) ? 2 : 1;
-  const int leg_bricks = rng.range(2, 3), torso_layers = rng.range(2, 3), arm_bricks = rng.range(2, 3);
+  // Chunky proportions: a thin robot is small in the frame once scaled into the sphere.
+  const int W = rng.range(4, 5), D = rng.range(2, 3), lw = rng.chance(0.7) ? 2 : 1;
+  const int leg_bricks = rng.range(1, 2), torso_layers = 2, arm_bricks = rng.range(1, 2);
   for (int y : {0, W - lw}) {
-    b.box("plate", 0, y, 0, 3, lw, 1, c(3), true);
-    for (int k = 0; k < leg_bricks; ++k) b.box("brick", 0, y, 1 + 3 * k, 2, lw, 3, k % 2 ? c(1) : c(4), true);
+    b.box("plate", 0, y, 0, D + 1, lw, 1, c(3), true);
+    for (int k = 0; k < leg_bricks; ++k) b.box("brick", 0, y, 1 + 3 * k, D, lw, 3, k % 2 ? c(1) : c(4), true);
   }
   const int zh = 1 + 3 * leg_bricks;
-  b.tile_rect(0, 0, 2, W, zh, 1, "plate", {c(3)});
-  for (int i = 0; i < torso_layers; ++i) b.tile_rect(0, 0, 2, W, zh + 1 + 3 * i, 3, "brick", {c(0), c(0), c(2)});
+  b.tile_rect(0, 0, D, W, zh, 1, "plate", {c(3)});
+  for (int i = 0; i < torso_layers; ++i) b.tile_rect(0, 0, D, W, zh + 1 + 3 * i, 3, "brick", {c(0), c(0), c(2)});
   const int zs = zh + 1 + 3 * torso_layers;
-  b.tile_rect(0, -1, 2, W + 2, zs, 1, "plate", {c(1)});
+  b.tile_rect(0, -1, D, W + 2, zs, 1, "plate", {c(1)});
   // Arms hang under the shoulder overhang.
   for (int y : {-1, W}) {
-    for (int k = 1; k <= arm_bricks; ++k) b.box("brick", 0, y, zs - 3 * k, 1, 1, 3, k % 2 ? c(2) : c(5), true);
-    b.round(0, y, zs - 3 * arm_bricks - 1, 1, 1, c(4));
+    for (int k = 1; k <= arm_bricks; ++k) b.box("brick", 0, y, zs - 3 * k, 2, 1, 3, k % 2 ? c(2) : c(5), true);
+    b.round(1, y, zs - 3 * arm_bricks - 1, 1, 1, c(4));
   }
   // Chest buttons.
-  const int chest = b.occupant(1, W / 2, zh + 2);
+  const int chest = b.occupant(D - 1, W / 2, zh + 2);
   for (int i = 0; i < rng.range(1, 3); ++i)
-    b.disc("button", {2 - kGap, W * 0.5f + (i - 1) * 0.8f, (zh + 2.5f) * kPlate}, {1, 0, 0}, 0.2f, c(3 + i), 0, chest);
-  // Neck and head.
-  const int yn = W / 2 - 1;
-  b.box("plate", 0, yn, zs + 1, 2, 2, 1, c(4), true);
+    b.disc("button", {D - kGap, W * 0.5f + (i - 1) * 0.8f, (zh + 2.5f) * kPlate}, {1, 0, 0}, 0.2f, c(3 + i), 0, chest);
+  // Neck and head, flush with the chest.
+  const int yn = W / 2 - 1, xh = D - 2;
+  b.box("plate", xh, yn, zs + 1, 2, 2, 1, c(4), true);
   const int head_style = rng.range(0, 2);
-  int head = head_style == 1 ? b.round(0, yn, zs + 2, 2, 3, c(5)) : b.box("brick", 0, yn, zs + 2, 2, 2, 3, c(5), true);
-  if (head_style == 2) b.box("brick", 0, yn, zs + 5, 2, 2, 3, c(5), true);
-  const int zt = b.column_top(0, yn);
+  int head = head_style == 1 ? b.round(xh, yn, zs + 2, 2, 3, c(5)) : b.box("brick", xh, yn, zs + 2, 2, 2, 3, c(5), true);
+  if (head_style == 2) b.box("brick", xh, yn, zs + 5, 2, 2, 3, c(5), true);
+  const int zt = b.column_top(xh, yn);
   for (float y : {yn + 0.55f, yn + 1.45f})
-    b.disc("eye", {2 - kGap - (head_style == 1 ? 0.14f : 0.0f), y, (zs + 3.6f) * kPlate}, {1, 0, 0}, 0.22f, kWhite, kBlack, head);
+    b.disc("eye", {xh + 2 - kGap - (head_style == 1 ? 0.14f : 0.0f), y, (zs + 3.6f) * kPlate}, {1, 0, 0}, 0.22f,
+           kWhite, kBlack, head);
   if (rng.chance(0.5))
-    b.dome(0, yn, zt, 2, c(2));
+    b.dome(xh, yn, zt, 2, c(2));
   else
-    b.antenna(rng.range(0, 1), yn + rng.range(0, 1), zt, c(3));
+    b.antenna(xh + rng.range(0, 1), yn + rng.range(0, 1), zt, c(3));
 }
 
 void build_building(Builder& b, Rng& rng, Roles c) {
@@ -629,12 +636,14 @@ LegoObject build_object(std::uint64_t seed, const std::string& shape_in) {
     const bool printed = flat_body && p.colour >= 0 && rng.chance(0.75);
     const int print_kind = rng.range(1, 3);
     const int print_code = rng.chance(0.3) ? (rng.chance(0.5) ? kWhite : kBlack) : (p.colour + rng.range(1, std::max(1, k - 1))) % k;
-    const float period = float(rng.uniform(0.28, 0.5));
+    const float period = float(rng.uniform(0.22, 0.42));
     for (size_t j = 0; j < b.parts[i].prims.size(); ++j) {
       Primitive q = b.parts[i].prims[j];
       const int code = b.parts[i].codes[j];
       q.albedo = code >= 0 ? obj.palette[code % k] : neutral_colour(code);
       q.part = int(i);
+      if (flat_body && j == 0 && q.quadric == Quadric::None) q.detail = Primitive::kHollowUnderside;
+      if (j > 0 && q.quadric == Quadric::CylinderZ && b.parts[i].is_stud[j]) q.detail = Primitive::kStudLogo;
       if (printed && j == 0) {
         q.print = std::uint8_t(print_kind);
         q.print_period = period;

@@ -13,7 +13,7 @@ struct Light {
   Vec3 colour;
 };
 const Light kLights[2] = {{normalize(Vec3{0.5f, -0.55f, 0.67f}), {1.0f, 0.96f, 0.9f}},
-                          {normalize(Vec3{-0.6f, 0.5f, -0.25f}), {0.3f, 0.33f, 0.4f}}};
+                          {normalize(Vec3{-0.6f, 0.5f, -0.35f}), {0.42f, 0.45f, 0.52f}}};
 constexpr float kAmbient = 0.14f;
 constexpr float kShininess = 40.0f;
 constexpr float kShadowEps = 2e-4f;
@@ -80,6 +80,32 @@ Material material(const LegoObject& obj, const Primitive& p, Vec3 x, Vec3 n) {
       on = ((int(std::floor(u)) + int(std::floor(w))) & 1) != 0;
     }
     if (on) m.albedo = p.print_colour, m.printed = true;
+  }
+  if (p.detail == Primitive::kHollowUnderside) {
+    // Underside of a brick: dark hollow inside a rim, tubes between the stud positions.
+    const Vec3 q = p.to_local(x), nl = p.dir_to_local(n);
+    if (nl.z < -0.9f) {
+      const float inv = 1.0f / obj.stud;
+      const float u = (q.x - p.local_bounds.lo.x) * inv, w = (q.y - p.local_bounds.lo.y) * inv;
+      const float su = (p.local_bounds.hi.x - p.local_bounds.lo.x) * inv, sw = (p.local_bounds.hi.y - p.local_bounds.lo.y) * inv;
+      const float rim = 0.12f;
+      bool solid = u < rim || w < rim || u > su - rim || w > sw - rim;
+      if (!solid) {
+        const float tu = std::round(u), tw = std::round(w);
+        const float cu = su < 1.5f ? su * 0.5f : tu, cw = sw < 1.5f ? sw * 0.5f : tw;
+        const float d2 = (u - cu) * (u - cu) + (w - cw) * (w - cw);
+        const bool tube = (su < 1.5f || sw < 1.5f) ? d2 < 0.03f : (d2 < 0.11f && d2 > 0.06f);
+        solid = tube && tu > 0.5f && tw > 0.5f && tu < su - 0.5f && tw < sw - 0.5f;
+        if (su < 1.5f || sw < 1.5f) solid = d2 < 0.03f && (su < 1.5f ? (tw > 0.5f && tw < sw - 0.5f) : (tu > 0.5f && tu < su - 0.5f));
+      }
+      if (!solid) m.albedo = m.albedo * 0.3f, m.printed = !m.printed;
+    }
+  } else if (p.detail == Primitive::kStudLogo) {
+    const Vec3 q = p.to_local(x), nl = p.dir_to_local(n);
+    if (nl.z > 0.9f) {
+      const float r = std::sqrt(q.x * q.x + q.y * q.y) / p.radii.x;
+      if (r > 0.42f && r < 0.62f) m.albedo = m.albedo * 0.72f, m.printed = true;
+    }
   }
   const float coarse = value_noise(x * (1.0f / (0.45f * obj.stud)), obj.texture_seed);
   const float fine = value_noise(x * (1.0f / (0.15f * obj.stud)), obj.texture_seed ^ 0x5bd1e995u);

@@ -1,20 +1,18 @@
 // SfM needs texture: SIFT must find enough keypoints on a 400 px synthetic reference view.
 #include <gtest/gtest.h>
-#include <unistd.h>
-
 #include <filesystem>
 #include <opencv2/features2d.hpp>
 #include <opencv2/core.hpp>
 
 #include "dataset/madsim.hpp"
 #include "synth/synth.hpp"
+#include "testing/testing.hpp"
 
 namespace fs = std::filesystem;
 using namespace splatpose;
 
 TEST(SynthSift, EnoughKeypointsOn400pxReferences) {
-  const fs::path dir = fs::temp_directory_path() / ("splatpose_synth_sift_" + std::to_string(::getpid()));
-  fs::remove_all(dir);
+  const fs::path dir = testkit::temp_dir("obj");
   synth::SynthOptions o;
   o.out = dir;
   o.seed = 11;
@@ -40,5 +38,4 @@ TEST(SynthSift, EnoughKeypointsOn400pxReferences) {
     RecordProperty(v.name, int(keypoints.size()));
     std::printf("%s: %zu SIFT keypoints\n", v.name.c_str(), keypoints.size());
   }
-  fs::remove_all(dir);
 }
