@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cstdint>
 #include <cmath>
 #include <functional>
 #include <limits>
@@ -46,12 +47,16 @@ void check_inputs(const GaussianModel& model, const Intrinsics& k, const RenderS
     throw Error("reference renderer: image size " + std::to_string(k.width) + "x" + std::to_string(k.height) + " is not positive");
   if (!(k.fx > 0) || !(k.fy > 0)) throw Error("reference renderer: focal lengths must be positive");
   if (s.tile < 1) throw Error("reference renderer: tile size must be at least 1");
+  if (!(s.near >= 0) || !std::isfinite(s.near)) throw Error("reference renderer: the near plane must be finite and >= 0");
+  if (model.size() > std::numeric_limits<std::uint32_t>::max()) throw Error("reference renderer: more than 2^32 Gaussians");
 }
 
 // getRect's int((v) / tile) then clamp to [0, grid]. v is clamped first only so that the
 // conversion of a huge value is defined; the result after the clamp is the same.
 int tile_bound(double v, int tile, int grid) {
-  const double q = std::clamp(v / tile, -1.0, static_cast<double>(grid) + 1.0);
+  double q = v / tile;
+  if (!(q > -1.0)) q = -1.0;  // also NaN (inf - inf with near = 0): an empty rectangle
+  if (!(q < grid + 1.0)) q = grid + 1.0;
   return std::min(grid, std::max(0, static_cast<int>(q)));
 }
 
@@ -174,26 +179,33 @@ RenderResult render_reference(const GaussianModel& m, const Intrinsics& k, const
   const auto projected = project_all_reference(m, k, cw, s);
   const auto order = blend_order(projected);
 
-  // Pre-filter by the tile-rectangle rule: candidates[tile] lists, in blend order, exactly
-  // the Gaussians whose rectangle holds that tile. The pixel loop below is then the
-  // definition "for every Gaussian in blend order whose rectangle holds the pixel's tile".
+  // Pre-filter by the tile-rectangle rule: candidates[begin[t], begin[t+1]) lists, in blend
+  // order, exactly the Gaussians whose rectangle holds tile t. The pixel loop below is then
+  // the definition "for every Gaussian in blend order whose rectangle holds the pixel's
+  // tile". Flat (count, prefix sum, fill) to stay small for 1 M Gaussians with large ones.
   const int gx = (k.width + s.tile - 1) / s.tile, gy = (k.height + s.tile - 1) / s.tile;
-  std::vector<std::vector<std::size_t>> candidates(static_cast<std::size_t>(gx) * gy);
-  for (std::size_t g : order) {
-    const auto& pg = projected[g];
+  const std::size_t n_tiles = static_cast<std::size_t>(gx) * gy;
+  auto for_each_tile = [&](const ProjectedGaussian& pg, auto&& f) {
     for (int ty = pg.rect_min.y(); ty < pg.rect_max.y(); ++ty)
-      for (int tx = pg.rect_min.x(); tx < pg.rect_max.x(); ++tx) candidates[static_cast<std::size_t>(ty) * gx + tx].push_back(g);
-  }
+      for (int tx = pg.rect_min.x(); tx < pg.rect_max.x(); ++tx) f(static_cast<std::size_t>(ty) * gx + tx);
+  };
+  std::vector<std::size_t> begin(n_tiles + 1, 0);
+  for (std::size_t g : order) for_each_tile(projected[g], [&](std::size_t t) { ++begin[t + 1]; });
+  std::partial_sum(begin.begin(), begin.end(), begin.begin());
+  std::vector<std::uint32_t> candidates(begin.back());
+  std::vector<std::size_t> fill(begin.begin(), begin.end() - 1);
+  for (std::size_t g : order)
+    for_each_tile(projected[g], [&](std::size_t t) { candidates[fill[t]++] = static_cast<std::uint32_t>(g); });
 
   RenderResult r{Image(k.width, k.height, 3), Image(k.width, k.height, 1), Image(k.width, k.height, 1)};
   parallel_for(static_cast<std::size_t>(k.height), [&](std::size_t row) {
     const int j = static_cast<int>(row);
     for (int i = 0; i < k.width; ++i) {
-      const auto& list = candidates[static_cast<std::size_t>(j / s.tile) * gx + i / s.tile];
+      const std::size_t tile = static_cast<std::size_t>(j / s.tile) * gx + i / s.tile;
       double T = 1.0, D = 0.0;
       Eigen::Vector3d C = Eigen::Vector3d::Zero();
-      for (std::size_t g : list) {
-        const auto& pg = projected[g];
+      for (std::size_t c = begin[tile]; c < begin[tile + 1]; ++c) {
+        const auto& pg = projected[candidates[c]];
         const double dx = pg.mean2d.x() - i, dy = pg.mean2d.y() - j;
         const double power = -0.5 * (pg.conic.x() * dx * dx + pg.conic.z() * dy * dy) - pg.conic.y() * dx * dy;
         if (power > 0) continue;

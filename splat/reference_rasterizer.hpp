@@ -67,7 +67,7 @@ Eigen::Vector3d eval_sh_reference(const GaussianModel& model, std::size_t g, con
 ProjectedGaussian project_reference(const GaussianModel& model, std::size_t g, const Intrinsics& intrinsics,
                                     const Pose& cam_from_world, const RenderSettings& settings = {});
 
-// All Gaussians (index = Gaussian index), multi-threaded.
+// All Gaussians (index = Gaussian index), multi-threaded; same input checks as render_reference.
 std::vector<ProjectedGaussian> project_all_reference(const GaussianModel& model, const Intrinsics& intrinsics,
                                                      const Pose& cam_from_world, const RenderSettings& settings = {});
 
@@ -75,7 +75,8 @@ std::vector<ProjectedGaussian> project_all_reference(const GaussianModel& model,
 std::vector<std::size_t> blend_order(const std::vector<ProjectedGaussian>& projected);
 
 // Throws Error if the model does not validate, the image size is not positive, fx or fy
-// is not positive, or settings.tile < 1.
+// is not positive, settings.tile < 1 or settings.near is negative. Uses every hardware
+// thread (rows handed out in turn); the result does not depend on the thread count.
 RenderResult render_reference(const GaussianModel& model, const Intrinsics& intrinsics, const Pose& cam_from_world,
                               const RenderSettings& settings = {});
 
