@@ -22,6 +22,7 @@ int main(int argc, char** argv) {
   add_devices_verb(app, global, action);
   add_inspect_verb(app, action);
   add_synth_verb(app, global, action);
+  add_render_verb(app, global, action);
   add_pending_verbs(app, action);
 
   try {

@@ -17,6 +17,7 @@ using Action = std::function<int()>;  // exit code
 void add_devices_verb(CLI::App& app, const GlobalOptions& global, Action& action);
 void add_inspect_verb(CLI::App& app, Action& action);
 void add_synth_verb(CLI::App& app, const GlobalOptions& global, Action& action);
+void add_render_verb(CLI::App& app, const GlobalOptions& global, Action& action);
 void add_pending_verbs(CLI::App& app, Action& action);
 
 }  // namespace splatpose::cli

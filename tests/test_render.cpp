@@ -2,8 +2,13 @@
 // (splat/reference_rasterizer.hpp) on random scenes with the hard cases mixed in.
 #include <cmath>
 
+#include <fstream>
+
+#include "dataset/transforms.hpp"
 #include "render/renderer.hpp"
+#include "splat/ply.hpp"
 #include "splat/reference_rasterizer.hpp"
+#include "core/atomic_file.hpp"
 #include "testing/testing.hpp"
 
 using namespace splatpose;
@@ -105,6 +110,51 @@ TEST_F(Render, EverythingBehindTheCamera) {
   render::RenderedImage img = renderer.render(model, camera_for(32, 32), o.camera);
   EXPECT_EQ(renderer.last_stats().intersections, 0u);
   for (float a : img.alpha.pixels) EXPECT_EQ(a, 0.0f);
+}
+
+// `splatpose render` on a .ply written by our writer: PNGs named after file_path, equal
+// to the reference up to 8-bit rounding; a malformed .ply is a one-line error.
+TEST(RenderCli, RendersEveryFrameOfTransforms) {
+  namespace fs = std::filesystem;
+  fs::path dir = testkit::temp_dir("render");
+  splat::RandomSceneOptions o;
+  Pose cam;
+  cam.t = Eigen::Vector3d(0, 0, 0);
+  o.camera = cam;
+  splat::GaussianModel scene = splat::random_scene(11, 2000, 3, o);
+  splat::write_ply(dir / "scene.ply", scene);
+  Transforms tf;
+  tf.camera_angle_x = 1.0;
+  tf.width = 48;
+  tf.height = 36;
+  Pose moved = cam;
+  moved.t = Eigen::Vector3d(0.1, -0.05, 0.2);
+  tf.frames.push_back({"./test/a", blender_c2w_from_pose(cam)});
+  tf.frames.push_back({"b.png", blender_c2w_from_pose(moved)});
+  write_transforms(dir / "transforms.json", tf);
+  auto r = testkit::run_cli({"render", "--model", (dir / "scene.ply").string(), "--transforms",
+                             (dir / "transforms.json").string(), "--out", (dir / "out").string()});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(testkit::list_files(dir / "out"), (std::vector<std::string>{"a.png", "b.png"}));
+  const Intrinsics k = Intrinsics::from_fov_x(1.0, 48, 36);
+  int i = 0;
+  for (const char* name : {"a.png", "b.png"}) {
+    Image got = read_image(dir / "out" / name);
+    Image ref = splat::render_reference(scene, k, tf.frames[i++].pose()).rgb;
+    float worst = 0;
+    for (std::size_t j = 0; j < ref.pixels.size(); ++j)
+      worst = std::max(worst, std::abs(got.pixels[j] - std::clamp(ref.pixels[j], 0.0f, 1.0f)));
+    EXPECT_LE(worst, 0.5f / 255.0f + 1e-4f) << name;
+  }
+
+  std::string ply = read_text_file(dir / "scene.ply");
+  std::ofstream(dir / "bad.ply", std::ios::binary) << ply.substr(0, ply.size() / 3);
+  auto bad = testkit::run_cli({"render", "--model", (dir / "bad.ply").string(), "--transforms",
+                               (dir / "transforms.json").string(), "--out", (dir / "bad-out").string()});
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.output.find("bad.ply"), std::string::npos) << bad.output;
+  EXPECT_EQ(std::count(bad.output.begin(), bad.output.end(), '\n'), 1) << bad.output;
+  EXPECT_FALSE(fs::exists(dir / "bad-out"));
 }
 
 }  // namespace

@@ -62,7 +62,9 @@ void main() {
       const vec4 co = s_conic_opacity[j];
       const float power = -0.5 * (co.x * d.x * d.x + co.z * d.y * d.y) - co.y * d.x * d.y;
       ++walked;
-      if (power > 0.0) continue;
+      // power < ln(1/255) means alpha < 1/255 whatever the opacity (<= 1): skip before
+      // exp(). This is the common case for small Gaussians and changes no result.
+      if (power > 0.0 || power < -5.5452) continue;
       const float alpha = min(0.99, co.w * exp(power));
       if (alpha < 1.0 / 255.0) continue;
       const float test_T = T * (1.0 - alpha);

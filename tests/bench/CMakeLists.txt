@@ -2,3 +2,5 @@
 find_package(benchmark REQUIRED)
 add_executable(bench_primitives bench_primitives.cpp)
 target_link_libraries(bench_primitives PRIVATE splatpose_libs benchmark::benchmark)
+add_executable(bench_render bench_render.cpp)
+target_link_libraries(bench_render PRIVATE splatpose_libs)

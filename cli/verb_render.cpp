@@ -1,0 +1,71 @@
+// splatpose render: a Gaussian-splatting model at every camera of a transforms.json.
+#include <spdlog/spdlog.h>
+
+#include <iostream>
+#include <memory>
+
+#include "cli/verbs.hpp"
+#include "core/error.hpp"
+#include "dataset/transforms.hpp"
+#include "render/renderer.hpp"
+#include "splat/ply.hpp"
+
+namespace splatpose::cli {
+
+namespace fs = std::filesystem;
+
+// MODEL directory (MODEL/point_cloud.ply) or a bare .ply.
+fs::path model_ply_path(const fs::path& model) {
+  std::error_code ec;
+  if (fs::is_directory(model, ec)) return model / "point_cloud.ply";
+  return model;
+}
+
+void add_render_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
+  struct Opts {
+    std::string model, transforms, out;
+    std::optional<int> size;
+    std::vector<float> background{1, 1, 1};
+  };
+  auto o = std::make_shared<Opts>();
+  auto* cmd = app.add_subcommand("render", "Render a Gaussian-splatting model at every camera of a transforms.json");
+  cmd->add_option("--model", o->model, "model directory (point_cloud.ply inside) or a .ply file")->required();
+  cmd->add_option("--transforms", o->transforms, "Blender-style transforms.json (with w/h, or give --size)")->required();
+  cmd->add_option("--out", o->out, "output directory: one PNG per frame, named after its file_path")->required();
+  cmd->add_option("--size", o->size, "image width in px (height keeps the aspect; square without w/h)")
+      ->check(CLI::Range(8, 8192));
+  cmd->add_option("--background", o->background, "background colour r g b in [0, 1]")->expected(3);
+  cmd->callback([o, &global, &action] {
+    action = [o, &global] {
+      const Transforms tf = read_transforms(o->transforms);
+      int width = tf.width.value_or(0), height = tf.height.value_or(tf.width.value_or(0));
+      if (o->size) {
+        height = width > 0 && height > 0 ? int(std::lround(double(*o->size) * height / width)) : *o->size;
+        width = *o->size;
+      }
+      if (width <= 0 || height <= 0)
+        fail_file(o->transforms, "has no 'w'/'h'; give the image size with --size");
+      const splat::GaussianModel scene = splat::read_ply(model_ply_path(o->model));
+
+      gpu::Context ctx(gpu::ContextOptions{global.device});
+      render::DeviceModel model(ctx);
+      model.upload(scene);
+      render::Renderer renderer(ctx);
+      render::RenderOptions options;
+      options.background = {o->background[0], o->background[1], o->background[2]};
+      const Intrinsics k = Intrinsics::from_fov_x(tf.camera_angle_x, width, height);
+      for (const TransformsFrame& f : tf.frames) {
+        render::RenderedImage img = renderer.render(model, k, f.pose(), options);
+        fs::path name = fs::path(f.file_path).filename();
+        name.replace_extension(".png");
+        write_png(fs::path(o->out) / name, img.rgb);
+        spdlog::debug("render: {} ({} intersections)", name.string(), renderer.last_stats().intersections);
+      }
+      std::cout << "render: " << tf.frames.size() << " frames of " << scene.size() << " Gaussians at " << width << "x"
+                << height << " on " << ctx.info().name << " -> " << o->out << "\n";
+      return 0;
+    };
+  });
+}
+
+}  // namespace splatpose::cli
