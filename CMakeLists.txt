@@ -23,6 +23,11 @@ add_compile_options(-Wall -Wextra -Wpedantic -Wshadow=local -Wno-missing-field-i
 if(SPLATPOSE_WERROR)
   add_compile_options(-Werror)
 endif()
+# GCC 12 reports -Wrestrict inside libstdc++'s std::string operator+ at -O2/-O3, a known
+# false positive (GCC bug 105329); it would turn every such concatenation into an error.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_GREATER_EQUAL 12)
+  add_compile_options(-Wno-restrict)
+endif()
 
 find_package(Vulkan REQUIRED)
 find_package(Threads REQUIRED)

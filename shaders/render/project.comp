@@ -118,9 +118,11 @@ void main() {
   const float lambda = mid + sqrt(max(0.1, mid * mid - det));
   const float radius = ceil(3.0 * sqrt(lambda));
   const ivec2 grid = ivec2((sizes.z + TILE - 1) / TILE, (sizes.w + TILE - 1) / TILE);
-  // Truncation toward zero, as the reference's int() does.
-  const ivec2 lo = min(grid, max(ivec2(0), ivec2((mean - radius) / float(TILE))));
-  const ivec2 hi = min(grid, max(ivec2(0), ivec2((mean + radius + float(TILE - 1)) / float(TILE))));
+  // Truncation toward zero, as the reference's int() does; clamped first, because
+  // converting a float outside the int range is undefined.
+  const vec2 gridf = vec2(grid) + 1.0;
+  const ivec2 lo = min(grid, max(ivec2(0), ivec2(clamp((mean - radius) / float(TILE), vec2(-1.0), gridf))));
+  const ivec2 hi = min(grid, max(ivec2(0), ivec2(clamp((mean + radius + float(TILE - 1)) / float(TILE), vec2(-1.0), gridf))));
   const uint tiles = uint((hi.x - lo.x) * (hi.y - lo.y));
   if (tiles == 0u) {
     cull(g);
