@@ -340,7 +340,7 @@ void build_animal(Builder& b, Rng& rng, Roles c) {
   b.box("plate", -2, W / 2, zt, 3, 1, 1, accent, true);
   if (rng.chance(0.6)) b.round(-2, W / 2, zt + 1, 1, 3, c(1));
   // Spots and a ridge on the back.
-  for (int i = 0; i < rng.range(1, 4); ++i) {
+  for (int i = 0, spots = rng.range(1, 4); i < spots; ++i) {
     int x = rng.range(0, L - 3), y = rng.range(0, W - 1);
     if (b.column_top(x, y) == zt) b.box("plate", x, y, zt, 1, rng.range(1, 2), 1, accent, true);
   }
@@ -392,7 +392,7 @@ void build_vehicle(Builder& b, Rng& rng, Roles c) {
     for (int x = 0; x < rear; ++x) wall.insert({x, 0}), wall.insert({x, W - 1});
     for (int y = 0; y < W; ++y) wall.insert({0, y});
     b.tile(wall, z, 3, "brick", {c(0), c(3)});
-    for (int i = 0; i < rng.range(0, 2); ++i) b.box("brick", rng.range(1, std::max(1, rear - 2)), 1, z, 2, 2, 3, c(5), true);
+    for (int i = 0, crates = rng.range(0, 2); i < crates; ++i) b.box("brick", rng.range(1, std::max(1, rear - 2)), 1, z, 2, 2, 3, c(5), true);
   } else if (style == 1) {
     b.tile_rect(0, 0, rear, W, z, 3, "brick", {c(3), c(4)});
     if (rear >= 2) b.tile_rect(0, 0, rear, W, z + 3, 3, "brick", {c(3), c(4)});
@@ -426,7 +426,7 @@ void build_robot(Builder& b, Rng& rng, Roles c) {
   }
   // Chest buttons.
   const int chest = b.occupant(D - 1, W / 2, zh + 2);
-  for (int i = 0; i < rng.range(1, 3); ++i)
+  for (int i = 0, buttons = rng.range(1, 3); i < buttons; ++i)
     b.disc("button", {D - kGap, W * 0.5f + (i - 1) * 0.8f, (zh + 2.5f) * kPlate}, {1, 0, 0}, 0.2f, c(3 + i), 0, chest);
   // Neck and head, flush with the chest.
   const int yn = W / 2 - 1, xh = D - 2;
@@ -477,7 +477,7 @@ void build_building(Builder& b, Rng& rng, Roles c) {
     b.round(-1, ty, 1, 1, 3, c(5));
     b.round(-1, ty, 4, 1, 3, c(5));
   }
-  for (int i = 0; i < rng.range(1, 3); ++i) {
+  for (int i = 0, flowers = rng.range(1, 3); i < flowers; ++i) {
     const int fy = rng.range(0, Y - 1);
     b.round(X, fy, 1, 1, 1, c(5));
     b.dome(X, fy, 2, 1, c(1 + i));
@@ -491,15 +491,15 @@ void build_sculpture(Builder& b, Rng& rng, Roles c) {
   const int X = rng.range(4, 6), Y = rng.range(4, 6);
   b.box("plate", 0, 0, 0, X, Y, 1, c(0), true);
   int x0 = 0, y0 = 0, x1 = X, y1 = Y, z = 1;
-  for (int level = 0; level < rng.range(2, 3) && x1 - x0 >= 2 && y1 - y0 >= 2; ++level) {
+  for (int level = 0, levels = rng.range(2, 4); level < levels && x1 - x0 >= 2 && y1 - y0 >= 2; ++level) {
     b.tile_rect(x0, y0, x1 - x0, y1 - y0, z, 3, "brick", {c(1 + level), c(2 + level), c(3 + level)});
     z += 3;
     if (rng.chance(0.5)) x0 += 1; else x1 -= 1;
     if (rng.chance(0.5)) y0 += 1; else y1 -= 1;
   }
-  for (int i = 0; i < rng.range(1, 3); ++i) {
+  for (int i = 0, turrets = rng.range(2, 4); i < turrets; ++i) {
     const int x = rng.range(0, X - 1), y = rng.range(0, Y - 1);
-    for (int k = 0; k < rng.range(1, 2); ++k) {
+    for (int k = 0, height = rng.range(1, 2); k < height; ++k) {
       if (b.round(x, y, b.column_top(x, y, 1), 1, 3, c(4 + i)) < 0) break;
     }
   }
@@ -622,7 +622,8 @@ LegoObject build_object(std::uint64_t seed, const std::string& shape_in) {
   else if (shape == "building") build_building(b, rng, roles);
   else build_sculpture(b, rng, roles);
   const int core = int(b.parts.size());
-  const int target = std::clamp(rng.range(std::max(core + 4, 24), std::max(core + 4, 24) + 20), 20, 80);
+  const int low = std::max(core + 6, 32);
+  const int target = std::clamp(rng.range(low, low + 30), 20, 80);
   decorate(b, rng, roles, target);
   std::vector<Primitive> prims;
   for (size_t i = 0; i < b.parts.size(); ++i) {
@@ -630,13 +631,29 @@ LegoObject build_object(std::uint64_t seed, const std::string& shape_in) {
     p.kind = b.parts[i].kind;
     p.colour = b.parts[i].colour;
     p.links.assign(b.parts[i].links.begin(), b.parts[i].links.end());
-    // Some bricks carry a print (dots, stripes, checks) in a contrasting colour: toys
+    // Most bricks carry a print (dots, stripes, checks) in a contrasting colour: toys
     // have them, and they give SfM and the CNN texture on otherwise flat faces.
     const bool flat_body = p.kind == "brick" || p.kind == "plate" || p.kind == "tile" || p.kind == "slope";
-    const bool printed = flat_body && p.colour >= 0 && rng.chance(0.75);
+    const bool printed = flat_body && p.colour >= 0 && rng.chance(0.9);
     const int print_kind = rng.range(1, 3);
-    const int print_code = rng.chance(0.3) ? (rng.chance(0.5) ? kWhite : kBlack) : (p.colour + rng.range(1, std::max(1, k - 1))) % k;
-    const float period = float(rng.uniform(0.22, 0.42));
+    // Mostly two-tone prints (quiet, so stains stand out); some in the contrasting colour
+    // (palette, white or black) that differs most in luma from the part.
+    const bool contrast_print = rng.chance(0.25);
+    int print_code = kWhite;
+    if (printed && contrast_print) {
+      auto luma = [&](int code) {
+        const Vec3 c = code >= 0 ? obj.palette[code] : neutral_colour(code);
+        return 0.299f * linear_to_srgb(c.x) + 0.587f * linear_to_srgb(c.y) + 0.114f * linear_to_srgb(c.z);
+      };
+      std::vector<std::pair<float, int>> options;
+      for (int code = -2; code < k; ++code)
+        if (code != p.colour) options.push_back({-std::fabs(luma(code) - luma(p.colour)), code});
+      std::sort(options.begin(), options.end());
+      print_code = options[std::min<size_t>(options.size() - 1, rng.range(0, 1))].second;
+    }
+    // Pattern period of 0.28-0.5 stud: blobs of a few pixels at 400 px, where SIFT finds
+    // them (measured: prints give SIFT most of its keypoints, the mottling next to none).
+    const float period = float(rng.uniform(0.28, 0.5));
     for (size_t j = 0; j < b.parts[i].prims.size(); ++j) {
       Primitive q = b.parts[i].prims[j];
       const int code = b.parts[i].codes[j];
@@ -647,7 +664,13 @@ LegoObject build_object(std::uint64_t seed, const std::string& shape_in) {
       if (printed && j == 0) {
         q.print = std::uint8_t(print_kind);
         q.print_period = period;
-        q.print_colour = print_code >= 0 ? obj.palette[print_code % k] : neutral_colour(print_code);
+        if (contrast_print) {
+          q.print_colour = print_code >= 0 ? obj.palette[print_code % k] : neutral_colour(print_code);
+        } else {
+          // Two-tone: a darker shade of a light plastic, a lighter one of a dark plastic.
+          const float l = 0.2126f * q.albedo.x + 0.7152f * q.albedo.y + 0.0722f * q.albedo.z;
+          q.print_colour = l > 0.2f ? q.albedo * 0.3f : q.albedo * 0.7f + Vec3{0.3f, 0.3f, 0.3f};
+        }
       }
       prims.push_back(q);
     }

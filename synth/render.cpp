@@ -107,9 +107,9 @@ Material material(const LegoObject& obj, const Primitive& p, Vec3 x, Vec3 n) {
       if (r > 0.42f && r < 0.62f) m.albedo = m.albedo * 0.72f, m.printed = true;
     }
   }
-  const float coarse = value_noise(x * (1.0f / (0.45f * obj.stud)), obj.texture_seed);
-  const float fine = value_noise(x * (1.0f / (0.15f * obj.stud)), obj.texture_seed ^ 0x5bd1e995u);
-  m.albedo = m.albedo * (1.0f + 0.4f * (coarse - 0.5f) + 0.3f * (fine - 0.5f));
+  const float coarse = value_noise(x * (1.0f / (0.6f * obj.stud)), obj.texture_seed);
+  const float fine = value_noise(x * (1.0f / (0.25f * obj.stud)), obj.texture_seed ^ 0x5bd1e995u);
+  m.albedo = m.albedo * (1.0f + 0.2f * (coarse - 0.5f) + 0.12f * (fine - 0.5f));
   return m;
 }
 
