@@ -57,7 +57,10 @@ void main() {
     barrier();
     if (s_done == BATCH) break;
     const uint count = min(BATCH, range.y - start);
-    for (uint j = 0; !done && j < count; ++j) {
+    // The loop bound is uniform and `done` only masks the body: a divergent exit would
+    // make j divergent, and CPU drivers then turn every shared load into a gather.
+    for (uint j = 0; j < count; ++j) {
+      if (done) continue;
       const vec2 d = s_mean[j] - pf;
       const vec4 co = s_conic_opacity[j];
       const float power = -0.5 * (co.x * d.x * d.x + co.z * d.y * d.y) - co.y * d.x * d.y;
@@ -71,7 +74,7 @@ void main() {
       if (test_T < 1e-4) {
         done = true;
         --walked;  // this entry was not blended
-        break;
+        continue;
       }
       const vec4 cd = s_color_depth[j];
       C += cd.rgb * alpha * T;
