@@ -124,9 +124,11 @@ void draw_stain(const LegoObject& object, const View& view, Rng& rng, double tar
     s.wave_dir[i] = normalize(Vec3{float(rng.uniform(-1, 1)), float(rng.uniform(-1, 1)), float(rng.uniform(-1, 1)) + 1e-3f});
     s.wave_phase[i] = float(rng.uniform(0, 2 * M_PI));
   }
-  // Kinds: dark, rust, ink, low-contrast; the first that shows on this surface wins.
-  const int first = rng.range(0, 3);
-  const float opacity = float(rng.uniform(0.75, 0.95)), darken = float(rng.uniform(0.3, 0.45));
+  // Kinds: dark, rust, ink and (less often) low-contrast; from the drawn one on, the first
+  // that shows on this surface wins.
+  const double pick = rng.uniform();
+  const int first = pick < 0.3 ? 0 : (pick < 0.58 ? 1 : (pick < 0.85 ? 2 : 3));
+  const float opacity = float(rng.uniform(0.8, 0.95)), darken = float(rng.uniform(0.35, 0.5));
   for (int k = 0; k < 4; ++k) {
     const int kind = (first + k) % 4;
     Stain t = s;
@@ -156,7 +158,7 @@ void draw_missing(const LegoObject& object, const View& view, Rng& rng, double t
   for (int id : ids)
     if (id >= 0) ++count[id];
   const double px = double(w) * w;
-  const double lo = 1.5 * std::max(6.0, 0.0004 * size * size) / (double(size) * size);
+  const double lo = 1.5 * min_defect_pixels(size) / (double(size) * size);
   const double hi = 0.024;
   int best = -1;
   double best_score = 1e30;
@@ -231,9 +233,10 @@ Pose look_at(const Eigen::Vector3d& centre, const Eigen::Vector3d& target, doubl
   return pose_from_blender_c2w(c2w);
 }
 
+int min_defect_pixels(int size) { return std::max(3, int(std::ceil(0.0004 * size * size))); }
+
 bool defect_size_ok(int mask_pixels, int size) {
-  const double px = double(size) * size;
-  return mask_pixels >= std::max(6.0, std::ceil(0.0004 * px)) && mask_pixels <= kMaxDefectFraction * px;
+  return mask_pixels >= min_defect_pixels(size) && mask_pixels <= kMaxDefectFraction * size * size;
 }
 
 QueryPlan draw_query(const LegoObject& object, std::uint64_t seed, const std::string& type, int n, int attempt,
@@ -263,8 +266,11 @@ QueryPlan draw_query(const LegoObject& object, std::uint64_t seed, const std::st
   plan.view.pose = look_at(centre, target, rng.uniform(-kMaxRoll, kMaxRoll));
 
   plan.defect.type = type;
-  // Defect sizes: log-uniform, so the median lands near 0.35 % of the image.
-  const double target_fraction = rng.log_uniform(0.0012, 0.01);
+  // Defect sizes: log-uniform over 0.12-1 % of the image (median near 0.35 %), raised at
+  // small image sizes so that a defect still covers a few pixels.
+  const double min_fraction = 1.5 * min_defect_pixels(size) / (double(size) * size);
+  const double lo = std::min(0.02, std::max(0.0012, min_fraction)), hi = std::min(0.024, std::max(0.01, 3 * lo));
+  const double target_fraction = rng.log_uniform(lo, hi);
   const double target_px = target_fraction * size * size;
   if (type == "Burrs") draw_burrs(object, plan.view, rng, target_px, plan.defect);
   else if (type == "Stains") draw_stain(object, plan.view, rng, target_px, plan.defect);

@@ -43,7 +43,9 @@ struct QueryPlan {
 QueryPlan draw_query(const LegoObject& object, std::uint64_t seed, const std::string& type, int n, int attempt,
                      int size);
 
-// Whether a rendered defect is acceptable: visible (at least a few pixels) and small.
+// Whether a rendered defect is acceptable: visible (at least min_defect_pixels, 0.04 %
+// of the image) and small (at most kMaxDefectFraction).
+int min_defect_pixels(int size);
 bool defect_size_ok(int mask_pixels, int size);
 constexpr double kMaxDefectFraction = 0.03;
 

@@ -234,8 +234,9 @@ class Tracer {
         bits |= 1 << i;
         continue;
       }
-      const Vec3 half = normalize(L.dir + view);
-      const float spec = specular * std::pow(std::max(0.0f, dot(n, half)), kShininess);
+      const Vec3 h2 = L.dir + view;
+      const float hl = dot(h2, h2);
+      const float spec = hl > 1e-12f ? specular * std::pow(std::max(0.0f, dot(n, h2) / std::sqrt(hl)), kShininess) : 0.0f;
       c += L.colour * (albedo * ndl + Vec3{spec, spec, spec});
     }
     return c;
