@@ -508,18 +508,14 @@ void build_sculpture(Builder& b, Rng& rng, Roles c) {
 // Extra parts on free studs, so shapes vary beyond their templates and reach a part count.
 void decorate(Builder& b, Rng& rng, Roles c, int target) {
   std::vector<Cell> tops(b.stud_tops.begin(), b.stud_tops.end());
-  // Stay inside the template's box (one plate of headroom): compact objects fill more of
-  // the frame, and the frame is what SfM and the scorer get to see.
-  Cell lo{1 << 20, 1 << 20, 1 << 20}, hi{-(1 << 20), -(1 << 20), -(1 << 20)};
-  for (const auto& [cell, id] : b.cells) {
-    lo = {std::min(lo.x, cell.x), std::min(lo.y, cell.y), std::min(lo.z, cell.z)};
-    hi = {std::max(hi.x, cell.x), std::max(hi.y, cell.y), std::max(hi.z, cell.z)};
-  }
+  // No higher than one plate above the template: compact objects fill more of the frame
+  // (a tower scaled into the unit sphere is thin), and the frame is what SfM gets to see.
+  int top = 0;
+  for (const auto& [cell, id] : b.cells) top = std::max(top, cell.z);
   for (int attempt = 0; attempt < 600 && int(b.parts.size()) < target && !tops.empty(); ++attempt) {
     const Cell t = tops[rng.range(0, int(tops.size()) - 1)];
     const int x = t.x, y = t.y, z = t.z + 1;
-    if (b.occupant(x, y, z) >= 0 || z > hi.z + 1) continue;
-    const int before = int(b.parts.size());
+    if (b.occupant(x, y, z) >= 0 || z > top + 1) continue;
     const int colour = c(rng.range(0, 5));
     const int kind = rng.range(0, 9);
     int id = -1;
@@ -530,17 +526,14 @@ void decorate(Builder& b, Rng& rng, Roles c, int target) {
       case 4: id = b.round(x, y, z, 1, rng.chance(0.5) ? 1 : 3, colour); break;
       case 5: id = b.dome(x, y, z, 1, colour); break;
       case 6: id = b.slope(x, y, z, 1, 1, 2, rng.range(0, 3), colour); break;
-      case 7: {
+      case 7: {  // 2x1 slope whose studded back row sits on (x, y)
         const int f = rng.range(0, 3);
-        const int sx = f % 2 == 0 ? 2 : 1, sy = 3 - sx;
         id = b.slope(x - (f == 2 ? 1 : 0), y - (f == 3 ? 1 : 0), z, 2, 1, 3, f, colour);
-        (void)sy;
         break;
       }
       case 8: id = b.box("brick", x, y, z, 1, rng.range(1, 2), 3, colour, true); break;
       default: id = b.round(x, y, z, 1, 1, colour); break;
     }
-    (void)before;
     // Every variant covers (x, y), so it sits on the stud it was drawn for.
     if (id >= 0) {
       for (const Cell& s : b.stud_tops)
@@ -631,8 +624,8 @@ LegoObject build_object(std::uint64_t seed, const std::string& shape_in) {
     p.kind = b.parts[i].kind;
     p.colour = b.parts[i].colour;
     p.links.assign(b.parts[i].links.begin(), b.parts[i].links.end());
-    // Most bricks carry a print (dots, stripes, checks) in a contrasting colour: toys
-    // have them, and they give SfM and the CNN texture on otherwise flat faces.
+    // Most bricks carry a print (dots, stripes, checks): toys have them, and they give SfM
+    // and the CNN texture on otherwise flat faces.
     const bool flat_body = p.kind == "brick" || p.kind == "plate" || p.kind == "tile" || p.kind == "slope";
     const bool printed = flat_body && p.colour >= 0 && rng.chance(0.9);
     const int print_kind = rng.range(1, 3);
