@@ -36,7 +36,7 @@ nlohmann::json to_json(const DeviceInfo& d) {
       {"driver", d.driver_name},
       {"driver_info", d.driver_info},
       {"subgroup_size", d.subgroup_size},
-      {"subgroup_ops", {{"arithmetic", d.subgroup_arithmetic}, {"ballot", d.subgroup_ballot}, {"shuffle", d.subgroup_shuffle}}},
+      {"subgroup_ops", {{"vote", d.subgroup_vote}, {"arithmetic", d.subgroup_arithmetic}, {"ballot", d.subgroup_ballot}, {"shuffle", d.subgroup_shuffle}}},
       {"float_atomics", {{"buffer_add_f32", d.float_atomic_add_buffer}, {"shared_add_f32", d.float_atomic_add_shared}}},
       {"int64", d.int64},
       {"int64_atomics_buffer", d.int64_atomics_buffer},
@@ -58,7 +58,7 @@ std::string describe(const DeviceInfo& d) {
   auto yes = [](bool b) { return b ? "yes" : "no"; };
   s << "[" << d.index << "] " << d.name << " (" << to_string(d.type) << ", Vulkan " << d.api_version << ", "
     << d.driver_name << ")\n"
-    << "    subgroup size " << d.subgroup_size << " (arithmetic " << yes(d.subgroup_arithmetic) << ", ballot "
+    << "    subgroup size " << d.subgroup_size << " (vote " << yes(d.subgroup_vote) << ", arithmetic " << yes(d.subgroup_arithmetic) << ", ballot "
     << yes(d.subgroup_ballot) << ", shuffle " << yes(d.subgroup_shuffle) << ")\n"
     << "    float32 atomic add: buffer " << yes(d.float_atomic_add_buffer) << ", shared "
     << yes(d.float_atomic_add_shared) << "; int64 " << yes(d.int64) << ", int64 buffer atomics "

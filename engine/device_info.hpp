@@ -26,7 +26,7 @@ struct DeviceInfo {
   std::string api_version, driver_name, driver_info;
 
   std::uint32_t subgroup_size = 0;
-  bool subgroup_arithmetic = false, subgroup_ballot = false, subgroup_shuffle = false;
+  bool subgroup_vote = false, subgroup_arithmetic = false, subgroup_ballot = false, subgroup_shuffle = false;
 
   bool float_atomic_add_buffer = false;  // VK_EXT_shader_atomic_float shaderBufferFloat32AtomicAdd
   bool float_atomic_add_shared = false;  // shaderSharedFloat32AtomicAdd

@@ -92,6 +92,7 @@ DeviceInfo probe_device(const vk::raii::PhysicalDevice& device, std::uint32_t in
   const bool compute_ops = bool(subgroup.supportedStages & vk::ShaderStageFlagBits::eCompute);
   d.subgroup_arithmetic = compute_ops && bool(subgroup.supportedOperations & vk::SubgroupFeatureFlagBits::eArithmetic);
   d.subgroup_ballot = compute_ops && bool(subgroup.supportedOperations & vk::SubgroupFeatureFlagBits::eBallot);
+  d.subgroup_vote = compute_ops && bool(subgroup.supportedOperations & vk::SubgroupFeatureFlagBits::eVote);
   d.subgroup_shuffle = compute_ops && bool(subgroup.supportedOperations & vk::SubgroupFeatureFlagBits::eShuffle);
 
   // Feature structs are chained only where the device declares them.

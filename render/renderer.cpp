@@ -27,12 +27,21 @@ struct CompositePush {
 };
 }  // namespace
 
-Renderer::Renderer(const gpu::Context& ctx)
+static bool pick_staged(const gpu::Context& ctx, std::optional<bool> wanted) {
+  if (wanted) {
+    if (!*wanted && !ctx.info().subgroup_vote) throw Error("render: the unstaged compositor needs subgroup vote");
+    return *wanted;
+  }
+  return !(ctx.info().type == gpu::DeviceType::cpu && ctx.info().subgroup_vote);
+}
+
+Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
     : ctx_(&ctx),
+      staged_(pick_staged(ctx, staged)),
       project_(ctx, {"project", spirv::render_project, 10, sizeof(ProjectPush), {kProjectWG}}),
       emit_(ctx, {"emit_keys", spirv::render_emit_keys, 4, sizeof(EmitPush), {kProjectWG}}),
       ranges_(ctx, {"tile_ranges", spirv::render_tile_ranges, 2, sizeof(RangesPush), {256}}),
-      composite_(ctx, {"composite", spirv::render_composite, 7, sizeof(CompositePush), {}}),
+      composite_(ctx, {"composite", spirv::render_composite, 7, sizeof(CompositePush), {staged_ ? 1u : 0u}}),
       scan_(ctx),
       sort_(ctx),
       projected_(ctx, "projected gaussians"),

@@ -3,6 +3,7 @@
 // (tile, depth) keys -> radix sort -> tile ranges -> composite per 16x16 tile.
 // Conventions are those of splat/reference_rasterizer.hpp, which the tests compare with.
 #include <Eigen/Core>
+#include <optional>
 
 #include "dataset/camera.hpp"
 #include "dataset/image.hpp"
@@ -30,7 +31,10 @@ struct FrameStats {
 
 class Renderer {
  public:
-  explicit Renderer(const gpu::Context& ctx);
+  // The compositing variant follows the device: shared-memory staging on GPUs, direct
+  // reads on CPU drivers (see shaders/render/composite.comp); `staged` overrides.
+  explicit Renderer(const gpu::Context& ctx, std::optional<bool> staged = std::nullopt);
+  bool staged() const { return staged_; }
 
   RenderedImage render(const DeviceModel& model, const Intrinsics& camera, const Pose& cam_from_world,
                        const RenderOptions& options = {});
@@ -43,6 +47,7 @@ class Renderer {
 
  private:
   const gpu::Context* ctx_;
+  bool staged_;
   gpu::Kernel project_, emit_, ranges_, composite_;
   gpu::PrefixSum scan_;
   gpu::RadixSorter sort_;

@@ -45,9 +45,13 @@ Intrinsics camera_for(int w, int h) {
 TEST_F(Render, MatchesReferenceOnRandomScenes) {
   const Case cases[] = {{1, 40, 30, 0}, {12, 67, 45, 1}, {300, 100, 75, 2}, {5000, 129, 97, 3}, {50000, 96, 80, 3}};
   render::DeviceModel model(ctx());
-  render::Renderer renderer(ctx());
+  render::Renderer staged(ctx(), true);
+  std::optional<render::Renderer> direct;
+  if (ctx().info().subgroup_vote) direct.emplace(ctx(), false);
   std::uint64_t seed = 7;
-  for (const Case& c : cases) {
+  for (const Case& c : cases)
+  for (render::Renderer* r : {&staged, direct ? &*direct : &staged}) {
+    render::Renderer& renderer = *r;
     splat::RandomSceneOptions o;
     o.tan_half_x = 0.6;
     o.tan_half_y = 0.6 * c.height / c.width;
@@ -56,7 +60,7 @@ TEST_F(Render, MatchesReferenceOnRandomScenes) {
     o.small_fraction = 0.05;
     o.flat_fraction = 0.05;
     o.border_fraction = 0.1;
-    splat::GaussianModel scene = splat::random_scene(seed++, c.n, c.sh_degree, o);
+    splat::GaussianModel scene = splat::random_scene(seed + c.n, c.n, c.sh_degree, o);
     const Intrinsics k = camera_for(c.width, c.height);
     splat::RenderResult ref = splat::render_reference(scene, k, o.camera);
     model.upload(scene);
@@ -79,7 +83,7 @@ TEST_F(Render, MatchesReferenceOnRandomScenes) {
     }
     EXPECT_NEAR(double(renderer.last_stats().intersections), double(expect), 0.001 * double(expect) + 2)
         << c.n << " Gaussians";
-    std::printf("[render] %zu Gaussians %dx%d: PSNR rgb %.1f dB alpha %.1f dB, %zu visible, %zu intersections\n", c.n,
+    std::printf("[render %s] %zu Gaussians %dx%d: PSNR rgb %.1f dB alpha %.1f dB, %zu visible, %zu intersections\n", renderer.staged() ? "staged" : "direct", c.n,
                 c.width, c.height, p_rgb, p_alpha, visible, renderer.last_stats().intersections);
   }
 }

@@ -1,12 +1,19 @@
 #version 450
 // Front-to-back alpha compositing, one workgroup per 16x16 tile, one invocation per pixel.
-// The tile's Gaussians are staged through shared memory in batches of 256; the
-// workgroup stops once every pixel's transmittance has fallen below 1e-4.
+// STAGED = 1 (GPUs): the tile's Gaussians are staged through shared memory in batches of
+// 256, and the workgroup stops once every pixel's transmittance is below 1e-4.
+// STAGED = 0 (CPU drivers; needs subgroup vote): every invocation reads the Gaussians
+// itself (the caches do the staging), no barriers, and a subgroup stops as soon as all
+// its pixels are done.
+// Loop bounds are kept uniform and `done` only masks the work: a divergent exit makes
+// the index divergent, and CPU drivers then turn every load into a gather.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_KHR_shader_subgroup_vote : enable
 #include "common.glsl"
 #include "splat_common.glsl"
 
 layout(local_size_x = 16, local_size_y = 16) in;
+layout(constant_id = 0) const uint STAGED = 1;
 const uint BATCH = 256;
 
 layout(std430, binding = 0) readonly buffer In { Projected projected[]; };
@@ -28,6 +35,34 @@ shared vec4 s_conic_opacity[BATCH];
 shared vec4 s_color_depth[BATCH];
 shared uint s_done;
 
+// The pixel's running state.
+float T = 1.0;
+vec3 C = vec3(0);
+float D = 0.0;
+bool done = false;
+uint walked = 0u;  // entries considered before the pixel stopped
+
+void blend(vec2 pf, vec2 mean, vec4 conic_opacity, vec3 color, float depth) {
+  const vec2 d = mean - pf;
+  const vec4 co = conic_opacity;
+  const float power = -0.5 * (co.x * d.x * d.x + co.z * d.y * d.y) - co.y * d.x * d.y;
+  ++walked;
+  // power < ln(1/255) means alpha < 1/255 whatever the opacity (<= 1): skip before
+  // exp(). This is the common case for small Gaussians and changes no result.
+  if (power > 0.0 || power < -5.5452) return;
+  const float alpha = min(0.99, co.w * exp(power));
+  if (alpha < 1.0 / 255.0) return;
+  const float test_T = T * (1.0 - alpha);
+  if (test_T < 1e-4) {  // this Gaussian is not blended
+    done = true;
+    --walked;
+    return;
+  }
+  C += color * alpha * T;
+  D += depth * alpha * T;
+  T = test_T;
+}
+
 void main() {
   const uint tile = linear_group();
   const uint width = sizes.x, height = sizes.y, grid_x = sizes.z;
@@ -35,53 +70,37 @@ void main() {
   const bool inside = pixel.x < width && pixel.y < height;
   const vec2 pf = vec2(pixel);
   const uint local = gl_LocalInvocationIndex;
-
   const uvec2 range = ranges[tile];
-  float T = 1.0;
-  vec3 C = vec3(0);
-  float D = 0.0;
-  bool done = !inside;
-  uint walked = 0u;  // entries this pixel considered before it stopped
+  done = !inside;
 
-  for (uint start = range.x; start < range.y; start += BATCH) {
-    if (local == 0u) s_done = 0u;
-    barrier();
-    if (done) atomicAdd(s_done, 1u);
-    const uint i = start + local;
-    if (i < range.y) {
-      const Projected p = projected[values[i]];
-      s_mean[local] = p.mean;
-      s_conic_opacity[local] = p.conic_opacity;
-      s_color_depth[local] = vec4(p.color.rgb, p.depth);
-    }
-    barrier();
-    if (s_done == BATCH) break;
-    const uint count = min(BATCH, range.y - start);
-    // The loop bound is uniform and `done` only masks the body: a divergent exit would
-    // make j divergent, and CPU drivers then turn every shared load into a gather.
-    for (uint j = 0; j < count; ++j) {
+  if (STAGED == 0u) {
+    for (uint i = range.x; i < range.y; ++i) {
+      if (subgroupAll(done)) break;
       if (done) continue;
-      const vec2 d = s_mean[j] - pf;
-      const vec4 co = s_conic_opacity[j];
-      const float power = -0.5 * (co.x * d.x * d.x + co.z * d.y * d.y) - co.y * d.x * d.y;
-      ++walked;
-      // power < ln(1/255) means alpha < 1/255 whatever the opacity (<= 1): skip before
-      // exp(). This is the common case for small Gaussians and changes no result.
-      if (power > 0.0 || power < -5.5452) continue;
-      const float alpha = min(0.99, co.w * exp(power));
-      if (alpha < 1.0 / 255.0) continue;
-      const float test_T = T * (1.0 - alpha);
-      if (test_T < 1e-4) {
-        done = true;
-        --walked;  // this entry was not blended
-        continue;
-      }
-      const vec4 cd = s_color_depth[j];
-      C += cd.rgb * alpha * T;
-      D += cd.w * alpha * T;
-      T = test_T;
+      const Projected p = projected[values[i]];
+      blend(pf, p.mean, p.conic_opacity, p.color.rgb, p.depth);
     }
-    barrier();  // the next batch overwrites shared memory
+  } else {
+    for (uint start = range.x; start < range.y; start += BATCH) {
+      if (local == 0u) s_done = 0u;
+      barrier();
+      if (done) atomicAdd(s_done, 1u);
+      const uint i = start + local;
+      if (i < range.y) {
+        const Projected p = projected[values[i]];
+        s_mean[local] = p.mean;
+        s_conic_opacity[local] = p.conic_opacity;
+        s_color_depth[local] = vec4(p.color.rgb, p.depth);
+      }
+      barrier();
+      if (s_done == BATCH) break;
+      const uint count = min(BATCH, range.y - start);
+      for (uint j = 0; j < count; ++j) {
+        if (done) continue;
+        blend(pf, s_mean[j], s_conic_opacity[j], s_color_depth[j].rgb, s_color_depth[j].w);
+      }
+      barrier();  // the next batch overwrites shared memory
+    }
   }
 
   if (!inside) return;

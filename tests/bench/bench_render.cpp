@@ -1,10 +1,11 @@
 // Forward renderer benchmark: ms per frame (wall and GPU) with the per-pass GPU
 // timestamps, the memory report, and the float64 C++ reference on the same scene for a
 // ratio (only where it finishes in reasonable time).
-//   build/tests/bench/bench_render [--frames N] [--reference-max-gaussians N]
+//   build/tests/bench/bench_render [--frames N] [--reference-max-gaussians N] [--staged 0|1]
 #include <chrono>
 #include <cstdio>
 #include <cstring>
+#include <optional>
 #include <string>
 
 #include "render/renderer.hpp"
@@ -16,9 +17,11 @@ using Clock = std::chrono::steady_clock;
 int main(int argc, char** argv) {
   int frames = 10;
   std::size_t reference_max = 100000;
+  std::optional<bool> staged;
   for (int i = 1; i + 1 < argc; i += 2) {
     if (!std::strcmp(argv[i], "--frames")) frames = std::stoi(argv[i + 1]);
     if (!std::strcmp(argv[i], "--reference-max-gaussians")) reference_max = std::stoul(argv[i + 1]);
+    if (!std::strcmp(argv[i], "--staged")) staged = std::stoi(argv[i + 1]) != 0;
   }
   gpu::Context ctx;
   std::printf("device: %s\n", ctx.info().name.c_str());
@@ -26,7 +29,8 @@ int main(int argc, char** argv) {
               render::DeviceModel::kBytesPerGaussian, render::Renderer::kScratchBytesPerGaussian,
               render::Renderer::kBytesPerIntersection);
   render::DeviceModel model(ctx);
-  render::Renderer renderer(ctx);
+  render::Renderer renderer(ctx, staged);
+  std::printf("compositor: %s\n", renderer.staged() ? "staged through shared memory" : "direct reads");
 
   for (std::size_t n : {std::size_t(100000), std::size_t(1000000)}) {
     // An object-like scene: small Gaussians (~1-3 px at 400 px) filling the middle of the
