@@ -397,3 +397,18 @@ TEST(SynthStats, DefectSizesLikeMadSim) {
   }
   RecordProperty("median_defect_fraction", std::to_string(median));
 }
+
+TEST(SynthPresets, TinyIsTheDefault) {
+  const fs::path dir = testkit::temp_dir("obj");
+  SynthOptions o;
+  o.out = dir;
+  o.seed = 2;
+  const SynthSummary s = generate_object(o);
+  const MadSimObject obj = open_madsim(dir);
+  EXPECT_EQ(obj.file_width, 96);
+  EXPECT_EQ(obj.references.size(), 40u);
+  EXPECT_EQ(obj.queries.size(), 32u);
+  EXPECT_EQ(s.size, 96);
+  EXPECT_LT(s.seconds, 60.0);
+  EXPECT_EQ(synth_presets(), (std::vector<std::string>{"tiny", "madsim"}));
+}
