@@ -54,7 +54,8 @@ Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
       color_(ctx, "rendered colour"),
       alpha_(ctx, "rendered alpha"),
       depth_(ctx, "rendered depth"),
-      last_(ctx, "rendered walk length") {}
+      last_(ctx, "rendered walk length"),
+      cmd_(ctx) {}
 
 RenderedImage Renderer::render(const DeviceModel& model, const Intrinsics& k, const Pose& pose,
                                const RenderOptions& options) {
@@ -79,7 +80,7 @@ RenderedImage Renderer::render(const DeviceModel& model, const Intrinsics& k, co
   const gpu::Buffer& last = last_.at_least(pixels * 4);
 
   // Phase 1: project and count; the count sizes the key buffers.
-  gpu::Commands cmd(*ctx_);
+  gpu::Commands& cmd = cmd_;
   std::uint32_t count = 0;
   if (n > 0) {
     ProjectPush p{};
@@ -136,6 +137,7 @@ RenderedImage Renderer::render(const DeviceModel& model, const Intrinsics& k, co
   }
   cmd.stage("composite");
   CompositePush c{{options.background.x(), options.background.y(), options.background.z(), 0}, {W, H, grid_x, 0}};
+  // With no intersections every range is empty and the values binding is never read.
   const gpu::Buffer& sorted_values = count > 0 ? values_.at_least(std::size_t(count) * 4) : touched;
   cmd.dispatch(composite_, {&projected, &sorted_values, &ranges, &color, &alpha, &depth, &last}, c,
                gpu::groups_1d(tiles, info));

@@ -25,7 +25,7 @@ struct RenderedImage {
 };
 
 struct FrameStats {
-  std::size_t gaussians = 0, visible = 0, intersections = 0;
+  std::size_t gaussians = 0, intersections = 0;
   std::vector<gpu::StageTime> stages;  // GPU time per pass, ms
 };
 
@@ -53,6 +53,7 @@ class Renderer {
   gpu::RadixSorter sort_;
   gpu::ScratchBuffer projected_, tiles_, offsets_, total_, keys_, values_, tile_ranges_;
   gpu::ScratchBuffer color_, alpha_, depth_, last_;
+  gpu::Commands cmd_;  // reused every frame
   FrameStats stats_;
 };
 

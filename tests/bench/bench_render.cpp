@@ -61,8 +61,8 @@ int main(int argc, char** argv) {
         }
       }
       const auto& st = renderer.last_stats();
-      std::printf("\n%zu Gaussians, %dx%d: %.1f ms/frame wall, %.1f ms GPU (%zu visible, %zu intersections, %.1f MiB scratch)\n",
-                  n, size, size, wall / frames, gpu / frames, st.visible ? st.visible : st.gaussians, st.intersections,
+      std::printf("\n%zu Gaussians, %dx%d: %.1f ms/frame wall, %.1f ms GPU (%zu tile intersections, %.1f MiB scratch)\n",
+                  n, size, size, wall / frames, gpu / frames, st.intersections,
                   double(st.intersections * render::Renderer::kBytesPerIntersection +
                          n * render::Renderer::kScratchBytesPerGaussian) / (1 << 20));
       for (const auto& s : stages)
