@@ -63,13 +63,23 @@ TEST(Cli, UnknownDeviceIsOneLineError) {
   EXPECT_EQ(count_lines(r.output), 1) << r.output;
 }
 
+// Every verb of the contract exists; those `--help` marks as not built fail with one line.
 TEST(Cli, PendingVerbsSayTheyAreNotBuilt) {
-  for (const char* verb : {"train", "detect", "eval", "localize", "render", "features", "bench"}) {
+  const std::string help = run_cli({"--help"}).output;
+  int pending = 0;
+  for (const char* verb :
+       {"devices", "synth", "train", "render", "localize", "detect", "eval", "features", "bench"}) {
+    const std::size_t at = help.find(std::string("  ") + verb + " ");
+    ASSERT_NE(at, std::string::npos) << verb << " missing from --help:\n" << help;
+    const std::string line = help.substr(at, help.find('\n', at) - at);
+    if (line.find("not implemented") == std::string::npos) continue;
+    ++pending;
     auto r = run_cli({verb});
-    if (r.output.find("not implemented") == std::string::npos) continue;  // landed since
     EXPECT_EQ(r.exit_code, 1) << verb;
+    EXPECT_NE(r.output.find("'" + std::string(verb) + "' is not implemented yet"), std::string::npos) << r.output;
     EXPECT_EQ(count_lines(r.output), 1) << r.output;
   }
+  std::printf("[cli] %d verbs not built yet\n", pending);
 }
 
 TEST(Cli, InspectReportsBadInputInOneLine) {
