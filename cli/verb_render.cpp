@@ -15,7 +15,7 @@ namespace splatpose::cli {
 namespace fs = std::filesystem;
 
 // MODEL directory (MODEL/point_cloud.ply) or a bare .ply.
-fs::path model_ply_path(const fs::path& model) {
+static fs::path model_ply_path(const fs::path& model) {
   std::error_code ec;
   if (fs::is_directory(model, ec)) return model / "point_cloud.ply";
   return model;

@@ -9,11 +9,6 @@
 namespace splatpose {
 namespace fs = std::filesystem;
 
-std::pair<int, int> image_size(const fs::path& path) {
-  ImageShape shape = read_image_shape(path);
-  return {shape.width, shape.height};
-}
-
 // transforms.json file_path may be "train/good/3", "./train/good/3.png", ...
 static fs::path resolve_frame_path(const fs::path& root, const std::string& file_path, size_t index) {
   fs::path p = root / file_path;
@@ -63,8 +58,10 @@ MadSimObject open_madsim(const fs::path& root_in, const LoadOptions& options) {
     obj.references.push_back(std::move(v));
   }
 
+  // Header of `p`, checked against the first image's size.
   auto check_size = [&](const fs::path& p) {
-    auto [w, h] = image_size(p);
+    const ImageShape shape = read_image_shape(p);
+    const int w = shape.width, h = shape.height;
     if (obj.file_width == 0) {
       obj.file_width = w;
       obj.file_height = h;
@@ -72,6 +69,7 @@ MadSimObject open_madsim(const fs::path& root_in, const LoadOptions& options) {
       fail_file(p, "image is " + std::to_string(w) + "x" + std::to_string(h) + ", its siblings are " +
                        std::to_string(obj.file_width) + "x" + std::to_string(obj.file_height));
     }
+    return shape;
   };
   for (const ReferenceView& v : obj.references) check_size(v.image_path);
 
@@ -86,17 +84,17 @@ MadSimObject open_madsim(const fs::path& root_in, const LoadOptions& options) {
       q.image_path = f;
       q.name = fs::relative(f, obj.root).generic_string();
       q.type = f.parent_path().filename().string();
+      const ImageShape query_shape = check_size(f);
       if (q.type != "good") {
         fs::path mask = obj.root / "ground_truth" / q.type / (f.stem().string() + "_mask.png");
         if (!fs::exists(mask, ec)) fail_file(mask, "ground-truth mask not found for " + q.name);
-        auto [mw, mh] = image_size(mask);
-        auto [qw, qh] = image_size(f);
+        const ImageShape m = read_image_shape(mask);
+        const int mw = m.width, mh = m.height, qw = query_shape.width, qh = query_shape.height;
         if (mw != qw || mh != qh)
           fail_file(mask, "mask is " + std::to_string(mw) + "x" + std::to_string(mh) + ", its query is " +
                               std::to_string(qw) + "x" + std::to_string(qh));
         q.mask_path = mask;
       }
-      check_size(f);
       obj.queries.push_back(std::move(q));
     }
   }

@@ -50,7 +50,5 @@ Image load_rgb(const MadSimObject& object, const std::filesystem::path& image_pa
 // all zeros for a query without a mask.
 Image load_mask(const MadSimObject& object, const QueryImage& query);
 
-// Reads only the header of an image file; throws Error naming the file when unreadable.
-std::pair<int, int> image_size(const std::filesystem::path& path);
 
 }  // namespace splatpose

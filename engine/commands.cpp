@@ -94,7 +94,6 @@ void Commands::dispatch(const Kernel& kernel, std::initializer_list<const Buffer
                                                                        static_cast<const std::uint8_t*>(push)));
   cmd.dispatch(groups.x, groups.y, groups.z);
   barrier();
-  ++dispatches_;
 }
 
 void Commands::fill(const Buffer& buffer, std::uint32_t value) {
@@ -161,18 +160,6 @@ void Commands::submit_and_wait() {
   pools_.clear();
   sets_in_last_pool_ = 0;
   stage_names_.clear();
-}
-
-void Commands::reset() {
-  if (recording_) {
-    buffers_[0].end();
-    recording_ = false;
-  }
-  buffers_[0].reset();
-  pools_.clear();
-  sets_in_last_pool_ = 0;
-  stage_names_.clear();
-  dispatches_ = 0;
 }
 
 }  // namespace splatpose::gpu

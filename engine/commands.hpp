@@ -54,10 +54,7 @@ class Commands {
   void submit_and_wait();
   // Per-stage GPU time of the last submission, repeated names summed, in first-seen order.
   std::vector<StageTime> stage_times() const { return times_; }
-  // Clears recorded work (after submit_and_wait) so the object records anew.
-  void reset();
 
-  std::size_t dispatch_count() const { return dispatches_; }
 
  private:
   vk::DescriptorSet allocate_set(const Kernel& kernel);
@@ -74,7 +71,6 @@ class Commands {
   std::vector<std::string> stage_names_;
   std::vector<StageTime> times_;
   bool recording_ = false;
-  std::size_t dispatches_ = 0;
 };
 
 }  // namespace splatpose::gpu
