@@ -1,3 +1,5 @@
-add_executable(splatpose main.cpp verb_devices.cpp verb_inspect.cpp verb_synth.cpp verb_render.cpp)
+# One file per verb (verb_<name>.cpp registers itself, see verbs.hpp).
+file(GLOB verb_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/verb_*.cpp)
+add_executable(splatpose main.cpp registry.cpp ${verb_sources})
 target_link_libraries(splatpose PRIVATE splatpose_libs CLI11::CLI11 spdlog::spdlog)
 set_target_properties(splatpose PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

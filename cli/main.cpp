@@ -19,10 +19,7 @@ int main(int argc, char** argv) {
   app.add_flag("--quiet", global.quiet, "only errors");
 
   Action action;
-  add_devices_verb(app, global, action);
-  add_inspect_verb(app, action);
-  add_synth_verb(app, global, action);
-  add_render_verb(app, global, action);
+  add_registered_verbs(app, global, action);
   add_pending_verbs(app, action);
 
   try {

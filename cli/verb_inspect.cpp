@@ -9,7 +9,7 @@
 
 namespace splatpose::cli {
 
-void add_inspect_verb(CLI::App& app, Action& action) {
+static void add_inspect_verb(CLI::App& app, const GlobalOptions&, Action& action) {
   struct Opts {
     std::string data;
     std::optional<int> size;
@@ -45,5 +45,7 @@ void add_inspect_verb(CLI::App& app, Action& action) {
     };
   });
 }
+
+static const VerbRegistration registration{"inspect", add_inspect_verb};
 
 }  // namespace splatpose::cli

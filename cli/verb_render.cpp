@@ -21,7 +21,7 @@ static fs::path model_ply_path(const fs::path& model) {
   return model;
 }
 
-void add_render_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
+static void add_render_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
     std::string model, transforms, out;
     std::optional<int> size;
@@ -67,5 +67,7 @@ void add_render_verb(CLI::App& app, const GlobalOptions& global, Action& action)
     };
   });
 }
+
+static const VerbRegistration registration{"render", add_render_verb};
 
 }  // namespace splatpose::cli

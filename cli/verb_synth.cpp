@@ -10,7 +10,7 @@
 
 namespace splatpose::cli {
 
-void add_synth_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
+static void add_synth_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   auto o = std::make_shared<synth::SynthOptions>();
   auto* cmd = app.add_subcommand("synth", "Generate a synthetic MAD-Sim-style object with ground truth");
   cmd->add_option("--out", o->out, "output object directory")->required();
@@ -48,5 +48,7 @@ void add_synth_verb(CLI::App& app, const GlobalOptions& global, Action& action) 
     };
   });
 }
+
+static const VerbRegistration registration{"synth", add_synth_verb};
 
 }  // namespace splatpose::cli

@@ -14,10 +14,17 @@ struct GlobalOptions {
 
 using Action = std::function<int()>;  // exit code
 
-void add_devices_verb(CLI::App& app, const GlobalOptions& global, Action& action);
-void add_inspect_verb(CLI::App& app, Action& action);
-void add_synth_verb(CLI::App& app, const GlobalOptions& global, Action& action);
-void add_render_verb(CLI::App& app, const GlobalOptions& global, Action& action);
+// A verb is one file cli/verb_<name>.cpp that registers itself at static-init time:
+//   static const VerbRegistration reg{"name", add_name_verb};
+// main() adds the registered verbs in the order of cli.md, so adding a verb touches
+// nothing but its own file.
+using VerbAdder = void (*)(CLI::App& app, const GlobalOptions& global, Action& action);
+struct VerbRegistration {
+  VerbRegistration(const char* name, VerbAdder adder);
+};
+void add_registered_verbs(CLI::App& app, const GlobalOptions& global, Action& action);
+
+// Verbs of the contract that no file registered: they say they are not built and fail.
 void add_pending_verbs(CLI::App& app, Action& action);
 
 }  // namespace splatpose::cli
