@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# The sparse-view study (paper, section 4.5): train on 20/40/60/80/100 % of the reference
+# views (train --ref-fraction, seeded) and evaluate each model; writes OUT/table.md.
+#   bash ci/sparse-view.sh OBJ OUT [extra train flags...]
+# Uses build/splatpose (build it first: cmake --build build --target splatpose).
+set -euo pipefail
+[ $# -ge 2 ] || { echo "usage: $0 OBJ OUT [train flags...]" >&2; exit 2; }
+obj=$1 out=$2
+shift 2
+repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+sp=${SPLATPOSE_BIN:-$repo/build/splatpose}
+[ -x "$sp" ] || { echo "sparse-view: error: $sp not built" >&2; exit 1; }
+mkdir -p "$out"
+field() { grep -m1 "\"$2\":" "$1" | sed -E 's/.*: *([0-9.eE+-]+|null).*/\1/'; }
+rows=()
+for f in 0.2 0.4 0.6 0.8 1.0; do
+  pct=$(awk "BEGIN{print int($f*100+0.5)}")
+  "$sp" train --data "$obj" --out "$out/model_$pct" --ref-fraction "$f" "$@"
+  "$sp" eval --data "$obj" --model "$out/model_$pct" --out "$out/eval_$pct"
+  m=$out/eval_$pct/metrics.json
+  rows+=("| $pct % | $(field "$m" image_auroc) | $(field "$m" pixel_auroc) | $(field "$m" aupro) |")
+done
+{
+  echo "| references | image AUROC | pixel AUROC | AUPRO |"
+  echo "|---|---|---|---|"
+  printf '%s\n' "${rows[@]}"
+} > "$out/table.md.tmp" && mv "$out/table.md.tmp" "$out/table.md"
+cat "$out/table.md"

@@ -1,0 +1,264 @@
+#include "pipeline/evaluate.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <numeric>
+#include <sstream>
+
+#include "core/atomic_file.hpp"
+#include "core/error.hpp"
+#include "dataset/madsim.hpp"
+#include "metrics/metrics.hpp"
+#include "metrics/report.hpp"
+
+namespace splatpose::pipeline {
+
+namespace fs = std::filesystem;
+using json = nlohmann::ordered_json;
+
+bool is_single_object(const fs::path& data) {
+  std::error_code ec;
+  return fs::exists(data / "transforms.json", ec) || fs::exists(data / "transforms_train.json", ec);
+}
+
+namespace {
+
+// Ground truth at 224 px, nearest neighbour (PyTorch "nearest": src = floor(dst * in / out)), > 0.
+std::vector<std::uint8_t> mask_224(const QueryImage& q) {
+  std::vector<std::uint8_t> out(std::size_t(kMapSize) * kMapSize, 0);
+  if (!q.mask_path) return out;
+  const Image m = read_image(*q.mask_path);
+  for (int y = 0; y < kMapSize; ++y)
+    for (int x = 0; x < kMapSize; ++x) {
+      const int sx = std::min(m.width - 1, int(std::floor(double(x) * m.width / kMapSize)));
+      const int sy = std::min(m.height - 1, int(std::floor(double(y) * m.height / kMapSize)));
+      out[std::size_t(y) * kMapSize + x] = m.at(sx, sy, 0) > 0.0f ? 1 : 0;
+    }
+  return out;
+}
+
+double mean_of(const std::vector<double>& v) {
+  return v.empty() ? 0.0 : std::accumulate(v.begin(), v.end(), 0.0) / double(v.size());
+}
+
+struct Scored {
+  std::string name, type;
+  int label = 0;
+  double score = 0;  // normalised
+  std::size_t slot = 0;  // index into the map set
+  DetectionFiles files;
+};
+
+// Image AUROC, pixel AUROC and AUPRO over the images `pick` selects.
+std::array<double, 3> metrics_of(const std::vector<Scored>& all, const metrics::MapSet& set,
+                                 const std::function<bool(const Scored&)>& pick) {
+  std::vector<double> scores;
+  std::vector<int> labels;
+  metrics::MapSet sub;
+  sub.width = set.width;
+  sub.height = set.height;
+  for (const Scored& s : all) {
+    if (!pick(s)) continue;
+    scores.push_back(s.score);
+    labels.push_back(s.label);
+    sub.maps.push_back(set.maps[s.slot]);
+    sub.masks.push_back(set.masks[s.slot]);
+  }
+  return {metrics::roc_auc(scores, labels), metrics::pixel_auroc(sub), metrics::aupro(sub)};
+}
+
+}  // namespace
+
+EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options) {
+  Detector detector(ctx, options.model, options.detector);
+  const ModelInfo& info = detector.model();
+  LoadOptions load;
+  load.size = std::max(info.camera.width, info.camera.height);
+  const MadSimObject object = open_madsim(options.data, load);
+  if (object.queries.empty()) fail_file(options.data / "test", "has no query images");
+
+  std::vector<QueryImage> queries;
+  std::map<std::string, int> per_type_count;
+  for (const QueryImage& q : object.queries)
+    if (!options.limit_per_type || per_type_count[q.type]++ < *options.limit_per_type) queries.push_back(q);
+  spdlog::info("eval: {} queries of {}", queries.size(), object.object_name);
+
+  std::vector<fs::path> paths;
+  std::vector<std::string> names;
+  for (const QueryImage& q : queries) {
+    paths.push_back(q.image_path);
+    names.push_back(q.name);
+  }
+  std::vector<Detection> detections = detector.detect(paths, names);
+
+  metrics::MapSet set;
+  set.width = set.height = kMapSize;
+  std::vector<Scored> scored;
+  std::map<std::string, int> status_count{{"pnp", 0}, {"fallback", 0}, {"failed", 0}};
+  std::vector<double> t_loc, t_render, t_score, t_total;
+  for (std::size_t i = 0; i < detections.size(); ++i) {
+    Detection& d = detections[i];
+    status_count[d.pose.status]++;
+    if (!d.scored) {
+      spdlog::warn("{}: not scored ({}), left out of the metrics", d.name, d.error);
+      continue;
+    }
+    if (d.map.width != kMapSize || d.map.height != kMapSize) throw Error("scorer returned a map that is not 224x224");
+    t_loc.push_back(d.localize_ms);
+    t_render.push_back(d.render_ms);
+    t_score.push_back(d.score_ms);
+    t_total.push_back(d.total_ms);
+    Scored s{d.name, queries[i].type, queries[i].type == "good" ? 0 : 1, 0, set.maps.size(), {}};
+    s.files = write_detection_images(options.out, d, detector.threshold());
+    set.maps.push_back(d.map.values);
+    set.masks.push_back(mask_224(queries[i]));
+    scored.push_back(s);
+    // The full-size images are written; keep only the map in memory.
+    d.query = Image();
+    d.render = Image();
+  }
+  if (scored.empty()) throw Error("eval: no query could be scored");
+
+  metrics::normalize_min_max(set.maps);
+  for (Scored& s : scored) s.score = *std::max_element(set.maps[s.slot].begin(), set.maps[s.slot].end());
+
+  EvalSummary summary;
+  summary.object = object.object_name;
+  summary.num_images = int(scored.size());
+  const auto overall = metrics_of(scored, set, [](const Scored&) { return true; });
+  summary.image_auroc = overall[0];
+  summary.pixel_auroc = overall[1];
+  summary.aupro = overall[2];
+
+  std::map<std::string, std::array<double, 3>> per_type;
+  for (const auto& [type, n] : per_type_count) {
+    if (type == "good") continue;
+    const std::string t = type;
+    per_type[t] = metrics_of(scored, set, [&](const Scored& s) { return s.type == "good" || s.type == t; });
+  }
+
+  // maps/<name>.exr: the normalised maps the metrics were computed from.
+  for (const Scored& s : scored) {
+    Image m(kMapSize, kMapSize, 1);
+    m.pixels = set.maps[s.slot];
+    fs::path rel(s.name);
+    rel.replace_extension(".exr");
+    write_float_image(options.out / "maps" / rel, m);
+  }
+  std::ostringstream csv;
+  csv << "name,type,score\n";
+  csv.precision(9);
+  for (const Scored& s : scored) csv << s.name << "," << s.type << "," << s.score << "\n";
+  write_text_atomically(options.out / "scores.csv", csv.str());
+
+  json j;
+  j["object"] = object.object_name;
+  j["image_auroc"] = summary.image_auroc;
+  j["pixel_auroc"] = summary.pixel_auroc;
+  j["aupro"] = summary.aupro;
+  j["num_images"] = summary.num_images;
+  json pt = json::object();
+  for (const auto& [type, m] : per_type) pt[type] = {{"image_auroc", m[0]}, {"pixel_auroc", m[1]}, {"aupro", m[2]}};
+  j["per_type"] = pt;
+  j["timing_ms"] = {{"localize", mean_of(t_loc)}, {"render", mean_of(t_render)}, {"score", mean_of(t_score)},
+                    {"total", mean_of(t_total)}};
+  j["localization"] = {{"pnp", status_count["pnp"]}, {"fallback", status_count["fallback"]}, {"failed", status_count["failed"]}};
+  j["not_scored"] = int(detections.size()) - summary.num_images;
+  j["threshold"] = detector.threshold() ? json(*detector.threshold()) : json(nullptr);
+  j["normalisation"] = "min-max over the object's scored test maps; scores.csv and maps/ hold normalised values";
+  summary.metrics_json = options.out / "metrics.json";
+  write_text_atomically(summary.metrics_json, j.dump(2) + "\n");
+
+  metrics::ReportData report;
+  report.object = object.object_name;
+  report.image_auroc = summary.image_auroc;
+  report.pixel_auroc = summary.pixel_auroc;
+  report.aupro = summary.aupro;
+  {
+    std::vector<double> sc;
+    std::vector<int> lb;
+    for (const Scored& s : scored) {
+      sc.push_back(s.score);
+      lb.push_back(s.label);
+    }
+    report.roc = metrics::roc_curve(sc, lb);
+  }
+  report.pro = metrics::pro_curve(set);
+  report.per_type = per_type;
+  report.threshold = detector.threshold().value_or(NAN);
+  auto rel = [&](const fs::path& p) { return p.empty() ? p : fs::relative(p, options.out); };
+  for (const Scored& s : scored) {
+    fs::path q = options.out / "queries" / s.name;
+    report.images.push_back({s.name, s.type, s.score, s.label, q, rel(s.files.render), rel(s.files.heatmap), rel(s.files.overlay)});
+  }
+  // Copy the query PNGs the report can show (the worst cases of each kind).
+  {
+    std::vector<const Scored*> good, bad;
+    for (const Scored& s : scored) (s.label ? bad : good).push_back(&s);
+    std::sort(good.begin(), good.end(), [](auto a, auto b) { return a->score > b->score; });
+    std::sort(bad.begin(), bad.end(), [](auto a, auto b) { return a->score < b->score; });
+    std::vector<const Scored*> shown;
+    for (std::size_t k = 0; k < good.size() && int(k) < options.report_examples; ++k) shown.push_back(good[k]);
+    for (std::size_t k = 0; k < bad.size() && int(k) < options.report_examples; ++k) shown.push_back(bad[k]);
+    for (auto& img : report.images) img.query_png.clear();
+    for (const Scored* s : shown) {
+      const fs::path dst = options.out / "queries" / s->name;
+      std::error_code ec;
+      fs::create_directories(dst.parent_path(), ec);
+      fs::copy_file(object.root / s->name, dst, fs::copy_options::overwrite_existing, ec);
+      if (ec) fail_file(dst, "cannot be written (" + ec.message() + ")");
+      for (auto& img : report.images)
+        if (img.name == s->name) img.query_png = fs::relative(dst, options.out);
+    }
+  }
+  summary.report_html = options.out / "report.html";
+  metrics::write_report_html(summary.report_html, report);
+  return summary;
+}
+
+std::vector<EvalSummary> evaluate_objects(const gpu::Context& ctx, const EvalOptions& options) {
+  std::vector<fs::path> objects;
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(options.data, ec))
+    if (entry.is_directory() && is_single_object(entry.path())) objects.push_back(entry.path());
+  if (ec) fail_file(options.data, "cannot be listed (" + ec.message() + ")");
+  std::sort(objects.begin(), objects.end());
+  if (objects.empty()) fail_file(options.data, "is neither an object (no transforms.json) nor a folder of objects");
+
+  std::vector<EvalSummary> all;
+  for (const fs::path& obj : objects) {
+    EvalOptions o = options;
+    o.data = obj;
+    o.model = options.model / obj.filename();
+    o.out = options.out / obj.filename();
+    all.push_back(evaluate_object(ctx, o));
+  }
+  json j;
+  json per = json::object();
+  double mi = 0, mp = 0, ma = 0;
+  std::ostringstream md;
+  md << "| object | image AUROC | pixel AUROC | AUPRO | images |\n|---|---|---|---|---|\n";
+  md.setf(std::ios::fixed);
+  md.precision(3);
+  for (const EvalSummary& s : all) {
+    per[s.object] = {{"image_auroc", s.image_auroc}, {"pixel_auroc", s.pixel_auroc}, {"aupro", s.aupro}, {"num_images", s.num_images}};
+    mi += s.image_auroc;
+    mp += s.pixel_auroc;
+    ma += s.aupro;
+    md << "| " << s.object << " | " << s.image_auroc << " | " << s.pixel_auroc << " | " << s.aupro << " | " << s.num_images << " |\n";
+  }
+  const double n = double(all.size());
+  j["objects"] = per;
+  j["mean"] = {{"image_auroc", mi / n}, {"pixel_auroc", mp / n}, {"aupro", ma / n}};
+  md << "| **mean** | " << mi / n << " | " << mp / n << " | " << ma / n << " | |\n";
+  write_text_atomically(options.out / "metrics.json", j.dump(2) + "\n");
+  write_text_atomically(options.out / "table.md", md.str());
+  return all;
+}
+
+}  // namespace splatpose::pipeline
