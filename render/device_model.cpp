@@ -1,16 +1,32 @@
 #include "render/device_model.hpp"
 
+#include <string>
+
+#include "core/error.hpp"
+
 namespace splatpose::render {
 
 namespace {
 constexpr const char* kLabels[] = {"gaussian positions", "gaussian log-scales", "gaussian rotations",
                                    "gaussian opacity logits", "gaussian SH DC", "gaussian SH rest (red)",
                                    "gaussian SH rest (green)", "gaussian SH rest (blue)"};
-constexpr std::size_t kFloats[] = {3, 3, 4, 1, 3, 15, 15, 15};
 }  // namespace
 
 DeviceModel::DeviceModel(const gpu::Context& ctx) {
   for (const char* label : kLabels) storage_.emplace_back(ctx, label);
+}
+
+void DeviceModel::bind_external(const std::array<const gpu::Buffer*, kAttributes>& buffers, std::size_t count,
+                                int sh_degree) {
+  if (sh_degree < 0 || sh_degree > 3) throw Error("device model: SH degree " + std::to_string(sh_degree) + " is not 0..3");
+  for (int a = 0; a < kAttributes; ++a) {
+    if (!buffers[a]) throw Error(std::string("device model: no buffer bound for ") + kLabels[a]);
+    if (buffers[a]->size() < count * kFloats[a] * sizeof(float))
+      throw Error("device model: " + buffers[a]->label() + " holds fewer than " + std::to_string(count) + " Gaussians");
+  }
+  current_ = buffers;
+  count_ = count;
+  sh_degree_ = sh_degree;
 }
 
 void DeviceModel::upload(const splat::GaussianModel& model) {

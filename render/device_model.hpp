@@ -11,15 +11,25 @@ namespace splatpose::render {
 
 class DeviceModel {
  public:
+  enum Attribute { kPositions, kLogScales, kRotations, kOpacity, kShDc, kShRestR, kShRestG, kShRestB, kAttributes };
+  // Floats per Gaussian in each attribute's buffer (SH rest: 15 per channel, always all
+  // of degree 3, coefficient k at g * 15 + k - 1).
+  static constexpr std::size_t kFloats[kAttributes] = {3, 3, 4, 1, 3, 15, 15, 15};
+
   explicit DeviceModel(const gpu::Context& ctx);
 
   void upload(const splat::GaussianModel& model);
+  // A view on buffers someone else owns (the trainer's parameters), laid out exactly as
+  // upload() lays them out, holding at least `count` Gaussians; sh_degree = the active
+  // degree to render with (0..3). Throws Error if a buffer is missing or too small. The
+  // buffers must outlive their use here; upload() switches back to own storage.
+  void bind_external(const std::array<const gpu::Buffer*, kAttributes>& buffers, std::size_t count, int sh_degree);
+
   std::size_t size() const { return count_; }
   int sh_degree() const { return sh_degree_; }
   // Device bytes per Gaussian of the model itself (all SH bands are always stored).
   static constexpr std::size_t kBytesPerGaussian = (3 + 3 + 4 + 1 + 3 + 45) * sizeof(float);
 
-  enum Attribute { kPositions, kLogScales, kRotations, kOpacity, kShDc, kShRestR, kShRestG, kShRestB, kAttributes };
   const gpu::Buffer& buffer(Attribute a) const { return *current_[a]; }
 
  private:

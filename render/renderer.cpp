@@ -41,7 +41,7 @@ Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
       project_(ctx, {"project", spirv::render_project, 10, sizeof(ProjectPush), {kProjectWG}}),
       emit_(ctx, {"emit_keys", spirv::render_emit_keys, 4, sizeof(EmitPush), {kProjectWG}}),
       ranges_(ctx, {"tile_ranges", spirv::render_tile_ranges, 2, sizeof(RangesPush), {256}}),
-      composite_(ctx, {"composite", spirv::render_composite, 7, sizeof(CompositePush), {staged_ ? 1u : 0u}}),
+      composite_(ctx, {"composite", spirv::render_composite, 8, sizeof(CompositePush), {staged_ ? 1u : 0u}}),
       scan_(ctx),
       sort_(ctx),
       projected_(ctx, "projected gaussians"),
@@ -55,10 +55,34 @@ Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
       alpha_(ctx, "rendered alpha"),
       depth_(ctx, "rendered depth"),
       last_(ctx, "rendered walk length"),
-      cmd_(ctx) {}
+      final_T_(ctx, "rendered final transmittance"),
+      cmd_(ctx),
+      grad_projected_(ctx, "projected gaussian gradients") {}
+
+const gpu::Buffer& Renderer::color_buffer() const {
+  if (!frame_.valid) throw Error("render: color_buffer() before the first forward()");
+  return *frame_.color;
+}
+
+const gpu::Buffer& Renderer::alpha_buffer() const {
+  if (!frame_.valid) throw Error("render: alpha_buffer() before the first forward()");
+  return *frame_.alpha;
+}
 
 RenderedImage Renderer::render(const DeviceModel& model, const Intrinsics& k, const Pose& pose,
                                const RenderOptions& options) {
+  forward(model, k, pose, options);
+  const std::size_t pixels = std::size_t(k.width) * std::size_t(k.height);
+  RenderedImage out{Image(k.width, k.height, 3), Image(k.width, k.height, 1), Image(k.width, k.height, 1)};
+  frame_.color->download(out.rgb.pixels.data(), pixels * 12);
+  frame_.alpha->download(out.alpha.pixels.data(), pixels * 4);
+  frame_.depth->download(out.depth.pixels.data(), pixels * 4);
+  return out;
+}
+
+void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose& pose,
+                       const RenderOptions& options) {
+  frame_ = {};
   if (k.width <= 0 || k.height <= 0) throw Error("render: empty image size");
   const std::uint32_t n = std::uint32_t(model.size());
   const std::uint32_t W = std::uint32_t(k.width), H = std::uint32_t(k.height);
@@ -78,6 +102,7 @@ RenderedImage Renderer::render(const DeviceModel& model, const Intrinsics& k, co
   const gpu::Buffer& alpha = alpha_.at_least(pixels * 4);
   const gpu::Buffer& depth = depth_.at_least(pixels * 4);
   const gpu::Buffer& last = last_.at_least(pixels * 4);
+  const gpu::Buffer& final_T = final_T_.at_least(pixels * 4);
 
   // Phase 1: project and count; the count sizes the key buffers.
   gpu::Commands& cmd = cmd_;
@@ -139,16 +164,28 @@ RenderedImage Renderer::render(const DeviceModel& model, const Intrinsics& k, co
   CompositePush c{{options.background.x(), options.background.y(), options.background.z(), 0}, {W, H, grid_x, 0}};
   // With no intersections every range is empty and the values binding is never read.
   const gpu::Buffer& sorted_values = count > 0 ? values_.at_least(std::size_t(count) * 4) : touched;
-  cmd.dispatch(composite_, {&projected, &sorted_values, &ranges, &color, &alpha, &depth, &last}, c,
+  cmd.dispatch(composite_, {&projected, &sorted_values, &ranges, &color, &alpha, &depth, &last, &final_T}, c,
                gpu::groups_1d(tiles, info));
   cmd.submit_and_wait();
   for (const gpu::StageTime& t : cmd.stage_times()) stats_.stages.push_back(t);
 
-  RenderedImage out{Image(int(W), int(H), 3), Image(int(W), int(H), 1), Image(int(W), int(H), 1)};
-  color.download(out.rgb.pixels.data(), pixels * 12);
-  alpha.download(out.alpha.pixels.data(), pixels * 4);
-  depth.download(out.depth.pixels.data(), pixels * 4);
-  return out;
+  frame_.valid = true;
+  frame_.gaussians = n;
+  frame_.width = W;
+  frame_.height = H;
+  frame_.grid_x = grid_x;
+  frame_.intersections = count;
+  frame_.camera = k;
+  frame_.pose = pose;
+  frame_.options = options;
+  frame_.projected = &projected;
+  frame_.values = &sorted_values;
+  frame_.ranges = &ranges;
+  frame_.last = &last;
+  frame_.final_T = &final_T;
+  frame_.color = &color;
+  frame_.alpha = &alpha;
+  frame_.depth = &depth;
 }
 
 }  // namespace splatpose::render

@@ -9,6 +9,7 @@
 #include "dataset/image.hpp"
 #include "engine/commands.hpp"
 #include "primitives/radix_sort.hpp"
+#include "render/backward.hpp"
 #include "render/device_model.hpp"
 
 namespace splatpose::render {
@@ -36,8 +37,24 @@ class Renderer {
   explicit Renderer(const gpu::Context& ctx, std::optional<bool> staged = std::nullopt);
   bool staged() const { return staged_; }
 
+  // forward() + download.
   RenderedImage render(const DeviceModel& model, const Intrinsics& camera, const Pose& cam_from_world,
                        const RenderOptions& options = {});
+  // Renders and leaves the outputs on the device (submitted and finished when it
+  // returns), keeping every intermediate record_backward() needs until the next forward.
+  void forward(const DeviceModel& model, const Intrinsics& camera, const Pose& cam_from_world,
+               const RenderOptions& options = {});
+  // Outputs of the last forward(): H*W*3 float32 interleaved RGB with the background
+  // composited (what render() downloads), H*W float32 alpha (1 - final transmittance).
+  const gpu::Buffer& color_buffer() const;
+  const gpu::Buffer& alpha_buffer() const;
+
+  // Records the backward pass of the last forward() into `cmd` (the caller submits).
+  // grad_color = dL/d(color_buffer()), same layout. `grads` is resized to model.size()
+  // and fully overwritten. `model` must be the one the forward rendered, unchanged.
+  // Stages (GPU timestamps): "backward composite", "backward project".
+  void record_backward(gpu::Commands& cmd, const DeviceModel& model, const gpu::Buffer& grad_color,
+                       Gradients& grads, const BackwardOptions& options = {});
   const FrameStats& last_stats() const { return stats_; }
 
   // Device scratch memory, for the memory report: per Gaussian (projection, tile counts,
@@ -46,15 +63,34 @@ class Renderer {
   static constexpr std::size_t kBytesPerIntersection = 8 + 4 + 2 * 12;
 
  private:
+  // What record_backward needs to know about the last forward().
+  struct Frame {
+    bool valid = false;
+    std::size_t gaussians = 0;
+    std::uint32_t width = 0, height = 0, grid_x = 0, intersections = 0;
+    Intrinsics camera;
+    Pose pose;
+    RenderOptions options;
+    const gpu::Buffer *projected = nullptr, *values = nullptr, *ranges = nullptr, *last = nullptr,
+                      *final_T = nullptr, *color = nullptr, *alpha = nullptr, *depth = nullptr;
+  };
+
   const gpu::Context* ctx_;
   bool staged_;
   gpu::Kernel project_, emit_, ranges_, composite_;
   gpu::PrefixSum scan_;
   gpu::RadixSorter sort_;
   gpu::ScratchBuffer projected_, tiles_, offsets_, total_, keys_, values_, tile_ranges_;
-  gpu::ScratchBuffer color_, alpha_, depth_, last_;
+  gpu::ScratchBuffer color_, alpha_, depth_, last_, final_T_;
   gpu::Commands cmd_;  // reused every frame
   FrameStats stats_;
+  // Backward kernels, built on first use: composite with float atomics (only where the
+  // device has them: the capability must not even appear in a module otherwise) and with
+  // compare-and-swap, each with and without the subgroup reduction (specialisation).
+  std::optional<gpu::Kernel> composite_bw_[2][2];  // [cas][subgroup reduce]
+  std::optional<gpu::Kernel> project_bw_;
+  gpu::ScratchBuffer grad_projected_;  // per Gaussian: dL/d(mean2d, conic, opacity, colour)
+  Frame frame_;
 };
 
 }  // namespace splatpose::render

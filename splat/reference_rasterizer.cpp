@@ -175,8 +175,15 @@ std::vector<std::size_t> blend_order(const std::vector<ProjectedGaussian>& proje
   return order;
 }
 
-RenderResult render_reference(const GaussianModel& m, const Intrinsics& k, const Pose& cw, const RenderSettings& s) {
-  const auto projected = project_all_reference(m, k, cw, s);
+namespace {
+
+// The pixel loop shared by render_reference and composite_reference_rgb64:
+// store(i, j, rgb, T, depth, fingerprint) once per pixel, from several threads (rows in
+// turn). `fingerprint` hashes the pixel's decisions: each blended Gaussian, whether its
+// alpha hit the 0.99 clamp, and where the pixel stopped (only computed if Fingerprint).
+template <bool Fingerprint, class Store>
+void composite_pixels(const std::vector<ProjectedGaussian>& projected, const Intrinsics& k, const RenderSettings& s,
+                      Store&& store) {
   const auto order = blend_order(projected);
 
   // Pre-filter by the tile-rectangle rule: candidates[begin[t], begin[t+1]) lists, in blend
@@ -197,13 +204,16 @@ RenderResult render_reference(const GaussianModel& m, const Intrinsics& k, const
   for (std::size_t g : order)
     for_each_tile(projected[g], [&](std::size_t t) { candidates[fill[t]++] = static_cast<std::uint32_t>(g); });
 
-  RenderResult r{Image(k.width, k.height, 3), Image(k.width, k.height, 1), Image(k.width, k.height, 1)};
   parallel_for(static_cast<std::size_t>(k.height), [&](std::size_t row) {
     const int j = static_cast<int>(row);
     for (int i = 0; i < k.width; ++i) {
       const std::size_t tile = static_cast<std::size_t>(j / s.tile) * gx + i / s.tile;
       double T = 1.0, D = 0.0;
       Eigen::Vector3d C = Eigen::Vector3d::Zero();
+      std::uint64_t hash = 1469598103934665603ull;  // FNV-1a over the decisions
+      auto mix = [&](std::uint64_t v) {
+        if constexpr (Fingerprint) hash = (hash ^ v) * 1099511628211ull;
+      };
       for (std::size_t c = begin[tile]; c < begin[tile + 1]; ++c) {
         const auto& pg = projected[candidates[c]];
         const double dx = pg.mean2d.x() - i, dy = pg.mean2d.y() - j;
@@ -212,18 +222,55 @@ RenderResult render_reference(const GaussianModel& m, const Intrinsics& k, const
         const double alpha = std::min(0.99, pg.opacity * std::exp(power));
         if (alpha < 1.0 / 255.0) continue;
         const double test_T = T * (1.0 - alpha);
-        if (test_T < 1e-4) break;  // this Gaussian is not blended
+        if (test_T < 1e-4) {  // this Gaussian is not blended
+          mix(~std::uint64_t(0));
+          break;
+        }
+        mix(2 * std::uint64_t(candidates[c]) + (alpha == 0.99 ? 1 : 0));
         C += pg.colour * (alpha * T);
         D += pg.depth * alpha * T;
         T = test_T;
       }
-      const Eigen::Vector3d rgb = C + T * s.background;
-      for (int c = 0; c < 3; ++c) r.rgb.at(i, j, c) = static_cast<float>(rgb[c]);
-      r.alpha.at(i, j, 0) = static_cast<float>(1.0 - T);
-      r.depth.at(i, j, 0) = static_cast<float>(D);
+      store(i, j, C + T * s.background, T, D, hash);
     }
   });
+}
+
+}  // namespace
+
+RenderResult render_reference(const GaussianModel& m, const Intrinsics& k, const Pose& cw, const RenderSettings& s) {
+  const auto projected = project_all_reference(m, k, cw, s);
+  RenderResult r{Image(k.width, k.height, 3), Image(k.width, k.height, 1), Image(k.width, k.height, 1)};
+  composite_pixels<false>(projected, k, s,
+                          [&](int i, int j, const Eigen::Vector3d& rgb, double T, double D, std::uint64_t) {
+                            for (int c = 0; c < 3; ++c) r.rgb.at(i, j, c) = static_cast<float>(rgb[c]);
+                            r.alpha.at(i, j, 0) = static_cast<float>(1.0 - T);
+                            r.depth.at(i, j, 0) = static_cast<float>(D);
+                          });
   return r;
+}
+
+ReferenceRgb64 composite_reference_rgb64(const std::vector<ProjectedGaussian>& projected, const Intrinsics& k,
+                                         const RenderSettings& s) {
+  if (k.width <= 0 || k.height <= 0) throw Error("reference renderer: image size is not positive");
+  if (s.tile < 1) throw Error("reference renderer: tile size must be at least 1");
+  ReferenceRgb64 out;
+  out.rgb.assign(std::size_t(k.width) * k.height * 3, 0.0);
+  std::vector<std::uint64_t> hashes(std::size_t(k.width) * k.height);
+  composite_pixels<true>(projected, k, s,
+                         [&](int i, int j, const Eigen::Vector3d& rgb, double, double, std::uint64_t hash) {
+                           const std::size_t pix = std::size_t(j) * k.width + i;
+                           for (int c = 0; c < 3; ++c) out.rgb[3 * pix + c] = rgb[c];
+                           hashes[pix] = hash;
+                         });
+  out.fingerprint = 1469598103934665603ull;  // combined in pixel order: thread-independent
+  for (std::uint64_t h : hashes) out.fingerprint = (out.fingerprint ^ h) * 1099511628211ull;
+  return out;
+}
+
+ReferenceRgb64 render_reference_rgb64(const GaussianModel& m, const Intrinsics& k, const Pose& cw,
+                                      const RenderSettings& s) {
+  return composite_reference_rgb64(project_all_reference(m, k, cw, s), k, s);
 }
 
 }  // namespace splatpose::splat

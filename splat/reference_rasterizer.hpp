@@ -19,6 +19,7 @@
 //    skip alpha < 1/255, stop before a Gaussian that would take T below 1e-4.
 //    rgb = C + T background, alpha = 1 - T, depth = sum z alpha T (not normalised).
 #include <cstddef>
+#include <cstdint>
 #include <vector>
 
 #include <Eigen/Core>
@@ -79,5 +80,20 @@ std::vector<std::size_t> blend_order(const std::vector<ProjectedGaussian>& proje
 // thread (rows handed out in turn); the result does not depend on the thread count.
 RenderResult render_reference(const GaussianModel& model, const Intrinsics& intrinsics, const Pose& cam_from_world,
                               const RenderSettings& settings = {});
+
+// The render before the cast to float, for finite-difference tests of the backward pass:
+// rgb (H*W*3, interleaved, background composited) in float64, and a fingerprint of
+// every pixel's blending decisions (which Gaussians it blended, whose alpha hit the 0.99
+// clamp, where it stopped). Renders of nearby parameters with equal fingerprints lie on
+// one smooth piece of the image; a differing one means a cutoff was crossed in between.
+// composite_reference_rgb64 composites given projections (e.g. with a perturbed mean2d).
+struct ReferenceRgb64 {
+  std::vector<double> rgb;
+  std::uint64_t fingerprint = 0;
+};
+ReferenceRgb64 render_reference_rgb64(const GaussianModel& model, const Intrinsics& intrinsics,
+                                      const Pose& cam_from_world, const RenderSettings& settings = {});
+ReferenceRgb64 composite_reference_rgb64(const std::vector<ProjectedGaussian>& projected, const Intrinsics& intrinsics,
+                                         const RenderSettings& settings = {});
 
 }  // namespace splatpose::splat

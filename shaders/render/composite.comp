@@ -11,6 +11,7 @@
 #extension GL_KHR_shader_subgroup_vote : enable
 #include "common.glsl"
 #include "splat_common.glsl"
+#include "blend_common.glsl"
 
 layout(local_size_x = 16, local_size_y = 16) in;
 layout(constant_id = 0) const uint STAGED = 1;
@@ -24,6 +25,9 @@ layout(std430, binding = 4) writeonly buffer Alpha { float out_alpha[]; };
 layout(std430, binding = 5) writeonly buffer Depth { float out_depth[]; };
 // Per pixel: how many of the tile's entries were walked (the backward pass replays them).
 layout(std430, binding = 6) writeonly buffer Last { uint out_last[]; };
+// Final transmittance, exactly (1 - alpha loses its low bits when T is small); the
+// backward pass divides it back through the pixel's Gaussians.
+layout(std430, binding = 7) writeonly buffer FinalT { float out_T[]; };
 
 layout(push_constant) uniform Push {
   vec4 background;  // rgb
@@ -43,15 +47,10 @@ bool done = false;
 uint walked = 0u;  // entries considered before the pixel stopped
 
 void blend(vec2 pf, vec2 mean, vec4 conic_opacity, vec3 color, float depth) {
-  const vec2 d = mean - pf;
-  const vec4 co = conic_opacity;
-  const float power = -0.5 * (co.x * d.x * d.x + co.z * d.y * d.y) - co.y * d.x * d.y;
   ++walked;
-  // power < ln(1/255) means alpha < 1/255 whatever the opacity (<= 1): skip before
-  // exp(). This is the common case for small Gaussians and changes no result.
-  if (power > 0.0 || power < -5.5452) return;
-  const float alpha = min(0.99, co.w * exp(power));
-  if (alpha < 1.0 / 255.0) return;
+  float G;
+  const float alpha = splat_alpha(mean - pf, conic_opacity, G);
+  if (alpha == 0.0) return;
   const float test_T = T * (1.0 - alpha);
   if (test_T < 1e-4) {  // this Gaussian is not blended
     done = true;
@@ -112,4 +111,5 @@ void main() {
   out_alpha[pix] = 1.0 - T;
   out_depth[pix] = D;
   out_last[pix] = walked;
+  out_T[pix] = T;
 }

@@ -1,0 +1,116 @@
+// Gradients storage and Renderer::record_backward (the kernels are
+// shaders/render/composite_backward*.comp and project_backward.comp).
+#include "render/backward.hpp"
+
+#include <shaders/spirv.hpp>
+
+#include "core/error.hpp"
+#include "render/renderer.hpp"
+
+namespace splatpose::render {
+
+namespace {
+constexpr std::uint32_t kProjectWG = 128;
+constexpr std::size_t kAccumFloats = 9;  // per Gaussian: mean2d x y, conic a b c, opacity, colour r g b
+
+constexpr const char* kLabels[] = {"position gradients", "log-scale gradients", "rotation gradients",
+                                   "opacity logit gradients", "SH DC gradients", "SH rest gradients (red)",
+                                   "SH rest gradients (green)", "SH rest gradients (blue)", "mean2d gradients"};
+
+struct CompositeBwPush {
+  float background[4];
+  std::uint32_t sizes[4];
+};
+struct ProjectBwPush {
+  float r0[4], r1[4], r2[4], center_near[4], focal[4];
+  std::uint32_t sizes[4];
+};
+}  // namespace
+
+Gradients::Gradients(const gpu::Context& ctx) {
+  for (const char* label : kLabels) storage_.emplace_back(ctx, label);
+  resize(0);
+}
+
+void Gradients::resize(std::size_t gaussians) {
+  count_ = gaussians;
+  const std::size_t n = std::max<std::size_t>(gaussians, 1);
+  for (int a = 0; a < DeviceModel::kAttributes; ++a)
+    current_[a] = &storage_[a].at_least(n * DeviceModel::kFloats[a] * sizeof(float));
+  mean2d_ = &storage_[DeviceModel::kAttributes].at_least(n * 2 * sizeof(float));
+}
+
+void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, const gpu::Buffer& grad_color,
+                               Gradients& grads, const BackwardOptions& options) {
+  if (!frame_.valid) throw Error("render: record_backward() before forward()");
+  if (model.size() != frame_.gaussians)
+    throw Error("render: record_backward() with a model of " + std::to_string(model.size()) +
+                " Gaussians, the forward rendered " + std::to_string(frame_.gaussians));
+  const std::size_t pixels = std::size_t(frame_.width) * frame_.height;
+  if (grad_color.size() < pixels * 12)
+    throw Error("render: " + grad_color.label() + " is smaller than the " + std::to_string(frame_.width) + "x" +
+                std::to_string(frame_.height) + " colour gradient");
+  const gpu::DeviceInfo& info = ctx_->info();
+  const bool cas = options.force_cas.value_or(false) || !info.float_atomic_add_buffer;
+  const bool reduce = options.subgroup_reduce.value_or(info.subgroup_arithmetic);
+  if (reduce && !info.subgroup_arithmetic) throw Error("render: the subgroup reduction needs subgroup arithmetic");
+  const std::uint32_t n = std::uint32_t(model.size());
+  grads.resize(n);
+  if (n == 0) return;
+
+  std::optional<gpu::Kernel>& composite = composite_bw_[cas][reduce];
+  if (!composite)
+    composite.emplace(*ctx_, gpu::KernelDesc{cas ? "composite_backward_cas" : "composite_backward",
+                                             cas ? spirv::render_composite_backward_cas : spirv::render_composite_backward,
+                                             7, sizeof(CompositeBwPush), {reduce ? 1u : 0u}});
+  if (!project_bw_)
+    project_bw_.emplace(*ctx_, gpu::KernelDesc{"project_backward", spirv::render_project_backward, 19,
+                                               sizeof(ProjectBwPush), {kProjectWG}});
+
+  const gpu::Buffer& accum = grad_projected_.at_least(std::size_t(n) * kAccumFloats * sizeof(float));
+  const std::uint32_t grid_y = (frame_.height + 15) / 16;
+  cmd.stage("backward composite");
+  cmd.fill(accum, 0);
+  if (frame_.intersections > 0) {
+    const Eigen::Vector3f& bg = frame_.options.background;
+    CompositeBwPush c{{bg.x(), bg.y(), bg.z(), 0}, {frame_.width, frame_.height, frame_.grid_x, 0}};
+    cmd.dispatch(*composite,
+                 {frame_.projected, frame_.values, frame_.ranges, frame_.last, frame_.final_T, &grad_color, &accum}, c,
+                 gpu::groups_1d(std::uint64_t(frame_.grid_x) * grid_y, info));
+  }
+
+  cmd.stage("backward project");
+  const Pose& pose = frame_.pose;
+  const Intrinsics& k = frame_.camera;
+  ProjectBwPush p{};
+  for (int c = 0; c < 3; ++c) {
+    p.r0[c] = float(pose.R(0, c));
+    p.r1[c] = float(pose.R(1, c));
+    p.r2[c] = float(pose.R(2, c));
+  }
+  p.r0[3] = float(pose.t.x());
+  p.r1[3] = float(pose.t.y());
+  p.r2[3] = float(pose.t.z());
+  const Eigen::Vector3d center = pose.center();
+  for (int c = 0; c < 3; ++c) p.center_near[c] = float(center[c]);
+  p.center_near[3] = frame_.options.near;
+  p.focal[0] = float(k.fx);
+  p.focal[1] = float(k.fy);
+  p.focal[2] = float(k.cx);
+  p.focal[3] = float(k.cy);
+  p.sizes[0] = n;
+  p.sizes[1] = std::uint32_t(model.sh_degree());
+  p.sizes[2] = frame_.width;
+  p.sizes[3] = frame_.height;
+  using A = DeviceModel;
+  cmd.dispatch(*project_bw_,
+               {&model.buffer(A::kPositions), &model.buffer(A::kLogScales), &model.buffer(A::kRotations),
+                &model.buffer(A::kOpacity), &model.buffer(A::kShDc), &model.buffer(A::kShRestR),
+                &model.buffer(A::kShRestG), &model.buffer(A::kShRestB), frame_.projected, &accum,
+                &grads.buffer(A::kPositions), &grads.buffer(A::kLogScales), &grads.buffer(A::kRotations),
+                &grads.buffer(A::kOpacity), &grads.buffer(A::kShDc), &grads.buffer(A::kShRestR),
+                &grads.buffer(A::kShRestG), &grads.buffer(A::kShRestB), &grads.mean2d()},
+               p, gpu::groups_1d(gpu::ceil_div(n, kProjectWG), info));
+}
+
+}  // namespace splatpose::render

@@ -1,0 +1,130 @@
+// Backward of composite.comp (included by composite_backward.comp, float atomics, and
+// composite_backward_cas.comp, compare-and-swap): one workgroup per 16x16 tile, one
+// invocation per pixel. Each pixel replays its walk back to front from its last entry
+// (out_last of the forward), dividing the final transmittance back through each blended
+// Gaussian as the 3DGS reference does, and adds its share of dL/d(mean2d in pixels,
+// conic, opacity, colour) to the Gaussian's 9 accumulators.
+// REDUCE = 1 (needs subgroup arithmetic): the subgroup walks in lockstep from its longest
+// walk down, sums each Gaussian's terms over the subgroup, and one invocation does the 9
+// atomics; REDUCE = 0: every pixel walks alone and does its own atomics.
+#extension GL_GOOGLE_include_directive : require
+#extension GL_KHR_shader_subgroup_basic : enable
+#extension GL_KHR_shader_subgroup_vote : enable
+#extension GL_KHR_shader_subgroup_arithmetic : enable
+#include "common.glsl"
+#include "splat_common.glsl"
+#include "blend_common.glsl"
+
+layout(local_size_x = 16, local_size_y = 16) in;
+layout(constant_id = 0) const uint REDUCE = 1;
+
+layout(std430, binding = 0) readonly buffer In { Projected projected[]; };
+layout(std430, binding = 1) readonly buffer Values { uint values[]; };  // sorted Gaussian ids
+layout(std430, binding = 2) readonly buffer Ranges { uvec2 ranges[]; };
+layout(std430, binding = 3) readonly buffer Last { uint walked_in[]; };
+layout(std430, binding = 4) readonly buffer FinalT { float final_T[]; };
+layout(std430, binding = 5) readonly buffer GradColor { float grad_color[]; };  // 3 per pixel
+// Per Gaussian 9 floats: dL/d mean2d (pixels) x y, conic a b c, opacity, colour r g b.
+#if FLOAT_ATOMICS
+layout(std430, binding = 6) buffer Accum { float accum[]; };
+void accumulate(uint i, float v) { atomicAdd(accum[i], v); }
+#else
+layout(std430, binding = 6) buffer Accum { uint accum[]; };
+void accumulate(uint i, float v) {
+  // A stale first read only costs another round: the swap returns the current bits.
+  uint old = accum[i];
+  for (;;) {
+    const uint seen = atomicCompSwap(accum[i], old, floatBitsToUint(uintBitsToFloat(old) + v));
+    if (seen == old) break;
+    old = seen;
+  }
+}
+#endif
+
+layout(push_constant) uniform Push {
+  vec4 background;  // rgb
+  uvec4 sizes;      // width, height, grid_x, unused
+};
+
+void add_all(uint g, vec4 s0, vec4 s1, float s2) {
+  const uint base = 9u * g;
+  accumulate(base + 0u, s0.x);
+  accumulate(base + 1u, s0.y);
+  accumulate(base + 2u, s0.z);
+  accumulate(base + 3u, s0.w);
+  accumulate(base + 4u, s1.x);
+  accumulate(base + 5u, s1.y);
+  accumulate(base + 6u, s1.z);
+  accumulate(base + 7u, s1.w);
+  accumulate(base + 8u, s2);
+}
+
+void main() {
+  const uint tile = linear_group();
+  const uint width = sizes.x, height = sizes.y, grid_x = sizes.z;
+  const uvec2 pixel = uvec2((tile % grid_x) * TILE, (tile / grid_x) * TILE) + gl_LocalInvocationID.xy;
+  const bool inside = pixel.x < width && pixel.y < height;
+  const vec2 pf = vec2(pixel);
+  const uvec2 range = ranges[tile];
+  const uint pix = inside ? pixel.y * width + pixel.x : 0u;
+
+  const uint walked = inside ? walked_in[pix] : 0u;
+  const float T_final = inside ? final_T[pix] : 1.0;
+  const vec3 dpix = inside ? vec3(grad_color[3 * pix], grad_color[3 * pix + 1], grad_color[3 * pix + 2]) : vec3(0);
+  // d(T_final background)/d alpha_i = -T_final / (1 - alpha_i) background.
+  const float background_term = -T_final * dot(background.rgb, dpix);
+
+  float T = T_final;
+  vec3 behind = vec3(0);  // colour of what lies behind the current Gaussian, per unit transmittance
+  vec3 last_color = vec3(0);
+  float last_alpha = 0.0;
+
+  const uint top = REDUCE != 0u ? subgroupMax(walked) : walked;
+  for (uint k = top; k > 0u; --k) {
+    const uint g = values[range.x + k - 1u];
+    vec4 s0 = vec4(0), s1 = vec4(0);
+    float s2 = 0.0;
+    bool contributes = false;
+    if (k <= walked) {
+      const Projected p = projected[g];
+      const vec2 d = p.mean - pf;
+      float G;
+      const float alpha = splat_alpha(d, p.conic_opacity, G);
+      if (alpha > 0.0) {
+        contributes = true;
+        T = T / (1.0 - alpha);  // transmittance in front of this Gaussian
+        const vec3 dcolor = (alpha * T) * dpix;
+        behind = last_alpha * last_color + (1.0 - last_alpha) * behind;
+        last_color = p.color.rgb;
+        last_alpha = alpha;
+        const float dalpha = dot(p.color.rgb - behind, dpix) * T + background_term / (1.0 - alpha);
+        vec2 dmean = vec2(0);
+        vec3 dconic = vec3(0);
+        float dopacity = 0.0;
+        // alpha = min(0.99, opacity G): no gradient through the clamp.
+        if (p.conic_opacity.w * G <= 0.99) {
+          const vec3 co = p.conic_opacity.xyz;
+          const float dG = p.conic_opacity.w * dalpha;
+          dopacity = G * dalpha;
+          // power = -0.5 (a dx^2 + c dy^2) - b dx dy with d = mean - pixel.
+          const float gdx = G * d.x, gdy = G * d.y;
+          dmean = dG * vec2(-gdx * co.x - gdy * co.y, -gdy * co.z - gdx * co.y);
+          dconic = dG * vec3(-0.5 * gdx * d.x, -gdx * d.y, -0.5 * gdy * d.y);
+        }
+        s0 = vec4(dmean, dconic.xy);
+        s1 = vec4(dconic.z, dopacity, dcolor.xy);
+        s2 = dcolor.z;
+      }
+    }
+    if (REDUCE != 0u) {
+      if (subgroupAny(contributes)) {
+        s0 = subgroupAdd(s0);
+        s1 = subgroupAdd(s1);
+        s2 = subgroupAdd(s2);
+        if (subgroupElect()) add_all(g, s0, s1, s2);
+      }
+    } else if (contributes) {
+      add_all(g, s0, s1, s2);
+    }
+  }
+}
