@@ -125,11 +125,13 @@ AnomalyMap anomaly_map_from_features(const Tensor& query_input, const Tensor& re
 }
 
 AnomalyMap anomaly_map_reference(const Network& net, const Image& query, const Image& render) {
-  const Tensor qi = prepare_input(query, net.input);
-  const Tensor ri = prepare_input(render, net.input);
-  const auto qf = forward_reference(net, qi);
-  const auto rf = forward_reference(net, ri);
-  return anomaly_map_from_features(qi, ri, qf.taps, rf.taps);
+  if (query.width != render.width || query.height != render.height)
+    throw Error("anomaly map: query and render differ in size");
+  const auto qf = forward_reference(net, prepare_input(query, net.input));
+  const auto rf = forward_reference(net, prepare_input(render, net.input));
+  // The RGB term is ImageNet-normalised (pipeline.md) whatever the backbone's own input is.
+  const InputSpec rgb = imagenet_input(net.input.size);
+  return anomaly_map_from_features(prepare_input(query, rgb), prepare_input(render, rgb), qf.taps, rf.taps);
 }
 
 }  // namespace splatpose::scoring

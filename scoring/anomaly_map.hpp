@@ -40,12 +40,14 @@ std::vector<float> gaussian_kernel(int taps, float sigma);
 std::vector<float> gaussian_blur(const std::vector<float>& plane, int h, int w, int taps = kBlurTaps,
                                  float sigma = kBlurSigma);
 
-// The map from already-computed features: normalised inputs (3 x S x S) and taps of the
+// The map from already-computed features: normalised RGB images (3 x S x S) and taps of the
 // same network for query and render. Output is S x S.
 AnomalyMap anomaly_map_from_features(const Tensor& query_input, const Tensor& render_input,
                                      const std::vector<Tensor>& query_taps, const std::vector<Tensor>& render_taps);
 
-// Full reference: prepare both images, run the reference forward, build the map.
+// Full reference: both images (equal size) through prepare_input(net.input) and the
+// reference forward for the taps; the RGB term uses ImageNet-normalised 224 px inputs
+// (imagenet_input), as pipeline.md specifies, even where the backbone expects [-1, 1].
 AnomalyMap anomaly_map_reference(const Network& net, const Image& query, const Image& render);
 
 }  // namespace splatpose::scoring

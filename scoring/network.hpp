@@ -61,6 +61,8 @@ struct InputSpec {
 
 // Keras MobileNetV2 expects x / 127.5 - 1 on 0..255, i.e. (x - 0.5) / 0.5 on [0, 1].
 inline InputSpec keras_minus1_1_input() { return {224, {0.5f, 0.5f, 0.5f}, {0.5f, 0.5f, 0.5f}}; }
+// ImageNet mean/std at `size`: the anomaly map's RGB term, whatever the backbone expects.
+inline InputSpec imagenet_input(int size = 224) { return InputSpec{size}; }
 
 struct Tap {
   std::string name;  // what `splatpose features` calls it

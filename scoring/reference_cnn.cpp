@@ -4,17 +4,20 @@
 #include <string>
 
 #include "core/error.hpp"
+#include "scoring/resize.hpp"
 
 namespace splatpose::scoring {
 
 Tensor prepare_input(const Image& rgb, const InputSpec& spec) {
   if (rgb.channels != 3) throw Error("scoring input must be RGB, got " + std::to_string(rgb.channels) + " channels");
   if (rgb.empty()) throw Error("scoring input image is empty");
-  const Image r = resize_image(rgb, spec.size, spec.size);
   Tensor t(3, spec.size, spec.size);
-  for (int c = 0; c < 3; ++c)
-    for (int y = 0; y < spec.size; ++y)
-      for (int x = 0; x < spec.size; ++x) t.at(c, y, x) = (r.at(x, y, c) - spec.mean[c]) / spec.std[c];
+  std::vector<float> plane(static_cast<size_t>(rgb.width) * rgb.height);
+  for (int c = 0; c < 3; ++c) {
+    for (size_t p = 0; p < plane.size(); ++p) plane[p] = rgb.pixels[p * 3 + c];
+    const auto r = resize_linear(plane, rgb.height, rgb.width, spec.size, spec.size);
+    for (size_t p = 0; p < r.size(); ++p) t.plane(c)[p] = (r[p] - spec.mean[c]) / spec.std[c];
+  }
   return t;
 }
 
@@ -126,7 +129,7 @@ Tensor run_layer_reference(const Layer& l, const std::vector<const Tensor*>& inp
       const Tensor& b = *inputs[1];
       if (!in.same_shape(b)) throw Error("layer '" + l.name + "': adds tensors of different shapes");
       Tensor out = in;
-      for (size_t i = 0; i < out.data.size(); ++i) out.data[i] += b.data[i];
+      for (size_t i = 0; i < out.data.size(); ++i) out.data[i] = apply_activation(l.activation, out.data[i] + b.data[i]);
       return out;
     }
   }

@@ -10,7 +10,8 @@
 namespace splatpose::scoring {
 
 // RGB image in [0, 1] (any size) -> network input: resized to spec.size x spec.size with
-// dataset's resize_image (bilinear, antialiased when shrinking), then (x - mean) / std,
+// resize_linear (scoring/resize.hpp: bilinear, antialiased when shrinking; the device
+// scorer uses the same filter), then (x - mean) / std,
 // as a 3 x size x size CHW tensor. Throws Error unless the image has 3 channels.
 Tensor prepare_input(const Image& rgb, const InputSpec& spec);
 

@@ -1,0 +1,195 @@
+#include "scoring/device_ops.hpp"
+
+#include <shaders/spirv.hpp>
+
+#include <algorithm>
+
+#include "core/error.hpp"
+#include "scoring/anomaly_map.hpp"
+
+namespace splatpose::scoring {
+
+namespace {
+
+// Push-constant blocks, laid out as the shaders declare them (4-byte scalars only).
+struct ConvPush {
+  std::uint32_t in_c, in_h, in_w, batch, out_h, out_w, stride, act;
+  std::int32_t pad_top, pad_left;
+  std::uint32_t count;
+};
+struct PointwisePush {
+  std::uint32_t m, n, k, act, has_residual, tiles_n;
+};
+struct SeMeanPush {
+  std::uint32_t planes, hw;
+};
+struct SeGatePush {
+  std::uint32_t channels, se, batch, act;
+};
+struct ScalePush {
+  std::uint32_t hw, count;
+};
+struct EltwisePush {
+  std::uint32_t count, add, act;
+};
+struct NormalizePush {
+  float mean[3], inv_std[3];
+  std::uint32_t plane_size, batch, count;
+};
+struct SqdiffPush {
+  float weight[3];
+  std::uint32_t channels, plane_size, accumulate;
+};
+struct ResizePush {
+  std::uint32_t in_h, in_w, out_len, axis, div, s_q, s_r, sy, sx, accumulate, count;
+};
+constexpr int kMaxBlurTaps = 15;
+struct BlurPush {
+  std::uint32_t w, h, axis, radius;
+  float k[kMaxBlurTaps];
+};
+
+constexpr std::uint32_t kPointwiseTm = 32, kPointwiseTn = 64;  // pointwise.comp's tile
+constexpr std::uint32_t kConvWg = 64;
+
+std::uint32_t act_code(Activation a) {
+  switch (a) {
+    case Activation::None: return 0;
+    case Activation::Relu6: return 1;
+    case Activation::Swish: return 2;
+  }
+  return 0;
+}
+
+std::uint32_t u32(std::size_t v) {
+  if (v > 0xffffffffull) throw Error("scorer: tensor too large for 32-bit indexing");
+  return std::uint32_t(v);
+}
+
+}  // namespace
+
+std::vector<float> pack_squeeze_excite(const Layer& l) {
+  std::vector<float> p;
+  p.reserve(l.se_reduce_w.size() + l.se_reduce_b.size() + l.se_expand_w.size() + l.se_expand_b.size());
+  for (const auto* v : {&l.se_reduce_w, &l.se_reduce_b, &l.se_expand_w, &l.se_expand_b}) p.insert(p.end(), v->begin(), v->end());
+  return p;
+}
+
+DeviceOps::DeviceOps(const gpu::Context& ctx)
+    : ctx_(&ctx), wg_(std::min<std::uint32_t>(256, std::max<std::uint32_t>(ctx.info().max_workgroup_invocations, 64))) {}
+
+const gpu::Kernel& DeviceOps::kernel(const std::string& name, std::span<const std::uint32_t> spirv,
+                                     std::uint32_t buffers, std::uint32_t push_bytes, std::vector<std::uint32_t> spec) {
+  std::string key = name;
+  for (std::uint32_t s : spec) key += "/" + std::to_string(s);
+  auto it = kernels_.find(key);
+  if (it == kernels_.end())
+    it = kernels_.emplace(key, std::make_unique<gpu::Kernel>(*ctx_, gpu::KernelDesc{name, spirv, buffers, push_bytes, spec}))
+             .first;
+  return *it->second;
+}
+
+gpu::Groups DeviceOps::groups(std::uint64_t items, std::uint32_t wg) const {
+  return gpu::groups_1d(gpu::ceil_div(items, wg), ctx_->info());
+}
+
+void DeviceOps::conv(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& weights, const gpu::Buffer& bias,
+                     const gpu::Buffer& in, Shape in_shape, int batch, const gpu::Buffer& out) {
+  const bool dw = l.type == OpType::Depthwise;
+  if (!dw && l.type != OpType::Conv2d) throw Error("layer '" + l.name + "': not a convolution");
+  const int oh = conv_output_size(in_shape.height, l.kernel, l.stride, l.pad.top, l.pad.bottom);
+  const int ow = conv_output_size(in_shape.width, l.kernel, l.stride, l.pad.left, l.pad.right);
+  const std::size_t count = std::size_t(l.out_channels) * batch * oh * ow;
+  ConvPush p{u32(in_shape.channels), u32(in_shape.height), u32(in_shape.width), u32(batch), u32(oh), u32(ow),
+             u32(l.stride),           act_code(l.activation), l.pad.top,        l.pad.left,  u32(count)};
+  const gpu::Kernel& k = dw ? kernel("depthwise", spirv::scoring_depthwise, 4, sizeof(ConvPush), {kConvWg, u32(l.kernel)})
+                            : kernel("conv2d", spirv::scoring_conv2d, 4, sizeof(ConvPush), {kConvWg, u32(l.kernel)});
+  cmd.dispatch(k, {&in, &weights, &bias, &out}, p, groups(count, kConvWg));
+}
+
+void DeviceOps::pointwise(gpu::Commands& cmd, int m, int n, int k, Activation act, const gpu::Buffer& weights,
+                          const gpu::Buffer& bias, const gpu::Buffer& in, const gpu::Buffer* residual,
+                          const gpu::Buffer& out) {
+  const std::uint32_t tiles_m = u32(gpu::ceil_div(m, kPointwiseTm)), tiles_n = u32(gpu::ceil_div(n, kPointwiseTn));
+  PointwisePush p{u32(m), u32(n), u32(k), act_code(act), residual ? 1u : 0u, tiles_n};
+  // Without a residual the binding is never read; the input stands in for it.
+  cmd.dispatch(kernel("pointwise", spirv::scoring_pointwise, 5, sizeof(PointwisePush)),
+               {&in, &weights, &bias, residual ? residual : &in, &out}, p,
+               gpu::groups_1d(std::uint64_t(tiles_m) * tiles_n, ctx_->info()));
+}
+
+void DeviceOps::squeeze_excite(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& packed, const gpu::Buffer& in,
+                               Shape shape, int batch, const gpu::Buffer& means, const gpu::Buffer& gates,
+                               const gpu::Buffer& out) {
+  if (l.se_channels > kMaxSqueezeChannels)
+    throw Error("layer '" + l.name + "': squeeze-excitation wider than " + std::to_string(kMaxSqueezeChannels));
+  const std::uint32_t planes = u32(std::size_t(shape.channels) * batch);
+  const std::uint32_t hw = u32(std::size_t(shape.height) * shape.width);
+  cmd.dispatch(kernel("se_mean", spirv::scoring_se_mean, 2, sizeof(SeMeanPush), {64}), {&in, &means},
+               SeMeanPush{planes, hw}, gpu::groups_1d(planes, ctx_->info()));
+  cmd.dispatch(kernel("se_gate", spirv::scoring_se_gate, 3, sizeof(SeGatePush), {64, u32(kMaxSqueezeChannels)}),
+               {&means, &packed, &gates},
+               SeGatePush{u32(shape.channels), u32(l.se_channels), u32(batch), act_code(l.activation)},
+               gpu::Groups{u32(batch), 1, 1});
+  const std::size_t count = std::size_t(planes) * hw;
+  cmd.dispatch(kernel("scale_planes", spirv::scoring_scale_planes, 3, sizeof(ScalePush), {wg_}), {&in, &gates, &out},
+               ScalePush{hw, u32(count)}, groups(count, wg_));
+}
+
+void DeviceOps::eltwise(gpu::Commands& cmd, const gpu::Buffer& a, const gpu::Buffer* b, const gpu::Buffer& out,
+                        std::size_t count, Activation act) {
+  cmd.dispatch(kernel("eltwise", spirv::scoring_eltwise, 3, sizeof(EltwisePush), {wg_}), {&a, b ? b : &a, &out},
+               EltwisePush{u32(count), b ? 1u : 0u, act_code(act)}, groups(count, wg_));
+}
+
+void DeviceOps::normalize(gpu::Commands& cmd, const gpu::Buffer& in, const gpu::Buffer& out, const InputSpec& spec,
+                          int plane_size, int batch) {
+  NormalizePush p{};
+  for (int c = 0; c < 3; ++c) {
+    p.mean[c] = spec.mean[c];
+    p.inv_std[c] = 1.0f / spec.std[c];
+  }
+  p.plane_size = u32(plane_size);
+  p.batch = u32(batch);
+  p.count = u32(std::size_t(3) * batch * plane_size);
+  cmd.dispatch(kernel("normalize", spirv::scoring_normalize, 2, sizeof(NormalizePush), {wg_}), {&in, &out}, p,
+               groups(p.count, wg_));
+}
+
+void DeviceOps::resize(gpu::Commands& cmd, const gpu::Buffer& in, PlaneLayout layout, int planes, int in_h, int in_w,
+                       int out_h, int out_w, const gpu::Buffer& tmp, const gpu::Buffer& out, bool accumulate) {
+  if (in_h <= 0 || in_w <= 0 || out_h <= 0 || out_w <= 0 || planes <= 0) throw Error("resize: empty size");
+  const gpu::Kernel& k = kernel("resize_axis", spirv::scoring_resize_axis, 2, sizeof(ResizePush), {wg_});
+  const std::size_t n1 = std::size_t(planes) * in_h * out_w;
+  cmd.dispatch(k, {&in, &tmp}, ResizePush{u32(in_h), u32(in_w), u32(out_w), 0, layout.div, layout.s_q, layout.s_r,
+                                          layout.sy, layout.sx, 0, u32(n1)},
+               groups(n1, wg_));
+  const PlaneLayout mid = PlaneLayout::planar(in_h, out_w);
+  const std::size_t n2 = std::size_t(planes) * out_h * out_w;
+  cmd.dispatch(k, {&tmp, &out}, ResizePush{u32(in_h), u32(out_w), u32(out_h), 1, mid.div, mid.s_q, mid.s_r, mid.sy,
+                                           mid.sx, accumulate ? 1u : 0u, u32(n2)},
+               groups(n2, wg_));
+}
+
+void DeviceOps::squared_difference(gpu::Commands& cmd, const gpu::Buffer& pair, int channels, int plane_size,
+                                   const gpu::Buffer& out, bool accumulate, const float* rgb_weight) {
+  SqdiffPush p{{1, 1, 1}, u32(channels), u32(plane_size), accumulate ? 1u : 0u};
+  if (rgb_weight) std::copy(rgb_weight, rgb_weight + 3, p.weight);
+  cmd.dispatch(kernel("sqdiff", spirv::scoring_sqdiff, 2, sizeof(SqdiffPush), {wg_}), {&pair, &out}, p,
+               groups(plane_size, wg_));
+}
+
+void DeviceOps::blur(gpu::Commands& cmd, const gpu::Buffer& in, int h, int w, int taps, float sigma,
+                     const gpu::Buffer& tmp, const gpu::Buffer& out) {
+  if (taps > kMaxBlurTaps) throw Error("blur: at most " + std::to_string(kMaxBlurTaps) + " taps");
+  const std::vector<float> kern = gaussian_kernel(taps, sigma);
+  BlurPush p{u32(w), u32(h), 0, u32(taps / 2), {}};
+  std::copy(kern.begin(), kern.end(), p.k);
+  const gpu::Kernel& k = kernel("blur_axis", spirv::scoring_blur_axis, 2, sizeof(BlurPush), {wg_});
+  const std::size_t n = std::size_t(w) * h;
+  cmd.dispatch(k, {&in, &tmp}, p, groups(n, wg_));
+  p.axis = 1;
+  cmd.dispatch(k, {&tmp, &out}, p, groups(n, wg_));
+}
+
+}  // namespace splatpose::scoring

@@ -1,0 +1,77 @@
+#pragma once
+// The scorer's compute kernels, one record call each (shaders/scoring/*.comp). Feature
+// maps on the device are [C][B][H][W] float buffers: the batch lives inside the channel,
+// so a 1x1 convolution over B images is one matrix product with B*H*W columns and the
+// spatial kernels see plain planes (plane index c*B + b). Exposed so the tests can check
+// every kernel against the C++ reference; Scorer composes them.
+#include <map>
+#include <span>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "engine/commands.hpp"
+#include "scoring/network.hpp"
+
+namespace splatpose::scoring {
+
+// Where resize reads element (plane p, y, x): (p / div) * s_q + (p % div) * s_r + y * sy + x * sx.
+struct PlaneLayout {
+  std::uint32_t div = 1, s_q = 0, s_r = 0, sy = 0, sx = 1;
+  static PlaneLayout planar(int h, int w) { return {1, std::uint32_t(h * w), 0, std::uint32_t(w), 1}; }
+  // B interleaved RGB images [B][h][w][3] read as planes p = c * B + b.
+  static PlaneLayout interleaved_rgb(int batch, int h, int w) {
+    return {std::uint32_t(batch), 1, std::uint32_t(h * w * 3), std::uint32_t(w * 3), 3};
+  }
+};
+
+class DeviceOps {
+ public:
+  explicit DeviceOps(const gpu::Context& ctx);
+
+  // Conv2d / Depthwise: `layer` supplies kernel, stride, padding, activation and channel
+  // counts; weights and bias already on the device.
+  void conv(gpu::Commands& cmd, const Layer& layer, const gpu::Buffer& weights, const gpu::Buffer& bias,
+            const gpu::Buffer& in, Shape in_shape, int batch, const gpu::Buffer& out);
+  // out[M][N] = act(W[M][K] in[K][N] + bias (+ residual[M][N])).
+  void pointwise(gpu::Commands& cmd, int m, int n, int k, Activation act, const gpu::Buffer& weights,
+                 const gpu::Buffer& bias, const gpu::Buffer& in, const gpu::Buffer* residual, const gpu::Buffer& out);
+  // Squeeze-excitation; `packed` = [W1][b1][W2][b2] (pack_squeeze_excite); means and gates
+  // need channels * batch floats each.
+  void squeeze_excite(gpu::Commands& cmd, const Layer& layer, const gpu::Buffer& packed, const gpu::Buffer& in,
+                      Shape shape, int batch, const gpu::Buffer& means, const gpu::Buffer& gates,
+                      const gpu::Buffer& out);
+  // out = act(a + b), or act(a) when b is null.
+  void eltwise(gpu::Commands& cmd, const gpu::Buffer& a, const gpu::Buffer* b, const gpu::Buffer& out,
+               std::size_t count, Activation act);
+  // [3][batch][plane] RGB -> (x - mean) / std.
+  void normalize(gpu::Commands& cmd, const gpu::Buffer& in, const gpu::Buffer& out, const InputSpec& spec,
+                 int plane_size, int batch);
+  // Planes resized to out_h x out_w (x pass into `tmp`, then y pass into `out`, which it
+  // overwrites or adds to). tmp needs planes * in_h * out_w floats.
+  void resize(gpu::Commands& cmd, const gpu::Buffer& in, PlaneLayout layout, int planes, int in_h, int in_w,
+              int out_h, int out_w, const gpu::Buffer& tmp, const gpu::Buffer& out, bool accumulate = false);
+  // out (one plane) = / += sum_c weight_c (f[c][0] - f[c][1])^2 over a [C][2][plane] pair;
+  // weight_c = rgb_weight[c] for c < 3 when given, else 1.
+  void squared_difference(gpu::Commands& cmd, const gpu::Buffer& pair, int channels, int plane_size,
+                          const gpu::Buffer& out, bool accumulate, const float* rgb_weight = nullptr);
+  // Separable Gaussian (gaussian_kernel(taps, sigma)), reflect padding: x into tmp, y into out.
+  void blur(gpu::Commands& cmd, const gpu::Buffer& in, int h, int w, int taps, float sigma, const gpu::Buffer& tmp,
+            const gpu::Buffer& out);
+
+ private:
+  const gpu::Kernel& kernel(const std::string& name, std::span<const std::uint32_t> spirv, std::uint32_t buffers,
+                            std::uint32_t push_bytes, std::vector<std::uint32_t> spec = {});
+  gpu::Groups groups(std::uint64_t items, std::uint32_t wg) const;
+
+  const gpu::Context* ctx_;
+  std::uint32_t wg_;  // 1-D workgroup size of the elementwise kernels
+  std::map<std::string, std::unique_ptr<gpu::Kernel>> kernels_;  // by name + variant
+};
+
+// [W1 se x c][b1 se][W2 c x se][b2 c] of a SqueezeExcite layer, as se_gate.comp reads it.
+std::vector<float> pack_squeeze_excite(const Layer& layer);
+
+inline constexpr int kMaxSqueezeChannels = 256;  // se_gate.comp's shared array
+
+}  // namespace splatpose::scoring

@@ -1,0 +1,66 @@
+#pragma once
+// The device scorer: the backbone (a Network, see network.hpp) and the anomaly map of
+// ../shared/reference/pipeline.md run by our compute shaders. Each call records the whole
+// job (resize, normalise, every layer, the map) into one command buffer and submits once;
+// device buffers are kept and reused, so after the first image of a size nothing is
+// allocated but the engine's per-submission descriptor sets.
+#include <array>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "dataset/image.hpp"
+#include "engine/commands.hpp"
+#include "scoring/anomaly_map.hpp"
+#include "scoring/network.hpp"
+#include "scoring/tensor.hpp"
+
+namespace splatpose::scoring {
+
+struct ScorerOptions {
+  // Empty = default: $SPLATPOSE_WEIGHTS_DIR/<backbone>.safetensors, else
+  // <source>/assets/weights/<backbone>.safetensors (default_weights_path).
+  std::filesystem::path weights;
+  std::string backbone = "mobilenet_v2";  // or "efficientnet_b4" (user-supplied weights)
+};
+
+// Where the weights of `backbone` are looked for when ScorerOptions::weights is empty.
+std::filesystem::path default_weights_path(const std::string& backbone = "mobilenet_v2");
+// The backbone network from its weights file; Error naming the file and how to get it.
+Network load_backbone(const ScorerOptions& options);
+
+struct DeviceFeatures {
+  Tensor input;               // the backbone input: 3 x S x S, normalised as the backbone expects
+  std::array<Tensor, 4> taps;  // strides 2, 4, 8, 16
+};
+
+class Scorer {
+ public:
+  Scorer(const gpu::Context& ctx, const ScorerOptions& options = {});
+  // Any network with up to four taps (tests: single layers, random EfficientNet-B4).
+  Scorer(const gpu::Context& ctx, Network network);
+  ~Scorer();
+  Scorer(const Scorer&) = delete;
+  Scorer& operator=(const Scorer&) = delete;
+
+  // RGB in [0, 1], any size: resized to S x S on the device (resize_linear), normalised.
+  DeviceFeatures features(const Image& rgb);
+  // An already prepared input (channels x H x W, any H, W the network accepts).
+  DeviceFeatures features(const Tensor& input);
+  // S x S map (S = network input size, 224); score = max. Both RGB [0, 1] of equal size.
+  // Map = ImageNet-normalised RGB squared difference + upsampled tap squared differences,
+  // blurred; the same definition as anomaly_map_reference.
+  AnomalyMap anomaly_map(const Image& query, const Image& render);
+
+  // GPU time per op kind of the last call (conv2d, depthwise, pointwise, ..., map).
+  std::vector<gpu::StageTime> last_stage_times() const;
+  const Network& network() const { return net_; }
+
+ private:
+  struct Impl;
+  Network net_;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace splatpose::scoring

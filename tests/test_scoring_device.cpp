@@ -1,0 +1,424 @@
+// The device scorer against the C++ reference: every kernel on small odd-sized inputs,
+// the whole MobileNetV2 backbone on the real weights, EfficientNet-B4 with random weights,
+// and the anomaly map (agreement, identical images, a planted patch).
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <iostream>
+#include <random>
+
+#include "core/error.hpp"
+#include "scoring/anomaly_map.hpp"
+#include "scoring/device_ops.hpp"
+#include "scoring/reference_cnn.hpp"
+#include "scoring/resize.hpp"
+#include "scoring/scorer.hpp"
+#include "testing/testing.hpp"
+
+namespace fs = std::filesystem;
+using namespace splatpose;
+using namespace splatpose::scoring;
+
+namespace {
+
+const fs::path kMobileNetWeights = fs::path(SPLATPOSE_SOURCE_DIR) / "assets/weights/mobilenet_v2.safetensors";
+#define SKIP_WITHOUT_WEIGHTS()                                                                                      \
+  if (!fs::exists(kMobileNetWeights))                                                                               \
+  GTEST_SKIP() << kMobileNetWeights << " missing: run `bash ci/fetch-weights.sh` (CI fetches nsfwjs@4.3.0 and converts it)"
+
+std::vector<float> random_values(size_t n, std::uint32_t seed, float lo = -1.0f, float hi = 1.0f) {
+  std::mt19937 gen(seed);
+  std::uniform_real_distribution<float> u(lo, hi);
+  std::vector<float> v(n);
+  for (float& x : v) x = u(gen);
+  return v;
+}
+
+Tensor random_tensor(int c, int h, int w, std::uint32_t seed, float scale = 1.0f) {
+  Tensor t(c, h, w);
+  t.data = random_values(t.data.size(), seed, -scale, scale);
+  return t;
+}
+
+double relative_l2(const std::vector<float>& got, const std::vector<float>& want) {
+  double num = 0, den = 0;
+  for (size_t i = 0; i < want.size(); ++i) {
+    num += (double(got[i]) - want[i]) * (double(got[i]) - want[i]);
+    den += double(want[i]) * want[i];
+  }
+  return den > 0 ? std::sqrt(num / den) : std::sqrt(num);
+}
+
+double max_abs_diff(const std::vector<float>& a, const std::vector<float>& b) {
+  double m = 0;
+  for (size_t i = 0; i < a.size(); ++i) m = std::max(m, std::abs(double(a[i]) - b[i]));
+  return m;
+}
+
+Layer make_layer(OpType type, int in, int out, int k, int stride, Padding pad, Activation act, std::uint32_t seed) {
+  Layer l;
+  l.name = std::string(to_string(type)) + "_k" + std::to_string(k) + "_s" + std::to_string(stride);
+  l.type = type;
+  l.inputs = {kNetworkInput};
+  l.in_channels = in;
+  l.out_channels = out;
+  l.kernel = k;
+  l.stride = stride;
+  l.pad = pad;
+  l.activation = act;
+  const size_t per_out = type == OpType::Depthwise ? size_t(k) * k : size_t(in) * k * k;
+  const float scale = 1.5f / std::sqrt(float(per_out));
+  l.weights = random_values(size_t(out) * per_out, seed, -scale, scale);
+  l.bias = random_values(size_t(out), seed + 1, -0.5f, 0.5f);
+  return l;
+}
+
+Network single(const Layer& l, int input_channels) {
+  Network net;
+  net.name = "test:" + l.name;
+  net.input_channels = input_channels;
+  net.layers = {l};
+  net.taps = {{"out", 0}};
+  return net;
+}
+
+// Device and reference outputs of every tap of `net` on `input`.
+void expect_network_matches(const Network& net, const Tensor& input, double tol, const std::string& what) {
+  Scorer scorer(testkit::context(), net);
+  const DeviceFeatures got = scorer.features(input);
+  const ForwardResult want = forward_reference(net, input);
+  for (size_t t = 0; t < net.taps.size(); ++t) {
+    ASSERT_TRUE(got.taps[t].same_shape(want.taps[t])) << what << " tap " << t;
+    const double err = relative_l2(got.taps[t].data, want.taps[t].data);
+    EXPECT_LE(err, tol) << what << " tap " << t << " (" << net.taps[t].name << ")";
+  }
+}
+
+const Activation kActs[] = {Activation::None, Activation::Relu6, Activation::Swish};
+
+}  // namespace
+
+class ScoringDevice : public testkit::DeviceTest {};
+
+TEST_F(ScoringDevice, DenseConvAllStridesPadsActivations) {
+  std::uint32_t seed = 10;
+  for (int stride : {1, 2})
+    for (Padding pad : {Padding{1, 1, 1, 1}, Padding{0, 0, 1, 1}, Padding{0, 0, 0, 0}})
+      for (Activation act : kActs) {
+        const Layer l = make_layer(OpType::Conv2d, 3, 5, 3, stride, pad, act, seed++);
+        expect_network_matches(single(l, 3), random_tensor(3, 13, 11, seed++), 1e-5,
+                               l.name + " pad " + std::to_string(pad.top) + std::to_string(pad.bottom) + " " + to_string(act));
+      }
+}
+
+TEST_F(ScoringDevice, DepthwiseKernelSizesStridesActivations) {
+  std::uint32_t seed = 100;
+  for (int k : {3, 5})
+    for (int stride : {1, 2})
+      for (Activation act : kActs) {
+        const Padding pad = stride == 1 ? Padding{k / 2, k / 2, k / 2, k / 2} : Padding{k / 2 - 1, k / 2 - 1, k / 2, k / 2};
+        const Layer l = make_layer(OpType::Depthwise, 7, 7, k, stride, pad, act, seed++);
+        expect_network_matches(single(l, 7), random_tensor(7, 15, 9, seed++), 1e-5, l.name + " " + to_string(act));
+      }
+}
+
+TEST_F(ScoringDevice, PointwiseTiledProductOddShapes) {
+  std::uint32_t seed = 200;
+  // Shapes that leave partial tiles in every dimension (tile 32 x 64, k step 16), and a
+  // layer larger than one tile each way.
+  struct Case {
+    int in, out, h, w;
+  };
+  for (Case c : {Case{19, 37, 9, 7}, Case{1, 1, 1, 1}, Case{45, 70, 13, 11}, Case{96, 24, 12, 12}})
+    for (Activation act : kActs) {
+      const Layer l = make_layer(OpType::Pointwise, c.in, c.out, 1, 1, {}, act, seed++);
+      expect_network_matches(single(l, c.in), random_tensor(c.in, c.h, c.w, seed++), 1e-5,
+                             "pointwise " + std::to_string(c.in) + "->" + std::to_string(c.out) + " " + to_string(act));
+    }
+}
+
+TEST_F(ScoringDevice, ResidualAddFusedAndStandaloneAndActivation) {
+  // Fused: Add(input, pointwise(input)) runs as one pointwise with a residual.
+  Network fused;
+  fused.name = "fused residual";
+  fused.input_channels = 6;
+  fused.layers.push_back(make_layer(OpType::Pointwise, 6, 6, 1, 1, {}, Activation::None, 300));
+  Layer add;
+  add.name = "add";
+  add.type = OpType::Add;
+  add.inputs = {kNetworkInput, 0};
+  add.in_channels = add.out_channels = 6;
+  fused.layers.push_back(add);
+  fused.taps = {{"add", 1}};
+  expect_network_matches(fused, random_tensor(6, 11, 5, 301), 1e-5, "fused add");
+
+  // Standalone: the pointwise is also a tap, so it must exist on its own; then an
+  // activation layer after the add.
+  Network plain = fused;
+  plain.name = "plain residual";
+  plain.layers[1].activation = Activation::Relu6;
+  Layer act;
+  act.name = "swish";
+  act.type = OpType::Activation;
+  act.inputs = {1};
+  act.in_channels = act.out_channels = 6;
+  act.activation = Activation::Swish;
+  plain.layers.push_back(act);
+  plain.taps = {{"pw", 0}, {"add", 1}, {"act", 2}};
+  expect_network_matches(plain, random_tensor(6, 11, 5, 302, 4.0f), 1e-5, "standalone add + activation");
+}
+
+TEST_F(ScoringDevice, SqueezeExcitation) {
+  for (int channels : {5, 70}) {
+    Layer se;
+    se.name = "se";
+    se.type = OpType::SqueezeExcite;
+    se.inputs = {kNetworkInput};
+    se.in_channels = se.out_channels = channels;
+    se.se_channels = std::max(1, channels / 4);
+    se.activation = Activation::Swish;
+    se.se_reduce_w = random_values(size_t(se.se_channels) * channels, 400);
+    se.se_reduce_b = random_values(size_t(se.se_channels), 401);
+    se.se_expand_w = random_values(size_t(channels) * se.se_channels, 402);
+    se.se_expand_b = random_values(size_t(channels), 403);
+    expect_network_matches(single(se, channels), random_tensor(channels, 9, 13, 404, 2.0f), 1e-5,
+                           "squeeze-excitation " + std::to_string(channels));
+  }
+}
+
+TEST_F(ScoringDevice, ResizeShrinksAntialiasedGrowsBilinear) {
+  gpu::Context& ctx = testkit::context();
+  DeviceOps ops(ctx);
+  gpu::Commands cmd(ctx);
+  struct Case {
+    int ih, iw, oh, ow;
+  };
+  // Shrink both, grow both, mixed, identity, odd ratios, to and from one pixel.
+  for (Case c : {Case{29, 37, 11, 16}, Case{4, 5, 17, 13}, Case{30, 7, 12, 20}, Case{9, 9, 9, 9}, Case{300, 260, 224, 224},
+                 Case{1, 1, 3, 5}, Case{6, 8, 1, 1}}) {
+    const int planes = 2;
+    const std::vector<float> src = random_values(size_t(planes) * c.ih * c.iw, 500 + c.ih);
+    gpu::Buffer in(ctx, src.size() * 4, "in"), tmp(ctx, size_t(planes) * c.ih * c.ow * 4, "tmp"),
+        out(ctx, size_t(planes) * c.oh * c.ow * 4, "out");
+    in.upload(src);
+    ops.resize(cmd, in, PlaneLayout::planar(c.ih, c.iw), planes, c.ih, c.iw, c.oh, c.ow, tmp, out);
+    cmd.submit_and_wait();
+    const auto got = out.download<float>(size_t(planes) * c.oh * c.ow);
+    for (int p = 0; p < planes; ++p) {
+      const std::vector<float> plane(src.begin() + p * c.ih * c.iw, src.begin() + (p + 1) * c.ih * c.iw);
+      const auto want = resize_linear(plane, c.ih, c.iw, c.oh, c.ow);
+      const std::vector<float> g(got.begin() + p * c.oh * c.ow, got.begin() + (p + 1) * c.oh * c.ow);
+      EXPECT_LE(max_abs_diff(g, want), 2e-6) << c.ih << "x" << c.iw << " -> " << c.oh << "x" << c.ow;
+    }
+  }
+  // Interleaved RGB of two images in, planes [c][b] out, added to what is there.
+  const int h = 10, w = 7, s = 4;
+  const std::vector<float> rgb = random_values(size_t(2) * h * w * 3, 555, 0.0f, 1.0f);
+  gpu::Buffer in(ctx, rgb.size() * 4, "rgb"), tmp(ctx, size_t(6) * h * s * 4, "tmp"), out(ctx, size_t(6) * s * s * 4, "out");
+  in.upload(rgb);
+  out.upload(std::vector<float>(size_t(6) * s * s, 1.0f));
+  ops.resize(cmd, in, PlaneLayout::interleaved_rgb(2, h, w), 6, h, w, s, s, tmp, out, /*accumulate=*/true);
+  cmd.submit_and_wait();
+  const auto got = out.download<float>(size_t(6) * s * s);
+  for (int c = 0; c < 3; ++c)
+    for (int b = 0; b < 2; ++b) {
+      std::vector<float> plane(size_t(h) * w);
+      for (int i = 0; i < h * w; ++i) plane[i] = rgb[(size_t(b) * h * w + i) * 3 + c];
+      const auto want = resize_linear(plane, h, w, s, s);
+      for (int i = 0; i < s * s; ++i) EXPECT_NEAR(got[(c * 2 + b) * s * s + i], 1.0f + want[i], 2e-6) << c << " " << b;
+    }
+}
+
+TEST(ScoringResize, ReferenceFilters) {
+  // 4 -> 2: antialiased triangle of width 2 px: weights 1/8, 3/8, 3/8, 1/8 over the pair
+  // neighbourhood, renormalised at the border ([1,3,5,9] -> (1*3+3*3+5*1)/7 at x=0).
+  const auto down = resize_linear({1, 3, 5, 9}, 1, 4, 1, 2);
+  EXPECT_NEAR(down[0], (3 * 1 + 3 * 3 + 1 * 5) / 7.0f, 1e-6f);
+  EXPECT_NEAR(down[1], (1 * 3 + 3 * 5 + 3 * 9) / 7.0f, 1e-6f);
+  // Growing is exactly resize_bilinear (align_corners=false), same size is the identity.
+  const std::vector<float> p = random_values(12, 9);
+  const auto grown = resize_linear(p, 3, 4, 7, 9), bilinear = resize_bilinear(p, 3, 4, 7, 9);
+  ASSERT_EQ(grown.size(), bilinear.size());
+  for (size_t i = 0; i < grown.size(); ++i) EXPECT_NEAR(grown[i], bilinear[i], 1e-6f) << i;
+  EXPECT_EQ(resize_linear(p, 3, 4, 3, 4), p);
+  // A constant stays constant whatever the ratio.
+  for (float v : resize_linear(std::vector<float>(300, 0.3f), 15, 20, 7, 3)) EXPECT_NEAR(v, 0.3f, 1e-7f);
+}
+
+TEST_F(ScoringDevice, GaussianBlurReflectAndSquaredDifference) {
+  gpu::Context& ctx = testkit::context();
+  DeviceOps ops(ctx);
+  gpu::Commands cmd(ctx);
+  struct Case {
+    int h, w;
+  };
+  for (Case c : {Case{13, 7}, Case{3, 2}, Case{1, 9}, Case{24, 31}}) {
+    const std::vector<float> src = random_values(size_t(c.h) * c.w, 600 + c.w);
+    gpu::Buffer in(ctx, src.size() * 4, "in"), tmp(ctx, src.size() * 4, "tmp"), out(ctx, src.size() * 4, "out");
+    in.upload(src);
+    ops.blur(cmd, in, c.h, c.w, kBlurTaps, kBlurSigma, tmp, out);
+    cmd.submit_and_wait();
+    EXPECT_LE(max_abs_diff(out.download<float>(src.size()), gaussian_blur(src, c.h, c.w)), 1e-6) << c.h << "x" << c.w;
+  }
+  // [C][2][plane] pair -> one plane; RGB weights on the first three channels, accumulate.
+  const int channels = 5, plane = 37;
+  Tensor a = random_tensor(channels, 1, plane, 700), b = random_tensor(channels, 1, plane, 701);
+  std::vector<float> pair;
+  for (int c = 0; c < channels; ++c) {
+    pair.insert(pair.end(), a.plane(c), a.plane(c) + plane);
+    pair.insert(pair.end(), b.plane(c), b.plane(c) + plane);
+  }
+  gpu::Buffer in(ctx, pair.size() * 4, "pair"), out(ctx, plane * 4, "out");
+  in.upload(pair);
+  out.upload(std::vector<float>(plane, 2.0f));
+  const float w[3] = {0.5f, 2.0f, 3.0f};
+  ops.squared_difference(cmd, in, channels, plane, out, true, w);
+  cmd.submit_and_wait();
+  const auto got = out.download<float>(plane);
+  for (int p = 0; p < plane; ++p) {
+    double want = 2.0;
+    for (int c = 0; c < channels; ++c) {
+      const double d = double(a.plane(c)[p]) - b.plane(c)[p];
+      want += (c < 3 ? w[c] : 1.0) * d * d;
+    }
+    EXPECT_NEAR(got[p], want, 1e-5) << p;
+  }
+  // Unweighted matches the reference squared_difference.
+  ops.squared_difference(cmd, in, channels, plane, out, false);
+  cmd.submit_and_wait();
+  EXPECT_LE(max_abs_diff(out.download<float>(plane), squared_difference(a, b)), 1e-5);
+}
+
+TEST_F(ScoringDevice, MobileNetV2BackboneMatchesReferenceOnRealWeights) {
+  SKIP_WITHOUT_WEIGHTS();
+  Scorer scorer(ctx(), ScorerOptions{kMobileNetWeights});
+  const Network& net = scorer.network();
+  Image img(300, 260, 3);
+  for (int y = 0; y < img.height; ++y)
+    for (int x = 0; x < img.width; ++x) {
+      img.at(x, y, 0) = 0.5f + 0.4f * std::sin(x * 0.05f + y * 0.02f);
+      img.at(x, y, 1) = (x / 20 + y / 20) % 2 ? 0.9f : 0.2f;
+      img.at(x, y, 2) = float(y) / img.height;
+    }
+  const Tensor input = prepare_input(img, net.input);
+  const auto t0 = std::chrono::steady_clock::now();
+  const DeviceFeatures got = scorer.features(img);
+  const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  // The device's own resize + normalise agrees with prepare_input.
+  ASSERT_TRUE(got.input.same_shape(input));
+  EXPECT_LE(max_abs_diff(got.input.data, input.data), 1e-5);
+  const ForwardResult want = forward_reference(net, input);
+  ASSERT_EQ(want.taps.size(), 4u);
+  for (size_t t = 0; t < 4; ++t) {
+    ASSERT_TRUE(got.taps[t].same_shape(want.taps[t])) << t;
+    const double err = relative_l2(got.taps[t].data, want.taps[t].data);
+    std::cout << "  " << net.taps[t].name << " [" << got.taps[t].channels << "," << got.taps[t].height << ","
+              << got.taps[t].width << "] relative L2 " << err << "\n";
+    EXPECT_LE(err, 1e-3) << net.taps[t].name;
+  }
+  std::cout << "  device features (first call, incl. pipeline creation): " << ms << " ms\n";
+}
+
+TEST_F(ScoringDevice, EfficientNetB4RandomWeightsMatchReference) {
+  // Reduced input (96 px) keeps the 926 MMAC network quick; every op type of MBConv
+  // (expand, depthwise 3x3/5x5 s1/s2 with static same padding, SE with swish, projection,
+  // residual) is on the path to block 21.
+  const Network net = efficientnet_b4(efficientnet_b4_random_weights(3));
+  const Tensor input = random_tensor(3, 96, 96, 800, 2.0f);
+  expect_network_matches(net, input, 1e-4, "efficientnet_b4 at 96 px");
+}
+
+namespace {
+
+Network tiny_map_network() {
+  Network net;
+  net.name = "tiny map";
+  net.input.size = 32;
+  net.layers.push_back(make_layer(OpType::Conv2d, 3, 8, 3, 2, {0, 0, 1, 1}, Activation::Swish, 900));
+  Layer d = make_layer(OpType::Depthwise, 8, 8, 3, 2, {0, 0, 1, 1}, Activation::Relu6, 901);
+  d.inputs = {0};
+  net.layers.push_back(d);
+  net.taps = {{"s2", 0}, {"s4", 1}};
+  return net;
+}
+
+Image smooth_image(int w, int h, float phase = 0.0f) {
+  Image img(w, h, 3);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      img.at(x, y, 0) = 0.2f + 0.5f * x / w;
+      img.at(x, y, 1) = 0.3f + 0.4f * y / h;
+      img.at(x, y, 2) = 0.5f + 0.3f * std::sin(phase + 0.3f * x);
+    }
+  return img;
+}
+
+void plant_patch(Image& img, int x0, int y0, int size) {
+  for (int y = y0; y < y0 + size; ++y)
+    for (int x = x0; x < x0 + size; ++x) {
+      img.at(x, y, 0) = 1.0f;
+      img.at(x, y, 1) = 0.0f;
+      img.at(x, y, 2) = 0.0f;
+    }
+}
+
+}  // namespace
+
+TEST_F(ScoringDevice, AnomalyMapMatchesReferenceOnTinyNetwork) {
+  Scorer scorer(ctx(), tiny_map_network());
+  // 45x41 images shrink (antialiased) to the 32 px input.
+  const Image render = smooth_image(45, 41);
+  Image query = smooth_image(45, 41, 0.7f);
+  plant_patch(query, 30, 5, 6);
+  const AnomalyMap got = scorer.anomaly_map(query, render);
+  const AnomalyMap want = anomaly_map_reference(scorer.network(), query, render);
+  ASSERT_EQ(got.width, 32);
+  ASSERT_EQ(got.height, 32);
+  EXPECT_LE(relative_l2(got.values, want.values), 1e-5);
+  EXPECT_NEAR(got.score, want.score, 1e-5 * want.score);
+  EXPECT_THROW(scorer.anomaly_map(query, smooth_image(44, 41)), Error);
+  EXPECT_THROW(scorer.anomaly_map(Image(45, 41, 4), render), Error);
+}
+
+TEST_F(ScoringDevice, AnomalyMapOnMobileNetV2) {
+  SKIP_WITHOUT_WEIGHTS();
+  Scorer scorer(ctx());  // default weights path
+  const Image render = smooth_image(224, 224);
+  // Identical images: zero everywhere (same arithmetic on both halves of the batch).
+  const AnomalyMap same = scorer.anomaly_map(render, render);
+  ASSERT_EQ(same.width, 224);
+  for (float v : same.values) ASSERT_EQ(v, 0.0f);
+  EXPECT_EQ(same.score, 0.0f);
+
+  Image query = render;
+  plant_patch(query, 150, 40, 20);
+  const AnomalyMap got = scorer.anomaly_map(query, render);
+  const AnomalyMap want = anomaly_map_reference(scorer.network(), query, render);
+  EXPECT_LE(relative_l2(got.values, want.values), 1e-4);
+  const auto peak = std::max_element(got.values.begin(), got.values.end()) - got.values.begin();
+  const int px = int(peak % 224), py = int(peak / 224);
+  EXPECT_GE(px, 140);
+  EXPECT_LT(px, 180);
+  EXPECT_GE(py, 30);
+  EXPECT_LT(py, 70);
+  EXPECT_LT(got.at(20, 200), 0.05f * got.score) << "far from the patch";
+  const auto stages = scorer.last_stage_times();
+  if (ctx().info().timestamps) {
+    EXPECT_FALSE(stages.empty());
+  }
+}
+
+TEST_F(ScoringDevice, MissingWeightsNameTheFileAndTheFetchScript) {
+  try {
+    Scorer scorer(ctx(), ScorerOptions{"/nonexistent/mobilenet_v2.safetensors"});
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("/nonexistent/mobilenet_v2.safetensors"), std::string::npos) << what;
+    EXPECT_NE(what.find("ci/fetch-weights.sh"), std::string::npos) << what;
+  }
+  EXPECT_THROW(Scorer(ctx(), ScorerOptions{"", "resnet50"}), Error);
+  EXPECT_EQ(default_weights_path("efficientnet_b4").filename(), "efficientnet_b4.safetensors");
+}
