@@ -1,0 +1,120 @@
+#include "sfm/features.hpp"
+
+#include <opencv2/features2d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+
+namespace splatpose::sfm {
+
+static cv::Mat grey_u8(const Image& rgb) {
+  cv::Mat grey(rgb.height, rgb.width, CV_8UC1);
+  for (int y = 0; y < rgb.height; ++y) {
+    unsigned char* row = grey.ptr<unsigned char>(y);
+    for (int x = 0; x < rgb.width; ++x)
+      row[x] = cv::saturate_cast<unsigned char>(
+          255.0f * (0.299f * rgb.at(x, y, 0) + 0.587f * rgb.at(x, y, 1) + 0.114f * rgb.at(x, y, 2)));
+  }
+  return grey;
+}
+
+static Eigen::Vector3f sample_rgb(const Image& rgb, float u, float v) {
+  // Nearest pixel to continuous (u, v): pixel i covers [i, i + 1).
+  const int x = std::clamp(int(std::floor(u)), 0, rgb.width - 1);
+  const int y = std::clamp(int(std::floor(v)), 0, rgb.height - 1);
+  return {rgb.at(x, y, 0), rgb.at(x, y, 1), rgb.at(x, y, 2)};
+}
+
+Features extract_features(const Image& rgb, int max_features) {
+  Features f;
+  if (rgb.empty() || rgb.channels != 3) return f;
+  // contrastThreshold 0.02 (OpenCV's default is 0.04): synthetic prints have soft edges and the
+  // ranking by response keeps the best max_features anyway.
+  thread_local cv::Ptr<cv::SIFT> sift;
+  thread_local int sift_max = -1;
+  if (!sift || sift_max != max_features) {
+    sift = cv::SIFT::create(std::max(0, max_features), 3, 0.02, 10, 1.6);
+    sift_max = max_features;
+  }
+  std::vector<cv::KeyPoint> kps;
+  cv::Mat desc;
+  sift->detectAndCompute(grey_u8(rgb), cv::noArray(), kps, desc);
+  if (kps.empty()) return f;
+  // nfeatures can keep a few more on ties; cap exactly.
+  const int n = max_features > 0 ? std::min<int>(int(kps.size()), max_features) : int(kps.size());
+  f.descriptors.create(n, 128, CV_8U);
+  f.xy.reserve(n);
+  for (int i = 0; i < n; ++i) {
+    const cv::KeyPoint& k = kps[i];
+    f.xy.emplace_back(k.pt.x + 0.5f, k.pt.y + 0.5f);
+    f.scale.push_back(0.5f * k.size);
+    f.orientation.push_back(k.angle * float(M_PI / 180.0));
+    f.rgb.push_back(sample_rgb(rgb, k.pt.x + 0.5f, k.pt.y + 0.5f));
+    const float* d = desc.ptr<float>(i);
+    double l1 = 0;
+    for (int j = 0; j < 128; ++j) l1 += std::abs(d[j]);
+    unsigned char* out = f.descriptors.ptr<unsigned char>(i);
+    for (int j = 0; j < 128; ++j) {
+      const double v = l1 > 0 ? std::sqrt(std::abs(d[j]) / l1) : 0.0;
+      out[j] = cv::saturate_cast<unsigned char>(std::lround(512.0 * v));
+    }
+  }
+  return f;
+}
+
+cv::Mat descriptors_as_float(const cv::Mat& u8) {
+  cv::Mat out;
+  u8.convertTo(out, CV_32F, 1.0 / 512.0);
+  for (int i = 0; i < out.rows; ++i) {
+    const double norm = cv::norm(out.row(i));
+    if (norm > 0) out.row(i) /= norm;
+  }
+  return out;
+}
+
+std::vector<float> global_descriptor(const Image& rgb) {
+  std::vector<float> g(kThumbSize, 0.0f);
+  if (rgb.empty() || rgb.channels != 3) return g;
+  cv::Mat inv(rgb.height, rgb.width, CV_32FC3);
+  for (int y = 0; y < rgb.height; ++y) {
+    float* row = inv.ptr<float>(y);
+    for (int x = 0; x < rgb.width * 3; ++x) row[x] = 1.0f - rgb.pixels[size_t(y) * rgb.width * 3 + x];
+  }
+  cv::Mat small;
+  cv::resize(inv, small, cv::Size(kThumbSide, kThumbSide), 0, 0, cv::INTER_AREA);
+  double norm2 = 0;
+  for (int y = 0; y < kThumbSide; ++y) {
+    const float* row = small.ptr<float>(y);
+    for (int x = 0; x < kThumbSide * 3; ++x) {
+      g[size_t(y) * kThumbSide * 3 + x] = row[x];
+      norm2 += double(row[x]) * row[x];
+    }
+  }
+  if (norm2 < 1e-12) return std::vector<float>(kThumbSize, 0.0f);
+  const float s = float(1.0 / std::sqrt(norm2));
+  for (float& v : g) v *= s;
+  return g;
+}
+
+DescriptorIndex::DescriptorIndex(cv::Mat float_descriptors) : data_(std::move(float_descriptors)) {
+  if (data_.rows >= 2)
+    index_ = std::make_unique<cv::flann::Index>(data_, cv::flann::KDTreeIndexParams(4), cvflann::FLANN_DIST_L2);
+}
+
+std::vector<DescriptorIndex::Match> DescriptorIndex::match(const cv::Mat& queries, float ratio) const {
+  std::vector<Match> out;
+  if (!index_ || queries.rows == 0) return out;
+  cv::Mat indices, dists;
+  // flann::Index::knnSearch is not const in OpenCV's API but only reads the tree.
+  const_cast<cv::flann::Index&>(*index_).knnSearch(queries, indices, dists, 2, cv::flann::SearchParams(64));
+  const float r2 = ratio * ratio;
+  for (int i = 0; i < queries.rows; ++i) {
+    const int j = indices.at<int>(i, 0);
+    const float d1 = dists.at<float>(i, 0), d2 = dists.at<float>(i, 1);
+    if (j >= 0 && d1 < r2 * d2) out.push_back({i, j, d1});
+  }
+  return out;
+}
+
+}  // namespace splatpose::sfm

@@ -1,0 +1,422 @@
+#include "sfm/localizer.hpp"
+
+#include <unistd.h>
+
+#include <opencv2/calib3d.hpp>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <sstream>
+
+#include "core/atomic_file.hpp"
+#include "core/error.hpp"
+#include "sfm/colmap.hpp"
+#include "sfm/features.hpp"
+#include "sfm/index.hpp"
+
+namespace splatpose::sfm {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+static double ms_since(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+namespace {
+
+// The query as the model's camera sees it: RGB at the model's size.
+struct Prepared {
+  bool ok = false;
+  Image rgb;
+  std::string message;
+};
+
+Prepared prepare(const Image& in, const Intrinsics& k) {
+  Prepared p;
+  if (in.empty() || in.width <= 0 || in.height <= 0) {
+    p.message = "empty image";
+    return p;
+  }
+  if (in.channels < 1 || in.channels > 4) {
+    p.message = std::to_string(in.channels) + " channels (expected grey, RGB or RGBA)";
+    return p;
+  }
+  Image rgb = in.channels == 3 ? in : to_rgb_over(in, 1.0f);
+  if (rgb.width != k.width || rgb.height != k.height) {
+    const double a = double(rgb.width) / rgb.height, b = double(k.width) / k.height;
+    if (std::abs(a / b - 1.0) > 0.01) {
+      p.message = "image is " + std::to_string(rgb.width) + "x" + std::to_string(rgb.height) +
+                  ", the model's camera is " + std::to_string(k.width) + "x" + std::to_string(k.height) +
+                  " (another aspect ratio)";
+      return p;
+    }
+    rgb = resize_image(rgb, k.width, k.height);
+  }
+  p.ok = true;
+  p.rgb = std::move(rgb);
+  return p;
+}
+
+bool is_uniform(const std::vector<float>& global) {
+  for (float v : global)
+    if (v != 0.0f) return false;
+  return true;
+}
+
+}  // namespace
+
+struct Localizer::Impl {
+  LocalizerOptions options;
+  fs::path sparse_dir;
+  ReferenceIndex index;
+  std::vector<std::unique_ptr<DescriptorIndex>> matchers;  // per reference
+
+  // Retrieval: indices of the top-k references by cosine similarity of global descriptors.
+  std::vector<int> retrieve(const std::vector<float>& global) const {
+    std::vector<std::pair<float, int>> scores;
+    scores.reserve(index.references.size());
+    for (size_t r = 0; r < index.references.size(); ++r) {
+      const std::vector<float>& g = index.references[r].global;
+      float s = 0;
+      for (int i = 0; i < kThumbSize; ++i) s += g[i] * global[i];
+      scores.emplace_back(-s, int(r));
+    }
+    const int k = std::clamp(options.retrieval_top_k, 1, int(scores.size()));
+    std::partial_sort(scores.begin(), scores.begin() + k, scores.end());
+    std::vector<int> out;
+    for (int i = 0; i < k; ++i) out.push_back(scores[i].second);
+    return out;
+  }
+
+  // Query keypoints matched to one reference's triangulated keypoints, one-to-one:
+  // (query keypoint, reference row).
+  std::vector<std::pair<int, int>> match_reference(int r, const cv::Mat& query_float) const {
+    std::map<int, DescriptorIndex::Match> best;  // by reference row
+    for (const DescriptorIndex::Match& m : matchers[r]->match(query_float, options.ratio)) {
+      auto it = best.find(m.train);
+      if (it == best.end() || m.distance2 < it->second.distance2) best[m.train] = m;
+    }
+    std::vector<std::pair<int, int>> out;
+    for (const auto& [row, m] : best) out.emplace_back(m.query, row);
+    return out;
+  }
+};
+
+Localizer::Localizer(const fs::path& sparse_dir, const LocalizerOptions& options) : impl_(std::make_unique<Impl>()) {
+  impl_->options = options;
+  impl_->sparse_dir = sparse_dir;
+  impl_->index = read_index(sparse_dir / kIndexFile);
+  if (impl_->index.references.empty()) fail_file(sparse_dir / kIndexFile, "no reference views in the model");
+  for (const IndexedReference& r : impl_->index.references)
+    impl_->matchers.push_back(std::make_unique<DescriptorIndex>(descriptors_as_float(r.descriptors)));
+}
+
+Localizer::~Localizer() = default;
+
+const Intrinsics& Localizer::intrinsics() const { return impl_->index.intrinsics; }
+
+Localization Localizer::localize(const Image& input) const {
+  const auto t_start = Clock::now();
+  const Impl& m = *impl_;
+  const Intrinsics& K = m.index.intrinsics;
+  Localization out;
+  auto finish = [&](Localization& l) -> Localization {
+    l.ms = ms_since(t_start);
+    return l;
+  };
+  auto fail = [&](const std::string& why) {
+    out.status = "failed";
+    out.message = why;
+    return finish(out);
+  };
+  try {
+    auto t0 = Clock::now();
+    const Prepared p = prepare(input, K);
+    if (!p.ok) return fail(p.message);
+    const Features f = extract_features(p.rgb, m.index.max_features);
+    const cv::Mat qf = descriptors_as_float(f.descriptors);
+    const std::vector<float> global = global_descriptor(p.rgb);
+    out.features_ms = ms_since(t0);
+    if (is_uniform(global)) return fail("blank image: no features to localise");
+
+    t0 = Clock::now();
+    const std::vector<int> top = m.retrieve(global);
+    out.retrieval_ms = ms_since(t0);
+    const IndexedReference& top1 = m.index.references[top[0]];
+    out.top_reference = top1.name;
+    auto fallback = [&](const std::string& why) {
+      out.status = "fallback";
+      out.cam_from_world = top1.cam_from_world;
+      out.message = why + "; pose of the top-1 reference " + top1.name;
+      return finish(out);
+    };
+    if (f.size() == 0) return fallback("no local features");
+
+    // 2D-3D candidates from every retrieved reference, each (query keypoint, point) once.
+    t0 = Clock::now();
+    std::set<std::pair<int, int>> seen;
+    std::vector<cv::Point3d> obj;
+    std::vector<cv::Point2d> img;
+    for (int r : top) {
+      const IndexedReference& ref = m.index.references[r];
+      for (const auto& [q, row] : m.match_reference(r, qf)) {
+        const int point = ref.point[row];
+        if (!seen.insert({q, point}).second) continue;
+        const Eigen::Vector3d& X = m.index.xyz[point];
+        obj.emplace_back(X.x(), X.y(), X.z());
+        img.emplace_back(f.xy[q].x(), f.xy[q].y());
+      }
+    }
+    out.correspondences = int(obj.size());
+    out.matching_ms = ms_since(t0);
+    if (int(obj.size()) < std::max(4, m.options.min_inliers))
+      return fallback("too few 2D-3D matches (" + std::to_string(obj.size()) + ")");
+
+    // P3P inside USAC: uniform sampling, MSAC score, inner local optimisation.
+    t0 = Clock::now();
+    const cv::Matx33d Km(K.fx, 0, K.cx, 0, K.fy, K.cy, 0, 0, 1);
+    cv::UsacParams usac;
+    usac.threshold = m.options.ransac_px;
+    usac.confidence = 0.9999;
+    usac.maxIterations = 10000;
+    usac.loMethod = cv::LOCAL_OPTIM_INNER_LO;
+    usac.loIterations = 10;
+    usac.loSampleSize = 14;
+    usac.score = cv::SCORE_METHOD_MSAC;
+    usac.sampler = cv::SAMPLING_UNIFORM;
+    usac.randomGeneratorState = 0x5eed;
+    usac.isParallel = false;
+    cv::Mat rvec, tvec;
+    std::vector<int> inliers;
+    bool found = false;
+    try {
+      found = cv::solvePnPRansac(obj, img, Km, cv::noArray(), rvec, tvec, inliers, usac);
+    } catch (const cv::Exception&) {
+      found = false;  // degenerate configurations
+    }
+    out.pnp_ms = ms_since(t0);
+    if (!found || int(inliers.size()) < m.options.min_inliers)
+      return fallback("PnP found " + std::to_string(inliers.size()) + " inliers of " + std::to_string(obj.size()) +
+                      " matches (needs " + std::to_string(m.options.min_inliers) + ")");
+
+    // Levenberg-Marquardt on the inliers, then the inliers of the refined pose.
+    t0 = Clock::now();
+    std::vector<cv::Point3d> obj_in;
+    std::vector<cv::Point2d> img_in;
+    for (int i : inliers) {
+      obj_in.push_back(obj[i]);
+      img_in.push_back(img[i]);
+    }
+    cv::solvePnPRefineLM(obj_in, img_in, Km, cv::noArray(), rvec, tvec);
+    cv::Matx33d Rcv;
+    cv::Rodrigues(rvec, Rcv);
+    Pose pose;
+    for (int i = 0; i < 3; ++i) {
+      for (int j = 0; j < 3; ++j) pose.R(i, j) = Rcv(i, j);
+      pose.t[i] = tvec.at<double>(i);
+    }
+    int count = 0;
+    const double thr2 = m.options.ransac_px * m.options.ransac_px;
+    for (size_t i = 0; i < obj.size(); ++i) {
+      const Eigen::Vector3d x = pose.R * Eigen::Vector3d(obj[i].x, obj[i].y, obj[i].z) + pose.t;
+      if (x.z() <= 0) continue;
+      const double du = K.fx * x.x() / x.z() + K.cx - img[i].x, dv = K.fy * x.y() / x.z() + K.cy - img[i].y;
+      if (du * du + dv * dv <= thr2) ++count;
+    }
+    out.refine_ms = ms_since(t0);
+    out.inliers = count;
+    if (count < m.options.min_inliers || !pose.R.allFinite() || !pose.t.allFinite())
+      return fallback("refined pose keeps " + std::to_string(count) + " inliers");
+    out.status = "pnp";
+    out.cam_from_world = pose;
+    return finish(out);
+  } catch (const std::exception& e) {
+    // Bad content must not throw (e.g. OpenCV rejecting a degenerate image).
+    return fail(std::string("localisation error: ") + e.what());
+  }
+}
+
+// ---------------------------------------------------------------------------------------
+// COLMAP path
+
+std::vector<Localization> localize_with_colmap(const fs::path& sparse_dir, const std::vector<fs::path>& images,
+                                               const LocalizerOptions& options) {
+  const auto t_start = Clock::now();
+  const std::string colmap = resolve_colmap(options.colmap);
+  const ReferenceIndex index = read_index(sparse_dir / kIndexFile);
+  const Intrinsics& K = index.intrinsics;
+  for (const char* f : {"database.db", "model/cameras.txt", "model/images.txt", "model/points3D.txt"})
+    if (!fs::is_regular_file(sparse_dir / f)) fail_file(sparse_dir / f, "missing (not a splatpose sparse model?)");
+
+  // Work in a private copy of the database; the model directory stays read-only.
+  static std::atomic<int> counter{0};
+  const fs::path work = fs::temp_directory_path() /
+                        ("splatpose-localize-" + std::to_string(::getpid()) + "-" + std::to_string(counter++));
+  std::error_code ec;
+  fs::remove_all(work, ec);
+  fs::create_directories(work / "registered", ec);
+  if (ec) fail_file(work, "cannot create a work directory: " + ec.message());
+  struct Cleanup {
+    fs::path dir;
+    ~Cleanup() {
+      std::error_code e;
+      fs::remove_all(dir, e);
+    }
+  } cleanup{work};
+  fs::copy_file(sparse_dir / "database.db", work / "database.db", ec);
+  if (ec) fail_file(sparse_dir / "database.db", "cannot copy: " + ec.message());
+  const fs::path log = work / "colmap.log";
+
+  int max_id = 0;
+  for (const IndexedReference& r : index.references) max_id = std::max(max_id, r.image_id);
+  std::vector<Localization> results(images.size());
+  std::vector<int> query_id(images.size(), -1), top1(images.size(), -1);
+  std::vector<DescriptorIndex> matchers;
+  matchers.reserve(index.references.size());
+  for (const IndexedReference& r : index.references) matchers.emplace_back(descriptors_as_float(r.descriptors));
+
+  ColmapDatabase db(work / "database.db");
+  db.begin();
+  std::string pair_list;
+  for (size_t q = 0; q < images.size(); ++q) {
+    Localization& out = results[q];
+    Prepared p;
+    try {
+      p = prepare(read_image(images[q]), K);
+    } catch (const Error& e) {
+      p.message = e.what();
+    }
+    if (!p.ok) {
+      out.status = "failed";
+      out.message = p.message;
+      continue;
+    }
+    const Features f = extract_features(p.rgb, index.max_features);
+    const std::vector<float> global = global_descriptor(p.rgb);
+    if (is_uniform(global)) {
+      out.status = "failed";
+      out.message = "blank image: no features to localise";
+      continue;
+    }
+    // Same retrieval and matching as the in-process path.
+    std::vector<std::pair<float, int>> scores;
+    for (size_t r = 0; r < index.references.size(); ++r) {
+      float s = 0;
+      for (int i = 0; i < kThumbSize; ++i) s += index.references[r].global[i] * global[i];
+      scores.emplace_back(-s, int(r));
+    }
+    const int k = std::clamp(options.retrieval_top_k, 1, int(scores.size()));
+    std::partial_sort(scores.begin(), scores.begin() + k, scores.end());
+    top1[q] = scores[0].second;
+    out.top_reference = index.references[top1[q]].name;
+    query_id[q] = max_id + 1 + int(q);
+    const std::string name = "query/" + std::to_string(q) + ".png";
+    db.add_image(query_id[q], name, 1);
+    db.add_features(query_id[q], f.xy, f.scale, f.orientation, f.descriptors);
+    const cv::Mat qf = descriptors_as_float(f.descriptors);
+    for (int i = 0; i < k; ++i) {
+      const IndexedReference& ref = index.references[scores[i].second];
+      std::map<int, DescriptorIndex::Match> best;
+      for (const DescriptorIndex::Match& m : matchers[scores[i].second].match(qf, options.ratio)) {
+        auto it = best.find(m.train);
+        if (it == best.end() || m.distance2 < it->second.distance2) best[m.train] = m;
+      }
+      std::vector<std::pair<std::uint32_t, std::uint32_t>> matches;  // (query keypoint, reference keypoint)
+      for (const auto& [row, m] : best) matches.emplace_back(std::uint32_t(m.query), std::uint32_t(ref.keypoint[row]));
+      out.correspondences += int(matches.size());
+      if (matches.empty()) continue;
+      // add_matches wants (keypoint of the first id, keypoint of the second id).
+      std::vector<std::pair<std::uint32_t, std::uint32_t>> ordered;
+      for (const auto& [a, b] : matches) ordered.emplace_back(b, a);
+      db.add_matches(ref.image_id, query_id[q], ordered);
+      pair_list += ref.name + " " + name + "\n";
+    }
+  }
+  db.commit();
+
+  bool any = !pair_list.empty();
+  if (any) {
+    write_text_atomically(work / "pairs.txt", pair_list);
+    const std::string threads = "2";
+    run_colmap(colmap,
+               {"matches_importer", "--database_path", (work / "database.db").string(), "--match_list_path",
+                (work / "pairs.txt").string(), "--match_type", "pairs", "--SiftMatching.use_gpu", "0",
+                "--SiftMatching.num_threads", threads},
+               log, options.colmap_timeout_s);
+    std::ostringstream px;
+    px << options.ransac_px;
+    run_colmap(colmap,
+               {"image_registrator", "--database_path", (work / "database.db").string(), "--input_path",
+                (sparse_dir / "model").string(), "--output_path", (work / "registered").string(),
+                "--Mapper.abs_pose_max_error", px.str(), "--Mapper.abs_pose_min_num_inliers",
+                std::to_string(options.min_inliers), "--Mapper.ba_refine_focal_length", "0",
+                "--Mapper.ba_refine_principal_point", "0", "--Mapper.ba_refine_extra_params", "0",
+                "--Mapper.num_threads", threads},
+               log, options.colmap_timeout_s);
+    fs::create_directories(work / "registered_txt", ec);
+    run_colmap(colmap,
+               {"model_converter", "--input_path", (work / "registered").string(), "--output_path",
+                (work / "registered_txt").string(), "--output_type", "TXT"},
+               log, options.colmap_timeout_s);
+  }
+  const std::map<int, ModelImage> registered =
+      any ? read_model_images(work / "registered_txt" / "images.txt") : std::map<int, ModelImage>{};
+  const double per_image_ms = ms_since(t_start) / std::max<size_t>(1, images.size());
+  for (size_t q = 0; q < images.size(); ++q) {
+    Localization& out = results[q];
+    out.ms = per_image_ms;
+    if (out.status == "failed") continue;
+    auto it = registered.find(query_id[q]);
+    if (it != registered.end()) {
+      out.status = "pnp";
+      out.cam_from_world = it->second.cam_from_world;
+      out.inliers = int(std::count_if(it->second.point_ids.begin(), it->second.point_ids.end(),
+                                      [](std::int64_t id) { return id >= 0; }));
+    } else {
+      const IndexedReference& ref = index.references[top1[q]];
+      out.status = "fallback";
+      out.cam_from_world = ref.cam_from_world;
+      out.message = "COLMAP did not register the image; pose of the top-1 reference " + ref.name;
+    }
+  }
+  return results;
+}
+
+// ---------------------------------------------------------------------------------------
+
+void write_poses_json(const fs::path& path, const std::vector<std::string>& names,
+                      const std::vector<Localization>& results) {
+  if (names.size() != results.size()) throw Error(path.string() + ": " + std::to_string(names.size()) + " names for " +
+                                                  std::to_string(results.size()) + " results");
+  nlohmann::json list = nlohmann::json::array();
+  for (size_t i = 0; i < names.size(); ++i) {
+    const Localization& l = results[i];
+    nlohmann::json e;
+    e["name"] = names[i];
+    e["status"] = l.status;
+    e["inliers"] = l.inliers;
+    if (l.status == "failed") {
+      e["cam_from_world"] = nullptr;
+      e["transform_matrix"] = nullptr;
+    } else {
+      const Eigen::Quaterniond q = l.cam_from_world.quaternion().normalized();
+      e["cam_from_world"] = {{"q", {q.w(), q.x(), q.y(), q.z()}},
+                             {"t", {l.cam_from_world.t.x(), l.cam_from_world.t.y(), l.cam_from_world.t.z()}}};
+      const Eigen::Matrix4d c2w = blender_c2w_from_pose(l.cam_from_world);
+      nlohmann::json m = nlohmann::json::array();
+      for (int r = 0; r < 4; ++r) m.push_back({c2w(r, 0), c2w(r, 1), c2w(r, 2), c2w(r, 3)});
+      e["transform_matrix"] = m;
+    }
+    e["ms"] = l.ms;
+    if (!l.message.empty()) e["message"] = l.message;
+    list.push_back(e);
+  }
+  write_text_atomically(path, nlohmann::json{{"images", list}}.dump(1) + "\n");
+}
+
+}  // namespace splatpose::sfm
