@@ -1,0 +1,152 @@
+// The HTML report: written atomically, holds the numbers and the SVG curves, and every image
+// it refers to exists beside it; bad image paths are errors that leave nothing behind.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <regex>
+#include <sstream>
+
+#include "core/error.hpp"
+#include "dataset/image.hpp"
+#include "metrics/report.hpp"
+#include "testing/testing.hpp"
+
+using namespace splatpose;
+using namespace splatpose::metrics;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string slurp(const fs::path& p) {
+  std::ifstream f(p, std::ios::binary);
+  std::ostringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+// A report folder with four PNGs per image under maps/<stem>_*.png.
+ReportData make_report(const fs::path& dir) {
+  ReportData d;
+  d.object = "brick <01> & co";
+  const std::vector<double> scores{0.10, 0.70, 0.30, 0.95, 0.55};
+  const std::vector<int> labels{0, 0, 1, 1, 1};
+  const std::vector<std::string> types{"good", "good", "Burrs", "Burrs", "Missing"};
+  for (std::size_t i = 0; i < scores.size(); ++i) {
+    ReportImage im;
+    im.name = "test/" + types[i] + "/" + std::to_string(i) + ".png";
+    im.type = types[i];
+    im.score = scores[i];
+    im.label = labels[i];
+    const std::string stem = "maps/" + types[i] + " " + std::to_string(i);  // a space: URL-encoded
+    im.query_png = stem + "_query.png";
+    im.render_png = stem + "_render.png";
+    im.heatmap_png = stem + "_heat.png";
+    im.overlay_png = i == 4 ? fs::path() : fs::path(stem + "_overlay.png");  // one image without overlay
+    for (const auto* p : {&im.query_png, &im.render_png, &im.heatmap_png, &im.overlay_png})
+      if (!p->empty()) write_png(dir / *p, Image(4, 4, 3, 0.5f));
+    d.images.push_back(im);
+  }
+  d.roc = roc_curve(scores, labels);
+  d.image_auroc = roc_auc(scores, labels);  // 4 of 6 pairs
+  d.pixel_auroc = 0.98771;
+  d.aupro = 0.91234;
+  // A PRO curve with many vertices, as pixel curves have.
+  for (int i = 0; i <= 100000; ++i) d.pro.x.push_back(0.3 * i / 100000.0), d.pro.y.push_back(std::sqrt(i / 100000.0));
+  d.per_type["Burrs"] = {1.0, 0.99111, 0.95222};
+  d.per_type["Missing"] = {0.5, 0.97333, std::nan("")};
+  d.threshold = 0.6;
+  d.worst_count = 2;
+  return d;
+}
+
+TEST(MetricsReport, HoldsNumbersCurvesAndExistingImages) {
+  const fs::path dir = testkit::temp_dir("metrics_report");
+  const ReportData d = make_report(dir);
+  const fs::path out = dir / "report.html";
+  write_report_html(out, d);
+  const std::string html = slurp(out);
+
+  EXPECT_EQ(html.rfind("<!DOCTYPE html>", 0), 0u);
+  EXPECT_NE(html.find("</html>"), std::string::npos);
+  EXPECT_NE(html.find("brick &lt;01&gt; &amp; co"), std::string::npos);  // escaped
+  EXPECT_EQ(html.find("<01>"), std::string::npos);
+  for (const char* number : {"0.6667", "0.9877", "0.9123", "0.9911", "0.9522", "0.9733", "n/a"})
+    EXPECT_NE(html.find(number), std::string::npos) << number;
+  EXPECT_NE(html.find("<td>Burrs</td>"), std::string::npos);
+  EXPECT_NE(html.find("<td>Missing</td>"), std::string::npos);
+  // 1 of 2 good images above 0.6; 2 of 3 defective ones below it.
+  EXPECT_NE(html.find("1 of 2 good images flagged"), std::string::npos);
+  EXPECT_NE(html.find("2 of 3 defective images missed"), std::string::npos);
+
+  // Two inline SVG plots; the 100001-vertex PRO curve is thinned to a drawable size.
+  std::size_t svgs = 0;
+  for (std::size_t at = html.find("<svg"); at != std::string::npos; at = html.find("<svg", at + 1)) ++svgs;
+  EXPECT_EQ(svgs, 2u);
+  const std::regex poly("<polyline class=\"curve\"[^>]*points=\"([^\"]*)\"");
+  std::vector<std::size_t> point_counts;
+  for (auto it = std::sregex_iterator(html.begin(), html.end(), poly); it != std::sregex_iterator(); ++it) {
+    const std::string pts = (*it)[1];
+    point_counts.push_back(std::count(pts.begin(), pts.end(), ','));
+  }
+  ASSERT_EQ(point_counts.size(), 2u);
+  EXPECT_EQ(point_counts[0], d.roc.x.size());  // ROC: few vertices, all drawn
+  EXPECT_GT(point_counts[1], 100u);
+  EXPECT_LT(point_counts[1], 3000u);
+
+  // Worst false positive = the highest-scored good image (0.70) before the other good one;
+  // worst false negative = the lowest-scored defective image (0.30).
+  const auto fp_at = html.find("Worst false positives"), fn_at = html.find("Worst false negatives");
+  ASSERT_NE(fp_at, std::string::npos);
+  ASSERT_NE(fn_at, std::string::npos);
+  const std::string fp_part = html.substr(fp_at, fn_at - fp_at);
+  EXPECT_LT(fp_part.find("test/good/1.png"), fp_part.find("test/good/0.png"));
+  const std::string fn_part = html.substr(fn_at, html.find("All images") - fn_at);
+  EXPECT_LT(fn_part.find("test/Burrs/2.png"), fn_part.find("test/Missing/4.png"));
+  EXPECT_EQ(fn_part.find("test/Burrs/3.png"), std::string::npos);  // only worst_count = 2 shown
+
+  // Every referenced image exists in the report's folder.
+  const std::regex src("src=\"([^\"]*)\"");
+  std::size_t images = 0;
+  for (auto it = std::sregex_iterator(html.begin(), html.end(), src); it != std::sregex_iterator(); ++it) {
+    std::string url = (*it)[1], path;
+    for (std::size_t i = 0; i < url.size(); ++i) {  // undo the percent-encoding
+      if (url[i] == '%' && i + 2 < url.size()) {
+        path += char(std::stoi(url.substr(i + 1, 2), nullptr, 16));
+        i += 2;
+      } else {
+        path += url[i];
+      }
+    }
+    EXPECT_TRUE(fs::is_regular_file(dir / path)) << path;
+    ++images;
+  }
+  EXPECT_EQ(images, 4u * 4u - 1u);  // 2 FP rows + 2 FN rows, one without overlay
+  EXPECT_NE(html.find("%20"), std::string::npos);
+  EXPECT_NE(html.find("class=\"none\">-</td>"), std::string::npos);
+  // Nothing but the report and the images in the folder (no temporary left behind).
+  for (const auto& f : testkit::list_files(dir)) EXPECT_TRUE(f == "report.html" || f.rfind("maps/", 0) == 0) << f;
+}
+
+TEST(MetricsReport, BadImagePathsAreErrorsAndWriteNothing) {
+  const fs::path dir = testkit::temp_dir("metrics_report_bad");
+  ReportData d = make_report(dir);
+  d.images[1].heatmap_png = "maps/missing.png";
+  const fs::path out = dir / "report.html";
+  try {
+    write_report_html(out, d);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("report.html: image maps/missing.png (of test/good/1.png) does not exist"),
+              std::string::npos)
+        << e.what();
+  }
+  d.images[1].heatmap_png = dir / "maps/good 1_heat.png";  // absolute
+  EXPECT_THROW(write_report_html(out, d), Error);
+  d.images[1].heatmap_png = "maps/good 1_heat.png";
+  d.pro.y.pop_back();
+  EXPECT_THROW(write_report_html(out, d), Error);
+  EXPECT_FALSE(fs::exists(out));
+}
+
+}  // namespace
