@@ -97,17 +97,27 @@ std::vector<float> global_descriptor(const Image& rgb) {
   return g;
 }
 
-DescriptorIndex::DescriptorIndex(cv::Mat float_descriptors) : data_(std::move(float_descriptors)) {
+DescriptorIndex::DescriptorIndex(cv::Mat float_descriptors, int trees) : data_(std::move(float_descriptors)) {
   if (data_.rows >= 2)
-    index_ = std::make_unique<cv::flann::Index>(data_, cv::flann::KDTreeIndexParams(4), cvflann::FLANN_DIST_L2);
+    index_ = std::make_unique<cv::flann::Index>(data_, cv::flann::KDTreeIndexParams(trees), cvflann::FLANN_DIST_L2);
+}
+
+void DescriptorIndex::knn(const cv::Mat& queries, int k, cv::Mat& indices, cv::Mat& dists, int checks) const {
+  k = std::min(k, data_.rows);
+  if (!index_ || queries.rows == 0 || k < 1) {
+    indices = cv::Mat(queries.rows, std::max(k, 1), CV_32S, cv::Scalar(-1));
+    dists = cv::Mat(queries.rows, std::max(k, 1), CV_32F, cv::Scalar(0));
+    return;
+  }
+  // flann::Index::knnSearch is not const in OpenCV's API but only reads the tree.
+  const_cast<cv::flann::Index&>(*index_).knnSearch(queries, indices, dists, k, cv::flann::SearchParams(checks));
 }
 
 std::vector<DescriptorIndex::Match> DescriptorIndex::match(const cv::Mat& queries, float ratio) const {
   std::vector<Match> out;
   if (!index_ || queries.rows == 0) return out;
   cv::Mat indices, dists;
-  // flann::Index::knnSearch is not const in OpenCV's API but only reads the tree.
-  const_cast<cv::flann::Index&>(*index_).knnSearch(queries, indices, dists, 2, cv::flann::SearchParams(64));
+  knn(queries, 2, indices, dists);
   const float r2 = ratio * ratio;
   for (int i = 0; i < queries.rows; ++i) {
     const int j = indices.at<int>(i, 0);

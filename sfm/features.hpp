@@ -41,13 +41,15 @@ std::vector<float> global_descriptor(const Image& rgb);  // all zeros for a unif
 // A FLANN KD-tree over float descriptors; knn searches are read-only and may run concurrently.
 class DescriptorIndex {
  public:
-  explicit DescriptorIndex(cv::Mat float_descriptors);
+  explicit DescriptorIndex(cv::Mat float_descriptors, int trees = 4);
   // For each query row, the nearest row if it passes Lowe's ratio test: (query, train, squared L2).
   struct Match {
     int query, train;
     float distance2;
   };
   std::vector<Match> match(const cv::Mat& float_queries, float ratio) const;
+  // k nearest rows of each query row, nearest first (rows of `indices`/`distances2`; -1 where fewer).
+  void knn(const cv::Mat& float_queries, int k, cv::Mat& indices, cv::Mat& distances2, int checks = 64) const;
   int rows() const { return data_.rows; }
 
  private:

@@ -68,13 +68,58 @@ bool is_uniform(const std::vector<float>& global) {
   return true;
 }
 
+// Indices of the correspondences that project within `px` of their keypoint, in front of the camera.
+std::vector<int> count_inliers(const std::vector<cv::Point3d>& obj, const std::vector<cv::Point2d>& img, const Pose& pose,
+                               const Intrinsics& K, double px) {
+  std::vector<int> out;
+  const double thr2 = px * px;
+  for (size_t i = 0; i < obj.size(); ++i) {
+    const Eigen::Vector3d x = pose.R * Eigen::Vector3d(obj[i].x, obj[i].y, obj[i].z) + pose.t;
+    if (x.z() <= 0) continue;
+    const double du = K.fx * x.x() / x.z() + K.cx - img[i].x, dv = K.fy * x.y() / x.z() + K.cy - img[i].y;
+    if (du * du + dv * dv <= thr2) out.push_back(int(i));
+  }
+  return out;
+}
+
+Pose to_pose(const cv::Mat& rvec, const cv::Mat& tvec) {
+  cv::Matx33d R;
+  cv::Rodrigues(rvec, R);
+  Pose pose;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) pose.R(i, j) = R(i, j);
+    pose.t[i] = tvec.at<double>(i);
+  }
+  return pose;
+}
+
+// LM on the RANSAC inliers, then again on the inliers at 4 px and 2 px (while enough remain).
+Pose refine(const std::vector<cv::Point3d>& obj, const std::vector<cv::Point2d>& img, std::vector<int> inliers,
+            const cv::Matx33d& Km, cv::Mat rvec, cv::Mat tvec, double ransac_px, int min_inliers) {
+  const Intrinsics K{0, 0, Km(0, 0), Km(1, 1), Km(0, 2), Km(1, 2)};
+  for (double px : {ransac_px, std::min(ransac_px, 4.0), std::min(ransac_px, 2.0)}) {
+    if (px < ransac_px) {
+      std::vector<int> tighter = count_inliers(obj, img, to_pose(rvec, tvec), K, px);
+      if (int(tighter.size()) < std::max(6, min_inliers)) break;
+      inliers = std::move(tighter);
+    }
+    std::vector<cv::Point3d> o;
+    std::vector<cv::Point2d> p;
+    for (int i : inliers) {
+      o.push_back(obj[i]);
+      p.push_back(img[i]);
+    }
+    cv::solvePnPRefineLM(o, p, Km, cv::noArray(), rvec, tvec);
+  }
+  return to_pose(rvec, tvec);
+}
+
 }  // namespace
 
 struct Localizer::Impl {
   LocalizerOptions options;
   fs::path sparse_dir;
   ReferenceIndex index;
-  std::vector<std::unique_ptr<DescriptorIndex>> matchers;  // per reference
 
   // Retrieval: indices of the top-k references by cosine similarity of global descriptors.
   std::vector<int> retrieve(const std::vector<float>& global) const {
@@ -93,18 +138,52 @@ struct Localizer::Impl {
     return out;
   }
 
-  // Query keypoints matched to one reference's triangulated keypoints, one-to-one:
-  // (query keypoint, reference row).
-  std::vector<std::pair<int, int>> match_reference(int r, const cv::Mat& query_float) const {
-    std::map<int, DescriptorIndex::Match> best;  // by reference row
-    for (const DescriptorIndex::Match& m : matchers[r]->match(query_float, options.ratio)) {
-      auto it = best.find(m.train);
-      if (it == best.end() || m.distance2 < it->second.distance2) best[m.train] = m;
-    }
+  // 2D-3D candidates against the retrieved references' triangulated keypoints, searched in one
+  // combined index (one search per query keypoint instead of one per reference: ~k times
+  // cheaper). The ratio test compares the nearest descriptor with the nearest one of a
+  // *different* 3D point, since a point seen in several references has several close twins.
+  // Returns (query keypoint, point index).
+  std::vector<std::pair<int, int>> match_retrieved(const std::vector<int>& top, const cv::Mat& query_float) const {
+    int total = 0;
+    for (int r : top) total += floats[r].rows;
     std::vector<std::pair<int, int>> out;
-    for (const auto& [row, m] : best) out.emplace_back(m.query, row);
+    if (total < 2 || query_float.rows == 0) return out;
+    cv::Mat data(total, 128, CV_32F);
+    std::vector<int> point(total);
+    int row = 0;
+    for (int r : top) {
+      floats[r].copyTo(data.rowRange(row, row + floats[r].rows));
+      for (int i = 0; i < floats[r].rows; ++i) point[row + i] = index.references[r].point[i];
+      row += floats[r].rows;
+    }
+    const DescriptorIndex combined(data, 2);
+    cv::Mat nn, d2;
+    constexpr int kNeighbours = 8;
+    combined.knn(query_float, kNeighbours, nn, d2, 48);
+    const float r2 = options.ratio * options.ratio;
+    std::map<int, std::pair<float, int>> best;  // point -> (distance, query): one query keypoint per point
+    for (int q = 0; q < nn.rows; ++q) {
+      const int first = nn.at<int>(q, 0);
+      if (first < 0) continue;
+      const int p = point[first];
+      const float d1 = d2.at<float>(q, 0);
+      bool pass = true;
+      for (int j = 1; j < nn.cols; ++j) {
+        const int other = nn.at<int>(q, j);
+        if (other < 0) break;
+        if (point[other] != p) {
+          pass = d1 < r2 * d2.at<float>(q, j);
+          break;
+        }
+      }
+      if (!pass) continue;
+      auto it = best.find(p);
+      if (it == best.end() || d1 < it->second.first) best[p] = {d1, q};
+    }
+    for (const auto& [p, dq] : best) out.emplace_back(dq.second, p);
     return out;
   }
+  std::vector<cv::Mat> floats;  // per reference: float descriptors of its triangulated keypoints
 };
 
 Localizer::Localizer(const fs::path& sparse_dir, const LocalizerOptions& options) : impl_(std::make_unique<Impl>()) {
@@ -112,8 +191,7 @@ Localizer::Localizer(const fs::path& sparse_dir, const LocalizerOptions& options
   impl_->sparse_dir = sparse_dir;
   impl_->index = read_index(sparse_dir / kIndexFile);
   if (impl_->index.references.empty()) fail_file(sparse_dir / kIndexFile, "no reference views in the model");
-  for (const IndexedReference& r : impl_->index.references)
-    impl_->matchers.push_back(std::make_unique<DescriptorIndex>(descriptors_as_float(r.descriptors)));
+  for (const IndexedReference& r : impl_->index.references) impl_->floats.push_back(descriptors_as_float(r.descriptors));
 }
 
 Localizer::~Localizer() = default;
@@ -157,20 +235,13 @@ Localization Localizer::localize(const Image& input) const {
     };
     if (f.size() == 0) return fallback("no local features");
 
-    // 2D-3D candidates from every retrieved reference, each (query keypoint, point) once.
     t0 = Clock::now();
-    std::set<std::pair<int, int>> seen;
     std::vector<cv::Point3d> obj;
     std::vector<cv::Point2d> img;
-    for (int r : top) {
-      const IndexedReference& ref = m.index.references[r];
-      for (const auto& [q, row] : m.match_reference(r, qf)) {
-        const int point = ref.point[row];
-        if (!seen.insert({q, point}).second) continue;
-        const Eigen::Vector3d& X = m.index.xyz[point];
-        obj.emplace_back(X.x(), X.y(), X.z());
-        img.emplace_back(f.xy[q].x(), f.xy[q].y());
-      }
+    for (const auto& [q, point] : m.match_retrieved(top, qf)) {
+      const Eigen::Vector3d& X = m.index.xyz[point];
+      obj.emplace_back(X.x(), X.y(), X.z());
+      img.emplace_back(f.xy[q].x(), f.xy[q].y());
     }
     out.correspondences = int(obj.size());
     out.matching_ms = ms_since(t0);
@@ -204,30 +275,11 @@ Localization Localizer::localize(const Image& input) const {
       return fallback("PnP found " + std::to_string(inliers.size()) + " inliers of " + std::to_string(obj.size()) +
                       " matches (needs " + std::to_string(m.options.min_inliers) + ")");
 
-    // Levenberg-Marquardt on the inliers, then the inliers of the refined pose.
+    // Levenberg-Marquardt on the inliers with a shrinking threshold: at 12 px a wrong match to a
+    // neighbouring stud of a repeated texture is an "inlier" and pulls a least-squares fit.
     t0 = Clock::now();
-    std::vector<cv::Point3d> obj_in;
-    std::vector<cv::Point2d> img_in;
-    for (int i : inliers) {
-      obj_in.push_back(obj[i]);
-      img_in.push_back(img[i]);
-    }
-    cv::solvePnPRefineLM(obj_in, img_in, Km, cv::noArray(), rvec, tvec);
-    cv::Matx33d Rcv;
-    cv::Rodrigues(rvec, Rcv);
-    Pose pose;
-    for (int i = 0; i < 3; ++i) {
-      for (int j = 0; j < 3; ++j) pose.R(i, j) = Rcv(i, j);
-      pose.t[i] = tvec.at<double>(i);
-    }
-    int count = 0;
-    const double thr2 = m.options.ransac_px * m.options.ransac_px;
-    for (size_t i = 0; i < obj.size(); ++i) {
-      const Eigen::Vector3d x = pose.R * Eigen::Vector3d(obj[i].x, obj[i].y, obj[i].z) + pose.t;
-      if (x.z() <= 0) continue;
-      const double du = K.fx * x.x() / x.z() + K.cx - img[i].x, dv = K.fy * x.y() / x.z() + K.cy - img[i].y;
-      if (du * du + dv * dv <= thr2) ++count;
-    }
+    Pose pose = refine(obj, img, inliers, Km, rvec, tvec, m.options.ransac_px, m.options.min_inliers);
+    const int count = int(count_inliers(obj, img, pose, K, m.options.ransac_px).size());
     out.refine_ms = ms_since(t0);
     out.inliers = count;
     if (count < m.options.min_inliers || !pose.R.allFinite() || !pose.t.allFinite())
