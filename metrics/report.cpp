@@ -71,8 +71,6 @@ std::string svg_plot(const std::string& title, const Curve& c, double x_max, con
     << W << ' ' << H << "\" role=\"img\" aria-label=\"" << escape(title) << "\">\n";
   s << "<text x=\"" << W / 2 << "\" y=\"18\" text-anchor=\"middle\" font-weight=\"bold\">" << escape(title)
     << "</text>\n";
-  s << "<rect x=\"" << L << "\" y=\"" << T << "\" width=\"" << pw << "\" height=\"" << ph
-    << "\" fill=\"none\" stroke=\"#444\"/>\n";
   for (int i = 0; i <= 5; ++i) {
     const double fx = x_max * i / 5.0, fy = i / 5.0;
     s << "<line x1=\"" << sx(fx) << "\" y1=\"" << T << "\" x2=\"" << sx(fx) << "\" y2=\"" << T + ph
@@ -84,6 +82,8 @@ std::string svg_plot(const std::string& title, const Curve& c, double x_max, con
       << "<text x=\"" << L - 4 << "\" y=\"" << sy(fy) + 4 << "\" text-anchor=\"end\" font-size=\"11\">"
       << fmt("%.1f", fy) << "</text>\n";
   }
+  s << "<rect x=\"" << L << "\" y=\"" << T << "\" width=\"" << pw << "\" height=\"" << ph
+    << "\" fill=\"none\" stroke=\"#444\"/>\n";
   s << "<text x=\"" << L + pw / 2 << "\" y=\"" << H - 6 << "\" text-anchor=\"middle\" font-size=\"12\">"
     << escape(x_label) << "</text>\n";
   s << "<text x=\"12\" y=\"" << T + ph / 2 << "\" text-anchor=\"middle\" font-size=\"12\" transform=\"rotate(-90 12 "
@@ -199,11 +199,13 @@ void write_report_html(const std::filesystem::path& path, const ReportData& data
     << "</td><td class=\"num\">" << metric(data.aupro) << "</td></tr>\n";
   for (const auto& [type, m] : data.per_type) {
     const auto n = type_count.find(type);
-    h << "<tr><td>" << escape(type) << "</td><td class=\"num\">" << (n == type_count.end() ? 0 : n->second)
-      << "</td><td class=\"num\">" << metric(m[0]) << "</td><td class=\"num\">" << metric(m[1])
+    h << "<tr><td>" << escape(type) << " + good</td><td class=\"num\">" << (n == type_count.end() ? 0 : n->second)
+      << " + " << good.size() << "</td><td class=\"num\">" << metric(m[0]) << "</td><td class=\"num\">" << metric(m[1])
       << "</td><td class=\"num\">" << metric(m[2]) << "</td></tr>\n";
   }
-  h << "</table>\n";
+  h << "</table>\n<p><small>Each defect type is scored together with all good images. AUPRO integrates "
+       "per-region overlap up to FPR "
+    << fmt("%.2f", data.pro.x.empty() ? 0.3 : data.pro.x.back()) << ", divided by that limit.</small></p>\n";
 
   const double pro_limit = data.pro.x.empty() ? 0.3 : std::max(data.pro.x.back(), 1e-9);
   h << "<h2>Curves</h2>\n<div class=\"plots\">\n"

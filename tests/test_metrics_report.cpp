@@ -73,8 +73,8 @@ TEST(MetricsReport, HoldsNumbersCurvesAndExistingImages) {
   EXPECT_EQ(html.find("<01>"), std::string::npos);
   for (const char* number : {"0.6667", "0.9877", "0.9123", "0.9911", "0.9522", "0.9733", "n/a"})
     EXPECT_NE(html.find(number), std::string::npos) << number;
-  EXPECT_NE(html.find("<td>Burrs</td>"), std::string::npos);
-  EXPECT_NE(html.find("<td>Missing</td>"), std::string::npos);
+  EXPECT_NE(html.find("<td>Burrs + good</td><td class=\"num\">2 + 2</td>"), std::string::npos);
+  EXPECT_NE(html.find("<td>Missing + good</td><td class=\"num\">1 + 2</td>"), std::string::npos);
   // 1 of 2 good images above 0.6; 2 of 3 defective ones below it.
   EXPECT_NE(html.find("1 of 2 good images flagged"), std::string::npos);
   EXPECT_NE(html.find("2 of 3 defective images missed"), std::string::npos);
