@@ -1,0 +1,22 @@
+// Shared by the image-loss passes (train/loss.cpp): planar float images, the separable
+// 11-tap Gaussian window and the push block every loss pass takes.
+#ifndef SPLATPOSE_LOSS_COMMON_GLSL
+#define SPLATPOSE_LOSS_COMMON_GLSL
+
+const uint TAPS = 11, HALF = 5;
+
+layout(push_constant) uniform Push {
+  float weights[TAPS];  // normalised 1-D Gaussian, sigma 1.5 (computed on the host)
+  uint width;
+  uint height;
+  uint planes;       // ssim_blur: planes of width*height floats
+  uint vertical;     // ssim_blur: 0 = along rows, 1 = along columns
+  float scale_ssim;  // -lambda / N: d loss / d mean(SSIM map), N = 3 W H
+  float scale_l1;    // (1 - lambda) / N
+};
+
+// SSIM stabilisers for images in [0, 1] (3DGS: (0.01)^2 and (0.03)^2).
+const float C1 = 0.0001;
+const float C2 = 0.0009;
+
+#endif

@@ -1,0 +1,129 @@
+// Device Adam against the C++ reference (torch.optim.Adam's update), the non-finite flag,
+// and the exponential position learning-rate schedule.
+#include <cmath>
+#include <limits>
+#include <random>
+
+#include "core/error.hpp"
+#include "testing/testing.hpp"
+#include "train/adam.hpp"
+
+using namespace splatpose;
+using namespace splatpose::train;
+
+namespace {
+
+class TrainAdam : public testkit::DeviceTest {};
+
+std::vector<float> random_floats(std::size_t n, float scale, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<float> d(0, scale);
+  std::vector<float> v(n);
+  for (float& x : v) x = d(rng);
+  return v;
+}
+
+TEST_F(TrainAdam, StepsMatchReference) {
+  const std::size_t n = 1000 + 37;  // not a multiple of the workgroup
+  std::vector<float> p = random_floats(n, 1, 1), m(n, 0), v(n, 0);
+  gpu::Buffer bp(ctx(), n * 4, "p"), bg(ctx(), n * 4, "g"), bm(ctx(), n * 4, "m"), bv(ctx(), n * 4, "v"),
+      flags(ctx(), 4, "flags");
+  bp.upload(p);
+  bm.upload(m);
+  bv.upload(v);
+  flags.upload(std::vector<std::uint32_t>{0});
+  Adam adam(ctx());
+  const float lrs[] = {1e-3f, 5e-2f, 1.6e-4f, 2.5e-3f};
+  for (int step = 1; step <= 4; ++step) {
+    // Gradients of very different magnitudes (including exact zeros: eps = 1e-15 matters).
+    std::vector<float> g = random_floats(n, step == 2 ? 1e-6f : 0.3f, 10 + step);
+    for (std::size_t i = 0; i < n; i += 97) g[i] = 0;
+    bg.upload(g);
+    gpu::Commands cmd(ctx());
+    adam.record(cmd, bp, bg, bm, bv, n, lrs[step - 1], step, flags, 1);
+    cmd.submit_and_wait();
+    adam_reference(p, g, m, v, lrs[step - 1], step);
+    const auto dp = bp.download<float>(n), dm = bm.download<float>(n), dv = bv.download<float>(n);
+    for (std::size_t i = 0; i < n; ++i) {
+      ASSERT_NEAR(dp[i], p[i], 1e-6f * std::max(1.0f, std::abs(p[i]))) << "step " << step << " i " << i;
+      // m = 0.9 m + 0.1 g cancels: compare to the rounding of its ~0.03-sized operands.
+      ASSERT_NEAR(dm[i], m[i], 1e-6f * std::abs(m[i]) + 2e-8f) << "step " << step << " i " << i;
+      ASSERT_NEAR(dv[i], v[i], 1e-5f * std::abs(v[i]) + 1e-20f);
+    }
+  }
+  EXPECT_EQ(flags.download<std::uint32_t>(1)[0], 0u);
+}
+
+TEST_F(TrainAdam, FirstStepMovesByTheLearningRate) {
+  // m_hat / sqrt(v_hat) = sign(g) on step 1: each parameter moves by lr against its gradient.
+  const std::size_t n = 5;
+  const std::vector<float> g = {2.0f, -1e-4f, 0.0f, 30.0f, -7.0f};
+  gpu::Buffer bp(ctx(), n * 4, "p"), bg(ctx(), n * 4, "g"), bm(ctx(), n * 4, "m"), bv(ctx(), n * 4, "v"),
+      flags(ctx(), 4, "flags");
+  bp.upload(std::vector<float>(n, 1.0f));
+  bg.upload(g);
+  bm.upload(std::vector<float>(n, 0.0f));
+  bv.upload(std::vector<float>(n, 0.0f));
+  flags.upload(std::vector<std::uint32_t>{0});
+  Adam adam(ctx());
+  gpu::Commands cmd(ctx());
+  adam.record(cmd, bp, bg, bm, bv, n, 0.01f, 1, flags, 1);
+  cmd.submit_and_wait();
+  const std::vector<float> expect = {0.99f, 1.01f, 1.0f, 0.99f, 1.01f};
+  const auto dp = bp.download<float>(n);
+  for (std::size_t i = 0; i < n; ++i) EXPECT_NEAR(dp[i], expect[i], 1e-6f) << i;
+}
+
+TEST_F(TrainAdam, OnlyTheFirstCountFloatsChange) {
+  const std::size_t n = 300, count = 257;
+  gpu::Buffer bp(ctx(), n * 4, "p"), bg(ctx(), n * 4, "g"), bm(ctx(), n * 4, "m"), bv(ctx(), n * 4, "v"),
+      flags(ctx(), 4, "flags");
+  bp.upload(std::vector<float>(n, 1.0f));
+  bg.upload(std::vector<float>(n, 1.0f));
+  bm.upload(std::vector<float>(n, 0.0f));
+  bv.upload(std::vector<float>(n, 0.0f));
+  flags.upload(std::vector<std::uint32_t>{0});
+  Adam adam(ctx());
+  gpu::Commands cmd(ctx());
+  adam.record(cmd, bp, bg, bm, bv, count, 0.1f, 1, flags, 1);
+  cmd.submit_and_wait();
+  const auto dp = bp.download<float>(n);
+  EXPECT_NEAR(dp[count - 1], 0.9f, 1e-6f);
+  EXPECT_EQ(dp[count], 1.0f);
+}
+
+TEST_F(TrainAdam, NonFiniteResultSetsItsFlag) {
+  const std::size_t n = 600;
+  gpu::Buffer bp(ctx(), n * 4, "p"), bg(ctx(), n * 4, "g"), bm(ctx(), n * 4, "m"), bv(ctx(), n * 4, "v"),
+      flags(ctx(), 4, "flags");
+  std::vector<float> g(n, 0.5f);
+  g[433] = std::numeric_limits<float>::quiet_NaN();
+  bp.upload(std::vector<float>(n, 0.0f));
+  bg.upload(g);
+  bm.upload(std::vector<float>(n, 0.0f));
+  bv.upload(std::vector<float>(n, 0.0f));
+  flags.upload(std::vector<std::uint32_t>{0x10});
+  Adam adam(ctx());
+  gpu::Commands cmd(ctx());
+  adam.record(cmd, bp, bg, bm, bv, n, 0.1f, 1, flags, 0x4);
+  cmd.submit_and_wait();
+  EXPECT_EQ(flags.download<std::uint32_t>(1)[0], 0x14u);  // ORed into what was there
+  EXPECT_TRUE(std::isnan(bp.download<float>(n)[433]));
+}
+
+TEST(TrainAdamSchedule, ExponentialLearningRate) {
+  EXPECT_DOUBLE_EQ(exponential_lr(1.6e-4, 1.6e-6, 0, 100), 1.6e-4);
+  EXPECT_NEAR(exponential_lr(1.6e-4, 1.6e-6, 50, 100), 1.6e-5, 1e-12);  // geometric midpoint
+  EXPECT_NEAR(exponential_lr(1.6e-4, 1.6e-6, 100, 100), 1.6e-6, 1e-15);
+  EXPECT_NEAR(exponential_lr(1.6e-4, 1.6e-6, 500, 100), 1.6e-6, 1e-15);  // constant after
+}
+
+TEST_F(TrainAdam, RejectsStepZeroAndSmallBuffers) {
+  gpu::Buffer b(ctx(), 64, "b"), flags(ctx(), 4, "flags");
+  Adam adam(ctx());
+  gpu::Commands cmd(ctx());
+  EXPECT_THROW(adam.record(cmd, b, b, b, b, 16, 0.1f, 0, flags, 1), Error);
+  EXPECT_THROW(adam.record(cmd, b, b, b, b, 17, 0.1f, 1, flags, 1), Error);
+}
+
+}  // namespace

@@ -1,0 +1,57 @@
+#include "train/adam.hpp"
+
+#include <shaders/spirv.hpp>
+
+#include <algorithm>
+#include <cmath>
+
+#include "core/error.hpp"
+
+namespace splatpose::train {
+
+namespace {
+constexpr std::uint32_t kWG = 256;
+struct AdamPush {
+  std::uint32_t n, flag_bit;
+  float step_size, beta1, beta2, eps, sqrt_bc2;
+};
+}  // namespace
+
+Adam::Adam(const gpu::Context& ctx, AdamSettings settings)
+    : ctx_(&ctx), settings_(settings), kernel_(ctx, {"adam", spirv::train_adam, 5, sizeof(AdamPush), {kWG}}) {}
+
+void Adam::record(gpu::Commands& cmd, const gpu::Buffer& param, const gpu::Buffer& grad, const gpu::Buffer& m,
+                  const gpu::Buffer& v, std::size_t count, float lr, int step, const gpu::Buffer& flags,
+                  std::uint32_t flag_bit) const {
+  if (step < 1) throw Error("adam: step counts from 1");
+  for (const gpu::Buffer* b : {&param, &grad, &m, &v})
+    if (b->size() < count * sizeof(float)) throw Error("adam: buffer " + b->label() + " is too small");
+  if (count == 0) return;
+  const double bc1 = 1 - std::pow(double(settings_.beta1), step);
+  const double bc2 = 1 - std::pow(double(settings_.beta2), step);
+  AdamPush p{std::uint32_t(count), flag_bit, float(lr / bc1), settings_.beta1, settings_.beta2, settings_.eps,
+             float(std::sqrt(bc2))};
+  cmd.dispatch(kernel_, {&param, &grad, &m, &v, &flags}, p, gpu::groups_1d(gpu::ceil_div(count, kWG), ctx_->info()));
+}
+
+void adam_reference(std::vector<float>& param, const std::vector<float>& grad, std::vector<float>& m,
+                    std::vector<float>& v, float lr, int step, const AdamSettings& s) {
+  const double b1 = s.beta1, b2 = s.beta2;
+  const double bc1 = 1 - std::pow(b1, step), bc2 = 1 - std::pow(b2, step);
+  for (std::size_t i = 0; i < param.size(); ++i) {
+    const double g = grad[i];
+    const double mi = b1 * m[i] + (1 - b1) * g;
+    const double vi = b2 * v[i] + (1 - b2) * g * g;
+    m[i] = float(mi);
+    v[i] = float(vi);
+    param[i] = float(param[i] - (lr / bc1) * mi / (std::sqrt(vi) / std::sqrt(bc2) + s.eps));
+  }
+}
+
+double exponential_lr(double lr_init, double lr_final, int step, int max_steps) {
+  if (max_steps <= 0) return lr_final;
+  const double t = std::clamp(double(step) / max_steps, 0.0, 1.0);
+  return std::exp(std::log(lr_init) * (1 - t) + std::log(lr_final) * t);
+}
+
+}  // namespace splatpose::train

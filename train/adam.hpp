@@ -1,0 +1,40 @@
+#pragma once
+// Adam on the device, as torch.optim.Adam (what 3DGS uses): betas (0.9, 0.999), eps 1e-15.
+#include <cstdint>
+#include <vector>
+
+#include "engine/commands.hpp"
+
+namespace splatpose::train {
+
+struct AdamSettings {
+  float beta1 = 0.9f, beta2 = 0.999f, eps = 1e-15f;
+};
+
+class Adam {
+ public:
+  explicit Adam(const gpu::Context& ctx, AdamSettings settings = {});
+  const AdamSettings& settings() const { return settings_; }
+
+  // One step (`step` = 1 for the first) over the first `count` floats of param, using
+  // grad and the moments m, v. A non-finite parameter afterwards sets `flag_bit` in the
+  // first uint of `flags`.
+  void record(gpu::Commands& cmd, const gpu::Buffer& param, const gpu::Buffer& grad, const gpu::Buffer& m,
+              const gpu::Buffer& v, std::size_t count, float lr, int step, const gpu::Buffer& flags,
+              std::uint32_t flag_bit) const;
+
+ private:
+  const gpu::Context* ctx_;
+  AdamSettings settings_;
+  gpu::Kernel kernel_;
+};
+
+// Plain C++ reference (double arithmetic, float storage), same update.
+void adam_reference(std::vector<float>& param, const std::vector<float>& grad, std::vector<float>& m,
+                    std::vector<float>& v, float lr, int step, const AdamSettings& settings = {});
+
+// 3DGS get_expon_lr_func without the delay: log-linear from lr_init at step 0 to lr_final
+// at max_steps, constant after.
+double exponential_lr(double lr_init, double lr_final, int step, int max_steps);
+
+}  // namespace splatpose::train
