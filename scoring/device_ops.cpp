@@ -15,7 +15,7 @@ namespace {
 struct ConvPush {
   std::uint32_t in_c, in_h, in_w, batch, out_h, out_w, stride, act;
   std::int32_t pad_top, pad_left;
-  std::uint32_t count;
+  std::uint32_t out_c;
 };
 struct PointwisePush {
   std::uint32_t m, n, k, act, has_residual, tiles_n;
@@ -49,8 +49,8 @@ struct BlurPush {
   float k[kMaxBlurTaps];
 };
 
-constexpr std::uint32_t kPointwiseTm = 32, kPointwiseTn = 64;  // pointwise.comp's tile
-constexpr std::uint32_t kConvWg = 64;
+constexpr std::uint32_t kPointwiseTm = 16, kPointwiseTn = 64 * 2;  // pointwise.comp: TM channels x WG * RN pixels
+constexpr std::uint32_t kConvWg = 64, kConvChannels = 8;  // conv2d.comp: OCB
 
 std::uint32_t act_code(Activation a) {
   switch (a) {
@@ -75,8 +75,10 @@ std::vector<float> pack_squeeze_excite(const Layer& l) {
   return p;
 }
 
-DeviceOps::DeviceOps(const gpu::Context& ctx)
-    : ctx_(&ctx), wg_(std::min<std::uint32_t>(256, std::max<std::uint32_t>(ctx.info().max_workgroup_invocations, 64))) {}
+DeviceOps::DeviceOps(const gpu::Context& ctx, std::optional<bool> pointwise_staged)
+    : ctx_(&ctx),
+      wg_(std::min<std::uint32_t>(256, std::max<std::uint32_t>(ctx.info().max_workgroup_invocations, 64))),
+      pointwise_staged_(pointwise_staged.value_or(ctx.info().type != gpu::DeviceType::cpu)) {}
 
 const gpu::Kernel& DeviceOps::kernel(const std::string& name, std::span<const std::uint32_t> spirv,
                                      std::uint32_t buffers, std::uint32_t push_bytes, std::vector<std::uint32_t> spec) {
@@ -99,12 +101,18 @@ void DeviceOps::conv(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& weig
   if (!dw && l.type != OpType::Conv2d) throw Error("layer '" + l.name + "': not a convolution");
   const int oh = conv_output_size(in_shape.height, l.kernel, l.stride, l.pad.top, l.pad.bottom);
   const int ow = conv_output_size(in_shape.width, l.kernel, l.stride, l.pad.left, l.pad.right);
-  const std::size_t count = std::size_t(l.out_channels) * batch * oh * ow;
   ConvPush p{u32(in_shape.channels), u32(in_shape.height), u32(in_shape.width), u32(batch), u32(oh), u32(ow),
-             u32(l.stride),           act_code(l.activation), l.pad.top,        l.pad.left,  u32(count)};
+             u32(l.stride),           act_code(l.activation), l.pad.top,        l.pad.left,  u32(l.out_channels)};
+  // x: pixel blocks; y: planes (depthwise) or image x block of kConvChannels outputs (dense).
+  const std::uint64_t pixel_groups = gpu::ceil_div(std::uint64_t(oh) * ow, kConvWg);
+  const std::uint64_t y = dw ? std::uint64_t(l.out_channels) * batch
+                             : std::uint64_t(batch) * gpu::ceil_div(l.out_channels, kConvChannels);
+  const gpu::DeviceInfo& info = ctx_->info();
+  if (pixel_groups > info.max_workgroup_count[0] || y > info.max_workgroup_count[1])
+    throw Error("layer '" + l.name + "': feature map too large for one dispatch");
   const gpu::Kernel& k = dw ? kernel("depthwise", spirv::scoring_depthwise, 4, sizeof(ConvPush), {kConvWg, u32(l.kernel)})
                             : kernel("conv2d", spirv::scoring_conv2d, 4, sizeof(ConvPush), {kConvWg, u32(l.kernel)});
-  cmd.dispatch(k, {&in, &weights, &bias, &out}, p, groups(count, kConvWg));
+  if (oh > 0 && ow > 0) cmd.dispatch(k, {&in, &weights, &bias, &out}, p, gpu::Groups{u32(pixel_groups), u32(y), 1});
 }
 
 void DeviceOps::pointwise(gpu::Commands& cmd, int m, int n, int k, Activation act, const gpu::Buffer& weights,
@@ -113,7 +121,7 @@ void DeviceOps::pointwise(gpu::Commands& cmd, int m, int n, int k, Activation ac
   const std::uint32_t tiles_m = u32(gpu::ceil_div(m, kPointwiseTm)), tiles_n = u32(gpu::ceil_div(n, kPointwiseTn));
   PointwisePush p{u32(m), u32(n), u32(k), act_code(act), residual ? 1u : 0u, tiles_n};
   // Without a residual the binding is never read; the input stands in for it.
-  cmd.dispatch(kernel("pointwise", spirv::scoring_pointwise, 5, sizeof(PointwisePush)),
+  cmd.dispatch(kernel("pointwise", spirv::scoring_pointwise, 5, sizeof(PointwisePush), {pointwise_staged_ ? 1u : 0u}),
                {&in, &weights, &bias, residual ? residual : &in, &out}, p,
                gpu::groups_1d(std::uint64_t(tiles_m) * tiles_n, ctx_->info()));
 }

@@ -7,6 +7,7 @@
 #include <map>
 #include <span>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -27,7 +28,10 @@ struct PlaneLayout {
 
 class DeviceOps {
  public:
-  explicit DeviceOps(const gpu::Context& ctx);
+  // The pointwise kernel stages weight tiles in shared memory on GPUs and reads them
+  // directly on CPU drivers (no barriers); `pointwise_staged` overrides (tests run both).
+  explicit DeviceOps(const gpu::Context& ctx, std::optional<bool> pointwise_staged = std::nullopt);
+  bool pointwise_staged() const { return pointwise_staged_; }
 
   // Conv2d / Depthwise: `layer` supplies kernel, stride, padding, activation and channel
   // counts; weights and bias already on the device.
@@ -66,6 +70,7 @@ class DeviceOps {
 
   const gpu::Context* ctx_;
   std::uint32_t wg_;  // 1-D workgroup size of the elementwise kernels
+  bool pointwise_staged_;
   std::map<std::string, std::unique_ptr<gpu::Kernel>> kernels_;  // by name + variant
 };
 

@@ -139,6 +139,41 @@ TEST_F(ScoringDevice, PointwiseTiledProductOddShapes) {
     }
 }
 
+TEST_F(ScoringDevice, PointwiseBothVariantsWithResidual) {
+  // Shared-memory staged (GPUs) and direct (CPU drivers) variants, each with and without
+  // the fused residual, on shapes with partial tiles; whichever the device picks by
+  // default is also covered through Scorer above.
+  gpu::Context& c = ctx();
+  gpu::Commands cmd(c);
+  std::uint32_t seed = 250;
+  for (bool staged : {false, true}) {
+    DeviceOps ops(c, staged);
+    ASSERT_EQ(ops.pointwise_staged(), staged);
+    struct Case {
+      int k, m, n;
+    };
+    for (Case cs : {Case{19, 37, 63}, Case{45, 70, 143}, Case{1, 1, 1}, Case{33, 16, 128}})
+      for (bool residual : {false, true}) {
+        const Layer l = make_layer(OpType::Pointwise, cs.k, cs.m, 1, 1, {}, Activation::None, seed++);
+        const Tensor x = random_tensor(cs.k, 1, cs.n, seed++);
+        const Tensor r = random_tensor(cs.m, 1, cs.n, seed++);
+        gpu::Buffer bx(c, x.data.size() * 4, "x"), bw(c, l.weights.size() * 4, "w"), bb(c, l.bias.size() * 4, "b"),
+            br(c, r.data.size() * 4, "r"), by(c, r.data.size() * 4, "y");
+        bx.upload(x.data);
+        bw.upload(l.weights);
+        bb.upload(l.bias);
+        br.upload(r.data);
+        ops.pointwise(cmd, cs.m, cs.n, cs.k, Activation::Relu6, bw, bb, bx, residual ? &br : nullptr, by);
+        cmd.submit_and_wait();
+        Tensor want = run_layer_reference(l, {&x});
+        for (size_t i = 0; i < want.data.size(); ++i)
+          want.data[i] = apply_activation(Activation::Relu6, want.data[i] + (residual ? r.data[i] : 0.0f));
+        EXPECT_LE(relative_l2(by.download<float>(want.data.size()), want.data), 1e-5)
+            << (staged ? "staged " : "direct ") << cs.k << "->" << cs.m << " x " << cs.n << (residual ? " +residual" : "");
+      }
+  }
+}
+
 TEST_F(ScoringDevice, ResidualAddFusedAndStandaloneAndActivation) {
   // Fused: Add(input, pointwise(input)) runs as one pointwise with a residual.
   Network fused;

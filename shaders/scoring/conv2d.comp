@@ -1,13 +1,17 @@
 #version 450
-// Dense KxK convolution (the stems: 3 -> 32/48 channels), one output value per thread.
-// Zero padding is explicit (pad_top/left; the bottom/right pads only show in out_h/out_w).
+// Dense KxK convolution (the stems: 3 -> 32/48 channels). Workgroup (x: pixel block,
+// y: image b and a block of OCB output channels); each thread computes OCB channels of
+// one output pixel, so every input value it loads feeds OCB multiply-adds, and the
+// weights are the same for the whole workgroup (uniform loads). Zero padding is explicit
+// (pad_top/left; the bottom/right pads only show in out_h/out_w).
 #extension GL_GOOGLE_include_directive : require
-#include "common.glsl"
+#extension GL_EXT_control_flow_attributes : require
 #include "cnn_common.glsl"
 
 layout(constant_id = 0) const uint WG = 64;
 layout(constant_id = 1) const uint K = 3;
 layout(local_size_x_id = 0) in;
+const uint OCB = 8;
 
 layout(std430, binding = 0) readonly buffer In { float src[]; };
 layout(std430, binding = 1) readonly buffer Weights { float w[]; };  // [out][in][K][K]
@@ -17,31 +21,35 @@ layout(push_constant) uniform Push {
   uint in_c, in_h, in_w, batch;
   uint out_h, out_w, stride, act;
   int pad_top, pad_left;
-  uint count;  // out_c * batch * out_h * out_w
+  uint out_c;
 };
 
 void main() {
-  const uint i = linear_group() * WG + gl_LocalInvocationID.x;
-  if (i >= count) return;
-  const uint x = i % out_w;
-  uint t = i / out_w;
-  const uint y = t % out_h;
-  t /= out_h;
-  const uint b = t % batch, o = t / batch;
+  const uint pix = gl_WorkGroupID.x * WG + gl_LocalInvocationID.x;
+  const uint b = gl_WorkGroupID.y % batch, o0 = (gl_WorkGroupID.y / batch) * OCB;
+  const uint plane_out = out_h * out_w;
+  if (pix >= plane_out) return;
+  const uint x = pix % out_w, y = pix / out_w;
   const int iy0 = int(y * stride) - pad_top, ix0 = int(x * stride) - pad_left;
-  float acc = bias[o];
+  float acc[OCB];
+  [[unroll]] for (uint j = 0; j < OCB; ++j) acc[j] = 0.0;
   for (uint c = 0; c < in_c; ++c) {
     const uint plane = (c * batch + b) * in_h * in_w;
-    const uint wb = (o * in_c + c) * K * K;
     for (uint ky = 0; ky < K; ++ky) {
       const int iy = iy0 + int(ky);
-      if (iy < 0 || iy >= int(in_h)) continue;
       for (uint kx = 0; kx < K; ++kx) {
         const int ix = ix0 + int(kx);
-        if (ix < 0 || ix >= int(in_w)) continue;
-        acc += w[wb + ky * K + kx] * src[plane + uint(iy) * in_w + uint(ix)];
+        const bool inside = iy >= 0 && iy < int(in_h) && ix >= 0 && ix < int(in_w);
+        const float v = inside ? src[plane + uint(iy) * in_w + uint(ix)] : 0.0;
+        [[unroll]] for (uint j = 0; j < OCB; ++j) {
+          const uint o = min(o0 + j, out_c - 1u);  // a partial block repeats the last channel, never stored
+          acc[j] = fma(w[((o * in_c + c) * K + ky) * K + kx], v, acc[j]);
+        }
       }
     }
   }
-  dst[i] = activate(acc, act);
+  [[unroll]] for (uint j = 0; j < OCB; ++j) {
+    const uint o = o0 + j;
+    if (o < out_c) dst[(o * batch + b) * plane_out + pix] = activate(acc[j] + bias[o], act);
+  }
 }
