@@ -52,6 +52,8 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
                 std::to_string(frame_.height) + " colour gradient");
   const gpu::DeviceInfo& info = ctx_->info();
   const bool cas = options.force_cas.value_or(false) || !info.float_atomic_add_buffer;
+  // The reduction pays on GPUs (many pixels of a tile hit one Gaussian's accumulators at
+  // once); on lavapipe it ties with float atomics and beats CAS by ~15 % (bench_backward).
   const bool reduce = options.subgroup_reduce.value_or(info.subgroup_arithmetic);
   if (reduce && !info.subgroup_arithmetic) throw Error("render: the subgroup reduction needs subgroup arithmetic");
   const std::uint32_t n = std::uint32_t(model.size());

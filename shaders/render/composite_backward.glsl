@@ -85,8 +85,10 @@ void main() {
     vec4 s0 = vec4(0), s1 = vec4(0);
     float s2 = 0.0;
     bool contributes = false;
+    // Loaded outside the branch: with REDUCE the index is subgroup-uniform, and an
+    // unmasked uniform load stays a scalar load on CPU drivers (a masked one is a gather).
+    const Projected p = projected[g];
     if (k <= walked) {
-      const Projected p = projected[g];
       const vec2 d = p.mean - pf;
       float G;
       const float alpha = splat_alpha(d, p.conic_opacity, G);

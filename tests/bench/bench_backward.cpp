@@ -65,34 +65,46 @@ int main(int argc, char** argv) {
   render::Gradients grads(ctx);
   gpu::Commands cmd(ctx);
 
-  std::printf("%zu Gaussians, %dx%d, %d frames per variant\n", n, size, size, frames);
+  struct Variant {
+    render::BackwardOptions options;
+    std::string name;
+    double wall_fwd = 0, wall_bwd = 0, gpu_fwd = 0, gpu_bwd = 0;
+    std::vector<gpu::StageTime> stages;
+  };
+  std::vector<Variant> variants;
   for (bool cas : {false, true})
     for (bool reduce : {true, false}) {
       if (!cas && !info.float_atomic_add_buffer) continue;
       if (reduce && !info.subgroup_arithmetic) continue;
-      const render::BackwardOptions options{cas, reduce};
-      renderer.forward(model, k, o.camera);  // warm-up: buffers grow, pipelines build
-      renderer.record_backward(cmd, model, grad_color, grads, options);
-      cmd.submit_and_wait();
-      double wall_fwd = 0, wall_bwd = 0, gpu_fwd = 0, gpu_bwd = 0;
-      std::vector<gpu::StageTime> stages;
-      for (int f = 0; f < frames; ++f) {
-        auto t0 = Clock::now();
-        renderer.forward(model, k, o.camera);
-        wall_fwd += ms_since(t0);
-        add_stages(stages, renderer.last_stats().stages, gpu_fwd);
-        t0 = Clock::now();
-        renderer.record_backward(cmd, model, grad_color, grads, options);
-        cmd.submit_and_wait();
-        wall_bwd += ms_since(t0);
-        add_stages(stages, cmd.stage_times(), gpu_bwd);
-      }
-      std::printf("\n%s%s: forward+backward %.1f ms/frame wall (forward %.1f, backward %.1f); GPU forward %.1f ms, "
-                  "backward %.1f ms; %zu tile intersections\n",
-                  cas ? "compare-and-swap" : "float atomics", reduce ? " + subgroup reduction" : ", one atomic per pixel",
-                  (wall_fwd + wall_bwd) / frames, wall_fwd / frames, wall_bwd / frames, gpu_fwd / frames,
-                  gpu_bwd / frames, renderer.last_stats().intersections);
-      for (const auto& s : stages)
-        std::printf("  %-20s %7.2f ms  %4.1f %%\n", s.name.c_str(), s.ms / frames, 100 * s.ms / (gpu_fwd + gpu_bwd));
+      variants.push_back({{cas, reduce},
+                          std::string(cas ? "compare-and-swap" : "float atomics") +
+                              (reduce ? " + subgroup reduction" : ", one atomic per pixel")});
     }
+  std::printf("%zu Gaussians, %dx%d, %d frames per variant (variants interleaved frame by frame, so a change in "
+              "machine load hits them alike)\n", n, size, size, frames);
+  for (Variant& v : variants) {  // warm-up: buffers grow, pipelines build
+    renderer.forward(model, k, o.camera);
+    renderer.record_backward(cmd, model, grad_color, grads, v.options);
+    cmd.submit_and_wait();
+  }
+  for (int f = 0; f < frames; ++f)
+    for (Variant& v : variants) {
+      auto t0 = Clock::now();
+      renderer.forward(model, k, o.camera);
+      v.wall_fwd += ms_since(t0);
+      add_stages(v.stages, renderer.last_stats().stages, v.gpu_fwd);
+      t0 = Clock::now();
+      renderer.record_backward(cmd, model, grad_color, grads, v.options);
+      cmd.submit_and_wait();
+      v.wall_bwd += ms_since(t0);
+      add_stages(v.stages, cmd.stage_times(), v.gpu_bwd);
+    }
+  for (const Variant& v : variants) {
+    std::printf("\n%s: forward+backward %.1f ms/frame wall (forward %.1f, backward %.1f); GPU forward %.1f ms, "
+                "backward %.1f ms; %zu tile intersections\n",
+                v.name.c_str(), (v.wall_fwd + v.wall_bwd) / frames, v.wall_fwd / frames, v.wall_bwd / frames,
+                v.gpu_fwd / frames, v.gpu_bwd / frames, renderer.last_stats().intersections);
+    for (const auto& s : v.stages)
+      std::printf("  %-20s %7.2f ms  %4.1f %%\n", s.name.c_str(), s.ms / frames, 100 * s.ms / (v.gpu_fwd + v.gpu_bwd));
+  }
 }
