@@ -49,7 +49,7 @@ struct BlurPush {
   float k[kMaxBlurTaps];
 };
 
-constexpr std::uint32_t kPointwiseTm = 16, kPointwiseTn = 64 * 2;  // pointwise.comp: TM channels x WG * RN pixels
+constexpr std::uint32_t kPointwiseTm = 16, kPointwiseTn = 64 * 4;  // pointwise.comp: TM channels x WG * RN pixels
 constexpr std::uint32_t kConvWg = 64, kConvChannels = 8;  // conv2d.comp: OCB
 
 std::uint32_t act_code(Activation a) {
@@ -110,8 +110,12 @@ void DeviceOps::conv(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& weig
   const gpu::DeviceInfo& info = ctx_->info();
   if (pixel_groups > info.max_workgroup_count[0] || y > info.max_workgroup_count[1])
     throw Error("layer '" + l.name + "': feature map too large for one dispatch");
-  const gpu::Kernel& k = dw ? kernel("depthwise", spirv::scoring_depthwise, 4, sizeof(ConvPush), {kConvWg, u32(l.kernel)})
-                            : kernel("conv2d", spirv::scoring_conv2d, 4, sizeof(ConvPush), {kConvWg, u32(l.kernel)});
+  if (dw && l.kernel != 3 && l.kernel != 5)
+    throw Error("layer '" + l.name + "': depthwise kernels are 3x3 or 5x5, not " + std::to_string(l.kernel));
+  const gpu::Kernel& k =
+      !dw ? kernel("conv2d", spirv::scoring_conv2d, 4, sizeof(ConvPush), {kConvWg, u32(l.kernel)})
+      : l.kernel == 3 ? kernel("depthwise3", spirv::scoring_depthwise3, 4, sizeof(ConvPush), {kConvWg})
+                      : kernel("depthwise5", spirv::scoring_depthwise5, 4, sizeof(ConvPush), {kConvWg});
   if (oh > 0 && ow > 0) cmd.dispatch(k, {&in, &weights, &bias, &out}, p, gpu::Groups{u32(pixel_groups), u32(y), 1});
 }
 

@@ -1,12 +1,14 @@
-#version 450
-// Depthwise KxK convolution (K = 3 or 5 as a specialisation constant). Workgroup (x:
-// pixel block, y: plane c*batch + b), so the channel's weights are uniform across the
-// workgroup; one output value per thread, reading only its own plane.
+// Depthwise KxK convolution; depthwise3.comp / depthwise5.comp define K, so the window
+// loops unroll at compile time. Workgroup (x: pixel block, y: plane c*batch + b): the
+// channel's weights are uniform across the workgroup; one output value per thread.
+// No divergent control flow before the loads (out-of-range threads and padding read a
+// clamped address and weigh it 0): CPU drivers then load uniform weights once per
+// SIMD group instead of once per lane.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_control_flow_attributes : require
 #include "cnn_common.glsl"
 
 layout(constant_id = 0) const uint WG = 64;
-layout(constant_id = 1) const uint K = 3;
 layout(local_size_x_id = 0) in;
 
 layout(std430, binding = 0) readonly buffer In { float src[]; };
@@ -21,23 +23,25 @@ layout(push_constant) uniform Push {
 };
 
 void main() {
-  const uint pix = gl_WorkGroupID.x * WG + gl_LocalInvocationID.x;
+  const uint plane_out = out_h * out_w;
+  const uint pix_raw = gl_WorkGroupID.x * WG + gl_LocalInvocationID.x;
+  const uint pix = min(pix_raw, plane_out - 1u);
   const uint plane = gl_WorkGroupID.y;  // c * batch + b
   const uint c = plane / batch;
-  const uint plane_out = out_h * out_w;
-  if (pix >= plane_out) return;
   const uint x = pix % out_w, y = pix / out_w;
   const int iy0 = int(y * stride) - pad_top, ix0 = int(x * stride) - pad_left;
   const uint base = plane * in_h * in_w;
   float acc = bias[c];
-  for (uint ky = 0; ky < K; ++ky) {
+  [[unroll]] for (uint ky = 0; ky < K; ++ky) {
     const int iy = iy0 + int(ky);
-    for (uint kx = 0; kx < K; ++kx) {
+    const bool row_in = iy >= 0 && iy < int(in_h);
+    const uint row = uint(clamp(iy, 0, int(in_h) - 1)) * in_w;
+    [[unroll]] for (uint kx = 0; kx < K; ++kx) {
       const int ix = ix0 + int(kx);
-      const bool inside = iy >= 0 && iy < int(in_h) && ix >= 0 && ix < int(in_w);
-      const float v = inside ? src[base + uint(iy) * in_w + uint(ix)] : 0.0;
-      acc = fma(w[(c * K + ky) * K + kx], v, acc);
+      const bool inside = row_in && ix >= 0 && ix < int(in_w);
+      const float v = src[base + row + uint(clamp(ix, 0, int(in_w) - 1))];
+      acc = fma(w[(c * K + ky) * K + kx], inside ? v : 0.0, acc);
     }
   }
-  dst[plane * plane_out + pix] = activate(acc, act);
+  if (pix_raw < plane_out) dst[plane * plane_out + pix] = activate(acc, act);
 }

@@ -19,7 +19,7 @@
 
 layout(constant_id = 0) const bool STAGED = true;
 const uint TM = 16;  // output channels per workgroup
-const uint RN = 2;   // pixels per thread
+const uint RN = 4;   // pixels per thread
 const uint WG = 64, TK = 16;
 layout(local_size_x = 64) in;
 
