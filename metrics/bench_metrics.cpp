@@ -5,18 +5,35 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <random>
+#include <vector>
 
 #include "metrics/metrics.hpp"
 
 using namespace splatpose::metrics;
 
 namespace {
+// Wall and process CPU time of f in ms (the CPU time is the steadier number on a shared machine).
+struct Ms {
+  double wall, cpu;
+};
+double cpu_now() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return t.tv_sec * 1e3 + t.tv_nsec * 1e-6;
+}
 template <class F>
-double ms(F&& f) {
+Ms ms(F&& f) {
   const auto t0 = std::chrono::steady_clock::now();
+  const double c0 = cpu_now();
   f();
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  return {std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count(), cpu_now() - c0};
+}
+void print(const char* what, const std::vector<Ms>& runs) {
+  Ms best{1e30, 1e30};
+  for (const Ms& m : runs) best.wall = std::min(best.wall, m.wall), best.cpu = std::min(best.cpu, m.cpu);
+  std::printf("  %-44s wall %7.1f ms  cpu %7.1f ms  (best of %zu)\n", what, best.wall, best.cpu, runs.size());
 }
 }  // namespace
 
@@ -46,18 +63,20 @@ int main(int argc, char** argv) {
   std::printf("%d images x %dx%d = %.1f M pixels\n", images, S, S, pixels / 1e6);
   double v = 0;
   PixelMetrics m;
-  for (int rep = 0; rep < 2; ++rep) {
-    const double t_auroc = ms([&] { v = pixel_auroc(set); });
-    const double t_aupro = ms([&] { v += aupro(set); });
-    const double t_both = ms([&] { m = pixel_metrics(set); });
+  std::vector<Ms> t_auroc, t_aupro, t_both, t_sort;
+  for (int rep = 0; rep < 3; ++rep) {
+    t_auroc.push_back(ms([&] { v = pixel_auroc(set); }));
+    t_aupro.push_back(ms([&] { v += aupro(set); }));
+    t_both.push_back(ms([&] { m = pixel_metrics(set); }));
     std::vector<float> flat;
     flat.reserve(std::size_t(pixels));
     for (const auto& map : set.maps) flat.insert(flat.end(), map.begin(), map.end());
-    const double t_sort = ms([&] { std::sort(flat.begin(), flat.end()); });
-    std::printf("run %d: pixel_auroc %.1f ms, aupro %.1f ms, pixel_metrics (both, one sort) %.1f ms; "
-                "std::sort of the raw floats alone %.1f ms\n",
-                rep + 1, t_auroc, t_aupro, t_both, t_sort);
+    t_sort.push_back(ms([&] { std::sort(flat.begin(), flat.end()); }));
   }
+  print("pixel_auroc", t_auroc);
+  print("aupro", t_aupro);
+  print("pixel_metrics (AUROC + AUPRO + PRO curve)", t_both);
+  print("baseline: std::sort of the raw floats only", t_sort);
   std::printf("pixel AUROC %.6f, AUPRO %.6f, %d regions, PRO curve %zu vertices (check %.3f)\n", m.pixel_auroc,
               m.aupro, m.regions, m.pro.x.size(), v);
   return 0;

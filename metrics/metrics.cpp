@@ -1,14 +1,18 @@
 #include "metrics/metrics.hpp"
 
 #include <opencv2/imgproc.hpp>
+#include <sys/mman.h>
 
 #include <algorithm>
 #include <array>
 #include <bit>
 #include <cmath>
+#include <cstdlib>
+#include <new>
 #include <limits>
 #include <memory>
 #include <string>
+#include <tuple>
 
 #include "core/error.hpp"
 
@@ -81,11 +85,24 @@ std::uint32_t ordered_key(float f) {
 
 // Uninitialised storage: at eval scale the arrays are 60 MB and more, and zero-filling them
 // (plus the page faults) cost as much as sorting them.
+// Large ones ask for transparent huge pages: 4 KB page faults were a fifth of the run time.
+struct FreeDeleter {
+  void operator()(void* p) const { std::free(p); }
+};
 template <class T>
 struct Array {
-  std::unique_ptr<T[]> data;
+  std::unique_ptr<T[], FreeDeleter> data;
   std::size_t size = 0;
-  explicit Array(std::size_t n = 0) : data(std::make_unique_for_overwrite<T[]>(n)), size(n) {}
+  explicit Array(std::size_t n = 0) : size(n) {
+    constexpr std::size_t kHuge = std::size_t(2) << 20;
+    const std::size_t bytes = std::max<std::size_t>(n * sizeof(T), 1);
+    void* p = bytes >= kHuge ? std::aligned_alloc(kHuge, (bytes + kHuge - 1) / kHuge * kHuge) : std::malloc(bytes);
+    if (!p) throw std::bad_alloc();
+#ifdef MADV_HUGEPAGE
+    if (bytes >= kHuge) madvise(p, bytes, MADV_HUGEPAGE);
+#endif
+    data.reset(static_cast<T*>(p));
+  }
   T* begin() const { return data.get(); }
   T* end() const { return data.get() + size; }
   T& operator[](std::size_t i) const { return data[i]; }
@@ -256,17 +273,20 @@ class LimitedArea {
     return false;
   }
   double area() const { return area_; }
+  std::size_t vertices() const { return kept_; }
 
  private:
   void keep(double x, double y) {
     px_ = x;
     py_ = y;
+    ++kept_;
     if (record_) record_->x.push_back(x), record_->y.push_back(y);
   }
   double limit_;
   Curve* record_;
   bool has_prev_ = false, done_ = false;
   double px_ = 0, py_ = 0, area_ = 0;
+  std::size_t kept_ = 0;
 };
 
 // The PRO curve walk over sorted pixels: feeds (0,0) and every (FPR, PRO) vertex to `area`
@@ -332,13 +352,22 @@ double aupro(const MapSet& set, double fpr_limit) {
   return area.area() / fpr_limit;
 }
 
-Curve pro_curve(const MapSet& set, double fpr_limit) {
-  check_limit(fpr_limit);
-  const auto px = sort_pixels(set);
+// The cut PRO curve and its area. Walks twice: once to count the vertices (millions at eval
+// scale), then into exactly reserved vectors (growing them cost more than the walk).
+std::pair<Curve, double> pro_curve_sorted(const SortedPixels& px, double fpr_limit) {
+  LimitedArea count(fpr_limit, nullptr);
+  pro_walk(px, count);
   Curve c;
+  c.x.reserve(count.vertices());
+  c.y.reserve(count.vertices());
   LimitedArea area(fpr_limit, &c);
   pro_walk(px, area);
-  return c;
+  return {std::move(c), area.area()};
+}
+
+Curve pro_curve(const MapSet& set, double fpr_limit) {
+  check_limit(fpr_limit);
+  return pro_curve_sorted(sort_pixels(set), fpr_limit).first;
 }
 
 PixelMetrics pixel_metrics(const MapSet& set, double fpr_limit) {
@@ -346,9 +375,9 @@ PixelMetrics pixel_metrics(const MapSet& set, double fpr_limit) {
   const auto px = sort_pixels(set);
   PixelMetrics m;
   m.pixel_auroc = pixel_auroc_sorted(px);
-  LimitedArea area(fpr_limit, &m.pro);
-  pro_walk(px, area);
-  m.aupro = area.area() / fpr_limit;
+  double area = 0;
+  std::tie(m.pro, area) = pro_curve_sorted(px, fpr_limit);
+  m.aupro = area / fpr_limit;
   m.regions = static_cast<int>(px.region_size.size() - 1);
   m.normal_pixels = static_cast<std::int64_t>(px.normal.size);
   m.defect_pixels = static_cast<std::int64_t>(px.defect.size);
