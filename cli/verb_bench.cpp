@@ -9,6 +9,7 @@
 
 #include "cli/verbs.hpp"
 #include "core/atomic_file.hpp"
+#include "core/error.hpp"
 #include "dataset/madsim.hpp"
 #include "engine/device_info.hpp"
 #include "pipeline/detector.hpp"

@@ -35,6 +35,7 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
       ->check(CLI::Range(0.01, 1.0));
   cmd->add_option("--seed", o->train.seed, "seed of the subset, the view order and densification");
   cmd->add_option("--init", o->init, "3DGS initialisation: sfm (points) or random")->check(CLI::IsMember({"sfm", "random"}));
+  cmd->add_option("--densify-from", o->train.densify_from, "first densification after this iteration (default 500)");
   cmd->add_option("--densify-until", o->train.densify_until, "last densification iteration (default 15000)");
   cmd->add_option("--densify-interval", o->train.densify_interval, "iterations between densifications (default 1000)")
       ->check(CLI::PositiveNumber);

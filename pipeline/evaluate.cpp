@@ -69,7 +69,8 @@ std::array<double, 3> metrics_of(const std::vector<Scored>& all, const metrics::
     sub.maps.push_back(set.maps[s.slot]);
     sub.masks.push_back(set.masks[s.slot]);
   }
-  return {metrics::roc_auc(scores, labels), metrics::pixel_auroc(sub), metrics::aupro(sub)};
+  const metrics::PixelMetrics px = metrics::pixel_metrics(sub);
+  return {metrics::roc_auc(scores, labels), px.pixel_auroc, px.aupro};
 }
 
 }  // namespace
@@ -84,8 +85,10 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
 
   std::vector<QueryImage> queries;
   std::map<std::string, int> per_type_count;
-  for (const QueryImage& q : object.queries)
-    if (!options.limit_per_type || per_type_count[q.type]++ < *options.limit_per_type) queries.push_back(q);
+  for (const QueryImage& q : object.queries) {
+    const int seen = per_type_count[q.type]++;
+    if (!options.limit_per_type || seen < *options.limit_per_type) queries.push_back(q);
+  }
   spdlog::info("eval: {} queries of {}", queries.size(), object.object_name);
 
   std::vector<fs::path> paths;
@@ -124,16 +127,22 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
   }
   if (scored.empty()) throw Error("eval: no query could be scored");
 
-  metrics::normalize_min_max(set.maps);
+  const auto [map_min, map_max] = metrics::normalize_min_max(set.maps);
   for (Scored& s : scored) s.score = *std::max_element(set.maps[s.slot].begin(), set.maps[s.slot].end());
 
   EvalSummary summary;
   summary.object = object.object_name;
   summary.num_images = int(scored.size());
-  const auto overall = metrics_of(scored, set, [](const Scored&) { return true; });
-  summary.image_auroc = overall[0];
-  summary.pixel_auroc = overall[1];
-  summary.aupro = overall[2];
+  std::vector<double> all_scores;
+  std::vector<int> all_labels;
+  for (const Scored& s : scored) {
+    all_scores.push_back(s.score);
+    all_labels.push_back(s.label);
+  }
+  const metrics::PixelMetrics overall = metrics::pixel_metrics(set);
+  summary.image_auroc = metrics::roc_auc(all_scores, all_labels);
+  summary.pixel_auroc = overall.pixel_auroc;
+  summary.aupro = overall.aupro;
 
   std::map<std::string, std::array<double, 3>> per_type;
   for (const auto& [type, n] : per_type_count) {
@@ -179,18 +188,14 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
   report.image_auroc = summary.image_auroc;
   report.pixel_auroc = summary.pixel_auroc;
   report.aupro = summary.aupro;
-  {
-    std::vector<double> sc;
-    std::vector<int> lb;
-    for (const Scored& s : scored) {
-      sc.push_back(s.score);
-      lb.push_back(s.label);
-    }
-    report.roc = metrics::roc_curve(sc, lb);
-  }
-  report.pro = metrics::pro_curve(set);
+  report.roc = metrics::roc_curve(all_scores, all_labels);
+  report.pro = overall.pro;
   report.per_type = per_type;
-  report.threshold = detector.threshold().value_or(NAN);
+  // The report shows normalised scores, so the raw threshold is normalised the same way.
+  report.threshold = detector.threshold() && map_max > map_min
+                         ? (*detector.threshold() - map_min) / (map_max - map_min)
+                         : NAN;
+  report.worst_count = options.report_examples;
   auto rel = [&](const fs::path& p) { return p.empty() ? p : fs::relative(p, options.out); };
   for (const Scored& s : scored) {
     fs::path q = options.out / "queries" / s.name;

@@ -44,7 +44,7 @@ class Pipeline : public ::testing::Test {
                       "--queries", "4", "--seed", "3"}, 300);
     ASSERT_EQ(s.exit_code, 0) << s.output;
     train_ = new testkit::CliResult(run_cli({"train", "--data", (*root_ / "obj").string(), "--out", (*root_ / "model").string(),
-                                             "--iterations", "300", "--densify-interval", "100", "--sh-interval", "100",
+                                             "--iterations", "300", "--densify-from", "50", "--densify-interval", "100", "--sh-interval", "100",
                                              "--densify-until", "250", "--seed", "1"}, 600));
   }
   static void TearDownTestSuite() {
