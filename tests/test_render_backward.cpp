@@ -142,7 +142,7 @@ int kinks(const splat::GaussianModel& m, std::size_t g, const Intrinsics& k, con
 }
 
 struct Comparison {
-  std::size_t compared = 0, skipped = 0, failed = 0;
+  std::size_t compared = 0, skipped = 0, failed = 0, nonzero = 0;
   double worst_ratio = 0;  // max of |device - fd| / tolerance
   std::string first_failure, failed_attributes;
 };
@@ -159,6 +159,7 @@ void compare(Comparison& c, const std::vector<double>& fd, const std::vector<flo
       continue;
     }
     ++c.compared;
+    c.nonzero += std::abs(fd[i]) > 1e-6 * scale ? 1 : 0;
     const double tol = rtol * std::abs(fd[i]) + atol * scale + 1e-12;
     const double err = std::abs(double(dev[i]) - fd[i]);
     c.worst_ratio = std::max(c.worst_ratio, err / tol);
@@ -249,9 +250,13 @@ void check_scene(gpu::Context& ctx, const splat::GaussianModel& scene, const Int
   }
   compare(total, fd, dev.mean2d, ok, kNames[8]);
 
-  std::printf("[backward %s] %zu Gaussians %dx%d degree %d: %zu gradients compared, %zu skipped at a cutoff, "
-              "worst error %.2f of the tolerance\n",
-              label.c_str(), n, k.width, k.height, scene.sh_degree, total.compared, total.skipped, total.worst_ratio);
+  std::printf("[backward %s] %zu Gaussians %dx%d degree %d: %zu gradients compared (%zu nonzero), %zu skipped at a "
+              "cutoff, worst error %.2f of the tolerance\n",
+              label.c_str(), n, k.width, k.height, scene.sh_degree, total.compared, total.nonzero, total.skipped,
+              total.worst_ratio);
+  // At least half the active parameters (14 + 3 rest coefficients per channel and Gaussian)
+  // must have a nonzero gradient, or the scene tests little.
+  EXPECT_GE(double(total.nonzero), 0.5 * double(n * (14 + 3 * rest_k))) << label;
   EXPECT_EQ(total.failed, 0u) << label << ": " << total.failed << " gradients off (" << total.failed_attributes
                              << "); first: " << total.first_failure;
   EXPECT_GE(double(total.compared), 0.9 * double(total.compared + total.skipped)) << label;
