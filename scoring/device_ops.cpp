@@ -75,10 +75,22 @@ std::vector<float> pack_squeeze_excite(const Layer& l) {
   return p;
 }
 
-DeviceOps::DeviceOps(const gpu::Context& ctx, std::optional<bool> pointwise_staged)
+bool DeviceOps::supports(const gpu::DeviceInfo& info, PointwiseVariant v) {
+  return v != PointwiseVariant::SubgroupBroadcast || (info.subgroup_size == 8 && info.subgroup_ballot);
+}
+
+static DeviceOps::PointwiseVariant default_variant(const gpu::DeviceInfo& info) {
+  using V = DeviceOps::PointwiseVariant;
+  if (info.type != gpu::DeviceType::cpu) return V::Staged;
+  return DeviceOps::supports(info, V::SubgroupBroadcast) ? V::SubgroupBroadcast : V::Direct;
+}
+
+DeviceOps::DeviceOps(const gpu::Context& ctx, std::optional<PointwiseVariant> pointwise)
     : ctx_(&ctx),
       wg_(std::min<std::uint32_t>(256, std::max<std::uint32_t>(ctx.info().max_workgroup_invocations, 64))),
-      pointwise_staged_(pointwise_staged.value_or(ctx.info().type != gpu::DeviceType::cpu)) {}
+      pointwise_(pointwise.value_or(default_variant(ctx.info()))) {
+  if (!supports(ctx.info(), pointwise_)) throw Error(ctx.info().name + ": pointwise variant not supported");
+}
 
 const gpu::Kernel& DeviceOps::kernel(const std::string& name, std::span<const std::uint32_t> spirv,
                                      std::uint32_t buffers, std::uint32_t push_bytes, std::vector<std::uint32_t> spec) {
@@ -125,7 +137,7 @@ void DeviceOps::pointwise(gpu::Commands& cmd, int m, int n, int k, Activation ac
   const std::uint32_t tiles_m = u32(gpu::ceil_div(m, kPointwiseTm)), tiles_n = u32(gpu::ceil_div(n, kPointwiseTn));
   PointwisePush p{u32(m), u32(n), u32(k), act_code(act), residual ? 1u : 0u, tiles_n};
   // Without a residual the binding is never read; the input stands in for it.
-  cmd.dispatch(kernel("pointwise", spirv::scoring_pointwise, 5, sizeof(PointwisePush), {pointwise_staged_ ? 1u : 0u}),
+  cmd.dispatch(kernel("pointwise", spirv::scoring_pointwise, 5, sizeof(PointwisePush), {std::uint32_t(pointwise_)}),
                {&in, &weights, &bias, residual ? residual : &in, &out}, p,
                gpu::groups_1d(std::uint64_t(tiles_m) * tiles_n, ctx_->info()));
 }

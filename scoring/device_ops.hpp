@@ -28,10 +28,14 @@ struct PlaneLayout {
 
 class DeviceOps {
  public:
-  // The pointwise kernel stages weight tiles in shared memory on GPUs and reads them
-  // directly on CPU drivers (no barriers); `pointwise_staged` overrides (tests run both).
-  explicit DeviceOps(const gpu::Context& ctx, std::optional<bool> pointwise_staged = std::nullopt);
-  bool pointwise_staged() const { return pointwise_staged_; }
+  // How pointwise.comp gets its weights: a tile staged in shared memory (GPUs), read
+  // directly (CPU drivers: no barriers), or read once per 8 lanes and handed out with
+  // subgroupBroadcast (CPU drivers whose probe reports subgroup size 8 and ballot).
+  enum class PointwiseVariant : std::uint32_t { Direct = 0, Staged = 1, SubgroupBroadcast = 2 };
+  static bool supports(const gpu::DeviceInfo& info, PointwiseVariant v);
+  // Default by device type; tests pass each supported variant.
+  explicit DeviceOps(const gpu::Context& ctx, std::optional<PointwiseVariant> pointwise = std::nullopt);
+  PointwiseVariant pointwise_variant() const { return pointwise_; }
 
   // Conv2d / Depthwise: `layer` supplies kernel, stride, padding, activation and channel
   // counts; weights and bias already on the device.
@@ -70,7 +74,7 @@ class DeviceOps {
 
   const gpu::Context* ctx_;
   std::uint32_t wg_;  // 1-D workgroup size of the elementwise kernels
-  bool pointwise_staged_;
+  PointwiseVariant pointwise_;
   std::map<std::string, std::unique_ptr<gpu::Kernel>> kernels_;  // by name + variant
 };
 

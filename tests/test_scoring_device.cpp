@@ -140,15 +140,19 @@ TEST_F(ScoringDevice, PointwiseTiledProductOddShapes) {
 }
 
 TEST_F(ScoringDevice, PointwiseBothVariantsWithResidual) {
-  // Shared-memory staged (GPUs) and direct (CPU drivers) variants, each with and without
-  // the fused residual, on shapes with partial tiles; whichever the device picks by
-  // default is also covered through Scorer above.
+  // Shared-memory staged (GPUs), direct and subgroup-broadcast (CPU drivers) variants,
+  // each with and without the fused residual, on shapes with partial tiles; the device's
+  // default is also what every Scorer test runs.
   gpu::Context& c = ctx();
   gpu::Commands cmd(c);
   std::uint32_t seed = 250;
-  for (bool staged : {false, true}) {
-    DeviceOps ops(c, staged);
-    ASSERT_EQ(ops.pointwise_staged(), staged);
+  using V = DeviceOps::PointwiseVariant;
+  int variants = 0;
+  for (V variant : {V::Direct, V::Staged, V::SubgroupBroadcast}) {
+    if (!DeviceOps::supports(c.info(), variant)) continue;
+    ++variants;
+    DeviceOps ops(c, variant);
+    ASSERT_EQ(ops.pointwise_variant(), variant);
     struct Case {
       int k, m, n;
     };
@@ -169,9 +173,10 @@ TEST_F(ScoringDevice, PointwiseBothVariantsWithResidual) {
         for (size_t i = 0; i < want.data.size(); ++i)
           want.data[i] = apply_activation(Activation::Relu6, want.data[i] + (residual ? r.data[i] : 0.0f));
         EXPECT_LE(relative_l2(by.download<float>(want.data.size()), want.data), 1e-5)
-            << (staged ? "staged " : "direct ") << cs.k << "->" << cs.m << " x " << cs.n << (residual ? " +residual" : "");
+            << "variant " << int(variant) << ": " << cs.k << "->" << cs.m << " x " << cs.n << (residual ? " +residual" : "");
       }
   }
+  EXPECT_GE(variants, 2);
 }
 
 TEST_F(ScoringDevice, ResidualAddFusedAndStandaloneAndActivation) {
