@@ -26,6 +26,12 @@ static Eigen::Vector3f sample_rgb(const Image& rgb, float u, float v) {
   return {rgb.at(x, y, 0), rgb.at(x, y, 1), rgb.at(x, y, 2)};
 }
 
+// OpenCV 4.6 SIFT doubles the image with a pixel-centre-aligned resize, so upsampled pixel x sits at
+// source pixel-centre coordinate x / 2 - 0.25, but it reports keypoints at x / 2: its positions are
+// 0.25 px too large in OpenCV's integer-centre convention. Continuous = pt - 0.25 + 0.5. (Pinned by
+// the blob test in tests/test_sfm.cpp; OpenCV 4.8 changed the upsampling.)
+static constexpr float kOpenCvSiftOffset = 0.25f;
+
 Features extract_features(const Image& rgb, int max_features) {
   Features f;
   if (rgb.empty() || rgb.channels != 3) return f;
@@ -47,17 +53,18 @@ Features extract_features(const Image& rgb, int max_features) {
   f.xy.reserve(n);
   for (int i = 0; i < n; ++i) {
     const cv::KeyPoint& k = kps[i];
-    f.xy.emplace_back(k.pt.x + 0.5f, k.pt.y + 0.5f);
+    const float u = k.pt.x + kOpenCvSiftOffset, v = k.pt.y + kOpenCvSiftOffset;
+    f.xy.emplace_back(u, v);
     f.scale.push_back(0.5f * k.size);
     f.orientation.push_back(k.angle * float(M_PI / 180.0));
-    f.rgb.push_back(sample_rgb(rgb, k.pt.x + 0.5f, k.pt.y + 0.5f));
+    f.rgb.push_back(sample_rgb(rgb, u, v));
     const float* d = desc.ptr<float>(i);
     double l1 = 0;
     for (int j = 0; j < 128; ++j) l1 += std::abs(d[j]);
     unsigned char* out = f.descriptors.ptr<unsigned char>(i);
     for (int j = 0; j < 128; ++j) {
-      const double v = l1 > 0 ? std::sqrt(std::abs(d[j]) / l1) : 0.0;
-      out[j] = cv::saturate_cast<unsigned char>(std::lround(512.0 * v));
+      const double root = l1 > 0 ? std::sqrt(std::abs(d[j]) / l1) : 0.0;
+      out[j] = cv::saturate_cast<unsigned char>(std::lround(512.0 * root));
     }
   }
   return f;

@@ -14,8 +14,8 @@
 namespace splatpose::sfm {
 
 // SIFT (OpenCV) on the Rec. 601 luma of an RGB image. Keypoint positions use the continuous
-// convention of dataset/camera.hpp and COLMAP: OpenCV's keypoint (u, v) is at pixel centre
-// (u, v), i.e. continuous (u + 0.5, v + 0.5). Descriptors are RootSIFT (L1-normalised,
+// convention of dataset/camera.hpp and COLMAP (pixel (i, j) centred at (i + 0.5, j + 0.5));
+// features.cpp converts OpenCV's positions (see kOpenCvSiftOffset there). Descriptors are RootSIFT (L1-normalised,
 // square-rooted) stored as uint8 = round(512 v), exactly the form COLMAP keeps in its
 // database, so COLMAP and the in-process matcher compare the same numbers.
 struct Features {

@@ -152,6 +152,7 @@ struct Localizer::Impl {
     std::vector<int> point(total);
     int row = 0;
     for (int r : top) {
+      if (floats[r].rows == 0) continue;  // a reference without triangulated keypoints
       floats[r].copyTo(data.rowRange(row, row + floats[r].rows));
       for (int i = 0; i < floats[r].rows; ++i) point[row + i] = index.references[r].point[i];
       row += floats[r].rows;
@@ -322,7 +323,7 @@ std::vector<Localization> localize_with_colmap(const fs::path& sparse_dir, const
   } cleanup{work};
   fs::copy_file(sparse_dir / "database.db", work / "database.db", ec);
   if (ec) fail_file(sparse_dir / "database.db", "cannot copy: " + ec.message());
-  const fs::path log = work / "colmap.log";
+  const fs::path log = options.colmap_log.empty() ? work / "colmap.log" : options.colmap_log;
 
   int max_id = 0;
   for (const IndexedReference& r : index.references) max_id = std::max(max_id, r.image_id);

@@ -26,6 +26,7 @@ struct LocalizerOptions {
   int min_inliers = 15;              // fewer -> fallback (both paths; COLMAP's abs_pose_min_num_inliers)
   float ratio = 0.8f;                // Lowe's ratio test
   int colmap_timeout_s = 900;        // per COLMAP command
+  std::filesystem::path colmap_log;  // COLMAP path: where its output goes (default: a temporary folder, removed)
 };
 
 struct Localization {

@@ -280,7 +280,8 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
     auto it = images.find(i + 1);
     if (it != images.end()) {
       const ModelImage& im = it->second;
-      if (im.point_ids.size() != features[i].size())
+      // COLMAP leaves images without any verified match without observations.
+      if (!im.point_ids.empty() && im.point_ids.size() != features[i].size())
         fail_file(tmp / "model" / "images.txt", r.name + ": keypoint count differs from the database");
       for (size_t k = 0; k < im.point_ids.size(); ++k) {
         auto c = compact.find(im.point_ids[k]);

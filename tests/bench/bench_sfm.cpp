@@ -69,13 +69,14 @@ static void print_accuracy(const char* label, const Accuracy& a) {
 int main(int argc, char** argv) {
   fs::path obj_dir = "/work/data/madsim400", sparse;
   bool colmap_path = true, reuse = false;
-  int threads = 2;
+  int threads = 2, max_queries = 1 << 30;
   std::vector<std::string> pos;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--no-colmap") colmap_path = false;
     else if (a == "--reuse") reuse = true;
     else if (a == "--threads" && i + 1 < argc) threads = std::stoi(argv[++i]);
+    else if (a == "--queries" && i + 1 < argc) max_queries = std::stoi(argv[++i]);
     else pos.push_back(a);
   }
   if (pos.size() > 0) obj_dir = pos[0];
@@ -90,7 +91,13 @@ int main(int argc, char** argv) {
       o.threads = threads;
       synth::generate_object(o);
     }
-    const MadSimObject object = open_madsim(obj_dir);
+    MadSimObject object = open_madsim(obj_dir);
+    if (int(object.queries.size()) > max_queries) {  // an even spread over the types
+      std::vector<QueryImage> some;
+      const double step = double(object.queries.size()) / max_queries;
+      for (int i = 0; i < max_queries; ++i) some.push_back(object.queries[size_t(i * step)]);
+      object.queries = some;
+    }
     std::vector<int> refs(object.references.size());
     for (size_t i = 0; i < refs.size(); ++i) refs[i] = int(i);
     std::printf("object %s: %zu references, %zu queries, %dx%d\n", obj_dir.c_str(), refs.size(), object.queries.size(),
@@ -153,7 +160,10 @@ int main(int argc, char** argv) {
 
     if (colmap_path) {
       const auto t0 = std::chrono::steady_clock::now();
-      const std::vector<sfm::Localization> cm = sfm::localize_with_colmap(sparse, paths);
+      sfm::LocalizerOptions lo;
+      lo.colmap_log = sparse.string() + "-localize.log";
+      std::filesystem::remove(lo.colmap_log);
+      const std::vector<sfm::Localization> cm = sfm::localize_with_colmap(sparse, paths, lo);
       const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       print_accuracy("colmap", score(cm, truth));
       std::printf("colmap: %.1f s for %zu queries (%.0f ms/query)\n", s, paths.size(), 1000 * s / paths.size());

@@ -1,0 +1,109 @@
+// splatpose localize: the pose of each query image against a trained model's sparse model.
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <iostream>
+#include <memory>
+
+#include "cli/verbs.hpp"
+#include "core/error.hpp"
+#include "dataset/image.hpp"
+#include "sfm/localizer.hpp"
+
+namespace splatpose::cli {
+
+namespace fs = std::filesystem;
+
+// Files as given; directories: every PNG below them, sorted.
+static std::vector<fs::path> expand_images(const std::vector<std::string>& args) {
+  std::vector<fs::path> out;
+  for (const std::string& a : args) {
+    const fs::path p(a);
+    std::error_code ec;
+    if (fs::is_directory(p, ec)) {
+      std::vector<fs::path> found;
+      for (const auto& e : fs::recursive_directory_iterator(p, ec)) {
+        std::string ext = e.path().extension().string();
+        std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+        if (e.is_regular_file() && ext == ".png") found.push_back(e.path());
+      }
+      if (ec) fail_file(p, "cannot list directory: " + ec.message());
+      std::sort(found.begin(), found.end());
+      out.insert(out.end(), found.begin(), found.end());
+    } else if (fs::exists(p, ec)) {
+      out.push_back(p);
+    } else {
+      fail_file(p, "no such file or directory");
+    }
+  }
+  if (out.empty()) throw Error("localize: no PNG images under the given --images paths");
+  return out;
+}
+
+static void add_localize_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
+  struct Opts {
+    std::string model, out, localizer = "inprocess";
+    std::vector<std::string> images;
+    int top_k = 15;
+    double ransac_px = 12.0;
+  };
+  auto o = std::make_shared<Opts>();
+  auto* cmd = app.add_subcommand("localize", "Estimate each query image's pose against a trained model");
+  cmd->add_option("--model", o->model, "model directory (its sparse/ SfM model is used) or a sparse directory")
+      ->required();
+  cmd->add_option("--images", o->images, "image files or directories (every PNG below them)")->required();
+  cmd->add_option("--out", o->out, "poses.json to write")->required();
+  cmd->add_option("--localizer", o->localizer, "inprocess (real-time, default) or colmap (batch image_registrator)")
+      ->check(CLI::IsMember({"inprocess", "colmap"}));
+  cmd->add_option("--top-k", o->top_k, "references retrieved per query")->check(CLI::Range(1, 1000));
+  cmd->add_option("--ransac-px", o->ransac_px, "PnP RANSAC threshold in px")->check(CLI::Range(0.5, 100.0));
+  cmd->callback([o, &global, &action] {
+    action = [o, &global] {
+      const fs::path model(o->model);
+      const fs::path sparse = fs::exists(model / "references.bin") ? model : model / "sparse";
+      const std::vector<fs::path> paths = expand_images(o->images);
+      sfm::LocalizerOptions lo;
+      lo.retrieval_top_k = o->top_k;
+      lo.ransac_px = o->ransac_px;
+      lo.method = o->localizer;
+      std::vector<sfm::Localization> results;
+      if (o->localizer == "colmap") {
+        results = sfm::localize_with_colmap(sparse, paths, lo);
+      } else {
+        const sfm::Localizer localizer(sparse, lo);
+        for (const fs::path& p : paths) {
+          sfm::Localization l;
+          try {
+            l = localizer.localize(read_image(p));
+          } catch (const Error& e) {
+            l.status = "failed";
+            l.message = e.what();
+          }
+          spdlog::debug("localize: {}: {} ({} inliers, {:.1f} ms) {}", p.string(), l.status, l.inliers, l.ms, l.message);
+          results.push_back(std::move(l));
+        }
+      }
+      std::vector<std::string> names;
+      for (const fs::path& p : paths) names.push_back(p.string());
+      sfm::write_poses_json(o->out, names, results);
+      int pnp = 0, fallback = 0, failed = 0;
+      std::vector<double> ms;
+      for (const sfm::Localization& l : results) {
+        pnp += l.status == "pnp";
+        fallback += l.status == "fallback";
+        failed += l.status == "failed";
+        ms.push_back(l.ms);
+      }
+      std::nth_element(ms.begin(), ms.begin() + ms.size() / 2, ms.end());
+      if (!global.quiet)
+        std::cout << "localize (" << o->localizer << "): " << results.size() << " images, " << pnp << " pnp, "
+                  << fallback << " fallback, " << failed << " failed, median " << ms[ms.size() / 2] << " ms -> "
+                  << o->out << "\n";
+      return 0;
+    };
+  });
+}
+
+static const VerbRegistration registration{"localize", add_localize_verb};
+
+}  // namespace splatpose::cli

@@ -1,0 +1,530 @@
+// SfM from known poses and query localisation (sfm/), on a small synthetic object with known
+// geometry and true query poses.
+#include <gtest/gtest.h>
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <random>
+#include <thread>
+#include <atomic>
+#include <sstream>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/features2d.hpp>
+
+#include "core/atomic_file.hpp"
+#include "core/error.hpp"
+#include "dataset/madsim.hpp"
+#include "dataset/transforms.hpp"
+#include "sfm/colmap.hpp"
+#include "sfm/features.hpp"
+#include "sfm/localizer.hpp"
+#include "sfm/pairs.hpp"
+#include "sfm/reference_model.hpp"
+#include "synth/object.hpp"
+#include "synth/render.hpp"
+#include "synth/plan.hpp"
+#include "testing/testing.hpp"
+
+namespace fs = std::filesystem;
+using namespace splatpose;
+
+namespace {
+
+constexpr std::uint64_t kSeed = 5;
+constexpr int kSize = 200;
+constexpr int kQueries = 6;
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? 0.0 : v[v.size() / 2];
+}
+
+// A synthetic object (synth's LEGO-like generator and ray caster) seen by a dense sector of
+// the rig: 3 rings x 13 azimuths, 10 degrees apart, and queries at random poses inside the
+// sector. At 200 px this overlaps like the full 210-view rig does at 400 px, for a fraction of
+// the rendering time.
+void make_sector_object(const fs::path& dir, const synth::LegoObject& lego, int queries) {
+  const Intrinsics K = synth::intrinsics_for(kSize);
+  struct Job {
+    std::string name;
+    Pose pose;
+  };
+  std::vector<Job> jobs;
+  auto centre = [&](double polar_deg, double az_deg, double radius) {
+    const double p = polar_deg * M_PI / 180, a = az_deg * M_PI / 180;
+    return Eigen::Vector3d(radius * std::sin(p) * std::cos(a), radius * std::sin(p) * std::sin(a),
+                           radius * std::cos(p));
+  };
+  Transforms tf;
+  tf.camera_angle_x = synth::camera_angle_x();
+  tf.width = kSize;
+  tf.height = kSize;
+  for (double polar : {55.0, 70.0, 85.0})
+    for (int a = 0; a <= 120; a += 10) {
+      const std::string name = "train/good/" + std::to_string(jobs.size());
+      jobs.push_back({name + ".png", synth::look_at(centre(polar, a, lego.rig_radius), Eigen::Vector3d::Zero())});
+      tf.frames.push_back({name, blender_c2w_from_pose(jobs.back().pose)});
+    }
+  Transforms qp = tf;
+  qp.frames.clear();
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> uni(0, 1);
+  for (int n = 0; n < queries; ++n) {
+    const double polar = 60 + 20 * uni(rng), az = 15 + 90 * uni(rng), radius = lego.rig_radius + 0.4 * (uni(rng) - 0.5);
+    const Eigen::Vector3d target(0.04 * (uni(rng) - 0.5), 0.04 * (uni(rng) - 0.5), 0.04 * (uni(rng) - 0.5));
+    const std::string name = "test/good/" + std::to_string(n) + ".png";
+    jobs.push_back({name, synth::look_at(centre(polar, az, radius), target, 0.1 * (uni(rng) - 0.5))});
+    qp.frames.push_back({name, blender_c2w_from_pose(jobs.back().pose)});
+  }
+  std::vector<std::thread> pool;
+  std::atomic<size_t> next{0};
+  for (int t = 0; t < 2; ++t)
+    pool.emplace_back([&] {
+      for (size_t i; (i = next++) < jobs.size();)
+        write_png(dir / jobs[i].name, synth::render_view(lego, synth::View{K, jobs[i].pose}).rgb);
+    });
+  for (std::thread& t : pool) t.join();
+  write_transforms(dir / "transforms.json", tf);
+  write_transforms(dir / "ground_truth" / "query_poses.json", qp);
+}
+
+// One object and one model for the whole suite (SfM is the slow part).
+class Sfm : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    root_ = new fs::path(testkit::temp_dir("sfm-suite"));
+    make_sector_object(*root_ / "obj", synth::build_object(kSeed, ""), kQueries);
+    object_ = new MadSimObject(open_madsim(*root_ / "obj"));
+    std::vector<int> refs(object_->references.size());
+    for (size_t i = 0; i < refs.size(); ++i) refs[i] = int(i);
+    report_ = new sfm::SfmReport(sfm::build_reference_model(*object_, refs, *root_ / "model" / "sparse"));
+    const Transforms gt = read_transforms(*root_ / "obj" / "ground_truth" / "query_poses.json");
+    truth_ = new std::map<std::string, Pose>();
+    for (const TransformsFrame& f : gt.frames) (*truth_)[f.file_path] = f.pose();
+  }
+  static void TearDownTestSuite() {
+    delete report_;
+    delete object_;
+    delete truth_;
+    delete root_;
+  }
+  static fs::path sparse() { return *root_ / "model" / "sparse"; }
+
+  static fs::path* root_;
+  static MadSimObject* object_;
+  static sfm::SfmReport* report_;
+  static std::map<std::string, Pose>* truth_;
+};
+fs::path* Sfm::root_ = nullptr;
+MadSimObject* Sfm::object_ = nullptr;
+sfm::SfmReport* Sfm::report_ = nullptr;
+std::map<std::string, Pose>* Sfm::truth_ = nullptr;
+
+TEST_F(Sfm, ModelLayoutAndReport) {
+  for (const char* f : {"database.db", "model/cameras.txt", "model/images.txt", "model/points3D.txt", "references.bin",
+                        "pairs.txt", "report.json", "colmap.log"})
+    EXPECT_TRUE(fs::is_regular_file(sparse() / f)) << f;
+  EXPECT_FALSE(fs::exists(sparse().string() + ".tmp-" + std::to_string(::getpid())));
+  const sfm::SfmReport& r = *report_;
+  std::printf("SfM: %zu points, track %.2f, reprojection %.3f px, %zu/%zu pairs verified, %.0f ms\n", r.points,
+              r.mean_track_length, r.mean_reprojection_px, r.verified_pairs, r.pairs, r.total_ms);
+  EXPECT_GE(r.points, 500u);
+  EXPECT_LT(r.mean_reprojection_px, 1.0);
+  EXPECT_GT(r.mean_track_length, 2.5);
+  EXPECT_GE(r.verified_pairs, r.pairs / 2);
+  // Pairs come from the known poses: at most k per view, never exhaustive.
+  EXPECT_LE(r.pairs, 39u * 15u);
+  EXPECT_LT(r.pairs, 39u * 38u / 2u);
+  const auto j = nlohmann::json::parse(read_text_file(sparse() / "report.json"));
+  EXPECT_EQ(j["points"].get<size_t>(), r.points);
+  const sfm::SparsePoints pts = sfm::read_sparse_points(sparse());
+  ASSERT_EQ(pts.xyz.size(), r.points);
+  ASSERT_EQ(pts.rgb.size(), r.points);
+  // Colours come from the images: the object is not all white or all black.
+  double mean = 0;
+  for (const auto& c : pts.rgb) mean += c.mean() / double(pts.rgb.size());
+  EXPECT_GT(mean, 0.05);
+  EXPECT_LT(mean, 0.95);
+}
+
+// Each point lies on the true surface: cast the ray from a camera that observed it through its
+// projection and compare the first hit with the point.
+TEST_F(Sfm, PointsLieOnTheTrueSurface) {
+  const synth::LegoObject lego = synth::build_object(kSeed, "");
+  const std::vector<sfm::ModelPoint> points = sfm::read_model_points(sparse() / "model" / "points3D.txt");
+  ASSERT_FALSE(points.empty());
+  std::vector<double> err;
+  int misses = 0;
+  for (size_t i = 0; i < points.size(); i += 3) {
+    const sfm::ModelPoint& p = points[i];
+    const ReferenceView& v = object_->references[p.track[0].first - 1];  // image ids are reference order + 1
+    const synth::View view{object_->intrinsics, v.cam_from_world};
+    const Eigen::Vector3d x = v.cam_from_world.R * p.xyz + v.cam_from_world.t;
+    ASSERT_GT(x.z(), 0);
+    const double u = view.K.fx * x.x() / x.z() + view.K.cx, w = view.K.fy * x.y() / x.z() + view.K.cy;
+    synth::SurfacePoint s;
+    // Silhouette features (a corner against the white background) triangulate at the edge,
+    // where the ray may just miss: counted apart.
+    if (!synth::surface_at(lego, view, u, w, s)) {
+      ++misses;
+      continue;
+    }
+    err.push_back((Eigen::Vector3d(s.p.x, s.p.y, s.p.z) - p.xyz).norm());
+  }
+  const double scale = object_->references[0].cam_from_world.center().norm();
+  std::sort(err.begin(), err.end());
+  ASSERT_FALSE(err.empty());
+  const double med = err[err.size() / 2], p75 = err[err.size() * 3 / 4];
+  std::printf("surface distance: median %.4f, p75 %.4f, p90 %.4f (camera distance %.2f); %d of %zu miss the object\n",
+              med, p75, err[err.size() * 9 / 10], scale, misses, err.size() + misses);
+  EXPECT_LT(med, 0.004 * scale);
+  EXPECT_LT(p75, 0.01 * scale);
+  EXPECT_LT(misses, int(err.size() + misses) / 4);
+}
+
+
+// --- Conventions ------------------------------------------------------------------------
+
+// Keypoints use continuous coordinates (pixel (i, j) centred at (i + 0.5, j + 0.5)): a dark
+// Gaussian blob drawn around a known continuous centre is found there.
+TEST(SfmConventions, KeypointsAreInContinuousPixelCoordinates) {
+  const Eigen::Vector2f c(50.25f, 61.75f);
+  Image img(128, 128, 3, 1.0f);
+  for (int y = 0; y < 128; ++y)
+    for (int x = 0; x < 128; ++x) {
+      const float dx = x + 0.5f - c.x(), dy = y + 0.5f - c.y();
+      const float v = 1.0f - 0.8f * std::exp(-(dx * dx + dy * dy) / (2 * 3.0f * 3.0f));
+      for (int k = 0; k < 3; ++k) img.at(x, y, k) = v;
+    }
+  const sfm::Features f = sfm::extract_features(img, 100);
+  ASSERT_GE(f.size(), 1u);
+  float best = 1e9f;
+  for (const Eigen::Vector2f& p : f.xy) best = std::min(best, (p - c).norm());
+  EXPECT_LT(best, 0.1f) << "OpenCV's integer pixel centres must be shifted by +0.5";
+}
+
+// The reference poses of transforms.json (Blender camera-to-world) become OpenCV world-to-camera
+// poses, and a surface point seen through continuous pixel (u, v) projects back to (u, v) with
+// the principal point at (W/2, H/2).
+TEST_F(Sfm, PosesAndPixelCentresAgreeWithTheRenderer) {
+  const synth::LegoObject lego = synth::build_object(kSeed, "");
+  const Transforms tf = read_transforms(*root_ / "obj" / "transforms.json");
+  const Intrinsics& K = object_->intrinsics;
+  EXPECT_DOUBLE_EQ(K.cx, kSize / 2.0);
+  int checked = 0;
+  for (size_t i = 0; i < tf.frames.size(); i += 7) {
+    const Pose pose = pose_from_blender_c2w(tf.frames[i].c2w_blender);
+    const synth::View view{K, pose};
+    for (double u = 40.5; u < kSize - 40; u += 17.25)
+      for (double v = 40.25; v < kSize - 40; v += 13.5) {
+        synth::SurfacePoint s;
+        if (!synth::surface_at(lego, view, u, v, s)) continue;
+        const Eigen::Vector3d x = pose.R * Eigen::Vector3d(s.p.x, s.p.y, s.p.z) + pose.t;
+        EXPECT_GT(x.z(), 0);
+        EXPECT_NEAR(K.fx * x.x() / x.z() + K.cx, u, 2e-3);
+        EXPECT_NEAR(K.fy * x.y() / x.z() + K.cy, v, 2e-3);
+        // Blender looks down -z: the point is in front of the camera along -z of c2w.
+        const Eigen::Vector4d xb = tf.frames[i].c2w_blender.inverse() * Eigen::Vector4d(s.p.x, s.p.y, s.p.z, 1);
+        EXPECT_LT(xb.z(), 0);
+        ++checked;
+      }
+  }
+  EXPECT_GT(checked, 20);
+}
+
+// COLMAP keeps the known poses (held fixed) and the camera (PINHOLE, principal point W/2, H/2).
+TEST_F(Sfm, ColmapModelKeepsKnownPosesAndCamera) {
+  const auto images = sfm::read_model_images(sparse() / "model" / "images.txt");
+  ASSERT_EQ(images.size(), object_->references.size());
+  for (const auto& [id, im] : images) {
+    const ReferenceView& v = object_->references[id - 1];
+    EXPECT_EQ(im.name, v.name);
+    EXPECT_LT(rotation_error_deg(im.cam_from_world, v.cam_from_world), 1e-5);
+    EXPECT_LT((im.cam_from_world.t - v.cam_from_world.t).norm(), 1e-6);
+  }
+  std::ifstream cams(sparse() / "model" / "cameras.txt");
+  std::string line;
+  while (std::getline(cams, line) && (line.empty() || line[0] == '#')) {
+  }
+  std::istringstream in(line);
+  int id = 0, w = 0, h = 0;
+  std::string model;
+  double fx, fy, cx, cy;
+  in >> id >> model >> w >> h >> fx >> fy >> cx >> cy;
+  EXPECT_EQ(model, "PINHOLE");
+  EXPECT_EQ(w, kSize);
+  EXPECT_NEAR(fx, object_->intrinsics.fx, 1e-9);
+  EXPECT_NEAR(cx, kSize / 2.0, 1e-9);
+  EXPECT_NEAR(cy, kSize / 2.0, 1e-9);
+}
+
+// poses.json: q/t in OpenCV axes, transform_matrix = the Blender c2w of transforms.json.
+TEST_F(Sfm, PosesJsonUsesBlenderCameraToWorld) {
+  const Transforms gt = read_transforms(*root_ / "obj" / "ground_truth" / "query_poses.json");
+  sfm::Localization l;
+  l.status = "pnp";
+  l.inliers = 42;
+  l.cam_from_world = gt.frames[0].pose();
+  sfm::Localization bad;
+  bad.status = "failed";
+  bad.message = "blank image";
+  const fs::path out = testkit::temp_dir("poses") / "poses.json";
+  sfm::write_poses_json(out, {gt.frames[0].file_path, "x.png"}, {l, bad});
+  const auto j = nlohmann::json::parse(read_text_file(out));
+  ASSERT_EQ(j["images"].size(), 2u);
+  const auto& e = j["images"][0];
+  EXPECT_EQ(e["name"], gt.frames[0].file_path);
+  EXPECT_EQ(e["status"], "pnp");
+  EXPECT_EQ(e["inliers"], 42);
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) EXPECT_NEAR(e["transform_matrix"][r][c].get<double>(), gt.frames[0].c2w_blender(r, c), 1e-9);
+  const Eigen::Quaterniond q(e["cam_from_world"]["q"][0].get<double>(), e["cam_from_world"]["q"][1].get<double>(),
+                             e["cam_from_world"]["q"][2].get<double>(), e["cam_from_world"]["q"][3].get<double>());
+  Pose p;
+  p.R = q.toRotationMatrix();
+  EXPECT_LT(rotation_error_deg(p, l.cam_from_world), 1e-6);
+  EXPECT_NEAR(e["cam_from_world"]["t"][2].get<double>(), l.cam_from_world.t.z(), 1e-9);
+  EXPECT_EQ(j["images"][1]["status"], "failed");
+  EXPECT_TRUE(j["images"][1]["transform_matrix"].is_null());
+  EXPECT_EQ(j["images"][1]["message"], "blank image");
+}
+
+// --- Localisation -----------------------------------------------------------------------
+
+TEST_F(Sfm, InProcessLocalisationMatchesTruePoses) {
+  const sfm::Localizer loc(sparse());
+  EXPECT_EQ(loc.intrinsics().width, kSize);
+  std::vector<double> rot, centre;
+  int pnp = 0;
+  for (const QueryImage& q : object_->queries) {
+    const sfm::Localization l = loc.localize(load_rgb(*object_, q.image_path));
+    const Pose& t = truth_->at(q.name);
+    std::printf("%s: %s (%s), %d inliers, %.3f deg, %.3f %%, %.1f ms\n", q.name.c_str(), l.status.c_str(), l.message.c_str(), l.inliers,
+                rotation_error_deg(l.cam_from_world, t),
+                100 * (l.cam_from_world.center() - t.center()).norm() / t.center().norm(), l.ms);
+    if (l.status != "pnp") continue;
+    ++pnp;
+    EXPECT_GE(l.inliers, 15);
+    EXPECT_TRUE(l.message.empty());
+    rot.push_back(rotation_error_deg(l.cam_from_world, t));
+    centre.push_back(100 * (l.cam_from_world.center() - t.center()).norm() / t.center().norm());
+  }
+  const int n = int(object_->queries.size());
+  ASSERT_EQ(n, kQueries);
+  EXPECT_GE(pnp, n - 1);
+  EXPECT_LT(median(rot), 0.5);
+  EXPECT_LT(median(centre), 1.0);
+  EXPECT_LT(*std::max_element(rot.begin(), rot.end()), 5.0);
+}
+
+// A query at twice the size (same aspect) is resized to the model's camera; grey works too.
+TEST_F(Sfm, ResizedAndGreyQueriesLocalise) {
+  const sfm::Localizer loc(sparse());
+  const QueryImage& q = object_->queries[0];
+  const Pose& t = truth_->at(q.name);
+  const Image rgb = load_rgb(*object_, q.image_path);
+  const sfm::Localization big = loc.localize(resize_image(rgb, 2 * kSize, 2 * kSize));
+  ASSERT_EQ(big.status, "pnp") << big.message;
+  EXPECT_LT(rotation_error_deg(big.cam_from_world, t), 1.0);
+  Image grey(rgb.width, rgb.height, 1);
+  for (int y = 0; y < rgb.height; ++y)
+    for (int x = 0; x < rgb.width; ++x)
+      grey.at(x, y, 0) = 0.299f * rgb.at(x, y, 0) + 0.587f * rgb.at(x, y, 1) + 0.114f * rgb.at(x, y, 2);
+  const sfm::Localization g = loc.localize(grey);
+  ASSERT_EQ(g.status, "pnp") << g.message;
+  EXPECT_LT(rotation_error_deg(g.cam_from_world, t), 1.0);
+}
+
+TEST_F(Sfm, ColmapPathAgreesWithInProcess) {
+  const sfm::Localizer loc(sparse());
+  std::vector<fs::path> paths;
+  for (const QueryImage& q : object_->queries) paths.push_back(q.image_path);
+  const std::vector<sfm::Localization> cm = sfm::localize_with_colmap(sparse(), paths);
+  ASSERT_EQ(cm.size(), paths.size());
+  int both = 0, colmap_pnp = 0;
+  std::vector<double> diff, err;
+  for (size_t i = 0; i < paths.size(); ++i) {
+    const sfm::Localization l = loc.localize(load_rgb(*object_, paths[i]));
+    const Pose& t = truth_->at(object_->queries[i].name);
+    if (cm[i].status == "pnp") {
+      ++colmap_pnp;
+      EXPECT_GT(cm[i].inliers, 15);
+      err.push_back(rotation_error_deg(cm[i].cam_from_world, t));
+    } else {
+      EXPECT_EQ(cm[i].status, "fallback");
+    }
+    if (cm[i].status == "pnp" && l.status == "pnp") {
+      ++both;
+      diff.push_back(rotation_error_deg(cm[i].cam_from_world, l.cam_from_world));
+      EXPECT_LT((cm[i].cam_from_world.center() - l.cam_from_world.center()).norm(), 0.05 * t.center().norm());
+    }
+  }
+  std::printf("colmap: %d/%zu registered, median error %.3f deg; median difference to in-process %.3f deg\n",
+              colmap_pnp, paths.size(), median(err), median(diff));
+  EXPECT_GE(colmap_pnp, int(paths.size()) - 1);
+  EXPECT_GE(both, int(paths.size()) - 2);
+  EXPECT_LT(median(diff), 0.5);
+  EXPECT_LT(median(err), 0.5);
+}
+
+// --- Bad input --------------------------------------------------------------------------
+
+TEST_F(Sfm, BadQueriesGetAStatusNotACrash) {
+  const sfm::Localizer loc(sparse());
+  const sfm::Localization blank = loc.localize(Image(kSize, kSize, 3, 1.0f));
+  EXPECT_EQ(blank.status, "failed");
+  EXPECT_NE(blank.message.find("blank"), std::string::npos) << blank.message;
+
+  const sfm::Localization empty = loc.localize(Image());
+  EXPECT_EQ(empty.status, "failed");
+
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<float> uni(0, 1);
+  Image wide(kSize, kSize / 2, 3);
+  for (float& v : wide.pixels) v = uni(rng);
+  const sfm::Localization w = loc.localize(wide);
+  EXPECT_EQ(w.status, "failed");
+  EXPECT_NE(w.message.find("aspect"), std::string::npos) << w.message;
+
+  // Unrelated content: noise has features but nothing that matches the object.
+  Image noise(kSize, kSize, 3);
+  for (float& v : noise.pixels) v = uni(rng);
+  const sfm::Localization n = loc.localize(noise);
+  EXPECT_EQ(n.status, "fallback") << n.message;
+  EXPECT_FALSE(n.message.empty());
+  EXPECT_FALSE(n.top_reference.empty());
+
+  // The COLMAP path: a blank PNG and a file that is not an image, beside a real query.
+  const fs::path dir = testkit::temp_dir("bad-queries");
+  write_png(dir / "blank.png", Image(kSize, kSize, 3, 1.0f));
+  write_text_atomically(dir / "garbage.png", "not a png");
+  const std::vector<sfm::Localization> cm =
+      sfm::localize_with_colmap(sparse(), {dir / "blank.png", dir / "garbage.png", object_->queries[0].image_path});
+  ASSERT_EQ(cm.size(), 3u);
+  EXPECT_EQ(cm[0].status, "failed");
+  EXPECT_EQ(cm[1].status, "failed");
+  EXPECT_NE(cm[1].message.find("garbage.png"), std::string::npos) << cm[1].message;
+  EXPECT_EQ(cm[2].status, "pnp") << cm[2].message;
+}
+
+TEST_F(Sfm, CorruptModelIsAnError) {
+  const fs::path dir = testkit::temp_dir("corrupt");
+  EXPECT_THROW(sfm::Localizer{dir}, Error);
+  try {
+    sfm::Localizer l(dir);
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("references.bin"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(sfm::read_sparse_points(dir), Error);
+  const std::string bytes = read_text_file(sparse() / "references.bin");
+  write_text_atomically(dir / "references.bin", bytes.substr(0, bytes.size() / 2));
+  EXPECT_THROW(sfm::Localizer{dir}, Error);
+  write_text_atomically(dir / "references.bin", "definitely not an index");
+  EXPECT_THROW(sfm::Localizer{dir}, Error);
+  fs::create_directories(dir / "model");
+  write_text_atomically(dir / "model" / "points3D.txt", "1 0.5 zero 1 2 3 4\n");
+  EXPECT_THROW(sfm::read_sparse_points(dir), Error);
+  EXPECT_THROW(sfm::localize_with_colmap(dir, {object_->queries[0].image_path}), Error);
+}
+
+TEST_F(Sfm, MissingColmapNamesItAndTheFix) {
+  const fs::path out = testkit::temp_dir("no-colmap") / "sparse";
+  sfm::SfmOptions o;
+  o.colmap = "/nonexistent/colmap";
+  try {
+    sfm::build_reference_model(*object_, {0, 1, 2}, out, o);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("/nonexistent/colmap"), std::string::npos) << what;
+    EXPECT_NE(what.find("apt install colmap"), std::string::npos) << what;
+    EXPECT_EQ(what.find('\n'), std::string::npos) << what;
+  }
+  EXPECT_FALSE(fs::exists(out));
+  o.colmap = "colmap-not-installed-anywhere";
+  EXPECT_THROW(sfm::build_reference_model(*object_, {0, 1, 2}, out, o), Error);
+  sfm::LocalizerOptions lo;
+  lo.colmap = "/nonexistent/colmap";
+  EXPECT_THROW(sfm::localize_with_colmap(sparse(), {object_->queries[0].image_path}, lo), Error);
+}
+
+// A failing COLMAP command reports its last lines; a hanging one is killed at the timeout.
+TEST_F(Sfm, ColmapFailureAndTimeoutAreReported) {
+  const fs::path dir = testkit::temp_dir("fake-colmap");
+  const fs::path fail = dir / "fail.sh", hang = dir / "hang.sh";
+  write_text_atomically(fail, "#!/bin/sh\necho 'F1213 database.cc:42] boom: bad database'\nexit 3\n");
+  write_text_atomically(hang, "#!/bin/sh\nsleep 30\n");
+  fs::permissions(fail, fs::perms::owner_all);
+  fs::permissions(hang, fs::perms::owner_all);
+  sfm::SfmOptions o;
+  o.colmap = fail.string();
+  try {
+    sfm::build_reference_model(*object_, {0, 1, 2}, dir / "a", o);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("boom: bad database"), std::string::npos) << what;
+    EXPECT_NE(what.find("exit 3"), std::string::npos) << what;
+    EXPECT_NE(what.find("database_creator"), std::string::npos) << what;
+  }
+  EXPECT_FALSE(fs::exists(dir / "a"));
+  o.colmap = hang.string();
+  o.colmap_timeout_s = 1;
+  const auto t0 = std::chrono::steady_clock::now();
+  try {
+    sfm::build_reference_model(*object_, {0, 1, 2}, dir / "b", o);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("timed out"), std::string::npos) << e.what();
+  }
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 15.0);
+}
+
+TEST_F(Sfm, PairsComeFromTheKnownPoses) {
+  std::vector<Pose> poses;
+  for (const ReferenceView& v : object_->references) poses.push_back(v.cam_from_world);
+  const auto pairs = sfm::similar_pairs(poses, 4);
+  // Every view is in at least 4 pairs, and each pair joins nearby viewing directions.
+  std::vector<int> degree(poses.size(), 0);
+  for (const auto& [i, j] : pairs) {
+    ASSERT_LT(i, j);
+    ++degree[i];
+    ++degree[j];
+    const double angle = std::acos(std::clamp(poses[i].R.row(2).dot(poses[j].R.row(2)), -1.0, 1.0)) * 180 / M_PI;
+    EXPECT_LT(angle, 60.0);
+  }
+  for (int d : degree) EXPECT_GE(d, 4);
+  EXPECT_LE(pairs.size(), poses.size() * 4);
+}
+
+// --- CLI --------------------------------------------------------------------------------
+
+TEST_F(Sfm, LocalizeVerb) {
+  const fs::path out = testkit::temp_dir("cli") / "poses.json";
+  const fs::path good = *root_ / "obj" / "test" / "good";
+  const testkit::CliResult r = testkit::run_cli({"localize", "--model", (*root_ / "model").string(), "--images",
+                                                 good.string(), (*root_ / "obj" / "test" / "good" / "1.png").string(),
+                                                 "--out", out.string()});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto j = nlohmann::json::parse(read_text_file(out));
+  ASSERT_EQ(j["images"].size(), size_t(kQueries + 1));
+  EXPECT_EQ(j["images"][0]["name"], (good / "0.png").string());
+  EXPECT_EQ(j["images"][kQueries]["name"], (*root_ / "obj" / "test" / "good" / "1.png").string());
+  for (const auto& e : j["images"]) {
+    EXPECT_EQ(e["status"], "pnp");
+    EXPECT_EQ(e["transform_matrix"].size(), 4u);
+    EXPECT_GT(e["ms"].get<double>(), 0.0);
+  }
+  const testkit::CliResult missing =
+      testkit::run_cli({"localize", "--model", (*root_ / "nothing").string(), "--images", good.string(), "--out",
+                        out.string() + ".2"});
+  EXPECT_EQ(missing.exit_code, 1) << missing.output;
+  EXPECT_FALSE(fs::exists(out.string() + ".2"));
+  const testkit::CliResult usage = testkit::run_cli({"localize", "--model", (*root_ / "model").string()});
+  EXPECT_EQ(usage.exit_code, 2) << usage.output;
+}
+
+}  // namespace
