@@ -4,7 +4,6 @@
 
 #include <cmath>
 #include <fstream>
-#include <regex>
 #include <sstream>
 
 #include "core/error.hpp"
@@ -23,6 +22,20 @@ std::string slurp(const fs::path& p) {
   std::ostringstream s;
   s << f.rdbuf();
   return s.str();
+}
+
+// The values of attribute `name` of every element that starts with `tag` (no std::regex: its
+// recursion overflows the stack on a long points list under ASan).
+std::vector<std::string> attributes(const std::string& html, const std::string& tag, const std::string& name) {
+  std::vector<std::string> out;
+  for (std::size_t at = html.find(tag); at != std::string::npos; at = html.find(tag, at + 1)) {
+    const std::size_t end = html.find('>', at);
+    const std::size_t a = html.find(" " + name + "=\"", at);
+    if (a == std::string::npos || a > end) continue;
+    const std::size_t v = a + name.size() + 3;
+    out.push_back(html.substr(v, html.find('"', v) - v));
+  }
+  return out;
 }
 
 // A report folder with four PNGs per image under maps/<stem>_*.png.
@@ -83,12 +96,9 @@ TEST(MetricsReport, HoldsNumbersCurvesAndExistingImages) {
   std::size_t svgs = 0;
   for (std::size_t at = html.find("<svg"); at != std::string::npos; at = html.find("<svg", at + 1)) ++svgs;
   EXPECT_EQ(svgs, 2u);
-  const std::regex poly("<polyline class=\"curve\"[^>]*points=\"([^\"]*)\"");
   std::vector<std::size_t> point_counts;
-  for (auto it = std::sregex_iterator(html.begin(), html.end(), poly); it != std::sregex_iterator(); ++it) {
-    const std::string pts = (*it)[1];
+  for (const std::string& pts : attributes(html, "<polyline class=\"curve\"", "points"))
     point_counts.push_back(std::count(pts.begin(), pts.end(), ','));
-  }
   ASSERT_EQ(point_counts.size(), 2u);
   EXPECT_EQ(point_counts[0], d.roc.x.size());  // ROC: few vertices, all drawn
   EXPECT_GT(point_counts[1], 100u);
@@ -106,10 +116,9 @@ TEST(MetricsReport, HoldsNumbersCurvesAndExistingImages) {
   EXPECT_EQ(fn_part.find("test/Burrs/3.png"), std::string::npos);  // only worst_count = 2 shown
 
   // Every referenced image exists in the report's folder.
-  const std::regex src("src=\"([^\"]*)\"");
   std::size_t images = 0;
-  for (auto it = std::sregex_iterator(html.begin(), html.end(), src); it != std::sregex_iterator(); ++it) {
-    std::string url = (*it)[1], path;
+  for (const std::string& url : attributes(html, "<img", "src")) {
+    std::string path;
     for (std::size_t i = 0; i < url.size(); ++i) {  // undo the percent-encoding
       if (url[i] == '%' && i + 2 < url.size()) {
         path += char(std::stoi(url.substr(i + 1, 2), nullptr, 16));
