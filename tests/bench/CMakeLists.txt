@@ -11,3 +11,5 @@ target_link_libraries(bench_scoring PRIVATE splatpose_libs ${OpenCV_LIBS} Eigen3
 target_compile_options(bench_scoring PRIVATE -O3 -mavx2 -mfma)
 add_executable(bench_backward bench_backward.cpp)
 target_link_libraries(bench_backward PRIVATE splatpose_libs)
+add_executable(bench_train bench_train.cpp)
+target_link_libraries(bench_train PRIVATE splatpose_libs)
