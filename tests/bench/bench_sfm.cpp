@@ -67,6 +67,7 @@ static void print_accuracy(const char* label, const Accuracy& a) {
 }
 
 int main(int argc, char** argv) {
+  std::setvbuf(stdout, nullptr, _IOLBF, 0);  // progress lines as they come, also into a file
   fs::path obj_dir = "/work/data/madsim400", sparse;
   bool colmap_path = true, reuse = false;
   int threads = 2, max_queries = 1 << 30;
