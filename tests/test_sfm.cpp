@@ -2,6 +2,8 @@
 // geometry and true query poses.
 #include <gtest/gtest.h>
 
+#include <fcntl.h>
+#include <sys/file.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -94,16 +96,44 @@ void make_sector_object(const fs::path& dir, const synth::LegoObject& lego, int 
 // One object and one model for the whole suite (SfM is the slow part).
 class Sfm : public ::testing::Test {
  protected:
+  // ctest runs every test in its own process: the object and model are made once per build of
+  // this executable (keyed by its modification time) and shared through a file lock.
   static void SetUpTestSuite() {
-    root_ = new fs::path(testkit::temp_dir("sfm-suite"));
-    make_sector_object(*root_ / "obj", synth::build_object(kSeed, ""), kQueries);
+    const fs::path scratch = fs::path(SPLATPOSE_BINARY_DIR) / "test-scratch";
+    fs::create_directories(scratch);
+    const auto stamp = fs::last_write_time("/proc/self/exe").time_since_epoch().count();
+    root_ = new fs::path(scratch / ("sfm-suite-" + std::to_string(stamp)));
+    const int fd = ::open((scratch / "sfm-suite.lock").c_str(), O_CREAT | O_RDWR, 0644);
+    ASSERT_GE(fd, 0);
+    ::flock(fd, LOCK_EX);
+    if (!fs::exists(*root_ / "done")) {
+      for (const auto& e : fs::directory_iterator(scratch))
+        if (e.path().filename().string().rfind("sfm-suite-", 0) == 0) fs::remove_all(e.path());
+      make_sector_object(*root_ / "obj", synth::build_object(kSeed, ""), kQueries);
+      const MadSimObject obj = open_madsim(*root_ / "obj");
+      std::vector<int> refs(obj.references.size());
+      for (size_t i = 0; i < refs.size(); ++i) refs[i] = int(i);
+      sfm::build_reference_model(obj, refs, *root_ / "model" / "sparse");
+      write_text_atomically(*root_ / "done", "");
+    }
+    ::flock(fd, LOCK_UN);
+    ::close(fd);
     object_ = new MadSimObject(open_madsim(*root_ / "obj"));
-    std::vector<int> refs(object_->references.size());
-    for (size_t i = 0; i < refs.size(); ++i) refs[i] = int(i);
-    report_ = new sfm::SfmReport(sfm::build_reference_model(*object_, refs, *root_ / "model" / "sparse"));
+    report_ = new sfm::SfmReport(read_report(sparse() / "report.json"));
     const Transforms gt = read_transforms(*root_ / "obj" / "ground_truth" / "query_poses.json");
     truth_ = new std::map<std::string, Pose>();
     for (const TransformsFrame& f : gt.frames) (*truth_)[f.file_path] = f.pose();
+  }
+  static sfm::SfmReport read_report(const fs::path& file) {
+    const auto j = nlohmann::json::parse(read_text_file(file));
+    sfm::SfmReport r;
+    r.points = j["points"];
+    r.mean_reprojection_px = j["mean_reprojection_px"];
+    r.mean_track_length = j["mean_track_length"];
+    r.pairs = j["pairs"];
+    r.verified_pairs = j["verified_pairs"];
+    r.total_ms = j["timing_ms"]["total"];
+    return r;
   }
   static void TearDownTestSuite() {
     delete report_;
@@ -127,7 +157,8 @@ TEST_F(Sfm, ModelLayoutAndReport) {
   for (const char* f : {"database.db", "model/cameras.txt", "model/images.txt", "model/points3D.txt", "references.bin",
                         "pairs.txt", "report.json", "colmap.log"})
     EXPECT_TRUE(fs::is_regular_file(sparse() / f)) << f;
-  EXPECT_FALSE(fs::exists(sparse().string() + ".tmp-" + std::to_string(::getpid())));
+  for (const auto& e : fs::directory_iterator(sparse().parent_path()))
+    EXPECT_EQ(e.path().filename().string().find(".tmp-"), std::string::npos) << e.path();
   const sfm::SfmReport& r = *report_;
   std::printf("SfM: %zu points, track %.2f, reprojection %.3f px, %zu/%zu pairs verified, %.0f ms\n", r.points,
               r.mean_track_length, r.mean_reprojection_px, r.verified_pairs, r.pairs, r.total_ms);
@@ -138,8 +169,6 @@ TEST_F(Sfm, ModelLayoutAndReport) {
   // Pairs come from the known poses: at most k per view, never exhaustive.
   EXPECT_LE(r.pairs, 39u * 15u);
   EXPECT_LT(r.pairs, 39u * 38u / 2u);
-  const auto j = nlohmann::json::parse(read_text_file(sparse() / "report.json"));
-  EXPECT_EQ(j["points"].get<size_t>(), r.points);
   const sfm::SparsePoints pts = sfm::read_sparse_points(sparse());
   ASSERT_EQ(pts.xyz.size(), r.points);
   ASSERT_EQ(pts.rgb.size(), r.points);
