@@ -30,7 +30,7 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_option("--data", *data, "MAD-Sim-layout object (transforms.json, train/good)")->required();
   cmd->add_option("--out", *out, "model directory to write")->required();
   cmd->add_option("--iterations", o->train.iterations, "3DGS iterations (default 15000)")->check(CLI::Range(1, 1000000));
-  cmd->add_option("--size", o->size, "longer image side in px (default: the files' size)")->check(CLI::Range(16, 4096));
+  cmd->add_option("--size", o->size, "3DGS training/render size, longer side in px (default: the files'; SfM and localisation always use the files' size)")->check(CLI::Range(16, 4096));
   cmd->add_option("--ref-fraction", o->ref_fraction, "train on a seeded random subset of the references")
       ->check(CLI::Range(0.01, 1.0));
   cmd->add_option("--seed", o->train.seed, "seed of the subset, the view order and densification");

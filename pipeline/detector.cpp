@@ -43,7 +43,8 @@ Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const Mod
 
 Detector::~Detector() = default;
 
-// RGB over white at the model's size; a different aspect ratio cannot be the same camera.
+// RGB over white at the file's size (localisation works at the SfM model's resolution);
+// a different aspect ratio cannot be the same camera.
 static Image load_query(const fs::path& path, const Intrinsics& camera) {
   Image rgb = to_rgb_over(read_image(path));
   const double aspect = double(rgb.width) / rgb.height, model_aspect = double(camera.width) / camera.height;
@@ -51,8 +52,11 @@ static Image load_query(const fs::path& path, const Intrinsics& camera) {
     fail_file(path, "is " + std::to_string(rgb.width) + "x" + std::to_string(rgb.height) +
                         ", not the model's aspect ratio (" + std::to_string(camera.width) + "x" +
                         std::to_string(camera.height) + ")");
-  if (rgb.width != camera.width || rgb.height != camera.height) rgb = resize_image(rgb, camera.width, camera.height);
   return rgb;
+}
+
+static Image at_size(const Image& rgb, const Intrinsics& camera) {
+  return rgb.width == camera.width && rgb.height == camera.height ? rgb : resize_image(rgb, camera.width, camera.height);
 }
 
 void Detector::render_and_score(Detection& d) {
@@ -112,6 +116,7 @@ std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, con
       d.localize_ms = ms_since(t0);
     }
     const auto t1 = Clock::now();
+    d.query = at_size(d.query, info_.camera);  // render and score at the 3DGS model's size
     render_and_score(d);
     d.total_ms += d.localize_ms + ms_since(t1);
     spdlog::debug("{}: {} ({} inliers), score {:.4g}, {:.0f} ms", d.name, d.pose.status, d.pose.inliers,

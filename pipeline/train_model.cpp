@@ -80,6 +80,9 @@ splat::GaussianModel random_init(const std::vector<train::TrainingView>& views, 
 }  // namespace
 
 TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& options) {
+  // SfM and localisation work at the files' resolution (features need the detail); 3DGS
+  // trains and renders at --size (the scorer sees 224 px anyway).
+  const MadSimObject full = open_madsim(options.data);
   LoadOptions load;
   load.size = options.size;
   const MadSimObject object = open_madsim(options.data, load);
@@ -108,7 +111,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   }
   if (!have_sfm) {
     spdlog::info("SfM: {} reference views (known poses), {} held out", split.sfm.size(), split.holdout.size());
-    result.sfm = sfm::build_reference_model(object, split.sfm, sparse_dir(options.out), options.sfm);
+    result.sfm = sfm::build_reference_model(full, split.sfm, sparse_dir(options.out), options.sfm);
     write_text_atomically(sfm_marker, json{{"references", sfm_names}, {"report", sfm_report_json(result.sfm)}}.dump(2));
   }
   spdlog::info("SfM: {} points, {:.2f} px mean reprojection error, {:.1f} s", result.sfm.points,

@@ -16,7 +16,7 @@ namespace splatpose::pipeline {
 
 struct TrainModelOptions {
   std::filesystem::path data, out;
-  std::optional<int> size;             // longer image side in px (default: the files' size)
+  std::optional<int> size;             // 3DGS image size, longer side in px (default: the files'); SfM uses the files
   double ref_fraction = 1.0;           // seeded random subset of the references (sparse-view study)
   std::string init = "sfm";            // "sfm" points, or "random" in the references' bounding sphere
   bool resume = false;                 // reuse OUT/sparse and continue from OUT/checkpoint
