@@ -109,6 +109,24 @@ TEST_F(TrainLoss, ReferenceGradientMatchesFiniteDifferences) {
   }
 }
 
+TEST_F(TrainLoss, MostlyIdenticalWhiteImagesMatchReference) {
+  // The training case: white background equal in both, differences only on an object.
+  Image x(128, 128, 3, 1.0f), y(128, 128, 3, 1.0f);
+  const Image obj = random_image(40, 30, 21), other = perturbed(obj, 22);
+  for (int j = 0; j < 30; ++j)
+    for (int i = 0; i < 40; ++i)
+      for (int c = 0; c < 3; ++c) {
+        x.at(50 + i, 60 + j, c) = obj.at(i, j, c);
+        y.at(50 + i, 60 + j, c) = other.at(i, j, c);
+      }
+  const LossValues ref = loss_reference(x, y, 0.2);
+  const DeviceResult dev = run_device(ctx(), x, y);
+  EXPECT_NEAR(dev.values.l1, ref.l1, 1e-5 * ref.l1);
+  EXPECT_NEAR(dev.values.mse, ref.mse, 1e-5 * ref.mse);
+  EXPECT_NEAR(dev.values.psnr, ref.psnr, 1e-3);
+  EXPECT_NEAR(dev.values.ssim, ref.ssim, 1e-5);
+}
+
 TEST_F(TrainLoss, IdenticalImagesGiveZeroLossAndInfinitePsnr) {
   const Image x = random_image(20, 17, 9);
   const DeviceResult dev = run_device(ctx(), x, x);

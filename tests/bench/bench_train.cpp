@@ -123,7 +123,7 @@ int quality(const gpu::Context& ctx, const std::string& root, int iterations, in
   train::ImageLoss metric(ctx);
   const std::size_t px = std::size_t(obj.intrinsics.width) * obj.intrinsics.height;
   gpu::Buffer a(ctx, px * 12, "render"), b(ctx, px * 12, "query"), gr(ctx, px * 12, "unused gradient");
-  double psnr = 0, ssim = 0;
+  double psnr = 0, ssim = 0, host_psnr = 0;
   int count = 0;
   for (const TransformsFrame& f : q.frames) {
     if (f.file_path.find("/good/") == std::string::npos) continue;
@@ -135,13 +135,17 @@ int quality(const gpu::Context& ctx, const std::string& root, int iterations, in
     metric.record(cmd, a, b, obj.intrinsics.width, obj.intrinsics.height, gr);
     cmd.submit_and_wait();
     const train::LossValues v = metric.read_values();
+    double se = 0;  // host cross-check of the device MSE
+    for (std::size_t i = 0; i < out.pixels.size(); ++i) se += std::pow(double(out.pixels[i]) - img.pixels[i], 2);
+    host_psnr += -10 * std::log10(se / double(out.pixels.size()));
     psnr += v.psnr;
     ssim += v.ssim;
     ++count;
   }
   std::printf("  trained in %.1f s (%.2f it/s), %zu Gaussians, final training-view PSNR %.2f dB\n", r.seconds,
               r.iterations_done / r.seconds, r.model.size(), r.final_psnr);
-  std::printf("  good queries at true poses: %d, mean PSNR %.2f dB, mean SSIM %.4f\n", count, psnr / count, ssim / count);
+  std::printf("  good queries at true poses: %d, mean PSNR %.2f dB (host: %.2f dB), mean SSIM %.4f\n", count,
+              psnr / count, host_psnr / count, ssim / count);
   std::printf("  GPU ms/iteration:\n");
   for (const gpu::StageTime& s : r.stage_ms_per_iteration) std::printf("    %-28s %8.2f\n", s.name.c_str(), s.ms);
   return 0;
