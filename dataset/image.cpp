@@ -131,6 +131,10 @@ Image resize_image(const Image& image, int width, int height) {
   OIIO::ImageSpec dst_spec = spec_of(image, OIIO::TypeDesc::FLOAT);
   dst_spec.width = width;
   dst_spec.height = height;
+  // The display window too: resize maps src's full window onto dst's, so a stale one
+  // would crop instead of scale.
+  dst_spec.full_width = width;
+  dst_spec.full_height = height;
   OIIO::ImageBuf dst(dst_spec);
   if (!OIIO::ImageBufAlgo::resize(dst, src)) throw Error("image resize failed: " + one_line(dst.geterror()));
   Image out(width, height, image.channels);

@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <cmath>
 #include <nlohmann/json.hpp>
 
 #include "core/atomic_file.hpp"
@@ -77,6 +78,34 @@ splat::GaussianModel random_init(const std::vector<train::TrainingView>& views, 
   return train::init_random(mean.cast<float>(), float(0.5 * nearest), 100000, seed);
 }
 
+// 3DGS from the SfM points, with two guards the reference's COLMAP input did not need:
+// points outside the camera rig (mis-triangulated, far behind the object) are dropped, and
+// initial scales are capped at 3x the median 3-NN distance, so a few isolated points do not
+// start as Gaussians wider than the object that fog every view.
+splat::GaussianModel initial_model_from_sfm(const sfm::SparsePoints& points, const std::vector<train::TrainingView>& views) {
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& v : views) mean += v.cam_from_world.center();
+  mean /= double(views.size());
+  double nearest = 1e300;
+  for (const auto& v : views) nearest = std::min(nearest, (v.cam_from_world.center() - mean).norm());
+  sfm::SparsePoints kept;
+  for (std::size_t i = 0; i < points.xyz.size(); ++i)
+    if ((points.xyz[i].cast<double>() - mean).norm() < 0.9 * nearest) {
+      kept.xyz.push_back(points.xyz[i]);
+      kept.rgb.push_back(points.rgb[i]);
+    }
+  if (kept.xyz.size() < points.xyz.size())
+    spdlog::info("3DGS init: {} of {} SfM points lie outside the camera rig, dropped", points.xyz.size() - kept.xyz.size(),
+                 points.xyz.size());
+  if (kept.xyz.size() < 100) throw Error("only " + std::to_string(kept.xyz.size()) + " SfM points inside the camera rig (too few to initialise 3DGS; try --init random)");
+  splat::GaussianModel model = train::init_from_points(kept.xyz, kept.rgb);
+  std::vector<float> s = model.log_scales;
+  std::nth_element(s.begin(), s.begin() + s.size() / 2, s.end());
+  const float cap = s[s.size() / 2] + std::log(3.0f);
+  for (float& v : model.log_scales) v = std::min(v, cap);
+  return model;
+}
+
 }  // namespace
 
 TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& options) {
@@ -130,7 +159,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
     if (points.xyz.size() < 100)
       fail_file(sparse_dir(options.out), "has only " + std::to_string(points.xyz.size()) +
                                              " SfM points (too few to initialise 3DGS; try --init random)");
-    init = train::init_from_points(points.xyz, points.rgb);
+    init = initial_model_from_sfm(points, views);
   } else if (options.init == "random") {
     init = random_init(views, options.train.seed);
   } else {

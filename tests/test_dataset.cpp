@@ -204,3 +204,26 @@ TEST(AtomicWrite, FailureLeavesNothingBehind) {
 }
 
 }  // namespace
+
+// Shrinking scales the whole image (a stale display window once made it crop the top-left).
+TEST(ResizeImage, ShrinksTheWholeImageAndKeepsTheMean) {
+  splatpose::Image img(40, 20, 3);
+  for (int y = 0; y < 20; ++y)
+    for (int x = 0; x < 40; ++x) {
+      img.at(x, y, 0) = x < 20 ? 1.0f : 0.0f;  // left half red
+      img.at(x, y, 1) = y < 10 ? 1.0f : 0.0f;  // top half green
+      img.at(x, y, 2) = float(x) / 39.0f;      // ramp
+    }
+  const splatpose::Image small = splatpose::resize_image(img, 10, 5);
+  ASSERT_EQ(small.width, 10);
+  ASSERT_EQ(small.height, 5);
+  EXPECT_GT(small.at(0, 0, 0), 0.9f);
+  EXPECT_LT(small.at(9, 4, 0), 0.1f);
+  EXPECT_GT(small.at(9, 0, 1), 0.9f);
+  EXPECT_LT(small.at(0, 4, 1), 0.1f);
+  double mean_in = 0, mean_out = 0;
+  for (int x = 0; x < 40; ++x) mean_in += img.at(x, 0, 2) / 40.0;
+  for (int x = 0; x < 10; ++x) mean_out += small.at(x, 2, 2) / 10.0;
+  EXPECT_NEAR(mean_out, mean_in, 0.02);
+  EXPECT_GT(small.at(9, 2, 2), 0.85f);
+}
