@@ -1,14 +1,20 @@
 #!/usr/bin/env bash
 # The main job on the built-in default: install everything, build, make a synthetic
-# object, train on it, evaluate, and print where the results are. Stages whose verb is
-# not built yet are reported as such and skipped; nothing is faked.
-#   SPLATPOSE_DEMO_OUT   output folder (default out/demo)
-#   SPLATPOSE_DEMO_SEED  object seed (default 1)
+# object (MAD-Sim layout, 400 px, 210 references, 300 queries), train on it, evaluate,
+# and print the metrics and where the results are.
+# Sized for ~20 minutes on 2 CPU cores (lavapipe): 3DGS trains at 200 px for 1200
+# iterations instead of the reference 15 000 at full size (see README, Status).
+#   SPLATPOSE_DEMO_OUT         output folder (default out/demo)
+#   SPLATPOSE_DEMO_SEED        object seed (default 1)
+#   SPLATPOSE_DEMO_ITERATIONS  3DGS iterations (default 1200)
+#   SPLATPOSE_DEMO_TRAIN_SIZE  3DGS image size (default 200)
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$repo"
 out=${SPLATPOSE_DEMO_OUT:-out/demo}
 seed=${SPLATPOSE_DEMO_SEED:-1}
+iterations=${SPLATPOSE_DEMO_ITERATIONS:-1200}
+train_size=${SPLATPOSE_DEMO_TRAIN_SIZE:-200}
 
 bash ci/install-deps.sh
 bash ci/fetch-weights.sh
@@ -33,7 +39,7 @@ mkdir -p "$out"
 "$sp" devices
 stage synth --preset madsim --size 400 --seed "$seed" --out "$out/object"
 [ -d "$out/object" ] && "$sp" inspect --data "$out/object" --no-decode
-stage train --data "$out/object" --out "$out/model"
+stage train --data "$out/object" --out "$out/model" --size "$train_size" --iterations "$iterations" --seed "$seed"
 stage eval --data "$out/object" --model "$out/model" --out "$out/eval"
 
 echo
@@ -41,6 +47,8 @@ echo "Results under $repo/$out:"
 [ -d "$out/object" ] && echo "  synthetic object:   $out/object (contact sheet: $out/object/contact_sheet.png)"
 [ -d "$out/model" ] && echo "  trained model:      $out/model"
 [ -f "$out/eval/metrics.json" ] && { echo "  metrics:            $out/eval/metrics.json"; cat "$out/eval/metrics.json"; }
+[ -f "$out/eval/report.html" ] && echo "  report:             $out/eval/report.html (ROC/PRO curves, worst cases)"
+[ -d "$out/eval/heatmaps" ] && echo "  heat maps, overlays, masks, renders: $out/eval/{heatmaps,overlays,masks,renders}/"
 if [ ${#skipped[@]} -gt 0 ]; then
   echo "Not built yet, so not run: ${skipped[*]} (see README, Status)."
 fi
