@@ -1,5 +1,9 @@
 // train -> detect -> eval through the CLI on a tiny synthetic object, the model directory
 // format, and the bad inputs of the user-facing verbs.
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <fstream>
 #include <map>
@@ -36,17 +40,38 @@ double brute_auroc(const std::vector<double>& s, const std::vector<int>& l) {
   return wins / pairs;
 }
 
-// One tiny object and one trained model for the whole file (training is the slow part).
+// One object and one model for the whole file (training is the slow part). ctest runs
+// every test in its own process, so they are made once per build of the CLI binary (keyed
+// by its modification time) and shared through a file lock.
 class Pipeline : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    root_ = new fs::path(testkit::temp_dir("pipeline"));
-    auto s = run_cli({"synth", "--out", (*root_ / "obj").string(), "--preset", "tiny", "--size", "128", "--views", "60",
-                      "--queries", "4", "--seed", "3"}, 300);
-    ASSERT_EQ(s.exit_code, 0) << s.output;
-    train_ = new testkit::CliResult(run_cli({"train", "--data", (*root_ / "obj").string(), "--out", (*root_ / "model").string(),
-                                             "--iterations", "300", "--densify-from", "50", "--densify-interval", "100", "--sh-interval", "100",
-                                             "--densify-until", "250", "--seed", "1"}, 600));
+    const fs::path scratch = fs::path(SPLATPOSE_BINARY_DIR) / "test-scratch";
+    fs::create_directories(scratch);
+    const auto stamp = fs::last_write_time(SPLATPOSE_CLI).time_since_epoch().count();
+    root_ = new fs::path(scratch / ("pipeline-suite-" + std::to_string(stamp)));
+    train_ = new testkit::CliResult();
+    const int fd = ::open((scratch / "pipeline-suite.lock").c_str(), O_CREAT | O_RDWR, 0644);
+    ASSERT_GE(fd, 0);
+    ::flock(fd, LOCK_EX);
+    if (!fs::exists(*root_ / "done.json")) {
+      for (const auto& e : fs::directory_iterator(scratch))
+        if (e.path().filename().string().rfind("pipeline-suite-", 0) == 0) fs::remove_all(e.path());
+      fs::create_directories(*root_);
+      const testkit::CliResult s = run_cli({"synth", "--out", (*root_ / "obj").string(), "--preset", "tiny", "--size", "128",
+                                            "--views", "60", "--queries", "4", "--seed", "3"}, 300);
+      testkit::CliResult t = s;
+      if (s.exit_code == 0)
+        t = run_cli({"train", "--data", (*root_ / "obj").string(), "--out", (*root_ / "model").string(), "--iterations",
+                     "300", "--densify-from", "50", "--densify-interval", "100", "--sh-interval", "100",
+                     "--densify-until", "250", "--seed", "1"}, 600);
+      std::ofstream(*root_ / "done.json") << nlohmann::json{{"exit_code", t.exit_code}, {"output", t.output}}.dump();
+    }
+    const auto done = read_json(*root_ / "done.json");
+    train_->exit_code = done["exit_code"].get<int>();
+    train_->output = done["output"].get<std::string>();
+    ::flock(fd, LOCK_UN);
+    ::close(fd);
   }
   static void TearDownTestSuite() {
     delete root_;
@@ -122,6 +147,8 @@ TEST_F(Pipeline, EvalMetricsAgreeWithScoresCsv) {
 TEST_F(Pipeline, DetectWritesResultsAndSurvivesBadImages) {
   ASSERT_EQ(train_->exit_code, 0) << train_->output;
   const fs::path in = *root_ / "detect_in";
+  fs::remove_all(in);  // the shared root outlives a run of this test
+  fs::remove_all(*root_ / "detect_out");
   fs::create_directories(in);
   fs::copy_file(obj() / "test" / "Burrs" / "0.png", in / "burrs0.png");
   fs::copy_file(obj() / "test" / "good" / "0.png", in / "good0.png");
