@@ -1,9 +1,5 @@
 // train -> detect -> eval through the CLI on a tiny synthetic object, the model directory
 // format, and the bad inputs of the user-facing verbs.
-#include <fcntl.h>
-#include <sys/file.h>
-#include <unistd.h>
-
 #include <algorithm>
 #include <fstream>
 #include <map>
@@ -40,38 +36,23 @@ double brute_auroc(const std::vector<double>& s, const std::vector<int>& l) {
   return wins / pairs;
 }
 
-// One object and one model for the whole file (training is the slow part). ctest runs
-// every test in its own process, so they are made once per build of the CLI binary (keyed
-// by its modification time) and shared through a file lock.
+// One object and one model for the whole file (training is the slow part), made once per
+// build of the CLI binary and shared by ctest's per-test processes (testkit::shared_once).
 class Pipeline : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    const fs::path scratch = fs::path(SPLATPOSE_BINARY_DIR) / "test-scratch";
-    fs::create_directories(scratch);
-    const auto stamp = fs::last_write_time(SPLATPOSE_CLI).time_since_epoch().count();
-    root_ = new fs::path(scratch / ("pipeline-suite-" + std::to_string(stamp)));
-    train_ = new testkit::CliResult();
-    const int fd = ::open((scratch / "pipeline-suite.lock").c_str(), O_CREAT | O_RDWR, 0644);
-    ASSERT_GE(fd, 0);
-    ::flock(fd, LOCK_EX);
-    if (!fs::exists(*root_ / "done.json")) {
-      for (const auto& e : fs::directory_iterator(scratch))
-        if (e.path().filename().string().rfind("pipeline-suite-", 0) == 0) fs::remove_all(e.path());
-      fs::create_directories(*root_);
-      const testkit::CliResult s = run_cli({"synth", "--out", (*root_ / "obj").string(), "--preset", "tiny", "--size", "128",
+    root_ = new fs::path(testkit::shared_once("pipeline-suite", SPLATPOSE_CLI, [](const fs::path& root) {
+      const testkit::CliResult s = run_cli({"synth", "--out", (root / "obj").string(), "--preset", "tiny", "--size", "128",
                                             "--views", "60", "--queries", "4", "--seed", "3"}, 300);
       testkit::CliResult t = s;
       if (s.exit_code == 0)
-        t = run_cli({"train", "--data", (*root_ / "obj").string(), "--out", (*root_ / "model").string(), "--iterations",
+        t = run_cli({"train", "--data", (root / "obj").string(), "--out", (root / "model").string(), "--iterations",
                      "300", "--densify-from", "50", "--densify-interval", "100", "--sh-interval", "100",
                      "--densify-until", "250", "--seed", "1"}, 600);
-      std::ofstream(*root_ / "done.json") << nlohmann::json{{"exit_code", t.exit_code}, {"output", t.output}}.dump();
-    }
-    const auto done = read_json(*root_ / "done.json");
-    train_->exit_code = done["exit_code"].get<int>();
-    train_->output = done["output"].get<std::string>();
-    ::flock(fd, LOCK_UN);
-    ::close(fd);
+      std::ofstream(root / "train.json") << nlohmann::json{{"exit_code", t.exit_code}, {"output", t.output}}.dump();
+    }));
+    const auto done = read_json(*root_ / "train.json");
+    train_ = new testkit::CliResult{done["exit_code"].get<int>(), done["output"].get<std::string>()};
   }
   static void TearDownTestSuite() {
     delete root_;

@@ -2,10 +2,6 @@
 // geometry and true query poses.
 #include <gtest/gtest.h>
 
-#include <fcntl.h>
-#include <sys/file.h>
-#include <unistd.h>
-
 #include <algorithm>
 #include <chrono>
 #include <random>
@@ -96,28 +92,16 @@ void make_sector_object(const fs::path& dir, const synth::LegoObject& lego, int 
 // One object and one model for the whole suite (SfM is the slow part).
 class Sfm : public ::testing::Test {
  protected:
-  // ctest runs every test in its own process: the object and model are made once per build of
-  // this executable (keyed by its modification time) and shared through a file lock.
+  // ctest runs every test in its own process: the object and model are made once per build
+  // of this executable and shared (testkit::shared_once).
   static void SetUpTestSuite() {
-    const fs::path scratch = fs::path(SPLATPOSE_BINARY_DIR) / "test-scratch";
-    fs::create_directories(scratch);
-    const auto stamp = fs::last_write_time("/proc/self/exe").time_since_epoch().count();
-    root_ = new fs::path(scratch / ("sfm-suite-" + std::to_string(stamp)));
-    const int fd = ::open((scratch / "sfm-suite.lock").c_str(), O_CREAT | O_RDWR, 0644);
-    ASSERT_GE(fd, 0);
-    ::flock(fd, LOCK_EX);
-    if (!fs::exists(*root_ / "done")) {
-      for (const auto& e : fs::directory_iterator(scratch))
-        if (e.path().filename().string().rfind("sfm-suite-", 0) == 0) fs::remove_all(e.path());
-      make_sector_object(*root_ / "obj", synth::build_object(kSeed, ""), kQueries);
-      const MadSimObject obj = open_madsim(*root_ / "obj");
+    root_ = new fs::path(testkit::shared_once("sfm-suite", "/proc/self/exe", [](const fs::path& root) {
+      make_sector_object(root / "obj", synth::build_object(kSeed, ""), kQueries);
+      const MadSimObject obj = open_madsim(root / "obj");
       std::vector<int> refs(obj.references.size());
       for (size_t i = 0; i < refs.size(); ++i) refs[i] = int(i);
-      sfm::build_reference_model(obj, refs, *root_ / "model" / "sparse");
-      write_text_atomically(*root_ / "done", "");
-    }
-    ::flock(fd, LOCK_UN);
-    ::close(fd);
+      sfm::build_reference_model(obj, refs, root / "model" / "sparse");
+    }));
     object_ = new MadSimObject(open_madsim(*root_ / "obj"));
     report_ = new sfm::SfmReport(read_report(sparse() / "report.json"));
     const Transforms gt = read_transforms(*root_ / "obj" / "ground_truth" / "query_poses.json");
@@ -187,8 +171,9 @@ TEST_F(Sfm, PointsLieOnTheTrueSurface) {
   ASSERT_FALSE(points.empty());
   std::vector<double> err;
   int misses = 0;
-  for (size_t i = 0; i < points.size(); i += 3) {
-    const sfm::ModelPoint& p = points[i];
+  // Every point, not a sample: the percentiles below sit close enough to their bars that a
+  // one-in-three sample of a differently built run crossed one.
+  for (const sfm::ModelPoint& p : points) {
     const ReferenceView& v = object_->references[p.track[0].first - 1];  // image ids are reference order + 1
     const synth::View view{object_->intrinsics, v.cam_from_world};
     const Eigen::Vector3d x = v.cam_from_world.R * p.xyz + v.cam_from_world.t;

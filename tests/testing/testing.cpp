@@ -1,10 +1,15 @@
 #include "testing/testing.hpp"
 
+#include <fcntl.h>
+#include <sys/file.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <array>
 #include <cstdio>
+#include <fstream>
+#include <stdexcept>
 #include <memory>
 
 namespace splatpose::testkit {
@@ -52,6 +57,31 @@ CliResult run_cli(const std::vector<std::string>& args, int timeout_s) {
   int status = pclose(pipe);
   result.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
   return result;
+}
+
+fs::path shared_once(const std::string& name, const fs::path& binary, const std::function<void(const fs::path&)>& make) {
+  const fs::path scratch = fs::path(SPLATPOSE_BINARY_DIR) / "test-scratch";
+  fs::create_directories(scratch);
+  const auto stamp = fs::last_write_time(binary).time_since_epoch().count();
+  const fs::path root = scratch / (name + "-" + std::to_string(stamp));
+  const int fd = ::open((scratch / (name + ".lock")).c_str(), O_CREAT | O_RDWR, 0644);
+  if (fd < 0) throw std::runtime_error("cannot open the lock of " + root.string());
+  ::flock(fd, LOCK_EX);
+  struct Unlock {
+    int fd;
+    ~Unlock() {
+      ::flock(fd, LOCK_UN);
+      ::close(fd);
+    }
+  } unlock{fd};
+  if (!fs::exists(root / ".done")) {
+    for (const auto& e : fs::directory_iterator(scratch))
+      if (e.is_directory() && e.path().filename().string().rfind(name + "-", 0) == 0) fs::remove_all(e.path());
+    fs::create_directories(root);
+    make(root);
+    std::ofstream(root / ".done") << "";
+  }
+  return root;
 }
 
 std::vector<std::string> list_files(const fs::path& dir) {

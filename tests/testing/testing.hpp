@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <functional>
 #include <random>
 #include <string>
 #include <vector>
@@ -32,6 +33,13 @@ struct CliResult {
 };
 // Runs the splatpose binary with `args` (shell-quoted here) and a time limit in seconds.
 CliResult run_cli(const std::vector<std::string>& args, int timeout_s = 120);
+
+// A fixture directory made once per build of `binary` and shared by every test process
+// (ctest runs each test in its own): under a file lock, the first caller removes older
+// "<name>-*" directories and runs make(dir); later callers get the finished directory.
+// A make() that throws leaves no finished directory, so the next caller tries again.
+std::filesystem::path shared_once(const std::string& name, const std::filesystem::path& binary,
+                                  const std::function<void(const std::filesystem::path&)>& make);
 
 // Files below `dir`, relative, sorted (to check that a failed run left nothing behind).
 std::vector<std::string> list_files(const std::filesystem::path& dir);
