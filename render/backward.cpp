@@ -6,6 +6,7 @@
 
 #include "core/error.hpp"
 #include "render/renderer.hpp"
+#include "render/push_blocks.hpp"
 
 namespace splatpose::render {
 
@@ -13,22 +14,12 @@ namespace {
 constexpr std::uint32_t kProjectWG = 128;
 constexpr std::size_t kAccumFloats = 9;  // per Gaussian: mean2d x y, conic a b c, opacity, colour r g b
 
-constexpr const char* kLabels[] = {"position gradients", "log-scale gradients", "rotation gradients",
-                                   "opacity logit gradients", "SH DC gradients", "SH rest gradients (red)",
-                                   "SH rest gradients (green)", "SH rest gradients (blue)", "mean2d gradients"};
 
-struct CompositeBwPush {
-  float background[4];
-  std::uint32_t sizes[4];
-};
-struct ProjectBwPush {
-  float r0[4], r1[4], r2[4], center_near[4], focal[4];
-  std::uint32_t sizes[4];
-};
 }  // namespace
 
 Gradients::Gradients(const gpu::Context& ctx) {
-  for (const char* label : kLabels) storage_.emplace_back(ctx, label);
+  for (const char* name : DeviceModel::kNames) storage_.emplace_back(ctx, std::string("gradients of the ") + name);
+  storage_.emplace_back(ctx, "mean2d gradients");
   resize(0);
 }
 
@@ -64,46 +55,24 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
   if (!composite)
     composite.emplace(*ctx_, gpu::KernelDesc{cas ? "composite_backward_cas" : "composite_backward",
                                              cas ? spirv::render_composite_backward_cas : spirv::render_composite_backward,
-                                             7, sizeof(CompositeBwPush), {reduce ? 1u : 0u}});
+                                             7, sizeof(CompositePush), {reduce ? 1u : 0u}});
   if (!project_bw_)
     project_bw_.emplace(*ctx_, gpu::KernelDesc{"project_backward", spirv::render_project_backward, 19,
-                                               sizeof(ProjectBwPush), {kProjectWG}});
+                                               sizeof(ViewPush), {kProjectWG}});
 
   const gpu::Buffer& accum = grad_projected_.at_least(std::size_t(n) * kAccumFloats * sizeof(float));
-  const std::uint32_t grid_y = (frame_.height + 15) / 16;
   cmd.stage("backward composite");
   cmd.fill(accum, 0);
   if (frame_.intersections > 0) {
     const Eigen::Vector3f& bg = frame_.options.background;
-    CompositeBwPush c{{bg.x(), bg.y(), bg.z(), 0}, {frame_.width, frame_.height, frame_.grid_x, 0}};
+    CompositePush c{{bg.x(), bg.y(), bg.z(), 0}, {frame_.width, frame_.height, frame_.grid_x, 0}};
     cmd.dispatch(*composite,
                  {frame_.projected, frame_.values, frame_.ranges, frame_.last, frame_.final_T, &grad_color, &accum}, c,
-                 gpu::groups_1d(std::uint64_t(frame_.grid_x) * grid_y, info));
+                 gpu::groups_1d(std::uint64_t(frame_.grid_x) * frame_.grid_y, info));
   }
 
   cmd.stage("backward project");
-  const Pose& pose = frame_.pose;
-  const Intrinsics& k = frame_.camera;
-  ProjectBwPush p{};
-  for (int c = 0; c < 3; ++c) {
-    p.r0[c] = float(pose.R(0, c));
-    p.r1[c] = float(pose.R(1, c));
-    p.r2[c] = float(pose.R(2, c));
-  }
-  p.r0[3] = float(pose.t.x());
-  p.r1[3] = float(pose.t.y());
-  p.r2[3] = float(pose.t.z());
-  const Eigen::Vector3d center = pose.center();
-  for (int c = 0; c < 3; ++c) p.center_near[c] = float(center[c]);
-  p.center_near[3] = frame_.options.near;
-  p.focal[0] = float(k.fx);
-  p.focal[1] = float(k.fy);
-  p.focal[2] = float(k.cx);
-  p.focal[3] = float(k.cy);
-  p.sizes[0] = n;
-  p.sizes[1] = std::uint32_t(model.sh_degree());
-  p.sizes[2] = frame_.width;
-  p.sizes[3] = frame_.height;
+  const ViewPush p = make_view_push(frame_.camera, frame_.pose, frame_.options.near, n, model.sh_degree());
   using A = DeviceModel;
   cmd.dispatch(*project_bw_,
                {&model.buffer(A::kPositions), &model.buffer(A::kLogScales), &model.buffer(A::kRotations),

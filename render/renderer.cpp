@@ -5,25 +5,18 @@
 #include <bit>
 
 #include "core/error.hpp"
+#include "render/push_blocks.hpp"
 
 namespace splatpose::render {
 
 namespace {
 constexpr std::uint32_t kProjectWG = 128, kTile = 16;
 
-struct ProjectPush {
-  float r0[4], r1[4], r2[4], center_near[4], focal[4];
-  std::uint32_t sizes[4];
-};
 struct EmitPush {
   std::uint32_t n, grid_x;
 };
 struct RangesPush {
   std::uint32_t count;
-};
-struct CompositePush {
-  float background[4];
-  std::uint32_t sizes[4];
 };
 }  // namespace
 
@@ -38,7 +31,7 @@ static bool pick_staged(const gpu::Context& ctx, std::optional<bool> wanted) {
 Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
     : ctx_(&ctx),
       staged_(pick_staged(ctx, staged)),
-      project_(ctx, {"project", spirv::render_project, 10, sizeof(ProjectPush), {kProjectWG}}),
+      project_(ctx, {"project", spirv::render_project, 10, sizeof(ViewPush), {kProjectWG}}),
       emit_(ctx, {"emit_keys", spirv::render_emit_keys, 4, sizeof(EmitPush), {kProjectWG}}),
       ranges_(ctx, {"tile_ranges", spirv::render_tile_ranges, 2, sizeof(RangesPush), {256}}),
       composite_(ctx, {"composite", spirv::render_composite, 8, sizeof(CompositePush), {staged_ ? 1u : 0u}}),
@@ -67,6 +60,11 @@ const gpu::Buffer& Renderer::color_buffer() const {
 const gpu::Buffer& Renderer::alpha_buffer() const {
   if (!frame_.valid) throw Error("render: alpha_buffer() before the first forward()");
   return *frame_.alpha;
+}
+
+const gpu::Buffer& Renderer::tiles_buffer() const {
+  if (!frame_.valid) throw Error("render: tiles_buffer() before the first forward()");
+  return *frame_.tiles;
 }
 
 RenderedImage Renderer::render(const DeviceModel& model, const Intrinsics& k, const Pose& pose,
@@ -108,26 +106,7 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
   gpu::Commands& cmd = cmd_;
   std::uint32_t count = 0;
   if (n > 0) {
-    ProjectPush p{};
-    for (int c = 0; c < 3; ++c) {
-      p.r0[c] = float(pose.R(0, c));
-      p.r1[c] = float(pose.R(1, c));
-      p.r2[c] = float(pose.R(2, c));
-    }
-    p.r0[3] = float(pose.t.x());
-    p.r1[3] = float(pose.t.y());
-    p.r2[3] = float(pose.t.z());
-    const Eigen::Vector3d center = pose.center();
-    for (int c = 0; c < 3; ++c) p.center_near[c] = float(center[c]);
-    p.center_near[3] = options.near;
-    p.focal[0] = float(k.fx);
-    p.focal[1] = float(k.fy);
-    p.focal[2] = float(k.cx);
-    p.focal[3] = float(k.cy);
-    p.sizes[0] = n;
-    p.sizes[1] = std::uint32_t(model.sh_degree());
-    p.sizes[2] = W;
-    p.sizes[3] = H;
+    const ViewPush p = make_view_push(k, pose, options.near, n, model.sh_degree());
     using A = DeviceModel;
     cmd.stage("project");
     cmd.dispatch(project_,
@@ -174,6 +153,7 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
   frame_.width = W;
   frame_.height = H;
   frame_.grid_x = grid_x;
+  frame_.grid_y = grid_y;
   frame_.intersections = count;
   frame_.camera = k;
   frame_.pose = pose;
@@ -186,6 +166,7 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
   frame_.color = &color;
   frame_.alpha = &alpha;
   frame_.depth = &depth;
+  frame_.tiles = &touched;
 }
 
 }  // namespace splatpose::render

@@ -48,6 +48,9 @@ class Renderer {
   // composited (what render() downloads), H*W float32 alpha (1 - final transmittance).
   const gpu::Buffer& color_buffer() const;
   const gpu::Buffer& alpha_buffer() const;
+  // Per Gaussian of the last forward(), uint32: the tiles its 3-sigma square touches; 0
+  // for every culled Gaussian (3DGS's radii == 0), so it is also the visibility mask.
+  const gpu::Buffer& tiles_buffer() const;
 
   // Records the backward pass of the last forward() into `cmd` (the caller submits).
   // grad_color = dL/d(color_buffer()), same layout. `grads` is resized to model.size()
@@ -67,12 +70,12 @@ class Renderer {
   struct Frame {
     bool valid = false;
     std::size_t gaussians = 0;
-    std::uint32_t width = 0, height = 0, grid_x = 0, intersections = 0;
+    std::uint32_t width = 0, height = 0, grid_x = 0, grid_y = 0, intersections = 0;
     Intrinsics camera;
     Pose pose;
     RenderOptions options;
     const gpu::Buffer *projected = nullptr, *values = nullptr, *ranges = nullptr, *last = nullptr,
-                      *final_T = nullptr, *color = nullptr, *alpha = nullptr, *depth = nullptr;
+                      *final_T = nullptr, *color = nullptr, *alpha = nullptr, *depth = nullptr, *tiles = nullptr;
   };
 
   const gpu::Context* ctx_;

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <random>
 
+#include "render/renderer.hpp"
 #include "testing/testing.hpp"
 #include "train/density.hpp"
 
@@ -216,7 +217,7 @@ TEST_F(TrainDensity, CapTurnsDensificationIntoPruning) {
 
 TEST_F(TrainDensity, StatisticsCountOnlyVisibleGaussians) {
   // Camera at the origin looking down +z (64x48, f 50); g0 in view, g1 behind, g2 off to
-  // the side, g3 in view.
+  // the side, g3 in view. Visibility is what the renderer drew (its per-Gaussian tiles).
   splat::GaussianModel m = numbered_model(4);
   const float pos[4][3] = {{0, 0, 3}, {0, 0, -2}, {40, 0, 3}, {0.2f, 0.1f, 2}};
   for (int g = 0; g < 4; ++g)
@@ -227,10 +228,13 @@ TEST_F(TrainDensity, StatisticsCountOnlyVisibleGaussians) {
   Intrinsics k{64, 48, 50, 50, 32, 24};
   gpu::Buffer grad(ctx(), 4 * 8, "mean2d grad");
   grad.upload(std::vector<float>{3e-4f, 4e-4f, 1, 1, 1, 1, 0, 0});
+  render::DeviceModel view(ctx());
+  view.bind_external(dg.params(), dg.size(), 0);
+  render::Renderer renderer(ctx());
+  renderer.forward(view, k, Pose{});
   for (int rep = 0; rep < 2; ++rep) {
     gpu::Commands cmd(ctx());
-    dc.record_visibility(cmd, dg, k, Pose{});
-    dc.record_stats(cmd, dg, grad);
+    dc.record_stats(cmd, dg, renderer.tiles_buffer(), grad);
     cmd.submit_and_wait();
   }
   const auto acc = dg.grad_accum().download<float>(4), views = dg.view_count().download<float>(4);

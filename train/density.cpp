@@ -9,13 +9,8 @@
 namespace splatpose::train {
 
 namespace {
-constexpr std::uint32_t kWG = 256, kVisWG = 128;
+constexpr std::uint32_t kWG = 256;
 
-struct VisibilityPush {
-  float r0[4], r1[4], r2[4], focal[4];
-  std::uint32_t sizes[4];
-  float near;
-};
 struct StatsPush {
   std::uint32_t n;
 };
@@ -58,14 +53,12 @@ Eigen::Vector3f split_normal_sample(std::uint64_t seed, int iteration, std::uint
 
 DensityControl::DensityControl(const gpu::Context& ctx)
     : ctx_(&ctx),
-      visibility_(ctx, {"visibility", spirv::train_visibility, 4, sizeof(VisibilityPush), {kVisWG}}),
       stats_(ctx, {"density_stats", spirv::train_density_stats, 4, sizeof(StatsPush), {kWG}}),
       classify_(ctx, {"density_classify", spirv::train_density_classify, 6, sizeof(ClassifyPush), {kWG}}),
       scatter_(ctx, {"density_scatter", spirv::train_density_scatter, 4, sizeof(ScatterPush), {kWG}}),
       positions_(ctx, {"density_split_positions", spirv::train_density_split_positions, 6, sizeof(PositionsPush), {kWG}}),
       reset_(ctx, {"opacity_reset", spirv::train_opacity_reset, 1, sizeof(ResetPush), {kWG}}),
       scan_(ctx),
-      visible_store_(ctx, "visible gaussians"),
       codes_store_(ctx, "densification codes"),
       counts_store_(ctx, "densification slot counts"),
       offsets_store_(ctx, "densification slot offsets"),
@@ -74,40 +67,13 @@ DensityControl::DensityControl(const gpu::Context& ctx)
   codes_ = &codes_store_.at_least(4);
 }
 
-void DensityControl::record_visibility(gpu::Commands& cmd, const DeviceGaussians& model, const Intrinsics& k,
-                                       const Pose& pose, float near) {
-  const std::uint32_t n = std::uint32_t(model.size());
-  visible_ = &visible_store_.at_least(std::max<std::size_t>(n, 1) * 4);
-  if (n == 0) return;
-  VisibilityPush p{};
-  for (int c = 0; c < 3; ++c) {
-    p.r0[c] = float(pose.R(0, c));
-    p.r1[c] = float(pose.R(1, c));
-    p.r2[c] = float(pose.R(2, c));
-  }
-  p.r0[3] = float(pose.t.x());
-  p.r1[3] = float(pose.t.y());
-  p.r2[3] = float(pose.t.z());
-  p.focal[0] = float(k.fx);
-  p.focal[1] = float(k.fy);
-  p.focal[2] = float(k.cx);
-  p.focal[3] = float(k.cy);
-  p.sizes[0] = n;
-  p.sizes[2] = std::uint32_t(k.width);
-  p.sizes[3] = std::uint32_t(k.height);
-  p.near = near;
-  cmd.dispatch(visibility_,
-               {&model.param(Attribute::kPositions), &model.param(Attribute::kLogScales),
-                &model.param(Attribute::kRotations), visible_},
-               p, gpu::groups_1d(gpu::ceil_div(n, kVisWG), ctx_->info()));
-}
-
-void DensityControl::record_stats(gpu::Commands& cmd, const DeviceGaussians& model, const gpu::Buffer& mean2d_grad) {
+void DensityControl::record_stats(gpu::Commands& cmd, const DeviceGaussians& model, const gpu::Buffer& visible,
+                                  const gpu::Buffer& mean2d_grad) {
   const std::uint32_t n = std::uint32_t(model.size());
   if (n == 0) return;
-  if (!visible_ || visible_->size() < std::size_t(n) * 4) throw Error("densification: statistics before visibility");
+  if (visible.size() < std::size_t(n) * 4) throw Error("densification: visibility buffer is too small");
   if (mean2d_grad.size() < std::size_t(n) * 8) throw Error("densification: mean2d gradient buffer is too small");
-  cmd.dispatch(stats_, {&mean2d_grad, visible_, &model.grad_accum(), &model.view_count()}, StatsPush{n},
+  cmd.dispatch(stats_, {&mean2d_grad, &visible, &model.grad_accum(), &model.view_count()}, StatsPush{n},
                gpu::groups_1d(gpu::ceil_div(n, kWG), ctx_->info()));
 }
 

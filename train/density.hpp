@@ -30,12 +30,10 @@ class DensityControl {
  public:
   explicit DensityControl(const gpu::Context& ctx);
 
-  // Which Gaussians the forward pass of this view draws (same culling as the renderer).
-  void record_visibility(gpu::Commands& cmd, const DeviceGaussians& model, const Intrinsics& camera,
-                         const Pose& cam_from_world, float near = 0.2f);
   // Accumulates |mean2d gradient| (2 floats per Gaussian) and the view count for the
-  // Gaussians record_visibility marked.
-  void record_stats(gpu::Commands& cmd, const DeviceGaussians& model, const gpu::Buffer& mean2d_grad);
+  // Gaussians the view drew: `visible` is nonzero for them (Renderer::tiles_buffer()).
+  void record_stats(gpu::Commands& cmd, const DeviceGaussians& model, const gpu::Buffer& visible,
+                    const gpu::Buffer& mean2d_grad);
   // Clone, split and prune; submits its own work. Zeroes the statistics of every Gaussian.
   DensifyOutcome densify(DeviceGaussians& model, const DensifySettings& settings);
   // opacity = min(opacity, 0.01), opacity moments zeroed.
@@ -50,11 +48,10 @@ class DensityControl {
   std::uint32_t classify(const DeviceGaussians& model, const DensifySettings& s, bool densify);
 
   const gpu::Context* ctx_;
-  gpu::Kernel visibility_, stats_, classify_, scatter_, positions_, reset_;
+  gpu::Kernel stats_, classify_, scatter_, positions_, reset_;
   gpu::PrefixSum scan_;
-  gpu::ScratchBuffer visible_store_, codes_store_, counts_store_, offsets_store_;
+  gpu::ScratchBuffer codes_store_, counts_store_, offsets_store_;
   gpu::Buffer total_;
-  const gpu::Buffer* visible_ = nullptr;
   const gpu::Buffer* codes_ = nullptr;
   const gpu::Buffer* offsets_ = nullptr;
   gpu::Commands cmd_;

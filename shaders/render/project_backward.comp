@@ -180,6 +180,10 @@ void main() {
     d_logit = d_opacity * opacity * (1.0 - opacity);
 
     // --- colour = max(SH(dir) + 0.5, 0), dir = normalise(p - centre) ---
+    // A channel the forward clamped (its stored colour is 0) passes no gradient: the
+    // forward's own decision, so the two passes cannot disagree near the clamp.
+    for (uint ch = 0u; ch < 3u; ++ch)
+      if (!(projected[g].color[ch] > 0.0)) d_color[ch] = 0.0;
     const vec3 v = p - center_near.xyz;
     const float v_len = length(v);
     const vec3 dir = v / v_len;
@@ -187,11 +191,6 @@ void main() {
     vec3 dbasis[16];
     sh_basis(dir, basis, dbasis);
     vec3 d_dir = vec3(0);
-    for (uint ch = 0u; ch < 3u; ++ch) {
-      float value = C0 * sh_dc[3 * g + ch];
-      for (uint k = 1u; k <= rest_count; ++k) value += basis[k] * rest(g, ch, k);
-      if (!(value + 0.5 > 0.0)) d_color[ch] = 0.0;
-    }
     d_dc = C0 * d_color;
     for (uint k = 1u; k <= rest_count; ++k) {
       d_rest[k - 1u] = basis[k] * d_color;
