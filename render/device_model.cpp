@@ -6,21 +6,16 @@
 
 namespace splatpose::render {
 
-namespace {
-constexpr const char* kLabels[] = {"gaussian positions", "gaussian log-scales", "gaussian rotations",
-                                   "gaussian opacity logits", "gaussian SH DC", "gaussian SH rest (red)",
-                                   "gaussian SH rest (green)", "gaussian SH rest (blue)"};
-}  // namespace
 
 DeviceModel::DeviceModel(const gpu::Context& ctx) {
-  for (const char* label : kLabels) storage_.emplace_back(ctx, label);
+  for (const char* name : kNames) storage_.emplace_back(ctx, std::string("gaussian ") + name);
 }
 
 void DeviceModel::bind_external(const std::array<const gpu::Buffer*, kAttributes>& buffers, std::size_t count,
                                 int sh_degree) {
   if (sh_degree < 0 || sh_degree > 3) throw Error("device model: SH degree " + std::to_string(sh_degree) + " is not 0..3");
   for (int a = 0; a < kAttributes; ++a) {
-    if (!buffers[a]) throw Error(std::string("device model: no buffer bound for ") + kLabels[a]);
+    if (!buffers[a]) throw Error(std::string("device model: no buffer bound for the gaussian ") + kNames[a]);
     if (buffers[a]->size() < count * kFloats[a] * sizeof(float))
       throw Error("device model: " + buffers[a]->label() + " holds fewer than " + std::to_string(count) + " Gaussians");
   }

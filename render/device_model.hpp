@@ -15,6 +15,9 @@ class DeviceModel {
   // Floats per Gaussian in each attribute's buffer (SH rest: 15 per channel, always all
   // of degree 3, coefficient k at g * 15 + k - 1).
   static constexpr std::size_t kFloats[kAttributes] = {3, 3, 4, 1, 3, 15, 15, 15};
+  // What each attribute is, for buffer labels and messages.
+  static constexpr const char* kNames[kAttributes] = {"positions", "log-scales",    "rotations",       "opacity logits",
+                                                      "SH DC",     "SH rest (red)", "SH rest (green)", "SH rest (blue)"};
 
   explicit DeviceModel(const gpu::Context& ctx);
 
@@ -28,7 +31,11 @@ class DeviceModel {
   std::size_t size() const { return count_; }
   int sh_degree() const { return sh_degree_; }
   // Device bytes per Gaussian of the model itself (all SH bands are always stored).
-  static constexpr std::size_t kBytesPerGaussian = (3 + 3 + 4 + 1 + 3 + 45) * sizeof(float);
+  static constexpr std::size_t kBytesPerGaussian = [] {
+    std::size_t floats = 0;
+    for (std::size_t f : kFloats) floats += f;
+    return floats * sizeof(float);
+  }();
 
   const gpu::Buffer& buffer(Attribute a) const { return *current_[a]; }
 

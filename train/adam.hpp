@@ -14,7 +14,6 @@ struct AdamSettings {
 class Adam {
  public:
   explicit Adam(const gpu::Context& ctx, AdamSettings settings = {});
-  const AdamSettings& settings() const { return settings_; }
 
   // One step (`step` = 1 for the first) over the first `count` floats of param, using
   // grad and the moments m, v. A non-finite parameter afterwards sets `flag_bit` in the

@@ -102,8 +102,7 @@ Checkpoint read_checkpoint(const fs::path& dir) {
   in.seekg(16);
   if (floats && !in.read(reinterpret_cast<char*>(c.state.data()), std::streamsize(floats * sizeof(float))))
     fail_file(state_path, "truncated data");
-  std::size_t per = 2;
-  for (std::size_t f : kAttributeFloats) per += 2 * f;
+  const std::size_t per = DeviceGaussians::kStateFloatsPerGaussian;
   if (floats != per * c.model.size())
     fail_file(state_path, "holds " + std::to_string(floats) + " floats, the model of " +
                               std::to_string(c.model.size()) + " Gaussians needs " + std::to_string(per * c.model.size()));

@@ -6,12 +6,6 @@
 
 namespace splatpose::train {
 
-namespace {
-constexpr const char* kNames[] = {"positions", "log-scales", "rotations", "opacity logits",
-                                  "SH DC", "SH rest (red)", "SH rest (green)", "SH rest (blue)"};
-}
-
-const char* attribute_name(int a) { return kNames[a]; }
 
 const gpu::Buffer& DeviceGaussians::Growable::at_least(const gpu::Context& ctx, std::size_t bytes) {
   if (!buffer || buffer->size() < bytes) {
@@ -27,7 +21,7 @@ const gpu::Buffer& DeviceGaussians::Growable::at_least(const gpu::Context& ctx, 
 DeviceGaussians::DeviceGaussians(const gpu::Context& ctx) : ctx_(&ctx) {
   for (int s = 0; s < 2; ++s)
     for (int a = 0; a < kAttributes; ++a) {
-      const std::string name = std::string(kNames[a]) + (s ? " (B)" : " (A)");
+      const std::string name = std::string(attribute_name(a)) + (s ? " (B)" : " (A)");
       param_store_[s][a].label = "trained " + name;
       m_store_[s][a].label = "adam m " + name;
       v_store_[s][a].label = "adam v " + name;
@@ -116,12 +110,6 @@ void DeviceGaussians::record_zero_state(gpu::Commands& cmd) const {
 void DeviceGaussians::record_zero_stats(gpu::Commands& cmd) const {
   cmd.fill(*accum_, 0);
   cmd.fill(*denom_, 0);
-}
-
-std::size_t DeviceGaussians::state_floats() const {
-  std::size_t per = 2;  // statistics
-  for (std::size_t f : kAttributeFloats) per += 2 * f;
-  return per * count_;
 }
 
 std::vector<float> DeviceGaussians::download_state() const {

@@ -17,8 +17,8 @@ namespace splatpose::train {
 using Attribute = render::DeviceModel::Attribute;
 inline constexpr int kAttributes = render::DeviceModel::kAttributes;
 // Floats per Gaussian of each attribute, in Attribute order.
-inline constexpr std::array<std::size_t, kAttributes> kAttributeFloats = {3, 3, 4, 1, 3, 15, 15, 15};
-const char* attribute_name(int a);  // "positions", "log-scales", ...
+inline constexpr const auto& kAttributeFloats = render::DeviceModel::kFloats;
+inline const char* attribute_name(int a) { return render::DeviceModel::kNames[a]; }  // "positions", ...
 
 class DeviceGaussians {
  public:
@@ -58,7 +58,12 @@ class DeviceGaussians {
   // statistics (accum, views). Sizes follow size().
   std::vector<float> download_state() const;
   void upload_state(const std::vector<float>& state);
-  std::size_t state_floats() const;
+  std::size_t state_floats() const { return kStateFloatsPerGaussian * count_; }
+  static constexpr std::size_t kStateFloatsPerGaussian = [] {
+    std::size_t per = 2;
+    for (std::size_t f : render::DeviceModel::kFloats) per += 2 * f;
+    return per;
+  }();
 
  private:
   void reserve(int set, std::size_t count);

@@ -14,10 +14,10 @@ constexpr std::uint32_t kWG = 256;
 // Mirrors the push block of shaders/train/loss_common.glsl.
 struct LossPush {
   float weights[11];
-  std::uint32_t width, height, planes, vertical;
+  std::uint32_t width, height, planes;
   float scale_ssim, scale_l1;
 };
-static_assert(sizeof(LossPush) == 68);
+static_assert(sizeof(LossPush) == 64);
 
 struct ReducePush {
   std::uint32_t count;
@@ -73,7 +73,6 @@ void ImageLoss::record(gpu::Commands& cmd, const gpu::Buffer& render, const gpu:
   cmd.dispatch(forward_h_, {&render, &target, &blurred}, p, gpu::groups_1d(groups, info));
   cmd.dispatch(forward_v_, {&render, &target, &blurred, &deriv, &partials}, p, gpu::groups_1d(groups, info));
   p.planes = 9;
-  p.vertical = 0;
   cmd.dispatch(blur_, {&deriv, &deriv_blurred}, p, gpu::groups_1d(gpu::ceil_div(9 * hw, kWG), info));
   cmd.dispatch(grad_, {&render, &target, &deriv_blurred, &grad}, p, gpu::groups_1d(groups, info));
   cmd.dispatch(reduce_, {&partials, &values_}, ReducePush{std::uint32_t(groups), float(1.0 / double(n)), lambda_},

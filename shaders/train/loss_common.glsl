@@ -10,7 +10,6 @@ layout(push_constant) uniform Push {
   uint width;
   uint height;
   uint planes;       // ssim_blur: planes of width*height floats
-  uint vertical;     // ssim_blur: 0 = along rows, 1 = along columns
   float scale_ssim;  // -lambda / N: d loss / d mean(SSIM map), N = 3 W H
   float scale_l1;    // (1 - lambda) / N
 };

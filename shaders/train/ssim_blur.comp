@@ -1,6 +1,6 @@
 #version 450
-// Separable blur of `planes` planes of width*height floats with the 11-tap window, along
-// rows or columns, zero padding.
+// Horizontal half of the separable 11-tap blur of `planes` planes of width*height floats,
+// zero padding (loss_grad.comp does the vertical half as it reads).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "loss_common.glsl"
@@ -19,13 +19,8 @@ void main() {
   float s = 0.0;
   for (uint k = 0; k < TAPS; ++k) {
     const int o = int(k) - int(HALF);
-    if (vertical != 0u) {
-      const int rr = int(row) + o;
-      if (rr >= 0 && rr < int(height)) s += weights[k] * src[plane * hw + uint(rr) * width + col];
-    } else {
-      const int cc = int(col) + o;
-      if (cc >= 0 && cc < int(width)) s += weights[k] * src[plane * hw + row * width + uint(cc)];
-    }
+    const int cc = int(col) + o;
+    if (cc >= 0 && cc < int(width)) s += weights[k] * src[plane * hw + row * width + uint(cc)];
   }
   dst[i] = s;
 }
