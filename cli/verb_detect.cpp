@@ -15,17 +15,6 @@ namespace splatpose::cli {
 namespace fs = std::filesystem;
 using json = nlohmann::ordered_json;
 
-json pose_json(const sfm::Localization& l) {
-  json j = {{"status", l.status}, {"inliers", l.inliers}};
-  if (l.status != "failed") {
-    const Eigen::Quaterniond q = l.cam_from_world.quaternion();
-    j["cam_from_world"] = {{"q", {q.w(), q.x(), q.y(), q.z()}},
-                           {"t", {l.cam_from_world.t.x(), l.cam_from_world.t.y(), l.cam_from_world.t.z()}}};
-  }
-  if (!l.message.empty()) j["message"] = l.message;
-  return j;
-}
-
 static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
     std::string model, out;
@@ -48,7 +37,7 @@ static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& 
     action = [o, &global] {
       std::vector<fs::path> files;
       std::vector<std::string> names;
-      pipeline::collect_images(o->images, files, names);
+      collect_images(o->images, files, names);
       o->detector.weights = o->weights;
       gpu::Context ctx(gpu::ContextOptions{global.device});
       pipeline::Detector detector(ctx, o->model, o->detector);
@@ -74,7 +63,7 @@ static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& 
           j["error"] = d.error;
           ++failed;
         }
-        j["pose"] = pose_json(d.pose);
+        j["pose"] = sfm::localization_json(d.pose);
         j["ms"] = {{"localize", d.localize_ms}, {"render", d.render_ms}, {"score", d.score_ms}, {"total", d.total_ms}};
         json f = json::object();
         auto put = [&](const char* key, const fs::path& p) {

@@ -14,32 +14,6 @@ namespace splatpose::cli {
 
 namespace fs = std::filesystem;
 
-// Files as given; directories: every PNG below them, sorted.
-static std::vector<fs::path> expand_images(const std::vector<std::string>& args) {
-  std::vector<fs::path> out;
-  for (const std::string& a : args) {
-    const fs::path p(a);
-    std::error_code ec;
-    if (fs::is_directory(p, ec)) {
-      std::vector<fs::path> found;
-      for (const auto& e : fs::recursive_directory_iterator(p, ec)) {
-        std::string ext = e.path().extension().string();
-        std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
-        if (e.is_regular_file() && ext == ".png") found.push_back(e.path());
-      }
-      if (ec) fail_file(p, "cannot list directory: " + ec.message());
-      std::sort(found.begin(), found.end());
-      out.insert(out.end(), found.begin(), found.end());
-    } else if (fs::exists(p, ec)) {
-      out.push_back(p);
-    } else {
-      fail_file(p, "no such file or directory");
-    }
-  }
-  if (out.empty()) throw Error("localize: no PNG images under the given --images paths");
-  return out;
-}
-
 static void add_localize_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
     std::string model, out, localizer = "inprocess";
@@ -61,7 +35,9 @@ static void add_localize_verb(CLI::App& app, const GlobalOptions& global, Action
     action = [o, &global] {
       const fs::path model(o->model);
       const fs::path sparse = fs::exists(model / "references.bin") ? model : model / "sparse";
-      const std::vector<fs::path> paths = expand_images(o->images);
+      std::vector<fs::path> paths;
+      std::vector<std::string> relative_names;  // poses.json names the paths as given
+      collect_images(o->images, paths, relative_names);
       sfm::LocalizerOptions lo;
       lo.retrieval_top_k = o->top_k;
       lo.ransac_px = o->ransac_px;

@@ -5,6 +5,7 @@
 #include <OpenImageIO/imageio.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <fstream>
 #include <iterator>
@@ -168,5 +169,34 @@ void write_float_image(const fs::path& path, const Image& image) {
   if (image.empty()) fail_file(path, "refusing to write an empty image");
   write_with_oiio(path, image, OIIO::TypeDesc::FLOAT, image.pixels.data(), OIIO::TypeDesc::FLOAT);
 }
+
+void collect_images(const std::vector<std::string>& paths, std::vector<fs::path>& files, std::vector<std::string>& names) {
+  for (const std::string& p : paths) {
+    std::error_code ec;
+    const fs::path path(p);
+    if (fs::is_directory(path, ec)) {
+      std::vector<fs::path> found;
+      for (auto it = fs::recursive_directory_iterator(path, ec); !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+        if (!it->is_regular_file()) continue;
+        std::string ext = it->path().extension().string();
+        std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+        if (ext == ".png") found.push_back(it->path());
+      }
+      if (ec) fail_file(path, "cannot be listed (" + ec.message() + ")");
+      std::sort(found.begin(), found.end());
+      if (found.empty()) fail_file(path, "contains no PNG images");
+      for (const fs::path& f : found) {
+        files.push_back(f);
+        names.push_back(fs::relative(f, path).generic_string());
+      }
+    } else if (fs::exists(path, ec)) {
+      files.push_back(path);
+      names.push_back(path.filename().string());
+    } else {
+      fail_file(path, "no such file or directory");
+    }
+  }
+}
+
 
 }  // namespace splatpose

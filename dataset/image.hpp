@@ -3,6 +3,7 @@
 // channels interleaved, values as stored in the file (sRGB-encoded, no linearisation).
 #include <cstdint>
 #include <filesystem>
+#include <string>
 #include <vector>
 
 namespace splatpose {
@@ -44,5 +45,11 @@ void write_png(const std::filesystem::path& path, const Image& image);
 
 // float32 EXR or TIFF (by extension), written atomically: for maps that must read back exactly.
 void write_float_image(const std::filesystem::path& path, const Image& image);
+
+// Every PNG below each path (directories recursively, sorted), with display names: the
+// path relative to the directory given, or the file name for a file given directly.
+// Error("<path>: ...") for a path that does not exist or a directory without PNGs.
+void collect_images(const std::vector<std::string>& paths, std::vector<std::filesystem::path>& files,
+                    std::vector<std::string>& names);
 
 }  // namespace splatpose

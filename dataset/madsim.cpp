@@ -101,16 +101,20 @@ MadSimObject open_madsim(const fs::path& root_in, const LoadOptions& options) {
 
   if (tf.width && *tf.width != obj.file_width)
     fail_file(tf_path, "'w' is " + std::to_string(*tf.width) + " but the images are " + std::to_string(obj.file_width) + " px wide");
-  Intrinsics file_k = Intrinsics::from_fov_x(tf.camera_angle_x, obj.file_width, obj.file_height);
-  if (options.size) {
-    if (*options.size < 8) throw Error("--size must be at least 8 px");
-    double s = double(*options.size) / std::max(obj.file_width, obj.file_height);
-    obj.intrinsics = file_k.scaled_to(std::max(1, int(std::lround(obj.file_width * s))),
-                                      std::max(1, int(std::lround(obj.file_height * s))));
-  } else {
-    obj.intrinsics = file_k;
+  obj.intrinsics = Intrinsics::from_fov_x(tf.camera_angle_x, obj.file_width, obj.file_height);
+  return at_load_size(std::move(obj), options.size);
+}
+
+MadSimObject at_load_size(MadSimObject object, std::optional<int> size) {
+  if (!size) {
+    object.intrinsics = object.intrinsics.scaled_to(object.file_width, object.file_height);
+    return object;
   }
-  return obj;
+  if (*size < 8) throw Error("--size must be at least 8 px");
+  const double s = double(*size) / std::max(object.file_width, object.file_height);
+  object.intrinsics = object.intrinsics.scaled_to(std::max(1, int(std::lround(object.file_width * s))),
+                                                  std::max(1, int(std::lround(object.file_height * s))));
+  return object;
 }
 
 Image load_rgb(const MadSimObject& object, const fs::path& image_path) {

@@ -44,6 +44,9 @@ struct LoadOptions {
 // decoding pixels. Throws Error("<file>: <problem>").
 MadSimObject open_madsim(const std::filesystem::path& root, const LoadOptions& options = {});
 
+// The same object loaded at another size (`size` as LoadOptions::size; none = the files').
+MadSimObject at_load_size(MadSimObject object, std::optional<int> size);
+
 // Decodes a reference or query image as RGB over white at the object's load size.
 Image load_rgb(const MadSimObject& object, const std::filesystem::path& image_path);
 // Binary mask (1 where the file is > 0) at the object's load size, nearest-neighbour resize;

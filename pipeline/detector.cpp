@@ -7,6 +7,7 @@
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 
+#include "core/stopwatch.hpp"
 #include "core/error.hpp"
 #include "render/renderer.hpp"
 #include "scoring/scorer.hpp"
@@ -15,11 +16,7 @@
 namespace splatpose::pipeline {
 
 namespace fs = std::filesystem;
-using Clock = std::chrono::steady_clock;
 
-static double ms_since(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
 
 struct Detector::Stages {
   Stages(const gpu::Context& ctx, const fs::path& model_dir, const DetectorOptions& options)
@@ -185,34 +182,6 @@ DetectionFiles write_detection_images(const fs::path& out_dir, const Detection& 
     write_png(files.mask, mask);
   }
   return files;
-}
-
-void collect_images(const std::vector<std::string>& paths, std::vector<fs::path>& files, std::vector<std::string>& names) {
-  for (const std::string& p : paths) {
-    std::error_code ec;
-    const fs::path path(p);
-    if (fs::is_directory(path, ec)) {
-      std::vector<fs::path> found;
-      for (auto it = fs::recursive_directory_iterator(path, ec); !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
-        if (!it->is_regular_file()) continue;
-        std::string ext = it->path().extension().string();
-        std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
-        if (ext == ".png") found.push_back(it->path());
-      }
-      if (ec) fail_file(path, "cannot be listed (" + ec.message() + ")");
-      std::sort(found.begin(), found.end());
-      if (found.empty()) fail_file(path, "contains no PNG images");
-      for (const fs::path& f : found) {
-        files.push_back(f);
-        names.push_back(fs::relative(f, path).generic_string());
-      }
-    } else if (fs::exists(path, ec)) {
-      files.push_back(path);
-      names.push_back(path.filename().string());
-    } else {
-      fail_file(path, "no such file or directory");
-    }
-  }
 }
 
 }  // namespace splatpose::pipeline

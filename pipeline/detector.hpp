@@ -66,9 +66,4 @@ struct DetectionFiles { std::filesystem::path heatmap, overlay, mask, render; };
 DetectionFiles write_detection_images(const std::filesystem::path& out_dir, const Detection& d,
                                       std::optional<double> threshold);
 
-// Every PNG below each path (directories recursively, sorted), with display names: the
-// path relative to the directory given, or the file name for a file given directly.
-void collect_images(const std::vector<std::string>& paths, std::vector<std::filesystem::path>& files,
-                    std::vector<std::string>& names);
-
 }  // namespace splatpose::pipeline

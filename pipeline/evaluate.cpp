@@ -196,30 +196,16 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
                          ? (*detector.threshold() - map_min) / (map_max - map_min)
                          : NAN;
   report.worst_count = options.report_examples;
+  // The report picks its worst cases itself; every image it may show lies beside it.
   auto rel = [&](const fs::path& p) { return p.empty() ? p : fs::relative(p, options.out); };
   for (const Scored& s : scored) {
-    fs::path q = options.out / "queries" / s.name;
-    report.images.push_back({s.name, s.type, s.score, s.label, q, rel(s.files.render), rel(s.files.heatmap), rel(s.files.overlay)});
-  }
-  // Copy the query PNGs the report can show (the worst cases of each kind).
-  {
-    std::vector<const Scored*> good, bad;
-    for (const Scored& s : scored) (s.label ? bad : good).push_back(&s);
-    std::sort(good.begin(), good.end(), [](auto a, auto b) { return a->score > b->score; });
-    std::sort(bad.begin(), bad.end(), [](auto a, auto b) { return a->score < b->score; });
-    std::vector<const Scored*> shown;
-    for (std::size_t k = 0; k < good.size() && int(k) < options.report_examples; ++k) shown.push_back(good[k]);
-    for (std::size_t k = 0; k < bad.size() && int(k) < options.report_examples; ++k) shown.push_back(bad[k]);
-    for (auto& img : report.images) img.query_png.clear();
-    for (const Scored* s : shown) {
-      const fs::path dst = options.out / "queries" / s->name;
-      std::error_code ec;
-      fs::create_directories(dst.parent_path(), ec);
-      fs::copy_file(object.root / s->name, dst, fs::copy_options::overwrite_existing, ec);
-      if (ec) fail_file(dst, "cannot be written (" + ec.message() + ")");
-      for (auto& img : report.images)
-        if (img.name == s->name) img.query_png = fs::relative(dst, options.out);
-    }
+    const fs::path query = options.out / "queries" / s.name;
+    std::error_code ec;
+    fs::create_directories(query.parent_path(), ec);
+    fs::copy_file(object.root / s.name, query, fs::copy_options::overwrite_existing, ec);
+    if (ec) fail_file(query, "cannot be written (" + ec.message() + ")");
+    report.images.push_back({s.name, s.type, s.score, s.label, rel(query), rel(s.files.render), rel(s.files.heatmap),
+                             rel(s.files.overlay)});
   }
   summary.report_html = options.out / "report.html";
   metrics::write_report_html(summary.report_html, report);

@@ -67,15 +67,24 @@ sfm::SfmReport sfm_report_from_json(const json& j) {
   return r;
 }
 
-// The references' bounding sphere: the cameras look at the object from outside, so a
-// sphere around their mean centre, half as wide as the nearest camera is far, holds it.
+// The camera rig: the cameras look at the object from outside, so the object lies inside
+// the sphere around their mean centre that reaches the nearest camera.
+struct Rig {
+  Eigen::Vector3d center = Eigen::Vector3d::Zero();
+  double nearest = 1e300;  // distance of the nearest camera from `center`
+};
+Rig rig_of(const std::vector<train::TrainingView>& views) {
+  Rig rig;
+  for (const auto& v : views) rig.center += v.cam_from_world.center();
+  rig.center /= double(views.size());
+  for (const auto& v : views) rig.nearest = std::min(rig.nearest, (v.cam_from_world.center() - rig.center).norm());
+  return rig;
+}
+
+// Random Gaussians in the references' bounding sphere: half the rig's inner radius.
 splat::GaussianModel random_init(const std::vector<train::TrainingView>& views, std::uint64_t seed) {
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (const auto& v : views) mean += v.cam_from_world.center();
-  mean /= double(views.size());
-  double nearest = 1e300;
-  for (const auto& v : views) nearest = std::min(nearest, (v.cam_from_world.center() - mean).norm());
-  return train::init_random(mean.cast<float>(), float(0.5 * nearest), 100000, seed);
+  const Rig rig = rig_of(views);
+  return train::init_random(rig.center.cast<float>(), float(0.5 * rig.nearest), 100000, seed);
 }
 
 // 3DGS from the SfM points, with two guards the reference's COLMAP input did not need:
@@ -83,14 +92,10 @@ splat::GaussianModel random_init(const std::vector<train::TrainingView>& views, 
 // initial scales are capped at 3x the median 3-NN distance, so a few isolated points do not
 // start as Gaussians wider than the object that fog every view.
 splat::GaussianModel initial_model_from_sfm(const sfm::SparsePoints& points, const std::vector<train::TrainingView>& views) {
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (const auto& v : views) mean += v.cam_from_world.center();
-  mean /= double(views.size());
-  double nearest = 1e300;
-  for (const auto& v : views) nearest = std::min(nearest, (v.cam_from_world.center() - mean).norm());
+  const Rig rig = rig_of(views);
   sfm::SparsePoints kept;
   for (std::size_t i = 0; i < points.xyz.size(); ++i)
-    if ((points.xyz[i].cast<double>() - mean).norm() < 0.9 * nearest) {
+    if ((points.xyz[i].cast<double>() - rig.center).norm() < 0.9 * rig.nearest) {
       kept.xyz.push_back(points.xyz[i]);
       kept.rgb.push_back(points.rgb[i]);
     }
@@ -112,9 +117,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   // SfM and localisation work at the files' resolution (features need the detail); 3DGS
   // trains and renders at --size (the scorer sees 224 px anyway).
   const MadSimObject full = open_madsim(options.data);
-  LoadOptions load;
-  load.size = options.size;
-  const MadSimObject object = open_madsim(options.data, load);
+  const MadSimObject object = at_load_size(full, options.size);
   if (object.references.empty()) fail_file(options.data, "has no reference views");
   const Split split = split_references(int(object.references.size()), options.ref_fraction, options.train.seed);
 

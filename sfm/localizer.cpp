@@ -12,6 +12,7 @@
 #include <set>
 #include <sstream>
 
+#include "core/stopwatch.hpp"
 #include "core/atomic_file.hpp"
 #include "core/error.hpp"
 #include "sfm/colmap.hpp"
@@ -21,11 +22,7 @@
 namespace splatpose::sfm {
 
 namespace fs = std::filesystem;
-using Clock = std::chrono::steady_clock;
 
-static double ms_since(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
 
 namespace {
 
@@ -116,26 +113,31 @@ Pose refine(const std::vector<cv::Point3d>& obj, const std::vector<cv::Point2d>&
 
 }  // namespace
 
+// Retrieval: indices of the top-k references by cosine similarity of global descriptors,
+// most similar first.
+static std::vector<int> retrieve_references(const ReferenceIndex& index, const std::vector<float>& global, int top_k) {
+  std::vector<std::pair<float, int>> scores;
+  scores.reserve(index.references.size());
+  for (size_t r = 0; r < index.references.size(); ++r) {
+    const std::vector<float>& g = index.references[r].global;
+    float s = 0;
+    for (int i = 0; i < kThumbSize; ++i) s += g[i] * global[i];
+    scores.emplace_back(-s, int(r));
+  }
+  const int k = std::clamp(top_k, 1, int(scores.size()));
+  std::partial_sort(scores.begin(), scores.begin() + k, scores.end());
+  std::vector<int> out;
+  for (int i = 0; i < k; ++i) out.push_back(scores[i].second);
+  return out;
+}
+
 struct Localizer::Impl {
   LocalizerOptions options;
   fs::path sparse_dir;
   ReferenceIndex index;
 
-  // Retrieval: indices of the top-k references by cosine similarity of global descriptors.
   std::vector<int> retrieve(const std::vector<float>& global) const {
-    std::vector<std::pair<float, int>> scores;
-    scores.reserve(index.references.size());
-    for (size_t r = 0; r < index.references.size(); ++r) {
-      const std::vector<float>& g = index.references[r].global;
-      float s = 0;
-      for (int i = 0; i < kThumbSize; ++i) s += g[i] * global[i];
-      scores.emplace_back(-s, int(r));
-    }
-    const int k = std::clamp(options.retrieval_top_k, 1, int(scores.size()));
-    std::partial_sort(scores.begin(), scores.begin() + k, scores.end());
-    std::vector<int> out;
-    for (int i = 0; i < k; ++i) out.push_back(scores[i].second);
-    return out;
+    return retrieve_references(index, global, options.retrieval_top_k);
   }
 
   // 2D-3D candidates against the retrieved references' triangulated keypoints, searched in one
@@ -356,37 +358,29 @@ std::vector<Localization> localize_with_colmap(const fs::path& sparse_dir, const
       out.message = "blank image: no features to localise";
       continue;
     }
-    // Same retrieval and matching as the in-process path.
-    std::vector<std::pair<float, int>> scores;
-    for (size_t r = 0; r < index.references.size(); ++r) {
-      float s = 0;
-      for (int i = 0; i < kThumbSize; ++i) s += index.references[r].global[i] * global[i];
-      scores.emplace_back(-s, int(r));
-    }
-    const int k = std::clamp(options.retrieval_top_k, 1, int(scores.size()));
-    std::partial_sort(scores.begin(), scores.begin() + k, scores.end());
-    top1[q] = scores[0].second;
+    // The in-process path's retrieval; matching is per retrieved reference here (COLMAP
+    // takes matches per image pair), with a plain ratio test.
+    const std::vector<int> retrieved = retrieve_references(index, global, options.retrieval_top_k);
+    top1[q] = retrieved[0];
     out.top_reference = index.references[top1[q]].name;
     query_id[q] = max_id + 1 + int(q);
     const std::string name = "query/" + std::to_string(q) + ".png";
     db.add_image(query_id[q], name, 1);
     db.add_features(query_id[q], f.xy, f.scale, f.orientation, f.descriptors);
     const cv::Mat qf = descriptors_as_float(f.descriptors);
-    for (int i = 0; i < k; ++i) {
-      const IndexedReference& ref = index.references[scores[i].second];
+    for (int r : retrieved) {
+      const IndexedReference& ref = index.references[r];
       std::map<int, DescriptorIndex::Match> best;
-      for (const DescriptorIndex::Match& m : matchers[scores[i].second].match(qf, options.ratio)) {
+      for (const DescriptorIndex::Match& m : matchers[r].match(qf, options.ratio)) {
         auto it = best.find(m.train);
         if (it == best.end() || m.distance2 < it->second.distance2) best[m.train] = m;
       }
-      std::vector<std::pair<std::uint32_t, std::uint32_t>> matches;  // (query keypoint, reference keypoint)
-      for (const auto& [row, m] : best) matches.emplace_back(std::uint32_t(m.query), std::uint32_t(ref.keypoint[row]));
+      // (reference keypoint, query keypoint): add_matches takes the first id's keypoint first.
+      std::vector<std::pair<std::uint32_t, std::uint32_t>> matches;
+      for (const auto& [row, m] : best) matches.emplace_back(std::uint32_t(ref.keypoint[row]), std::uint32_t(m.query));
       out.correspondences += int(matches.size());
       if (matches.empty()) continue;
-      // add_matches wants (keypoint of the first id, keypoint of the second id).
-      std::vector<std::pair<std::uint32_t, std::uint32_t>> ordered;
-      for (const auto& [a, b] : matches) ordered.emplace_back(b, a);
-      db.add_matches(ref.image_id, query_id[q], ordered);
+      db.add_matches(ref.image_id, query_id[q], matches);
       pair_list += ref.name + " " + name + "\n";
     }
   }
@@ -442,31 +436,35 @@ std::vector<Localization> localize_with_colmap(const fs::path& sparse_dir, const
 
 // ---------------------------------------------------------------------------------------
 
+nlohmann::json localization_json(const Localization& l) {
+  nlohmann::json e;
+  e["status"] = l.status;
+  e["inliers"] = l.inliers;
+  if (l.status == "failed") {
+    e["cam_from_world"] = nullptr;
+    e["transform_matrix"] = nullptr;
+  } else {
+    const Eigen::Quaterniond q = l.cam_from_world.quaternion().normalized();
+    e["cam_from_world"] = {{"q", {q.w(), q.x(), q.y(), q.z()}},
+                           {"t", {l.cam_from_world.t.x(), l.cam_from_world.t.y(), l.cam_from_world.t.z()}}};
+    const Eigen::Matrix4d c2w = blender_c2w_from_pose(l.cam_from_world);
+    nlohmann::json m = nlohmann::json::array();
+    for (int r = 0; r < 4; ++r) m.push_back({c2w(r, 0), c2w(r, 1), c2w(r, 2), c2w(r, 3)});
+    e["transform_matrix"] = m;
+  }
+  e["ms"] = l.ms;
+  if (!l.message.empty()) e["message"] = l.message;
+  return e;
+}
+
 void write_poses_json(const fs::path& path, const std::vector<std::string>& names,
                       const std::vector<Localization>& results) {
   if (names.size() != results.size()) throw Error(path.string() + ": " + std::to_string(names.size()) + " names for " +
                                                   std::to_string(results.size()) + " results");
   nlohmann::json list = nlohmann::json::array();
   for (size_t i = 0; i < names.size(); ++i) {
-    const Localization& l = results[i];
-    nlohmann::json e;
-    e["name"] = names[i];
-    e["status"] = l.status;
-    e["inliers"] = l.inliers;
-    if (l.status == "failed") {
-      e["cam_from_world"] = nullptr;
-      e["transform_matrix"] = nullptr;
-    } else {
-      const Eigen::Quaterniond q = l.cam_from_world.quaternion().normalized();
-      e["cam_from_world"] = {{"q", {q.w(), q.x(), q.y(), q.z()}},
-                             {"t", {l.cam_from_world.t.x(), l.cam_from_world.t.y(), l.cam_from_world.t.z()}}};
-      const Eigen::Matrix4d c2w = blender_c2w_from_pose(l.cam_from_world);
-      nlohmann::json m = nlohmann::json::array();
-      for (int r = 0; r < 4; ++r) m.push_back({c2w(r, 0), c2w(r, 1), c2w(r, 2), c2w(r, 3)});
-      e["transform_matrix"] = m;
-    }
-    e["ms"] = l.ms;
-    if (!l.message.empty()) e["message"] = l.message;
+    nlohmann::json e = {{"name", names[i]}};
+    e.update(localization_json(results[i]));
     list.push_back(e);
   }
   write_text_atomically(path, nlohmann::json{{"images", list}}.dump(1) + "\n");

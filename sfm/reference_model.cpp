@@ -13,6 +13,7 @@
 #include <set>
 #include <thread>
 
+#include "core/stopwatch.hpp"
 #include "core/atomic_file.hpp"
 #include "core/error.hpp"
 #include "sfm/colmap.hpp"
@@ -23,11 +24,7 @@
 namespace splatpose::sfm {
 
 namespace fs = std::filesystem;
-using Clock = std::chrono::steady_clock;
 
-static double ms_since(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
 
 // Runs body(i) for i in [0, n) on `threads` workers; the first exception is rethrown.
 static void parallel_for(int n, int threads, const std::function<void(int)>& body) {

@@ -10,10 +10,10 @@
 #include <random>
 #include <string>
 
+#include "core/stopwatch.hpp"
 #include "render/renderer.hpp"
 
 using namespace splatpose;
-using Clock = std::chrono::steady_clock;
 
 namespace {
 void add_stages(std::vector<gpu::StageTime>& into, const std::vector<gpu::StageTime>& from, double& total) {
@@ -24,7 +24,6 @@ void add_stages(std::vector<gpu::StageTime>& into, const std::vector<gpu::StageT
     else it->ms += s.ms;
   }
 }
-double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 }  // namespace
 
 int main(int argc, char** argv) {

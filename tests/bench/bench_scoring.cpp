@@ -22,17 +22,16 @@
 #include <thread>
 #include <vector>
 
+#include "core/stopwatch.hpp"
 #include "scoring/device_ops.hpp"
 #include "scoring/reference_cnn.hpp"
 #include "scoring/scorer.hpp"
 
 using namespace splatpose;
 using namespace splatpose::scoring;
-using Clock = std::chrono::steady_clock;
 
 namespace {
 
-double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
