@@ -26,6 +26,7 @@ std::string duration(double seconds) {
 static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   auto o = std::make_shared<pipeline::TrainModelOptions>();
   auto data = std::make_shared<std::string>(), out = std::make_shared<std::string>();
+  o->train.checkpoint_every = 1000;  // the library's default is none; a CLI run should survive a crash
   auto* cmd = app.add_subcommand("train", "SfM from known poses, then 3D Gaussian Splatting (writes MODEL/)");
   cmd->add_option("--data", *data, "MAD-Sim-layout object (transforms.json, train/good)")->required();
   cmd->add_option("--out", *out, "model directory to write")->required();
@@ -40,7 +41,7 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_option("--densify-interval", o->train.densify_interval, "iterations between densifications (default 1000)")
       ->check(CLI::PositiveNumber);
   cmd->add_option("--sh-interval", o->train.sh_interval, "iterations per SH degree step (default 1000)")->check(CLI::PositiveNumber);
-  cmd->add_option("--checkpoint-every", o->train.checkpoint_every, "iterations between checkpoints (0: only at the end or on Ctrl-C)")
+  cmd->add_option("--checkpoint-every", o->train.checkpoint_every, "iterations between checkpoints (default 1000; 0: only at the end or on Ctrl-C)")
       ->check(CLI::NonNegativeNumber);
   cmd->add_flag("--resume", o->resume, "reuse OUT/sparse and continue from OUT/checkpoint");
   cmd->add_option("--pairs", o->sfm.pairs_per_view, "SfM: matched neighbours per reference (default 15)")->check(CLI::Range(1, 200));
@@ -52,7 +53,6 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
     action = [o, data, out, &global] {
       o->data = *data;
       o->out = *out;
-      if (o->train.checkpoint_every == 0) o->train.checkpoint_every = 1000;
       o->train.stop = &g_stop;
       o->train.progress_every = 100;
       if (!global.quiet)
