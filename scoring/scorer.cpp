@@ -164,20 +164,19 @@ struct Scorer::Impl {
     ops.normalize(cmd, r, input.at_least(out * sizeof(float)), net.input, s * s, b_n);
   }
 
-  Tensor download_plane_set(const gpu::Buffer& buffer, Shape shape, int batch, int b) {
+  // A batch-1 tensor is one contiguous [C][H][W] range: one download.
+  static Tensor download_tensor(const gpu::Buffer& buffer, Shape shape) {
     Tensor t(shape.channels, shape.height, shape.width);
-    const std::size_t plane = t.plane_size();
-    for (int c = 0; c < shape.channels; ++c)
-      buffer.download(t.plane(c), plane * sizeof(float), (std::size_t(c) * batch + b) * plane * sizeof(float));
+    buffer.download(t.data.data(), t.data.size() * sizeof(float), 0);
     return t;
   }
 
   DeviceFeatures collect(const Network& net, const gpu::Buffer& in, int h, int w) {
     DeviceFeatures f;
-    f.input = download_plane_set(in, {net.input_channels, h, w}, 1, 0);
+    f.input = download_tensor(in, {net.input_channels, h, w});
     const std::vector<Shape> shapes = net.layer_shapes(h, w);
     for (size_t t = 0; t < net.taps.size() && t < f.taps.size(); ++t)
-      f.taps[t] = download_plane_set(outputs[net.taps[t].layer].at_least(4), shapes[net.taps[t].layer], 1, 0);
+      f.taps[t] = download_tensor(outputs[net.taps[t].layer].at_least(4), shapes[net.taps[t].layer]);
     return f;
   }
 };

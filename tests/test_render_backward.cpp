@@ -148,12 +148,20 @@ struct Comparison {
 };
 
 void compare(Comparison& c, const std::vector<double>& fd, const std::vector<float>& dev, const std::vector<bool>& ok,
-             const std::string& what, double rtol = 2e-3, double atol = 2e-4) {
+             const std::string& what, const std::vector<bool>* inactive = nullptr, double rtol = 2e-3,
+             double atol = 2e-4) {
   double scale = 0;
   for (std::size_t i = 0; i < fd.size(); ++i)
     if (ok[i]) scale = std::max(scale, std::abs(fd[i]));
   const std::size_t failed_before = c.failed;
   for (std::size_t i = 0; i < fd.size(); ++i) {
+    // Parameters the forward ignores (SH above the active degree) must get exactly 0, and
+    // are not counted as compared: they would pad the share of compared parameters.
+    if (inactive && (*inactive)[i]) {
+      if (dev[i] != 0.0f && c.failed++ == 0)
+        c.first_failure = what + "[" + std::to_string(i) + "]: inactive, device " + std::to_string(dev[i]);
+      continue;
+    }
     if (!ok[i]) {
       ++c.skipped;
       continue;
@@ -194,11 +202,14 @@ void check_scene(gpu::Context& ctx, const splat::GaussianModel& scene, const Int
   for (int a = 0; a < A::kAttributes; ++a) {
     const std::size_t per = A::kFloats[a];
     std::vector<double> fd(n * per, 0.0);
-    std::vector<bool> ok(n * per, true);
+    std::vector<bool> ok(n * per, true), inactive(n * per, false);
     for (std::size_t g = 0; g < n; ++g) {
       const int base_kinks = kinks(m, g, k, pose);
       for (std::size_t i = 0; i < per; ++i) {
-        if (a >= A::kShRestR && int(i) >= rest_k) continue;  // inactive coefficients: fd = 0
+        if (a >= A::kShRestR && int(i) >= rest_k) {
+          inactive[g * per + i] = true;
+          continue;
+        }
         float& v = param(m, a, g, int(i));
         const float orig = v;
         bool smooth = false;
@@ -221,7 +232,7 @@ void check_scene(gpu::Context& ctx, const splat::GaussianModel& scene, const Int
         ok[g * per + i] = smooth;
       }
     }
-    compare(total, fd, dev.attr[a], ok, kNames[a]);
+    compare(total, fd, dev.attr[a], ok, kNames[a], &inactive);
   }
 
   // mean2d: perturb the reference projection's pixel mean (rectangles fixed), NDC units.

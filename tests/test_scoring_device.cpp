@@ -126,12 +126,13 @@ TEST_F(ScoringDevice, DepthwiseKernelSizesStridesActivations) {
 
 TEST_F(ScoringDevice, PointwiseTiledProductOddShapes) {
   std::uint32_t seed = 200;
-  // Shapes that leave partial tiles in every dimension (tile 32 x 64, k step 16), and a
-  // layer larger than one tile each way.
+  // Shapes that leave partial tiles in every dimension (a tile is 16 output channels x 256
+  // pixels), and layers larger than one tile each way (the last two: 4 and 3 pixel tiles).
   struct Case {
     int in, out, h, w;
   };
-  for (Case c : {Case{19, 37, 9, 7}, Case{1, 1, 1, 1}, Case{45, 70, 13, 11}, Case{96, 24, 12, 12}})
+  for (Case c : {Case{19, 37, 9, 7}, Case{1, 1, 1, 1}, Case{45, 70, 13, 11}, Case{96, 24, 12, 12}, Case{19, 37, 24, 37},
+                 Case{45, 70, 23, 29}})
     for (Activation act : kActs) {
       const Layer l = make_layer(OpType::Pointwise, c.in, c.out, 1, 1, {}, act, seed++);
       expect_network_matches(single(l, c.in), random_tensor(c.in, c.h, c.w, seed++), 1e-5,
@@ -156,7 +157,8 @@ TEST_F(ScoringDevice, PointwiseBothVariantsWithResidual) {
     struct Case {
       int k, m, n;
     };
-    for (Case cs : {Case{19, 37, 63}, Case{45, 70, 143}, Case{1, 1, 1}, Case{33, 16, 128}})
+    for (Case cs : {Case{19, 37, 63}, Case{45, 70, 143}, Case{1, 1, 1}, Case{33, 16, 128}, Case{19, 37, 600},
+                    Case{45, 70, 667}})
       for (bool residual : {false, true}) {
         const Layer l = make_layer(OpType::Pointwise, cs.k, cs.m, 1, 1, {}, Activation::None, seed++);
         const Tensor x = random_tensor(cs.k, 1, cs.n, seed++);

@@ -2,6 +2,7 @@
 // that match the scorer run in-process; bad input is one line and leaves nothing behind.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -50,8 +51,22 @@ TEST(ScoringFeaturesVerb, WritesInputAndTaps) {
     }
     EXPECT_GT(energy, 0.0) << "tap" << t << " is all zero";
   }
+  // The file holds what the scorer computes in-process from the same PNG.
+  Scorer scorer(testkit::context(), ScorerOptions{kMobileNetWeights});
+  const DeviceFeatures direct = scorer.features(to_rgb_over(read_image(dir / "in.png")));
+  auto expect_same = [](const std::vector<float>& file, const std::vector<float>& mine, const std::string& what) {
+    ASSERT_EQ(file.size(), mine.size()) << what;
+    double worst = 0, scale = 0;
+    for (std::size_t i = 0; i < mine.size(); ++i) {
+      worst = std::max(worst, std::abs(double(file[i]) - mine[i]));
+      scale = std::max(scale, std::abs(double(mine[i])));
+    }
+    EXPECT_LE(worst, 1e-6 * scale) << what;
+  };
+  expect_same(f.get("input").values, direct.input.data, "input");
+  for (int t = 0; t < 4; ++t) expect_same(f.get("tap" + std::to_string(t)).values, direct.taps[t].data, "tap" + std::to_string(t));
   // The transparent strip became white: (1 - 0.5) / 0.5 = 1 on every channel (Keras [-1, 1]).
-  EXPECT_NEAR(f.get("input").values[224 * 100 + 2], 1.0f, 1e-5f);
+  for (int c = 0; c < 3; ++c) EXPECT_NEAR(f.get("input").values[224 * 224 * c + 224 * 100 + 2], 1.0f, 1e-5f) << c;
   EXPECT_EQ(f.metadata.at("tap3"), "block_10_project_BN");
 }
 
