@@ -1,4 +1,5 @@
 // splatpose eval: detect over OBJ/test and the metrics (pipeline/evaluate.hpp).
+#include <cmath>
 #include <iostream>
 #include <memory>
 
@@ -34,9 +35,10 @@ static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& ac
         all.push_back(pipeline::evaluate_object(ctx, o->eval));
       else
         all = pipeline::evaluate_objects(ctx, o->eval);
+      const auto metric = [](double v) { return std::isnan(v) ? std::string("n/a") : std::to_string(v); };
       for (const auto& s : all)
-        std::cout << "eval: " << s.object << ": image AUROC " << s.image_auroc << ", pixel AUROC " << s.pixel_auroc
-                  << ", AUPRO " << s.aupro << " over " << s.num_images << " images\n  metrics: " << s.metrics_json.string()
+        std::cout << "eval: " << s.object << ": image AUROC " << metric(s.image_auroc) << ", pixel AUROC "
+                  << metric(s.pixel_auroc) << ", AUPRO " << metric(s.aupro) << " over " << s.num_images << " images\n  metrics: " << s.metrics_json.string()
                   << "\n  report:  " << s.report_html.string() << "\n";
       return 0;
     };

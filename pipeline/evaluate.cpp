@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <numeric>
@@ -54,8 +55,30 @@ struct Scored {
   DetectionFiles files;
 };
 
+// A metric that needs both classes is undefined on a set with one (a test folder of good
+// images only, a defect type whose masks are empty): NaN here, null in metrics.json, "n/a"
+// in the report, and eval still writes every score and map.
+constexpr double kUndefined = std::numeric_limits<double>::quiet_NaN();
+
+bool has_both(const std::vector<int>& labels) {
+  return std::find(labels.begin(), labels.end(), 0) != labels.end() &&
+         std::find(labels.begin(), labels.end(), 1) != labels.end();
+}
+
+bool has_both_pixel_classes(const metrics::MapSet& set) {
+  bool normal = false, defect = false;
+  for (const auto& mask : set.masks)
+    for (std::uint8_t m : mask) (m ? defect : normal) = true;
+  return normal && defect;
+}
+
+struct SubsetMetrics {
+  double image_auroc = kUndefined, pixel_auroc = kUndefined, aupro = kUndefined;
+  metrics::Curve pro;  // empty where AUPRO is undefined
+};
+
 // Image AUROC, pixel AUROC and AUPRO over the images `pick` selects.
-std::array<double, 3> metrics_of(const std::vector<Scored>& all, const metrics::MapSet& set,
+SubsetMetrics metrics_of(const std::vector<Scored>& all, const metrics::MapSet& set,
                                  const std::function<bool(const Scored&)>& pick) {
   std::vector<double> scores;
   std::vector<int> labels;
@@ -69,8 +92,15 @@ std::array<double, 3> metrics_of(const std::vector<Scored>& all, const metrics::
     sub.maps.push_back(set.maps[s.slot]);
     sub.masks.push_back(set.masks[s.slot]);
   }
-  const metrics::PixelMetrics px = metrics::pixel_metrics(sub);
-  return {metrics::roc_auc(scores, labels), px.pixel_auroc, px.aupro};
+  SubsetMetrics m;
+  if (has_both(labels)) m.image_auroc = metrics::roc_auc(scores, labels);
+  if (has_both_pixel_classes(sub)) {
+    metrics::PixelMetrics px = metrics::pixel_metrics(sub);
+    m.pixel_auroc = px.pixel_auroc;
+    m.aupro = px.aupro;
+    m.pro = std::move(px.pro);
+  }
+  return m;
 }
 
 }  // namespace
@@ -139,16 +169,23 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     all_scores.push_back(s.score);
     all_labels.push_back(s.label);
   }
-  const metrics::PixelMetrics overall = metrics::pixel_metrics(set);
-  summary.image_auroc = metrics::roc_auc(all_scores, all_labels);
+  const auto overall = metrics_of(scored, set, [](const Scored&) { return true; });
+  summary.image_auroc = overall.image_auroc;
   summary.pixel_auroc = overall.pixel_auroc;
   summary.aupro = overall.aupro;
+  if (std::isnan(summary.image_auroc))
+    spdlog::warn("eval: every scored query is {}: image AUROC is undefined (null in metrics.json)",
+                 all_labels.front() ? "defective" : "good");
+  if (std::isnan(summary.pixel_auroc))
+    spdlog::warn("eval: the ground truth has no defect pixels or no normal ones: pixel AUROC and AUPRO are "
+                 "undefined (null in metrics.json)");
 
   std::map<std::string, std::array<double, 3>> per_type;
   for (const auto& [type, n] : per_type_count) {
     if (type == "good") continue;
     const std::string t = type;
-    per_type[t] = metrics_of(scored, set, [&](const Scored& s) { return s.type == "good" || s.type == t; });
+    const SubsetMetrics m = metrics_of(scored, set, [&](const Scored& s) { return s.type == "good" || s.type == t; });
+    per_type[t] = {m.image_auroc, m.pixel_auroc, m.aupro};
   }
 
   // maps/<name>.exr: the normalised maps the metrics were computed from.
@@ -188,7 +225,7 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
   report.image_auroc = summary.image_auroc;
   report.pixel_auroc = summary.pixel_auroc;
   report.aupro = summary.aupro;
-  report.roc = metrics::roc_curve(all_scores, all_labels);
+  if (!std::isnan(summary.image_auroc)) report.roc = metrics::roc_curve(all_scores, all_labels);
   report.pro = overall.pro;
   report.per_type = per_type;
   // The report shows normalised scores, so the raw threshold is normalised the same way.
@@ -229,24 +266,37 @@ std::vector<EvalSummary> evaluate_objects(const gpu::Context& ctx, const EvalOpt
     o.out = options.out / obj.filename();
     all.push_back(evaluate_object(ctx, o));
   }
+  // The mean of each metric is over the objects where it is defined.
+  struct Mean {
+    double sum = 0;
+    int n = 0;
+    void add(double v) {
+      if (!std::isnan(v)) sum += v, ++n;
+    }
+    double value() const { return n ? sum / n : kUndefined; }
+  } mi, mp, ma;
+  const auto cell = [](double v) {
+    std::ostringstream c;
+    c.setf(std::ios::fixed);
+    c.precision(3);
+    if (std::isnan(v)) c << "n/a"; else c << v;
+    return c.str();
+  };
   json j;
   json per = json::object();
-  double mi = 0, mp = 0, ma = 0;
   std::ostringstream md;
   md << "| object | image AUROC | pixel AUROC | AUPRO | images |\n|---|---|---|---|---|\n";
-  md.setf(std::ios::fixed);
-  md.precision(3);
   for (const EvalSummary& s : all) {
     per[s.object] = {{"image_auroc", s.image_auroc}, {"pixel_auroc", s.pixel_auroc}, {"aupro", s.aupro}, {"num_images", s.num_images}};
-    mi += s.image_auroc;
-    mp += s.pixel_auroc;
-    ma += s.aupro;
-    md << "| " << s.object << " | " << s.image_auroc << " | " << s.pixel_auroc << " | " << s.aupro << " | " << s.num_images << " |\n";
+    mi.add(s.image_auroc);
+    mp.add(s.pixel_auroc);
+    ma.add(s.aupro);
+    md << "| " << s.object << " | " << cell(s.image_auroc) << " | " << cell(s.pixel_auroc) << " | " << cell(s.aupro)
+       << " | " << s.num_images << " |\n";
   }
-  const double n = double(all.size());
   j["objects"] = per;
-  j["mean"] = {{"image_auroc", mi / n}, {"pixel_auroc", mp / n}, {"aupro", ma / n}};
-  md << "| **mean** | " << mi / n << " | " << mp / n << " | " << ma / n << " | |\n";
+  j["mean"] = {{"image_auroc", mi.value()}, {"pixel_auroc", mp.value()}, {"aupro", ma.value()}};
+  md << "| **mean** | " << cell(mi.value()) << " | " << cell(mp.value()) << " | " << cell(ma.value()) << " | |\n";
   write_text_atomically(options.out / "metrics.json", j.dump(2) + "\n");
   write_text_atomically(options.out / "table.md", md.str());
   return all;

@@ -125,6 +125,29 @@ TEST_F(Pipeline, EvalMetricsAgreeWithScoresCsv) {
   EXPECT_TRUE(fs::exists(out / "heatmaps" / "test" / "Burrs" / "0.png"));
 }
 
+// A test folder of good images only (a production line's day): no AUROC is defined, yet
+// eval scores every image and says so instead of failing.
+TEST_F(Pipeline, EvalOnGoodQueriesOnlyWritesScoresAndNullMetrics) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  const fs::path good = *root_ / "good_only";
+  fs::remove_all(good);
+  fs::create_directories(good / "test");
+  fs::copy_file(obj() / "transforms.json", good / "transforms.json");
+  fs::copy(obj() / "train", good / "train", fs::copy_options::recursive);
+  fs::copy(obj() / "test" / "good", good / "test" / "good", fs::copy_options::recursive);
+  const fs::path out = *root_ / "eval_good_only";
+  auto r = run_cli({"eval", "--data", good.string(), "--model", model().string(), "--out", out.string()}, 600);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("image AUROC is undefined"), std::string::npos) << r.output;
+  const auto m = read_json(out / "metrics.json");
+  for (const char* key : {"image_auroc", "pixel_auroc", "aupro"}) EXPECT_TRUE(m[key].is_null()) << key << ": " << m[key];
+  EXPECT_EQ(m["num_images"].get<int>(), 4);
+  EXPECT_TRUE(m["per_type"].empty());
+  std::ifstream csv(out / "scores.csv");
+  EXPECT_EQ(count_lines(std::string(std::istreambuf_iterator<char>(csv), {})), 1 + 4);
+  EXPECT_TRUE(fs::exists(out / "report.html"));
+}
+
 TEST_F(Pipeline, DetectWritesResultsAndSurvivesBadImages) {
   ASSERT_EQ(train_->exit_code, 0) << train_->output;
   const fs::path in = *root_ / "detect_in";
