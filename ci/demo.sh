@@ -2,18 +2,21 @@
 # The main job on the built-in default: install everything, build, make a synthetic
 # object (MAD-Sim layout, 400 px, 210 references, 300 queries), train on it, evaluate,
 # and print the metrics and where the results are.
-# Sized for ~20 minutes on 2 CPU cores (lavapipe): 3DGS trains at 200 px for 1200
-# iterations instead of the reference 15 000 at full size (see README, Status).
+# Sized for ~20 minutes on 2 CPU cores (lavapipe): 3DGS trains at 200 px for 1800
+# iterations instead of the reference 15 000 at full size (see README, Status), and
+# densifies every 200 iterations from 200 to 1400: the reference interval of 1000 would
+# densify once in so short a run (image AUROC 0.68 with it, 0.85 with 200 at 2400
+# iterations on the same object; README).
 #   SPLATPOSE_DEMO_OUT         output folder (default out/demo)
 #   SPLATPOSE_DEMO_SEED        object seed (default 1)
-#   SPLATPOSE_DEMO_ITERATIONS  3DGS iterations (default 1200)
+#   SPLATPOSE_DEMO_ITERATIONS  3DGS iterations (default 1800)
 #   SPLATPOSE_DEMO_TRAIN_SIZE  3DGS image size (default 200)
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$repo"
 out=${SPLATPOSE_DEMO_OUT:-out/demo}
 seed=${SPLATPOSE_DEMO_SEED:-1}
-iterations=${SPLATPOSE_DEMO_ITERATIONS:-1200}
+iterations=${SPLATPOSE_DEMO_ITERATIONS:-1800}
 train_size=${SPLATPOSE_DEMO_TRAIN_SIZE:-200}
 
 bash ci/install-deps.sh
@@ -22,33 +25,24 @@ cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DSPLATPOSE_BUILD_TESTS=
 cmake --build build -j2 --target splatpose
 sp=build/splatpose
 
-built() { ! "$sp" --help | grep -E "^\s+$1\s" | grep -q "not implemented"; }
-skipped=()
 stage() {  # stage VERB ARGS...
-  local verb=$1
-  if built "$verb"; then
-    echo "== splatpose $*"
-    "$sp" "$@"
-  else
-    echo "== splatpose $verb: NOT BUILT YET, skipped"
-    skipped+=("$verb")
-  fi
+  echo "== splatpose $*"
+  "$sp" "$@"
 }
 
 mkdir -p "$out"
 "$sp" devices
 stage synth --preset madsim --size 400 --seed "$seed" --out "$out/object"
-[ -d "$out/object" ] && "$sp" inspect --data "$out/object" --no-decode
-stage train --data "$out/object" --out "$out/model" --size "$train_size" --iterations "$iterations" --seed "$seed"
+"$sp" inspect --data "$out/object" --no-decode
+stage train --data "$out/object" --out "$out/model" --size "$train_size" --iterations "$iterations" \
+  --densify-from 200 --densify-interval 200 --densify-until 1400 --seed "$seed"
 stage eval --data "$out/object" --model "$out/model" --out "$out/eval"
 
 echo
 echo "Results under $repo/$out:"
-[ -d "$out/object" ] && echo "  synthetic object:   $out/object (contact sheet: $out/object/contact_sheet.png)"
-[ -d "$out/model" ] && echo "  trained model:      $out/model"
-[ -f "$out/eval/metrics.json" ] && { echo "  metrics:            $out/eval/metrics.json"; cat "$out/eval/metrics.json"; }
-[ -f "$out/eval/report.html" ] && echo "  report:             $out/eval/report.html (ROC/PRO curves, worst cases)"
-[ -d "$out/eval/heatmaps" ] && echo "  heat maps, overlays, masks, renders: $out/eval/{heatmaps,overlays,masks,renders}/"
-if [ ${#skipped[@]} -gt 0 ]; then
-  echo "Not built yet, so not run: ${skipped[*]} (see README, Status)."
-fi
+echo "  synthetic object:   $out/object (contact sheet: $out/object/contact_sheet.png)"
+echo "  trained model:      $out/model"
+echo "  metrics:            $out/eval/metrics.json"
+cat "$out/eval/metrics.json"
+echo "  report:             $out/eval/report.html (ROC/PRO curves, worst cases)"
+echo "  heat maps, overlays, masks, renders: $out/eval/{heatmaps,overlays,masks,renders}/"
