@@ -44,18 +44,24 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
   const gpu::DeviceInfo& info = ctx_->info();
   const bool cas = options.force_cas.value_or(false) || !info.float_atomic_add_buffer;
   // The reduction pays on GPUs (many pixels of a tile hit one Gaussian's accumulators at
-  // once); on lavapipe it ties with float atomics and beats CAS by ~15 % (bench_backward).
+  // once); on lavapipe's direct variant it ties with one atomic per pixel (bench_backward).
   const bool reduce = options.subgroup_reduce.value_or(info.subgroup_arithmetic);
   if (reduce && !info.subgroup_arithmetic) throw Error("render: the subgroup reduction needs subgroup arithmetic");
   const std::uint32_t n = std::uint32_t(model.size());
   grads.resize(n);
   if (n == 0) return;
 
-  std::optional<gpu::Kernel>& composite = composite_bw_[cas][reduce];
-  if (!composite)
-    composite.emplace(*ctx_, gpu::KernelDesc{cas ? "composite_backward_cas" : "composite_backward",
-                                             cas ? spirv::render_composite_backward_cas : spirv::render_composite_backward,
-                                             7, sizeof(CompositePush), {reduce ? 1u : 0u}});
+  const bool direct = options.direct.value_or(info.type == gpu::DeviceType::cpu);
+  std::optional<gpu::Kernel>& composite = composite_bw_[cas][reduce][direct];
+  if (!composite) {
+    static constexpr const char* kNames[2][2] = {{"composite_backward", "composite_backward_direct"},
+                                                 {"composite_backward_cas", "composite_backward_direct_cas"}};
+    const std::span<const std::uint32_t> kSpirv[2][2] = {
+        {spirv::render_composite_backward, spirv::render_composite_backward_direct},
+        {spirv::render_composite_backward_cas, spirv::render_composite_backward_direct_cas}};
+    composite.emplace(*ctx_, gpu::KernelDesc{kNames[cas][direct], kSpirv[cas][direct], 7, sizeof(CompositePush),
+                                             {reduce ? 1u : 0u}});
+  }
   if (!project_bw_)
     project_bw_.emplace(*ctx_, gpu::KernelDesc{"project_backward", spirv::render_project_backward, 19,
                                                sizeof(ViewPush), {kProjectWG}});

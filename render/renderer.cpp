@@ -34,7 +34,9 @@ Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
       project_(ctx, {"project", spirv::render_project, 10, sizeof(ViewPush), {kProjectWG}}),
       emit_(ctx, {"emit_keys", spirv::render_emit_keys, 4, sizeof(EmitPush), {kProjectWG}}),
       ranges_(ctx, {"tile_ranges", spirv::render_tile_ranges, 2, sizeof(RangesPush), {256}}),
-      composite_(ctx, {"composite", spirv::render_composite, 8, sizeof(CompositePush), {staged_ ? 1u : 0u}}),
+      composite_(ctx, staged_ ? gpu::KernelDesc{"composite", spirv::render_composite, 8, sizeof(CompositePush)}
+                              : gpu::KernelDesc{"composite_direct", spirv::render_composite_direct, 8,
+                                                sizeof(CompositePush)}),
       scan_(ctx),
       sort_(ctx),
       projected_(ctx, "projected gaussians"),

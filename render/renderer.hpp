@@ -32,8 +32,9 @@ struct FrameStats {
 
 class Renderer {
  public:
-  // The compositing variant follows the device: shared-memory staging on GPUs, direct
-  // reads on CPU drivers (see shaders/render/composite.comp); `staged` overrides.
+  // The compositing variant follows the device: shared-memory staging on GPUs
+  // (shaders/render/composite.comp), direct reads, several pixels per invocation, on CPU
+  // drivers (composite_direct.comp); `staged` overrides.
   explicit Renderer(const gpu::Context& ctx, std::optional<bool> staged = std::nullopt);
   bool staged() const { return staged_; }
 
@@ -90,7 +91,7 @@ class Renderer {
   // Backward kernels, built on first use: composite with float atomics (only where the
   // device has them: the capability must not even appear in a module otherwise) and with
   // compare-and-swap, each with and without the subgroup reduction (specialisation).
-  std::optional<gpu::Kernel> composite_bw_[2][2];  // [cas][subgroup reduce]
+  std::optional<gpu::Kernel> composite_bw_[2][2][2];  // [cas][subgroup reduce][direct]
   std::optional<gpu::Kernel> project_bw_;
   gpu::ScratchBuffer grad_projected_;  // per Gaussian: dL/d(mean2d, conic, opacity, colour)
   Frame frame_;

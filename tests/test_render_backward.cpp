@@ -341,8 +341,9 @@ TEST_F(RenderBackward, EarlyTerminationUnderManyOverlappingGaussians) {
   check_scene(ctx(), m, k, pose, 11, "overlapping");
 }
 
-// Float atomics and compare-and-swap, each with and without the subgroup reduction, give
-// the same gradients up to float summation order.
+// Float atomics and compare-and-swap, each with and without the subgroup reduction, one
+// pixel or a column of 8 per invocation, give the same gradients up to float summation order
+// (the finite-difference tests above check the device's default variant).
 TEST_F(RenderBackward, AtomicAndCompareAndSwapAgree) {
   const Intrinsics k = camera_for(64, 48);
   const Pose pose = tilted_camera();
@@ -364,12 +365,13 @@ TEST_F(RenderBackward, AtomicAndCompareAndSwapAgree) {
 
   std::vector<render::BackwardOptions> variants;
   for (bool cas : {false, true})
-    for (bool reduce : {false, true}) {
-      if (!cas && !ctx().info().float_atomic_add_buffer) continue;
-      if (reduce && !ctx().info().subgroup_arithmetic) continue;
-      variants.push_back({cas, reduce});
-    }
-  ASSERT_GE(variants.size(), 2u) << "needs at least the CAS path with and without the reduction";
+    for (bool reduce : {false, true})
+      for (bool direct : {false, true}) {
+        if (!cas && !ctx().info().float_atomic_add_buffer) continue;
+        if (reduce && !ctx().info().subgroup_arithmetic) continue;
+        variants.push_back({cas, reduce, direct});
+      }
+  ASSERT_GE(variants.size(), 4u) << "needs at least the CAS path with and without the reduction, one pixel or a column per invocation";
   const DeviceGradients first = device_backward(ctx(), renderer, model, k, pose, G, variants[0]);
   double nonzero = 0;
   for (float v : first.attr[A::kPositions]) nonzero += v != 0 ? 1 : 0;
@@ -384,8 +386,9 @@ TEST_F(RenderBackward, AtomicAndCompareAndSwapAgree) {
       std::size_t bad = 0;
       for (std::size_t i = 0; i < x.size(); ++i) bad += std::abs(x[i] - y[i]) > 1e-4f * std::abs(x[i]) + 1e-5f * scale;
       EXPECT_EQ(bad, 0u) << kNames[a] << ": variant cas=" << *variants[v].force_cas
-                         << " reduce=" << *variants[v].subgroup_reduce << " vs cas=" << *variants[0].force_cas
-                         << " reduce=" << *variants[0].subgroup_reduce;
+                         << " reduce=" << *variants[v].subgroup_reduce << " direct=" << *variants[v].direct
+                         << " vs cas=" << *variants[0].force_cas << " reduce=" << *variants[0].subgroup_reduce
+                         << " direct=" << *variants[0].direct;
     }
   }
 }

@@ -1,20 +1,14 @@
 #version 450
-// Front-to-back alpha compositing, one workgroup per 16x16 tile, one invocation per pixel.
-// STAGED = 1 (GPUs): the tile's Gaussians are staged through shared memory in batches of
-// 256, and the workgroup stops once every pixel's transmittance is below 1e-4.
-// STAGED = 0 (CPU drivers; needs subgroup vote): every invocation reads the Gaussians
-// itself (the caches do the staging), no barriers, and a subgroup stops as soon as all
-// its pixels are done.
-// Loop bounds are kept uniform and `done` only masks the work: a divergent exit makes
-// the index divergent, and CPU drivers then turn every load into a gather.
+// Front-to-back alpha compositing for GPUs (composite_direct.comp is the CPU-driver
+// version): one workgroup per 16x16 tile, one invocation per pixel. The tile's Gaussians
+// are staged through shared memory in batches of 256, and the workgroup stops once every
+// pixel's transmittance is below 1e-4.
 #extension GL_GOOGLE_include_directive : require
-#extension GL_KHR_shader_subgroup_vote : enable
 #include "common.glsl"
 #include "splat_common.glsl"
 #include "blend_common.glsl"
 
 layout(local_size_x = 16, local_size_y = 16) in;
-layout(constant_id = 0) const uint STAGED = 1;
 const uint BATCH = 256;
 
 layout(std430, binding = 0) readonly buffer In { Projected projected[]; };
@@ -72,34 +66,25 @@ void main() {
   const uvec2 range = ranges[tile];
   done = !inside;
 
-  if (STAGED == 0u) {
-    for (uint i = range.x; i < range.y; ++i) {
-      if (subgroupAll(done)) break;
-      if (done) continue;
+  for (uint start = range.x; start < range.y; start += BATCH) {
+    if (local == 0u) s_done = 0u;
+    barrier();
+    if (done) atomicAdd(s_done, 1u);
+    const uint i = start + local;
+    if (i < range.y) {
       const Projected p = projected[values[i]];
-      blend(pf, p.mean, p.conic_opacity, p.color.rgb, p.depth);
+      s_mean[local] = p.mean;
+      s_conic_opacity[local] = p.conic_opacity;
+      s_color_depth[local] = vec4(p.color.rgb, p.depth);
     }
-  } else {
-    for (uint start = range.x; start < range.y; start += BATCH) {
-      if (local == 0u) s_done = 0u;
-      barrier();
-      if (done) atomicAdd(s_done, 1u);
-      const uint i = start + local;
-      if (i < range.y) {
-        const Projected p = projected[values[i]];
-        s_mean[local] = p.mean;
-        s_conic_opacity[local] = p.conic_opacity;
-        s_color_depth[local] = vec4(p.color.rgb, p.depth);
-      }
-      barrier();
-      if (s_done == BATCH) break;
-      const uint count = min(BATCH, range.y - start);
-      for (uint j = 0; j < count; ++j) {
-        if (done) continue;
-        blend(pf, s_mean[j], s_conic_opacity[j], s_color_depth[j].rgb, s_color_depth[j].w);
-      }
-      barrier();  // the next batch overwrites shared memory
+    barrier();
+    if (s_done == BATCH) break;
+    const uint count = min(BATCH, range.y - start);
+    for (uint j = 0; j < count; ++j) {
+      if (done) continue;
+      blend(pf, s_mean[j], s_conic_opacity[j], s_color_depth[j].rgb, s_color_depth[j].w);
     }
+    barrier();  // the next batch overwrites shared memory
   }
 
   if (!inside) return;

@@ -7,6 +7,9 @@
 // REDUCE = 1 (needs subgroup arithmetic): the subgroup walks in lockstep from its longest
 // walk down, sums each Gaussian's terms over the subgroup, and one invocation does the 9
 // atomics; REDUCE = 0: every pixel walks alone and does its own atomics.
+// ROWS (a #define of the including file): pixels per invocation, a column of the tile.
+// CPU drivers get several, so each Gaussian is loaded, reduced and accumulated once for
+// all of them (see composite_direct.comp); GPUs get 1.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_basic : enable
 #extension GL_KHR_shader_subgroup_vote : enable
@@ -15,7 +18,7 @@
 #include "splat_common.glsl"
 #include "blend_common.glsl"
 
-layout(local_size_x = 16, local_size_y = 16) in;
+layout(local_size_x = 16, local_size_y = 16 / ROWS) in;
 layout(constant_id = 0) const uint REDUCE = 1;
 
 layout(std430, binding = 0) readonly buffer In { Projected projected[]; };
@@ -62,24 +65,34 @@ void add_all(uint g, vec4 s0, vec4 s1, float s2) {
 void main() {
   const uint tile = linear_group();
   const uint width = sizes.x, height = sizes.y, grid_x = sizes.z;
-  const uvec2 pixel = uvec2((tile % grid_x) * TILE, (tile / grid_x) * TILE) + gl_LocalInvocationID.xy;
-  const bool inside = pixel.x < width && pixel.y < height;
-  const vec2 pf = vec2(pixel);
+  const uvec2 first = uvec2((tile % grid_x) * TILE + gl_LocalInvocationID.x,
+                            (tile / grid_x) * TILE + gl_LocalInvocationID.y * ROWS);
   const uvec2 range = ranges[tile];
-  const uint pix = inside ? pixel.y * width + pixel.x : 0u;
 
-  const uint walked = inside ? walked_in[pix] : 0u;
-  const float T_final = inside ? final_T[pix] : 1.0;
-  const vec3 dpix = inside ? vec3(grad_color[3 * pix], grad_color[3 * pix + 1], grad_color[3 * pix + 2]) : vec3(0);
-  // d(T_final background)/d alpha_i = -T_final / (1 - alpha_i) background.
-  const float background_term = -T_final * dot(background.rgb, dpix);
+  // Per row: the pixel's walk, its colour gradient, and the running back-to-front state.
+  uint walked[ROWS];
+  vec3 dpix[ROWS];
+  float background_term[ROWS];
+  float T[ROWS];
+  vec3 behind[ROWS];  // colour of what lies behind the current Gaussian, per unit transmittance
+  vec3 last_color[ROWS];
+  float last_alpha[ROWS];
+  uint longest = 0u;
+  for (uint r = 0u; r < ROWS; ++r) {
+    const bool inside = first.x < width && first.y + r < height;
+    const uint pix = inside ? (first.y + r) * width + first.x : 0u;
+    walked[r] = inside ? walked_in[pix] : 0u;
+    T[r] = inside ? final_T[pix] : 1.0;
+    dpix[r] = inside ? vec3(grad_color[3 * pix], grad_color[3 * pix + 1], grad_color[3 * pix + 2]) : vec3(0);
+    // d(T_final background)/d alpha_i = -T_final / (1 - alpha_i) background.
+    background_term[r] = -T[r] * dot(background.rgb, dpix[r]);
+    behind[r] = vec3(0);
+    last_color[r] = vec3(0);
+    last_alpha[r] = 0.0;
+    longest = max(longest, walked[r]);
+  }
 
-  float T = T_final;
-  vec3 behind = vec3(0);  // colour of what lies behind the current Gaussian, per unit transmittance
-  vec3 last_color = vec3(0);
-  float last_alpha = 0.0;
-
-  const uint top = REDUCE != 0u ? subgroupMax(walked) : walked;
+  const uint top = REDUCE != 0u ? subgroupMax(longest) : longest;
   for (uint k = top; k > 0u; --k) {
     const uint g = values[range.x + k - 1u];
     vec4 s0 = vec4(0), s1 = vec4(0);
@@ -88,35 +101,32 @@ void main() {
     // Loaded outside the branch: with REDUCE the index is subgroup-uniform, and an
     // unmasked uniform load stays a scalar load on CPU drivers (a masked one is a gather).
     const Projected p = projected[g];
-    if (k <= walked) {
-      const vec2 d = p.mean - pf;
+    for (uint r = 0u; r < ROWS; ++r) {
+      if (k > walked[r]) continue;
+      const vec2 d = p.mean - vec2(first.x, first.y + r);
       float G;
       const float alpha = splat_alpha(d, p.conic_opacity, G);
-      if (alpha > 0.0) {
-        contributes = true;
-        T = T / (1.0 - alpha);  // transmittance in front of this Gaussian
-        const vec3 dcolor = (alpha * T) * dpix;
-        behind = last_alpha * last_color + (1.0 - last_alpha) * behind;
-        last_color = p.color.rgb;
-        last_alpha = alpha;
-        const float dalpha = dot(p.color.rgb - behind, dpix) * T + background_term / (1.0 - alpha);
-        vec2 dmean = vec2(0);
-        vec3 dconic = vec3(0);
-        float dopacity = 0.0;
-        // alpha = min(0.99, opacity G): no gradient through the clamp.
-        if (p.conic_opacity.w * G <= 0.99) {
-          const vec3 co = p.conic_opacity.xyz;
-          const float dG = p.conic_opacity.w * dalpha;
-          dopacity = G * dalpha;
-          // power = -0.5 (a dx^2 + c dy^2) - b dx dy with d = mean - pixel.
-          const float gdx = G * d.x, gdy = G * d.y;
-          dmean = dG * vec2(-gdx * co.x - gdy * co.y, -gdy * co.z - gdx * co.y);
-          dconic = dG * vec3(-0.5 * gdx * d.x, -gdx * d.y, -0.5 * gdy * d.y);
-        }
-        s0 = vec4(dmean, dconic.xy);
-        s1 = vec4(dconic.z, dopacity, dcolor.xy);
-        s2 = dcolor.z;
+      if (alpha == 0.0) continue;
+      contributes = true;
+      T[r] = T[r] / (1.0 - alpha);  // transmittance in front of this Gaussian
+      const vec3 dcolor = (alpha * T[r]) * dpix[r];
+      behind[r] = last_alpha[r] * last_color[r] + (1.0 - last_alpha[r]) * behind[r];
+      last_color[r] = p.color.rgb;
+      last_alpha[r] = alpha;
+      const float dalpha = dot(p.color.rgb - behind[r], dpix[r]) * T[r] + background_term[r] / (1.0 - alpha);
+      // alpha = min(0.99, opacity G): no gradient through the clamp.
+      if (p.conic_opacity.w * G <= 0.99) {
+        const vec3 co = p.conic_opacity.xyz;
+        const float dG = p.conic_opacity.w * dalpha;
+        // power = -0.5 (a dx^2 + c dy^2) - b dx dy with d = mean - pixel.
+        const float gdx = G * d.x, gdy = G * d.y;
+        const vec2 dmean = dG * vec2(-gdx * co.x - gdy * co.y, -gdy * co.z - gdx * co.y);
+        const vec3 dconic = dG * vec3(-0.5 * gdx * d.x, -gdx * d.y, -0.5 * gdy * d.y);
+        s0 += vec4(dmean, dconic.xy);
+        s1 += vec4(dconic.z, G * dalpha, 0, 0);
       }
+      s1.zw += dcolor.xy;
+      s2 += dcolor.z;
     }
     if (REDUCE != 0u) {
       if (subgroupAny(contributes)) {

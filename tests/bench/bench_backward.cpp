@@ -1,7 +1,8 @@
 // Forward + backward benchmark: ms per frame (wall and GPU) at 400x400 with 100 k
 // Gaussians (the object-like scene of bench_render), per-pass GPU timestamps, and the
 // accumulation variants side by side: float atomics vs compare-and-swap, each with and
-// without the subgroup reduction (where the device has what they need).
+// without the subgroup reduction (where the device has what they need), with 8 or 1
+// pixels per invocation.
 //   build/tests/bench/bench_backward [--frames N] [--gaussians N] [--size PX]
 #include <algorithm>
 #include <chrono>
@@ -72,13 +73,15 @@ int main(int argc, char** argv) {
   };
   std::vector<Variant> variants;
   for (bool cas : {false, true})
-    for (bool reduce : {true, false}) {
-      if (!cas && !info.float_atomic_add_buffer) continue;
-      if (reduce && !info.subgroup_arithmetic) continue;
-      variants.push_back({{cas, reduce},
-                          std::string(cas ? "compare-and-swap" : "float atomics") +
-                              (reduce ? " + subgroup reduction" : ", one atomic per pixel")});
-    }
+    for (bool reduce : {true, false})
+      for (bool direct : {true, false}) {
+        if (!cas && !info.float_atomic_add_buffer) continue;
+        if (reduce && !info.subgroup_arithmetic) continue;
+        variants.push_back({{cas, reduce, direct},
+                            std::string(cas ? "compare-and-swap" : "float atomics") +
+                                (reduce ? " + subgroup reduction" : ", one atomic per pixel") +
+                                (direct ? ", 8 pixels per invocation" : ", 1 pixel per invocation")});
+      }
   std::printf("%zu Gaussians, %dx%d, %d frames per variant (variants interleaved frame by frame, so a change in "
               "machine load hits them alike)\n", n, size, size, frames);
   for (Variant& v : variants) {  // warm-up: buffers grow, pipelines build
