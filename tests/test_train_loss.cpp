@@ -65,8 +65,9 @@ TEST(TrainLossWindow, IsNormalisedAndSymmetric) {
 }
 
 TEST_F(TrainLoss, ValueAndGradientMatchReference) {
-  // Odd sizes (not multiples of the workgroup), and one large enough for > 256 partial sums.
-  for (auto [w, h] : {std::pair{37, 29}, std::pair{8, 5}, std::pair{200, 150}}) {
+  // Odd sizes (not multiples of the workgroup or of a blur run), and one large enough for
+  // > 256 partial sums (3 x 700 x ceil(250 / 8) column runs = 263 workgroups).
+  for (auto [w, h] : {std::pair{37, 29}, std::pair{8, 5}, std::pair{5, 9}, std::pair{700, 250}}) {
     const Image x = random_image(w, h, std::uint64_t(w)), y = perturbed(random_image(w, h, std::uint64_t(w)), 7);
     std::vector<double> ref_grad;
     const LossValues ref = loss_reference(x, y, 0.2, &ref_grad);

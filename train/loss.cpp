@@ -10,6 +10,7 @@ namespace splatpose::train {
 
 namespace {
 constexpr std::uint32_t kWG = 256;
+constexpr std::uint64_t kRun = 8;  // outputs per invocation of the blur passes (RUN in loss_common.glsl)
 
 // Mirrors the push block of shaders/train/loss_common.glsl.
 struct LossPush {
@@ -59,7 +60,10 @@ void ImageLoss::record(gpu::Commands& cmd, const gpu::Buffer& render, const gpu:
   const gpu::Buffer& blurred = blurred_.at_least(15 * hw * sizeof(float));
   const gpu::Buffer& deriv = deriv_.at_least(9 * hw * sizeof(float));
   const gpu::Buffer& deriv_blurred = deriv_blurred_.at_least(9 * hw * sizeof(float));
-  const std::uint64_t groups = gpu::ceil_div(n, kWG);
+  // Row passes: one invocation per kRun pixels of a row; column passes: of a column.
+  const std::uint64_t row_runs = std::uint64_t(height) * gpu::ceil_div(std::uint64_t(width), kRun);
+  const std::uint64_t column_runs = std::uint64_t(width) * gpu::ceil_div(std::uint64_t(height), kRun);
+  const std::uint64_t groups = gpu::ceil_div(3 * column_runs, kWG);  // ssim_forward_v's partial sums
   const gpu::Buffer& partials = partials_.at_least(groups * 4 * sizeof(float));
 
   LossPush p{};
@@ -70,10 +74,10 @@ void ImageLoss::record(gpu::Commands& cmd, const gpu::Buffer& render, const gpu:
   p.scale_ssim = float(-double(lambda_) / double(n));
   p.scale_l1 = float((1.0 - double(lambda_)) / double(n));
   const gpu::DeviceInfo& info = ctx_->info();
-  cmd.dispatch(forward_h_, {&render, &target, &blurred}, p, gpu::groups_1d(groups, info));
+  cmd.dispatch(forward_h_, {&render, &target, &blurred}, p, gpu::groups_1d(gpu::ceil_div(3 * row_runs, kWG), info));
   cmd.dispatch(forward_v_, {&render, &target, &blurred, &deriv, &partials}, p, gpu::groups_1d(groups, info));
   p.planes = 9;
-  cmd.dispatch(blur_, {&deriv, &deriv_blurred}, p, gpu::groups_1d(gpu::ceil_div(9 * hw, kWG), info));
+  cmd.dispatch(blur_, {&deriv, &deriv_blurred}, p, gpu::groups_1d(gpu::ceil_div(9 * row_runs, kWG), info));
   cmd.dispatch(grad_, {&render, &target, &deriv_blurred, &grad}, p, gpu::groups_1d(groups, info));
   cmd.dispatch(reduce_, {&partials, &values_}, ReducePush{std::uint32_t(groups), float(1.0 / double(n)), lambda_},
                gpu::Groups{1, 1, 1});

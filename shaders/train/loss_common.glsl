@@ -4,6 +4,11 @@
 #define SPLATPOSE_LOSS_COMMON_GLSL
 
 const uint TAPS = 11, HALF = 5;
+// Each invocation of a blur pass computes RUN consecutive outputs along the blur direction
+// from RUN + TAPS - 1 loaded inputs (instead of TAPS loads per output): on CPU drivers the
+// loads are the cost. train/loss.cpp sizes the dispatches with the same number (kRun).
+const uint RUN = 8;
+const uint SPAN = RUN + TAPS - 1;
 
 layout(push_constant) uniform Push {
   float weights[TAPS];  // normalised 1-D Gaussian, sigma 1.5 (computed on the host)

@@ -1,7 +1,8 @@
 #version 450
 // d loss / d render, interleaved like the render: the L1 term (sign(x - y), 0 where equal,
 // as torch's abs) plus the SSIM term from the row-blurred derivative planes, blurred here
-// along columns: G*dmu + 2 x G*dExx + y G*dExy (see ssim_forward_v).
+// along columns: G*dmu + 2 x G*dExx + y G*dExy (see ssim_forward_v). One invocation per
+// RUN consecutive pixels of a column of one channel.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "loss_common.glsl"
@@ -15,17 +16,24 @@ layout(std430, binding = 2) readonly buffer Deriv { float deriv[]; };  // 9 plan
 layout(std430, binding = 3) writeonly buffer Grad { float grad[]; };   // H*W*3 interleaved
 
 void main() {
-  const uint hw = width * height;
-  const uint i = linear_group() * WG + gl_LocalInvocationID.x;
-  if (i >= 3u * hw) return;
-  const uint c = i / hw, pix = i % hw, row = pix / width, col = pix % width;
-  vec3 g = vec3(0);
-  for (uint k = 0; k < TAPS; ++k) {
-    const int rr = int(row) + int(k) - int(HALF);
-    if (rr < 0 || rr >= int(height)) continue;
-    const uint j = c * hw + uint(rr) * width + col;
-    g += weights[k] * vec3(deriv[j], deriv[3u * hw + j], deriv[6u * hw + j]);
+  const uint hw = width * height, runs = (height + RUN - 1u) / RUN;
+  const uint i = linear_group() * WG + gl_LocalInvocationID.x;  // = (c * runs + run) * width + col
+  if (i >= 3u * runs * width) return;
+  const uint c = i / (runs * width), row0 = ((i / width) % runs) * RUN, col = i % width;
+  vec3 v[SPAN];
+  for (uint k = 0; k < SPAN; ++k) {
+    const int rr = int(row0 + k) - int(HALF);
+    const bool inside = rr >= 0 && rr < int(height);
+    const uint j = inside ? c * hw + uint(rr) * width + col : 0u;
+    v[k] = inside ? vec3(deriv[j], deriv[3u * hw + j], deriv[6u * hw + j]) : vec3(0);
   }
-  const float x = render[3u * pix + c], y = target[3u * pix + c];
-  grad[3u * pix + c] = scale_l1 * sign(x - y) + g.x + 2.0 * x * g.y + y * g.z;
+  for (uint o = 0; o < RUN; ++o) {
+    const uint row = row0 + o;
+    if (row >= height) break;
+    vec3 g = vec3(0);
+    for (uint k = 0; k < TAPS; ++k) g += weights[k] * v[o + k];
+    const uint pix = row * width + col;
+    const float x = render[3u * pix + c], y = target[3u * pix + c];
+    grad[3u * pix + c] = scale_l1 * sign(x - y) + g.x + 2.0 * x * g.y + y * g.z;
+  }
 }
