@@ -191,6 +191,29 @@ TEST_F(TrainTrainer, StopCheckpointAndResumeContinueTheRun) {
   EXPECT_NEAR(resumed.final_loss, straight.final_loss, 1e-3 * straight.final_loss + 1e-5);
 }
 
+// A run that ends on a multiple of the opacity-reset interval, inside the densification
+// window, must not end with the reset applied (nor densify on its last iteration).
+TEST_F(TrainTrainer, LastIterationNeitherResetsOpacityNorDensifies) {
+  const splat::GaussianModel truth = known_scene();
+  const std::vector<TrainingView> views = render_views(ctx(), truth, 4, 32);
+  TrainOptions o;
+  o.iterations = 30;
+  o.densify_from = 0;  // no white-background reset at densify_from (iterations count from 1)
+  o.densify_interval = 10;
+  o.densify_until = 100;  // past the end of the run
+  o.opacity_reset_interval = 30;
+  o.grad_threshold = 0.0f;  // every visible Gaussian would be densified at a densify step
+  const TrainResult r = train_gaussians(ctx(), views, truth, o);
+  ASSERT_EQ(r.iterations_done, 30);
+  // Densified at 10 and 20 only (none at 30): grows, but not by a third round.
+  float max_opacity = 0;
+  for (float l : r.model.opacity_logits) max_opacity = std::max(max_opacity, 1 / (1 + std::exp(-l)));
+  EXPECT_GT(max_opacity, 0.05f) << "the opacity reset of iteration 30 was applied to the final model";
+  TrainOptions shorter = o;
+  shorter.iterations = 29;  // the last densification (20) is the same, so the size must be too
+  EXPECT_EQ(train_gaussians(ctx(), views, truth, shorter).model.size(), r.model.size());
+}
+
 TEST_F(TrainTrainer, NonFiniteLossOrParametersNameTheIteration) {
   const splat::GaussianModel truth = known_scene();
   std::vector<TrainingView> views = render_views(ctx(), truth, 2, 24);

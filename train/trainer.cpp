@@ -2,6 +2,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <map>
@@ -164,7 +165,10 @@ TrainResult train_gaussians(const gpu::Context& ctx, const std::vector<TrainingV
       totals.add("forward: " + s.name, s.ms);
     }
 
-    const bool in_densify = it < o.densify_until;
+    // Never on the last iteration: 3DGS saves its model before that iteration's density
+    // step, so a run cut short at a reset multiple (--iterations 3000 with the default
+    // densify_until 15000) would otherwise end with every opacity reset to 0.01.
+    const bool in_densify = it < std::min(o.densify_until, o.iterations);
     const bool densify_now = in_densify && it > o.densify_from && it % o.densify_interval == 0;
     // White background: 3DGS also resets at densify_from.
     const bool reset_now = in_densify && (it % o.opacity_reset_interval == 0 || it == o.densify_from);
