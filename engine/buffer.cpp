@@ -39,7 +39,8 @@ Buffer::Buffer(const Context& context, std::size_t bytes, std::string label, Buf
     throw Error(label_ + ": " + mib(bytes) + " exceeds the device's largest allocation of " +
                 mib(info.max_memory_allocation_size));
   const std::size_t alloc_bytes = std::max<std::size_t>(bytes, 16);  // Vulkan forbids size 0
-  const auto usage = vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eTransferSrc |
+  const auto usage = vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eUniformBuffer |
+                     vk::BufferUsageFlagBits::eTransferSrc |
                      vk::BufferUsageFlagBits::eTransferDst;
   vk::MemoryPropertyFlags got;
   allocate(context, alloc_bytes, usage, vk::MemoryPropertyFlagBits::eDeviceLocal, {}, label_, buffer_, memory_, got);

@@ -1,6 +1,7 @@
 #include "engine/commands.hpp"
 
 #include <algorithm>
+#include <array>
 
 #include "core/error.hpp"
 
@@ -8,6 +9,7 @@ namespace splatpose::gpu {
 
 static constexpr std::uint32_t kSetsPerPool = 256;
 static constexpr std::uint32_t kMaxBindings = 16;
+static constexpr std::uint32_t kMaxUniformBindings = 2;  // per set, on average over a pool
 
 Groups groups_1d(std::uint64_t count, const DeviceInfo& info) {
   const std::uint64_t max_x = std::max<std::uint32_t>(1, info.max_workgroup_count[0]);
@@ -38,8 +40,10 @@ void Commands::begin_if_needed() {
 
 vk::DescriptorSet Commands::allocate_set(const Kernel& kernel) {
   if (pools_.empty() || sets_in_last_pool_ == kSetsPerPool) {
-    vk::DescriptorPoolSize size(vk::DescriptorType::eStorageBuffer, kSetsPerPool * kMaxBindings);
-    pools_.emplace_back(ctx_->device(), vk::DescriptorPoolCreateInfo({}, kSetsPerPool, size));
+    const std::array<vk::DescriptorPoolSize, 2> sizes{
+        vk::DescriptorPoolSize(vk::DescriptorType::eStorageBuffer, kSetsPerPool * kMaxBindings),
+        vk::DescriptorPoolSize(vk::DescriptorType::eUniformBuffer, kSetsPerPool * kMaxUniformBindings)};
+    pools_.emplace_back(ctx_->device(), vk::DescriptorPoolCreateInfo({}, kSetsPerPool, sizes));
     sets_in_last_pool_ = 0;
   }
   ++sets_in_last_pool_;
@@ -55,13 +59,14 @@ vk::DescriptorSet Commands::allocate_set(const Kernel& kernel) {
 
 void Commands::barrier() {
   const auto access = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite |
-                      vk::AccessFlagBits::eTransferRead | vk::AccessFlagBits::eTransferWrite;
+                      vk::AccessFlagBits::eUniformRead | vk::AccessFlagBits::eTransferRead |
+                      vk::AccessFlagBits::eTransferWrite;
   const auto stages = vk::PipelineStageFlagBits::eComputeShader | vk::PipelineStageFlagBits::eTransfer;
   vk::MemoryBarrier b(access, access);
   buffers_[0].pipelineBarrier(stages, stages, {}, b, {}, {});
 }
 
-void Commands::dispatch(const Kernel& kernel, std::initializer_list<const Buffer*> buffers, const void* push,
+void Commands::dispatch(const Kernel& kernel, std::initializer_list<Binding> buffers, const void* push,
                         std::size_t push_bytes, Groups groups) {
   if (buffers.size() != kernel.buffer_count())
     throw Error("kernel " + kernel.name() + ": bound " + std::to_string(buffers.size()) + " buffers, it takes " +
@@ -79,10 +84,22 @@ void Commands::dispatch(const Kernel& kernel, std::initializer_list<const Buffer
   vk::DescriptorSet set = allocate_set(kernel);
   std::vector<vk::DescriptorBufferInfo> infos;
   infos.reserve(buffers.size());
-  for (const Buffer* b : buffers) infos.emplace_back(b->handle(), 0, VK_WHOLE_SIZE);
+  std::uint32_t binding = 0;
+  for (const Binding& b : buffers) {
+    const std::size_t size = b.buffer->size();
+    const std::size_t range = b.range ? b.range : size - std::min(b.offset, size);
+    if (b.offset + range > size)
+      throw Error("kernel " + kernel.name() + ": binding " + std::to_string(binding) + " overruns " + b.buffer->label());
+    if (kernel.is_uniform(binding) &&
+        (range > info.max_uniform_buffer_range || b.offset % std::max<std::uint64_t>(info.min_uniform_buffer_offset_alignment, 1)))
+      throw Error("kernel " + kernel.name() + ": uniform binding " + std::to_string(binding) + " of " + b.buffer->label() +
+                  " exceeds the device's uniform-buffer range or offset alignment");
+    infos.emplace_back(b.buffer->handle(), b.offset, b.range ? b.range : VK_WHOLE_SIZE);
+    ++binding;
+  }
   std::vector<vk::WriteDescriptorSet> writes;
   for (std::uint32_t i = 0; i < infos.size(); ++i)
-    writes.emplace_back(set, i, 0, 1, vk::DescriptorType::eStorageBuffer, nullptr, &infos[i]);
+    writes.emplace_back(set, i, 0, 1, kernel.descriptor_type(i), nullptr, &infos[i]);
   ctx_->device().updateDescriptorSets(writes, {});
 
   const vk::raii::CommandBuffer& cmd = buffers_[0];

@@ -24,6 +24,16 @@ struct Groups {
 Groups groups_1d(std::uint64_t count, const DeviceInfo& info);
 inline std::uint64_t ceil_div(std::uint64_t a, std::uint64_t b) { return (a + b - 1) / b; }
 
+// One buffer binding of a dispatch: a whole buffer (implicit from a pointer), or a
+// window of it, which a uniform-buffer binding needs (at most max_uniform_buffer_range).
+struct Binding {
+  const Buffer* buffer = nullptr;
+  std::size_t offset = 0, range = 0;  // range 0: to the end of the buffer
+  Binding(const Buffer* b) : buffer(b) {}  // NOLINT: implicit, so {&a, &b} lists stay short
+  Binding(const Buffer& b, std::size_t offset_bytes, std::size_t range_bytes)
+      : buffer(&b), offset(offset_bytes), range(range_bytes) {}
+};
+
 struct StageTime {
   std::string name;
   double ms = 0;
@@ -35,10 +45,10 @@ class Commands {
   Commands(const Commands&) = delete;
   Commands& operator=(const Commands&) = delete;
 
-  void dispatch(const Kernel& kernel, std::initializer_list<const Buffer*> buffers, const void* push,
+  void dispatch(const Kernel& kernel, std::initializer_list<Binding> buffers, const void* push,
                 std::size_t push_bytes, Groups groups);
   template <class Push>
-  void dispatch(const Kernel& kernel, std::initializer_list<const Buffer*> buffers, const Push& push, Groups groups) {
+  void dispatch(const Kernel& kernel, std::initializer_list<Binding> buffers, const Push& push, Groups groups) {
     dispatch(kernel, buffers, &push, sizeof(Push), groups);
   }
 

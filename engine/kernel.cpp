@@ -13,7 +13,7 @@ Kernel::Kernel(const Context& ctx, KernelDesc desc) : desc_(std::move(desc)) {
   try {
     std::vector<vk::DescriptorSetLayoutBinding> bindings;
     for (std::uint32_t i = 0; i < desc_.buffers; ++i)
-      bindings.emplace_back(i, vk::DescriptorType::eStorageBuffer, 1, vk::ShaderStageFlagBits::eCompute);
+      bindings.emplace_back(i, descriptor_type(i), 1, vk::ShaderStageFlagBits::eCompute);
     set_layout_ = vk::raii::DescriptorSetLayout(ctx.device(), vk::DescriptorSetLayoutCreateInfo({}, bindings));
     vk::PushConstantRange push(vk::ShaderStageFlagBits::eCompute, 0, desc_.push_bytes);
     vk::DescriptorSetLayout set_layout = *set_layout_;

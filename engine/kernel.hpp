@@ -1,6 +1,7 @@
 #pragma once
 // A compute pipeline built from embedded SPIR-V. Its interface is deliberately uniform:
-// bindings 0..N-1 of set 0 are storage buffers, plus one push-constant block, plus
+// bindings 0..N-1 of set 0 are storage buffers (or uniform buffers where the desc says so),
+// plus one push-constant block, plus
 // specialisation constants with ids 0..K-1 (workgroup size, tile size, variants).
 #include <cstdint>
 #include <span>
@@ -14,9 +15,10 @@ namespace splatpose::gpu {
 struct KernelDesc {
   std::string name;                      // for errors and timings
   std::span<const std::uint32_t> spirv;  // from <shaders/spirv.hpp>
-  std::uint32_t buffers = 0;             // storage-buffer bindings
+  std::uint32_t buffers = 0;             // buffer bindings
   std::uint32_t push_bytes = 0;          // size of the push-constant block (multiple of 4)
   std::vector<std::uint32_t> spec;       // specialisation constants, by id
+  std::uint32_t uniform_bindings = 0;    // bit i set: binding i is a uniform buffer, not a storage buffer
 };
 
 class Kernel {
@@ -25,6 +27,10 @@ class Kernel {
 
   const std::string& name() const { return desc_.name; }
   std::uint32_t buffer_count() const { return desc_.buffers; }
+  bool is_uniform(std::uint32_t binding) const { return (desc_.uniform_bindings >> binding) & 1u; }
+  vk::DescriptorType descriptor_type(std::uint32_t binding) const {
+    return is_uniform(binding) ? vk::DescriptorType::eUniformBuffer : vk::DescriptorType::eStorageBuffer;
+  }
   std::uint32_t push_bytes() const { return desc_.push_bytes; }
   vk::Pipeline pipeline() const { return *pipeline_; }
   vk::PipelineLayout layout() const { return *layout_; }

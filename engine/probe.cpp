@@ -112,6 +112,8 @@ DeviceInfo probe_device(const vk::raii::PhysicalDevice& device, std::uint32_t in
   d.int64_atomics_buffer = p.apiVersion >= VK_API_VERSION_1_2 && v12.shaderBufferInt64Atomics;
 
   d.max_storage_buffer_range = p.limits.maxStorageBufferRange;
+  d.max_uniform_buffer_range = p.limits.maxUniformBufferRange;
+  d.min_uniform_buffer_offset_alignment = p.limits.minUniformBufferOffsetAlignment;
   vk::PhysicalDeviceMaintenance3Properties m3;
   vk::PhysicalDeviceProperties2 props_m3;
   props_m3.pNext = &m3;

@@ -20,6 +20,9 @@ struct ConvPush {
 struct PointwisePush {
   std::uint32_t m, n, k, act, has_residual, tiles_n;
 };
+struct PointwiseUniformPush {
+  std::uint32_t m, n, k, act, has_residual, tiles_n, m_base;
+};
 struct SeMeanPush {
   std::uint32_t planes, hw;
 };
@@ -49,7 +52,9 @@ struct BlurPush {
   float k[kMaxBlurTaps];
 };
 
-constexpr std::uint32_t kPointwiseTm = 16, kPointwiseTn = 64 * 4;  // pointwise.comp: TM channels x WG * RN pixels
+constexpr std::uint32_t kPointwiseTm = 16, kPointwiseTn = 64 * 4;  // pointwise{,_uniform}.comp: TM channels x 256 pixels
+// pointwise_uniform.comp's weight window: `uniform Weights { vec4 w[4096]; }`.
+constexpr std::size_t kUniformWindowBytes = 4096 * 16, kUniformWindowFloats = kUniformWindowBytes / 4;
 constexpr std::uint32_t kConvWg = 64, kConvChannels = 8;  // conv2d.comp: OCB
 
 std::uint32_t act_code(Activation a) {
@@ -76,29 +81,39 @@ std::vector<float> pack_squeeze_excite(const Layer& l) {
 }
 
 bool DeviceOps::supports(const gpu::DeviceInfo& info, PointwiseVariant v) {
-  return v != PointwiseVariant::SubgroupBroadcast || (info.subgroup_size == 8 && info.subgroup_ballot);
+  return v != PointwiseVariant::UniformWeights || info.max_uniform_buffer_range >= kUniformWindowBytes;
+}
+
+bool DeviceOps::takes_depthwise_x4(int in_w, int out_w, int pad_left) {
+  return in_w > 0 && out_w > 0 && in_w % 4 == 0 && out_w % 4 == 0 && pad_left >= 0;
+}
+
+bool DeviceOps::takes_uniform_weights(int m, int n, int k) {
+  return m > 0 && n > 0 && k > 0 && k % 4 == 0 && n % 4 == 0 && std::size_t(k) * kPointwiseTm <= kUniformWindowFloats;
 }
 
 static DeviceOps::PointwiseVariant default_variant(const gpu::DeviceInfo& info) {
   using V = DeviceOps::PointwiseVariant;
   if (info.type != gpu::DeviceType::cpu) return V::Staged;
-  return DeviceOps::supports(info, V::SubgroupBroadcast) ? V::SubgroupBroadcast : V::Direct;
+  return DeviceOps::supports(info, V::UniformWeights) ? V::UniformWeights : V::Direct;
 }
 
-DeviceOps::DeviceOps(const gpu::Context& ctx, std::optional<PointwiseVariant> pointwise)
+DeviceOps::DeviceOps(const gpu::Context& ctx, Choice choice)
     : ctx_(&ctx),
       wg_(std::min<std::uint32_t>(256, std::max<std::uint32_t>(ctx.info().max_workgroup_invocations, 64))),
-      pointwise_(pointwise.value_or(default_variant(ctx.info()))) {
+      pointwise_(choice.pointwise.value_or(default_variant(ctx.info()))),
+      depthwise_x4_(choice.depthwise_x4.value_or(ctx.info().type == gpu::DeviceType::cpu)) {
   if (!supports(ctx.info(), pointwise_)) throw Error(ctx.info().name + ": pointwise variant not supported");
 }
 
 const gpu::Kernel& DeviceOps::kernel(const std::string& name, std::span<const std::uint32_t> spirv,
-                                     std::uint32_t buffers, std::uint32_t push_bytes, std::vector<std::uint32_t> spec) {
+                                     std::uint32_t buffers, std::uint32_t push_bytes, std::vector<std::uint32_t> spec,
+                                     std::uint32_t uniform_bindings) {
   std::string key = name;
   for (std::uint32_t s : spec) key += "/" + std::to_string(s);
   auto it = kernels_.find(key);
   if (it == kernels_.end())
-    it = kernels_.emplace(key, std::make_unique<gpu::Kernel>(*ctx_, gpu::KernelDesc{name, spirv, buffers, push_bytes, spec}))
+    it = kernels_.emplace(key, std::make_unique<gpu::Kernel>(*ctx_, gpu::KernelDesc{name, spirv, buffers, push_bytes, spec, uniform_bindings}))
              .first;
   return *it->second;
 }
@@ -124,6 +139,13 @@ void DeviceOps::conv(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& weig
     throw Error("layer '" + l.name + "': feature map too large for one dispatch");
   if (dw && l.kernel != 3 && l.kernel != 5)
     throw Error("layer '" + l.name + "': depthwise kernels are 3x3 or 5x5, not " + std::to_string(l.kernel));
+  if (dw && depthwise_x4_ && takes_depthwise_x4(in_shape.width, ow, l.pad.left)) {
+    const std::uint64_t quad_groups = gpu::ceil_div(std::uint64_t(oh) * ow / 4, kConvWg);
+    const gpu::Kernel& k4 = kernel("depthwise_x4", spirv::scoring_depthwise_x4, 4, sizeof(ConvPush),
+                                   {kConvWg, u32(l.kernel), u32(l.stride), u32(l.pad.left)});
+    if (oh > 0) cmd.dispatch(k4, {&in, &weights, &bias, &out}, p, gpu::Groups{u32(quad_groups), u32(y), 1});
+    return;
+  }
   const gpu::Kernel& k =
       !dw ? kernel("conv2d", spirv::scoring_conv2d, 4, sizeof(ConvPush), {kConvWg, u32(l.kernel)})
       : l.kernel == 3 ? kernel("depthwise3", spirv::scoring_depthwise3, 4, sizeof(ConvPush), {kConvWg})
@@ -134,12 +156,30 @@ void DeviceOps::conv(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& weig
 void DeviceOps::pointwise(gpu::Commands& cmd, int m, int n, int k, Activation act, const gpu::Buffer& weights,
                           const gpu::Buffer& bias, const gpu::Buffer& in, const gpu::Buffer* residual,
                           const gpu::Buffer& out) {
-  const std::uint32_t tiles_m = u32(gpu::ceil_div(m, kPointwiseTm)), tiles_n = u32(gpu::ceil_div(n, kPointwiseTn));
-  PointwisePush p{u32(m), u32(n), u32(k), act_code(act), residual ? 1u : 0u, tiles_n};
+  const std::uint32_t tiles_n = u32(gpu::ceil_div(n, kPointwiseTn));
   // Without a residual the binding is never read; the input stands in for it.
-  cmd.dispatch(kernel("pointwise", spirv::scoring_pointwise, 5, sizeof(PointwisePush), {std::uint32_t(pointwise_)}),
-               {&in, &weights, &bias, residual ? residual : &in, &out}, p,
-               gpu::groups_1d(std::uint64_t(tiles_m) * tiles_n, ctx_->info()));
+  const gpu::Buffer& res = residual ? *residual : in;
+  if (pointwise_ == PointwiseVariant::UniformWeights && takes_uniform_weights(m, n, k)) {
+    // One dispatch per window of whole TM-row tiles of W that fits the uniform buffer.
+    const std::size_t window_rows = kUniformWindowFloats / std::size_t(k) / kPointwiseTm * kPointwiseTm;
+    const std::size_t row_bytes = std::size_t(k) * sizeof(float);
+    if (weights.size() < std::size_t(m) * row_bytes) throw Error("pointwise: weights buffer smaller than M x K");
+    const gpu::Kernel& kern = kernel("pointwise_uniform", spirv::scoring_pointwise_uniform, 5,
+                                     sizeof(PointwiseUniformPush), {}, /*uniform_bindings=*/1u << 1);
+    for (std::size_t m_base = 0; m_base < std::size_t(m); m_base += window_rows) {
+      const std::size_t rows = std::min(window_rows, std::size_t(m) - m_base), offset = m_base * row_bytes;
+      const std::size_t range = std::min(kUniformWindowBytes, weights.size() - offset);
+      PointwiseUniformPush p{u32(m), u32(n), u32(k), act_code(act), residual ? 1u : 0u, tiles_n, u32(m_base)};
+      cmd.dispatch(kern, {&in, gpu::Binding(weights, offset, range), &bias, &res, &out}, p,
+                   gpu::groups_1d(gpu::ceil_div(rows, kPointwiseTm) * tiles_n, ctx_->info()));
+    }
+    return;
+  }
+  const std::uint32_t tiles_m = u32(gpu::ceil_div(m, kPointwiseTm));
+  const PointwiseVariant v = pointwise_ == PointwiseVariant::Staged ? PointwiseVariant::Staged : PointwiseVariant::Direct;
+  PointwisePush p{u32(m), u32(n), u32(k), act_code(act), residual ? 1u : 0u, tiles_n};
+  cmd.dispatch(kernel("pointwise", spirv::scoring_pointwise, 5, sizeof(PointwisePush), {std::uint32_t(v)}),
+               {&in, &weights, &bias, &res, &out}, p, gpu::groups_1d(std::uint64_t(tiles_m) * tiles_n, ctx_->info()));
 }
 
 void DeviceOps::squeeze_excite(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& packed, const gpu::Buffer& in,

@@ -28,14 +28,26 @@ struct PlaneLayout {
 
 class DeviceOps {
  public:
-  // How pointwise.comp gets its weights: a tile staged in shared memory (GPUs), read
-  // directly (CPU drivers: no barriers), or read once per 8 lanes and handed out with
-  // subgroupBroadcast (CPU drivers whose probe reports subgroup size 8 and ballot).
-  enum class PointwiseVariant : std::uint32_t { Direct = 0, Staged = 1, SubgroupBroadcast = 2 };
+  // How the 1x1 convolution gets its weights: a tile staged in shared memory (GPUs:
+  // pointwise.comp), read directly (pointwise.comp without barriers), or through a uniform
+  // buffer with vec4 input loads (CPU drivers: pointwise_uniform.comp, for the shapes
+  // takes_uniform_weights accepts; other shapes then run Direct).
+  enum class PointwiseVariant : std::uint32_t { Direct = 0, Staged = 1, UniformWeights = 2 };
   static bool supports(const gpu::DeviceInfo& info, PointwiseVariant v);
-  // Default by device type; tests pass each supported variant.
-  explicit DeviceOps(const gpu::Context& ctx, std::optional<PointwiseVariant> pointwise = std::nullopt);
+  // K and N multiples of 4, and 16 rows of W within pointwise_uniform.comp's 64 KiB window.
+  static bool takes_uniform_weights(int m, int n, int k);
+  // Depthwise convolutions with 4 outputs per invocation (depthwise_x4.comp; CPU drivers)
+  // where the input and output rows are multiples of 4 wide; one output otherwise.
+  static bool takes_depthwise_x4(int in_w, int out_w, int pad_left);
+  // Which kernel variants to run; empty = the default for the device type (tests and
+  // benchmarks pass each).
+  struct Choice {
+    std::optional<PointwiseVariant> pointwise;
+    std::optional<bool> depthwise_x4;
+  };
+  explicit DeviceOps(const gpu::Context& ctx, Choice choice = {});
   PointwiseVariant pointwise_variant() const { return pointwise_; }
+  bool depthwise_x4() const { return depthwise_x4_; }
 
   // Conv2d / Depthwise: `layer` supplies kernel, stride, padding, activation and channel
   // counts; weights and bias already on the device.
@@ -69,12 +81,14 @@ class DeviceOps {
 
  private:
   const gpu::Kernel& kernel(const std::string& name, std::span<const std::uint32_t> spirv, std::uint32_t buffers,
-                            std::uint32_t push_bytes, std::vector<std::uint32_t> spec = {});
+                            std::uint32_t push_bytes, std::vector<std::uint32_t> spec = {},
+                            std::uint32_t uniform_bindings = 0);
   gpu::Groups groups(std::uint64_t items, std::uint32_t wg) const;
 
   const gpu::Context* ctx_;
   std::uint32_t wg_;  // 1-D workgroup size of the elementwise kernels
   PointwiseVariant pointwise_;
+  bool depthwise_x4_;
   std::map<std::string, std::unique_ptr<gpu::Kernel>> kernels_;  // by name + variant
 };
 

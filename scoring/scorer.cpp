@@ -50,8 +50,8 @@ struct Scorer::Impl {
       tap_diff{*ctx, "tap difference"}, tap_tmp{*ctx, "tap upsample tmp"};
   std::vector<gpu::StageTime> times;
 
-  Impl(const gpu::Context& c, const Network& net)
-      : ctx(&c), ops(c), cmd(c, std::uint32_t(net.layers.size() + 64)) {
+  Impl(const gpu::Context& c, const Network& net, DeviceOps::Choice kernels)
+      : ctx(&c), ops(c, kernels), cmd(c, std::uint32_t(net.layers.size() + 64)) {
     layers.resize(net.layers.size());
     for (size_t i = 0; i < net.layers.size(); ++i) outputs.emplace_back(c, "scorer layer " + net.layers[i].name);
     auto upload = [&](const std::vector<float>& v, const std::string& label) {
@@ -192,10 +192,11 @@ static Network checked(Network net) {
   return net;
 }
 
-Scorer::Scorer(const gpu::Context& ctx, const ScorerOptions& options) : Scorer(ctx, load_backbone(options)) {}
+Scorer::Scorer(const gpu::Context& ctx, const ScorerOptions& options)
+    : Scorer(ctx, load_backbone(options), options.kernels) {}
 
-Scorer::Scorer(const gpu::Context& ctx, Network network)
-    : net_(checked(std::move(network))), impl_(std::make_unique<Impl>(ctx, net_)) {}
+Scorer::Scorer(const gpu::Context& ctx, Network network, DeviceOps::Choice kernels)
+    : net_(checked(std::move(network))), impl_(std::make_unique<Impl>(ctx, net_, kernels)) {}
 
 Scorer::~Scorer() = default;
 

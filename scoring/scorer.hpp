@@ -13,6 +13,7 @@
 #include "dataset/image.hpp"
 #include "engine/commands.hpp"
 #include "scoring/anomaly_map.hpp"
+#include "scoring/device_ops.hpp"
 #include "scoring/network.hpp"
 #include "scoring/tensor.hpp"
 
@@ -23,6 +24,7 @@ struct ScorerOptions {
   // <source>/assets/weights/<backbone>.safetensors (default_weights_path).
   std::filesystem::path weights;
   std::string backbone = "mobilenet_v2";  // or "efficientnet_b4" (user-supplied weights)
+  DeviceOps::Choice kernels;              // default: by device type (benchmarks compare variants)
 };
 
 // Where the weights of `backbone` are looked for when ScorerOptions::weights is empty.
@@ -39,7 +41,7 @@ class Scorer {
  public:
   Scorer(const gpu::Context& ctx, const ScorerOptions& options = {});
   // Any network with up to four taps (tests: single layers, random EfficientNet-B4).
-  Scorer(const gpu::Context& ctx, Network network);
+  Scorer(const gpu::Context& ctx, Network network, DeviceOps::Choice kernels = {});
   ~Scorer();
   Scorer(const Scorer&) = delete;
   Scorer& operator=(const Scorer&) = delete;

@@ -124,6 +124,55 @@ TEST_F(ScoringDevice, DepthwiseKernelSizesStridesActivations) {
       }
 }
 
+TEST_F(ScoringDevice, DepthwiseFourOutputsPerInvocationMatchesOne) {
+  // depthwise_x4.comp (CPU drivers) and the one-output kernel, run through DeviceOps on a
+  // batch of 2 against the reference of each image: rows 16/12 wide (multiples of 4) with
+  // left padding 0, 1 and 2 (every start of the window within its vec4 block) and a window
+  // reaching past the right edge; a 14-wide row (MobileNetV2's stride-16 maps) takes the
+  // one-output kernel in both settings.
+  gpu::Context& c = ctx();
+  gpu::Commands cmd(c);
+  std::uint32_t seed = 160;
+  struct Case {
+    int k, stride, h, w;
+    Padding pad;
+  };
+  // Padding is {top, left, bottom, right}.
+  const std::vector<Case> cases{{3, 1, 9, 12, {1, 1, 1, 1}},  {3, 2, 10, 16, {0, 0, 1, 1}}, {5, 1, 7, 16, {2, 2, 2, 2}},
+                                {5, 2, 11, 16, {1, 1, 2, 2}}, {3, 2, 8, 16, {1, 1, 1, 1}},  {3, 1, 6, 12, {0, 0, 2, 2}},
+                                {3, 1, 14, 14, {1, 1, 1, 1}}};
+  int x4_cases = 0;
+  for (bool x4 : {false, true}) {
+    DeviceOps ops(c, {.depthwise_x4 = x4});
+    ASSERT_EQ(ops.depthwise_x4(), x4);
+    for (const Case& cs : cases) {
+      const int channels = 6, batch = 2;
+      const Layer l = make_layer(OpType::Depthwise, channels, channels, cs.k, cs.stride, cs.pad, Activation::Relu6, seed++);
+      const Tensor a = random_tensor(channels, cs.h, cs.w, seed++), b = random_tensor(channels, cs.h, cs.w, seed++);
+      const Tensor want_a = run_layer_reference(l, {&a}), want_b = run_layer_reference(l, {&b});
+      if (x4 && DeviceOps::takes_depthwise_x4(cs.w, want_a.width, cs.pad.left)) ++x4_cases;
+      const size_t in_plane = size_t(cs.h) * cs.w, out_plane = size_t(want_a.height) * want_a.width;
+      std::vector<float> in(a.data.size() * 2), want(want_a.data.size() * 2);
+      for (int ch = 0; ch < channels; ++ch) {  // [C][B][H][W]
+        std::copy_n(a.data.begin() + ch * in_plane, in_plane, in.begin() + (2 * ch) * in_plane);
+        std::copy_n(b.data.begin() + ch * in_plane, in_plane, in.begin() + (2 * ch + 1) * in_plane);
+        std::copy_n(want_a.data.begin() + ch * out_plane, out_plane, want.begin() + (2 * ch) * out_plane);
+        std::copy_n(want_b.data.begin() + ch * out_plane, out_plane, want.begin() + (2 * ch + 1) * out_plane);
+      }
+      gpu::Buffer bx(c, in.size() * 4, "x"), bw(c, l.weights.size() * 4, "w"), bb(c, l.bias.size() * 4, "b"),
+          by(c, want.size() * 4, "y");
+      bx.upload(in);
+      bw.upload(l.weights);
+      bb.upload(l.bias);
+      ops.conv(cmd, l, bw, bb, bx, Shape{channels, cs.h, cs.w}, batch, by);
+      cmd.submit_and_wait();
+      EXPECT_LE(relative_l2(by.download<float>(want.size()), want), 1e-6)
+          << (x4 ? "x4 " : "x1 ") << l.name << " " << cs.h << "x" << cs.w << " pad left " << cs.pad.left;
+    }
+  }
+  EXPECT_EQ(x4_cases, 6);
+}
+
 TEST_F(ScoringDevice, PointwiseTiledProductOddShapes) {
   std::uint32_t seed = 200;
   // Shapes that leave partial tiles in every dimension (a tile is 16 output channels x 256
@@ -140,26 +189,30 @@ TEST_F(ScoringDevice, PointwiseTiledProductOddShapes) {
     }
 }
 
-TEST_F(ScoringDevice, PointwiseBothVariantsWithResidual) {
-  // Shared-memory staged (GPUs), direct and subgroup-broadcast (CPU drivers) variants,
-  // each with and without the fused residual, on shapes with partial tiles; the device's
-  // default is also what every Scorer test runs.
+TEST_F(ScoringDevice, PointwiseEveryVariantWithResidual) {
+  // Shared-memory staged (GPUs), direct, and uniform-buffer weights (CPU drivers), each
+  // with and without the fused residual, on shapes with partial tiles. The uniform variant
+  // takes K, N multiples of 4 (the last cases: one window, and 3 windows of 32 rows with a
+  // partial last one, K = 384 as in MobileNetV2's block_10_project) and falls back to
+  // Direct elsewhere; the device's default is also what every Scorer test runs.
   gpu::Context& c = ctx();
   gpu::Commands cmd(c);
   std::uint32_t seed = 250;
   using V = DeviceOps::PointwiseVariant;
-  int variants = 0;
-  for (V variant : {V::Direct, V::Staged, V::SubgroupBroadcast}) {
+  struct Case {
+    int k, m, n;
+  };
+  const std::vector<Case> cases{{19, 37, 63},  {45, 70, 143}, {1, 1, 1},    {33, 16, 128}, {19, 37, 600},
+                                {45, 70, 667}, {16, 24, 100}, {64, 40, 1028}, {384, 70, 196}};
+  int variants = 0, uniform_cases = 0;
+  for (V variant : {V::Direct, V::Staged, V::UniformWeights}) {
     if (!DeviceOps::supports(c.info(), variant)) continue;
     ++variants;
-    DeviceOps ops(c, variant);
+    DeviceOps ops(c, {.pointwise = variant});
     ASSERT_EQ(ops.pointwise_variant(), variant);
-    struct Case {
-      int k, m, n;
-    };
-    for (Case cs : {Case{19, 37, 63}, Case{45, 70, 143}, Case{1, 1, 1}, Case{33, 16, 128}, Case{19, 37, 600},
-                    Case{45, 70, 667}})
+    for (Case cs : cases)
       for (bool residual : {false, true}) {
+        if (variant == V::UniformWeights && DeviceOps::takes_uniform_weights(cs.m, cs.n, cs.k)) ++uniform_cases;
         const Layer l = make_layer(OpType::Pointwise, cs.k, cs.m, 1, 1, {}, Activation::None, seed++);
         const Tensor x = random_tensor(cs.k, 1, cs.n, seed++);
         const Tensor r = random_tensor(cs.m, 1, cs.n, seed++);
@@ -179,6 +232,11 @@ TEST_F(ScoringDevice, PointwiseBothVariantsWithResidual) {
       }
   }
   EXPECT_GE(variants, 2);
+  EXPECT_FALSE(DeviceOps::takes_uniform_weights(37, 63, 19));  // odd K, N: the Direct fallback ran
+  EXPECT_FALSE(DeviceOps::takes_uniform_weights(16, 100, 1028));  // 16 rows of K = 1028 exceed 64 KiB
+  if (DeviceOps::supports(c.info(), V::UniformWeights)) {
+    EXPECT_EQ(uniform_cases, 6);
+  }
 }
 
 TEST_F(ScoringDevice, ResidualAddFusedAndStandaloneAndActivation) {

@@ -11,20 +11,17 @@
 // STAGED = false (CPU drivers, chosen by device type like render/composite.comp): the
 // same product reading the weights straight from the buffer, no shared memory and no
 // barriers; on lavapipe a barrier turns every thread group into a coroutine, which costs
-// 3-4x here (tests/bench/bench_scoring measured both).
+// 3-4x here (tests/bench/bench_scoring measured both). CPU drivers normally run
+// pointwise_uniform.comp instead; this variant covers K or N not a multiple of 4.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_control_flow_attributes : require
-#extension GL_KHR_shader_subgroup_ballot : require
 #include "common.glsl"
 #include "cnn_common.glsl"
 
-// VARIANT 1: weight tile staged in shared memory (GPUs). 0: weights read directly.
-// 2: each lane of an 8-wide subgroup reads TM/8 weights and subgroupBroadcast hands
-// them to the others (chosen only where the probe reports subgroup size 8 and ballot:
-// lavapipe at 256 bits), so a weight costs one load per 8 instead of one per lane.
+// VARIANT 1: weight tile staged in shared memory (GPUs). 0: weights read directly (CPU
+// drivers, for shapes pointwise_uniform.comp does not take).
 layout(constant_id = 0) const uint VARIANT = 1;
 const bool STAGED = VARIANT == 1u;
-const uint SG = 8;
 const uint TM = 16;  // output channels per workgroup
 const uint RN = 4;   // pixels per thread
 const uint WG = 64, TK = 16;
@@ -65,35 +62,10 @@ void main() {
     }
     const uint kn = min(TK, K - k0);
     for (uint kk = 0; kk < kn; ++kk) {
-      float wl[TM / SG];
-      float a_sg[TM];
-      if (VARIANT == 2u) {
-        [[unroll]] for (uint r = 0; r < TM / SG; ++r)
-          wl[r] = w[min(m0 + r * SG + gl_SubgroupInvocationID, M - 1u) * K + k0 + kk];
-        // Broadcast ids must be literal constants (TM = 16, SG = 8).
-        a_sg[0] = subgroupBroadcast(wl[0], 0);
-        a_sg[1] = subgroupBroadcast(wl[0], 1);
-        a_sg[2] = subgroupBroadcast(wl[0], 2);
-        a_sg[3] = subgroupBroadcast(wl[0], 3);
-        a_sg[4] = subgroupBroadcast(wl[0], 4);
-        a_sg[5] = subgroupBroadcast(wl[0], 5);
-        a_sg[6] = subgroupBroadcast(wl[0], 6);
-        a_sg[7] = subgroupBroadcast(wl[0], 7);
-        a_sg[8] = subgroupBroadcast(wl[1], 0);
-        a_sg[9] = subgroupBroadcast(wl[1], 1);
-        a_sg[10] = subgroupBroadcast(wl[1], 2);
-        a_sg[11] = subgroupBroadcast(wl[1], 3);
-        a_sg[12] = subgroupBroadcast(wl[1], 4);
-        a_sg[13] = subgroupBroadcast(wl[1], 5);
-        a_sg[14] = subgroupBroadcast(wl[1], 6);
-        a_sg[15] = subgroupBroadcast(wl[1], 7);
-      }
       float x[RN];
       [[unroll]] for (uint j = 0; j < RN; ++j) x[j] = inside[j] ? src[(k0 + kk) * N + n0 + t + WG * j] : 0.0;
       [[unroll]] for (uint i = 0; i < TM; ++i) {
-        const float a = VARIANT == 2u ? a_sg[i]
-                        : STAGED      ? w_tile[kk * TM + i]
-                                      : w[min(m0 + i, M - 1u) * K + k0 + kk];
+        const float a = STAGED ? w_tile[kk * TM + i] : w[min(m0 + i, M - 1u) * K + k0 + kk];
         [[unroll]] for (uint j = 0; j < RN; ++j) acc[i][j] = fma(a, x[j], acc[i][j]);
       }
     }

@@ -152,6 +152,32 @@ int main(int argc, char** argv) {
     std::printf("  wall %.2f ms (median of %d), GPU %.2f ms\n", median(wall), runs, median(gpu));
     print_stages(stages);
 
+    // --- the same pair with the generic kernels (direct pointwise, one depthwise output per
+    // invocation), runs interleaved with the default so machine load hits both alike ---
+    {
+      ScorerOptions generic_options = options;
+      generic_options.kernels = {DeviceOps::PointwiseVariant::Direct, false};
+      Scorer generic(ctx, generic_options);
+      generic.anomaly_map(query, render);
+      std::vector<double> wall_default, wall_generic, gpu_default, gpu_generic;
+      std::vector<gpu::StageTime> stages_generic;
+      for (int r = 0; r < runs; ++r) {
+        auto t0 = Clock::now();
+        scorer.anomaly_map(query, render);
+        wall_default.push_back(ms_since(t0));
+        gpu_default.push_back(gpu_total(scorer.last_stage_times()));
+        t0 = Clock::now();
+        generic.anomaly_map(query, render);
+        wall_generic.push_back(ms_since(t0));
+        stages_generic = generic.last_stage_times();
+        gpu_generic.push_back(gpu_total(stages_generic));
+      }
+      std::printf("  interleaved with the generic kernels (direct pointwise, 1 depthwise output per invocation):\n");
+      std::printf("  default wall %.2f ms, GPU %.2f ms | generic wall %.2f ms, GPU %.2f ms (medians of %d); generic:\n",
+                  median(wall_default), median(gpu_default), median(wall_generic), median(gpu_generic), runs);
+      print_stages(stages_generic);
+    }
+
     // --- pointwise kernel alone on MobileNetV2's 1x1 layers ---
     const double peak1 = fma_gflops(1, 0.5);
     const unsigned nthreads = std::max(1u, std::thread::hardware_concurrency());
