@@ -54,13 +54,10 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
   const bool direct = options.direct.value_or(info.type == gpu::DeviceType::cpu);
   std::optional<gpu::Kernel>& composite = composite_bw_[cas][reduce][direct];
   if (!composite) {
-    static constexpr const char* kNames[2][2] = {{"composite_backward", "composite_backward_direct"},
-                                                 {"composite_backward_cas", "composite_backward_direct_cas"}};
-    const std::span<const std::uint32_t> kSpirv[2][2] = {
-        {spirv::render_composite_backward, spirv::render_composite_backward_direct},
-        {spirv::render_composite_backward_cas, spirv::render_composite_backward_direct_cas}};
-    composite.emplace(*ctx_, gpu::KernelDesc{kNames[cas][direct], kSpirv[cas][direct], 7, sizeof(CompositePush),
-                                             {reduce ? 1u : 0u}});
+    const std::uint32_t rows = direct ? kDirectRows : 1;
+    composite.emplace(*ctx_, gpu::KernelDesc{cas ? "composite_backward_cas" : "composite_backward",
+                                             cas ? spirv::render_composite_backward_cas : spirv::render_composite_backward,
+                                             7, sizeof(CompositePush), {reduce ? 1u : 0u, rows, 16 / rows}});
   }
   if (!project_bw_)
     project_bw_.emplace(*ctx_, gpu::KernelDesc{"project_backward", spirv::render_project_backward, 19,

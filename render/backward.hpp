@@ -40,7 +40,7 @@ struct BackwardOptions {
   // Sum each Gaussian's per-pixel terms over the subgroup before the atomics (needs
   // subgroup arithmetic; default: where the probe reports it). false: one atomic per pixel.
   std::optional<bool> subgroup_reduce;
-  // true: each invocation walks a column of 8 pixels (composite_backward_direct*.comp), so a
+  // true: each invocation walks a column of kDirectRows pixels (push_blocks.hpp), so a
   // Gaussian is loaded, reduced and accumulated once for all of them; false: one pixel per
   // invocation. Default: true on CPU drivers, where that per-Gaussian work dominates.
   std::optional<bool> direct;

@@ -15,6 +15,11 @@ struct ViewPush {
   std::uint32_t sizes[4];     // Gaussians, SH degree, width, height
 };
 
+// Pixels per invocation (a column of the 16x16 tile) of the CPU-driver compositing
+// kernels, forward (composite_direct.comp) and backward (composite_backward.glsl); their
+// ROWS specialisation constant. 16 measured about the same on lavapipe (bench_backward).
+inline constexpr std::uint32_t kDirectRows = 8;
+
 struct CompositePush {
   float background[4];
   std::uint32_t sizes[4];  // width, height, tiles across, unused

@@ -209,6 +209,7 @@ TEST_F(TrainTrainer, LastIterationNeitherResetsOpacityNorDensifies) {
   float max_opacity = 0;
   for (float l : r.model.opacity_logits) max_opacity = std::max(max_opacity, 1 / (1 + std::exp(-l)));
   EXPECT_GT(max_opacity, 0.05f) << "the opacity reset of iteration 30 was applied to the final model";
+  EXPECT_GT(r.model.size(), truth.size()) << "densification never ran, so the size check below proves nothing";
   TrainOptions shorter = o;
   shorter.iterations = 29;  // the last densification (20) is the same, so the size must be too
   EXPECT_EQ(train_gaussians(ctx(), views, truth, shorter).model.size(), r.model.size());

@@ -10,7 +10,7 @@ namespace splatpose::train {
 
 namespace {
 constexpr std::uint32_t kWG = 256;
-constexpr std::uint64_t kRun = 8;  // outputs per invocation of the blur passes (RUN in loss_common.glsl)
+constexpr std::uint32_t kRun = 8;  // outputs per invocation of the blur passes: their RUN (loss_common.glsl)
 
 // Mirrors the push block of shaders/train/loss_common.glsl.
 struct LossPush {
@@ -38,10 +38,10 @@ std::array<float, 11> ssim_window() {
 ImageLoss::ImageLoss(const gpu::Context& ctx, float lambda_dssim)
     : ctx_(&ctx),
       lambda_(lambda_dssim),
-      forward_h_(ctx, {"ssim_forward_h", spirv::train_ssim_forward_h, 3, sizeof(LossPush), {kWG}}),
-      forward_v_(ctx, {"ssim_forward_v", spirv::train_ssim_forward_v, 5, sizeof(LossPush), {kWG}}),
-      blur_(ctx, {"ssim_blur", spirv::train_ssim_blur, 2, sizeof(LossPush), {kWG}}),
-      grad_(ctx, {"loss_grad", spirv::train_loss_grad, 4, sizeof(LossPush), {kWG}}),
+      forward_h_(ctx, {"ssim_forward_h", spirv::train_ssim_forward_h, 3, sizeof(LossPush), {kWG, kRun}}),
+      forward_v_(ctx, {"ssim_forward_v", spirv::train_ssim_forward_v, 5, sizeof(LossPush), {kWG, kRun}}),
+      blur_(ctx, {"ssim_blur", spirv::train_ssim_blur, 2, sizeof(LossPush), {kWG, kRun}}),
+      grad_(ctx, {"loss_grad", spirv::train_loss_grad, 4, sizeof(LossPush), {kWG, kRun}}),
       reduce_(ctx, {"loss_reduce", spirv::train_loss_reduce, 2, sizeof(ReducePush), {kWG}}),
       blurred_(ctx, "ssim blurred moments"),
       deriv_(ctx, "ssim derivatives"),

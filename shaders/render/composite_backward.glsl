@@ -7,9 +7,10 @@
 // REDUCE = 1 (needs subgroup arithmetic): the subgroup walks in lockstep from its longest
 // walk down, sums each Gaussian's terms over the subgroup, and one invocation does the 9
 // atomics; REDUCE = 0: every pixel walks alone and does its own atomics.
-// ROWS (a #define of the including file): pixels per invocation, a column of the tile.
-// CPU drivers get several, so each Gaussian is loaded, reduced and accumulated once for
-// all of them (see composite_direct.comp); GPUs get 1.
+// ROWS (specialisation constant, with the workgroup height 16 / ROWS): pixels per
+// invocation, a column of the tile. CPU drivers get render::kDirectRows, so each Gaussian
+// is loaded, reduced and accumulated once for all of them (see composite_direct.comp);
+// GPUs get 1.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_basic : enable
 #extension GL_KHR_shader_subgroup_vote : enable
@@ -18,8 +19,9 @@
 #include "splat_common.glsl"
 #include "blend_common.glsl"
 
-layout(local_size_x = 16, local_size_y = 16 / ROWS) in;
 layout(constant_id = 0) const uint REDUCE = 1;
+layout(constant_id = 1) const uint ROWS = 1;
+layout(local_size_x = 16, local_size_y_id = 2) in;  // 16 / ROWS
 
 layout(std430, binding = 0) readonly buffer In { Projected projected[]; };
 layout(std430, binding = 1) readonly buffer Values { uint values[]; };  // sorted Gaussian ids

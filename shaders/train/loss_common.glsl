@@ -6,8 +6,9 @@
 const uint TAPS = 11, HALF = 5;
 // Each invocation of a blur pass computes RUN consecutive outputs along the blur direction
 // from RUN + TAPS - 1 loaded inputs (instead of TAPS loads per output): on CPU drivers the
-// loads are the cost. train/loss.cpp sizes the dispatches with the same number (kRun).
-const uint RUN = 8;
+// loads are the cost. A specialisation constant: train/loss.cpp sets it (kRun) and sizes
+// the dispatches with it.
+layout(constant_id = 1) const uint RUN = 8;
 const uint SPAN = RUN + TAPS - 1;
 
 layout(push_constant) uniform Push {

@@ -12,6 +12,7 @@
 #include <string>
 
 #include "core/stopwatch.hpp"
+#include "render/push_blocks.hpp"
 #include "render/renderer.hpp"
 
 using namespace splatpose;
@@ -80,7 +81,7 @@ int main(int argc, char** argv) {
         variants.push_back({{cas, reduce, direct},
                             std::string(cas ? "compare-and-swap" : "float atomics") +
                                 (reduce ? " + subgroup reduction" : ", one atomic per pixel") +
-                                (direct ? ", 8 pixels per invocation" : ", 1 pixel per invocation")});
+                                (direct ? ", " + std::to_string(render::kDirectRows) + " pixels per invocation" : ", 1 pixel per invocation")});
       }
   std::printf("%zu Gaussians, %dx%d, %d frames per variant (variants interleaved frame by frame, so a change in "
               "machine load hits them alike)\n", n, size, size, frames);
