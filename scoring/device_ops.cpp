@@ -56,6 +56,7 @@ constexpr std::uint32_t kPointwiseTm = 16, kPointwiseTn = 64 * 4;  // pointwise{
 // pointwise_uniform.comp's weight window: `uniform Weights { vec4 w[4096]; }`.
 constexpr std::size_t kUniformWindowBytes = 4096 * 16, kUniformWindowFloats = kUniformWindowBytes / 4;
 constexpr std::uint32_t kConvWg = 64, kConvChannels = 8;  // conv2d.comp: OCB
+constexpr std::uint32_t kConvUniformChannels = 16;       // conv2d_uniform.comp: OCB
 
 std::uint32_t act_code(Activation a) {
   switch (a) {
@@ -130,10 +131,14 @@ void DeviceOps::conv(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& weig
   const int ow = conv_output_size(in_shape.width, l.kernel, l.stride, l.pad.left, l.pad.right);
   ConvPush p{u32(in_shape.channels), u32(in_shape.height), u32(in_shape.width), u32(batch), u32(oh), u32(ow),
              u32(l.stride),           act_code(l.activation), l.pad.top,        l.pad.left,  u32(l.out_channels)};
-  // x: pixel blocks; y: planes (depthwise) or image x block of kConvChannels outputs (dense).
+  // Dense: the weights through a uniform buffer on CPU drivers when they fit one block.
+  const bool uniform = !dw && pointwise_ == PointwiseVariant::UniformWeights &&
+                       std::size_t(l.out_channels) * l.in_channels * l.kernel * l.kernel <= kUniformWindowFloats;
+  // x: pixel blocks; y: planes (depthwise) or image x block of output channels (dense).
   const std::uint64_t pixel_groups = gpu::ceil_div(std::uint64_t(oh) * ow, kConvWg);
-  const std::uint64_t y = dw ? std::uint64_t(l.out_channels) * batch
-                             : std::uint64_t(batch) * gpu::ceil_div(l.out_channels, kConvChannels);
+  const std::uint64_t y =
+      dw ? std::uint64_t(l.out_channels) * batch
+         : std::uint64_t(batch) * gpu::ceil_div(l.out_channels, uniform ? kConvUniformChannels : kConvChannels);
   const gpu::DeviceInfo& info = ctx_->info();
   if (pixel_groups > info.max_workgroup_count[0] || y > info.max_workgroup_count[1])
     throw Error("layer '" + l.name + "': feature map too large for one dispatch");
@@ -144,6 +149,14 @@ void DeviceOps::conv(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& weig
     const gpu::Kernel& k4 = kernel("depthwise_x4", spirv::scoring_depthwise_x4, 4, sizeof(ConvPush),
                                    {kConvWg, u32(l.kernel), u32(l.stride), u32(l.pad.left)});
     if (oh > 0) cmd.dispatch(k4, {&in, &weights, &bias, &out}, p, gpu::Groups{u32(quad_groups), u32(y), 1});
+    return;
+  }
+  if (uniform) {
+    const gpu::Kernel& ku = kernel("conv2d_uniform", spirv::scoring_conv2d_uniform, 4, sizeof(ConvPush),
+                                   {kConvWg, u32(l.kernel)}, /*uniform_bindings=*/1u << 1);
+    const std::size_t range = std::min(kUniformWindowBytes, weights.size());
+    if (oh > 0 && ow > 0)
+      cmd.dispatch(ku, {&in, gpu::Binding(weights, 0, range), &bias, &out}, p, gpu::Groups{u32(pixel_groups), u32(y), 1});
     return;
   }
   const gpu::Kernel& k =

@@ -31,7 +31,8 @@ class DeviceOps {
   // How the 1x1 convolution gets its weights: a tile staged in shared memory (GPUs:
   // pointwise.comp), read directly (pointwise.comp without barriers), or through a uniform
   // buffer with vec4 input loads (CPU drivers: pointwise_uniform.comp, for the shapes
-  // takes_uniform_weights accepts; other shapes then run Direct).
+  // takes_uniform_weights accepts; other shapes then run Direct). UniformWeights also
+  // sends a dense KxK convolution whose weights fit 64 KiB to conv2d_uniform.comp.
   enum class PointwiseVariant : std::uint32_t { Direct = 0, Staged = 1, UniformWeights = 2 };
   static bool supports(const gpu::DeviceInfo& info, PointwiseVariant v);
   // K and N multiples of 4, and 16 rows of W within pointwise_uniform.comp's 64 KiB window.

@@ -85,8 +85,9 @@ Network single(const Layer& l, int input_channels) {
 }
 
 // Device and reference outputs of every tap of `net` on `input`.
-void expect_network_matches(const Network& net, const Tensor& input, double tol, const std::string& what) {
-  Scorer scorer(testkit::context(), net);
+void expect_network_matches(const Network& net, const Tensor& input, double tol, const std::string& what,
+                            DeviceOps::Choice kernels = {}) {
+  Scorer scorer(testkit::context(), net, kernels);
   const DeviceFeatures got = scorer.features(input);
   const ForwardResult want = forward_reference(net, input);
   for (size_t t = 0; t < net.taps.size(); ++t) {
@@ -103,14 +104,24 @@ const Activation kActs[] = {Activation::None, Activation::Relu6, Activation::Swi
 class ScoringDevice : public testkit::DeviceTest {};
 
 TEST_F(ScoringDevice, DenseConvAllStridesPadsActivations) {
+  // conv2d.comp (Direct) and, where the device takes uniform-buffer weights,
+  // conv2d_uniform.comp; 5 and 37 output channels (partial blocks of 8 and 16).
+  using V = DeviceOps::PointwiseVariant;
   std::uint32_t seed = 10;
-  for (int stride : {1, 2})
-    for (Padding pad : {Padding{1, 1, 1, 1}, Padding{0, 0, 1, 1}, Padding{0, 0, 0, 0}})
-      for (Activation act : kActs) {
-        const Layer l = make_layer(OpType::Conv2d, 3, 5, 3, stride, pad, act, seed++);
-        expect_network_matches(single(l, 3), random_tensor(3, 13, 11, seed++), 1e-5,
-                               l.name + " pad " + std::to_string(pad.top) + std::to_string(pad.bottom) + " " + to_string(act));
-      }
+  for (V weights : {V::Direct, V::UniformWeights}) {
+    if (!DeviceOps::supports(ctx().info(), weights)) continue;
+    for (int out : {5, 37})
+      for (int stride : {1, 2})
+        for (Padding pad : {Padding{1, 1, 1, 1}, Padding{0, 0, 1, 1}, Padding{0, 0, 0, 0}})
+          for (Activation act : kActs) {
+            const Layer l = make_layer(OpType::Conv2d, 3, out, 3, stride, pad, act, seed++);
+            expect_network_matches(single(l, 3), random_tensor(3, 13, 11, seed++), 1e-5,
+                                   l.name + " -> " + std::to_string(out) + " pad " + std::to_string(pad.top) +
+                                       std::to_string(pad.bottom) + " " + to_string(act) + " variant " +
+                                       std::to_string(int(weights)),
+                                   {.pointwise = weights});
+          }
+  }
 }
 
 TEST_F(ScoringDevice, DepthwiseKernelSizesStridesActivations) {
