@@ -123,6 +123,36 @@ TEST_F(Engine, DispatchChecksItsArguments) {
   EXPECT_THROW(Kernel(ctx(), {"odd push", spirv::testing_axpy, 2, 6, {}}), Error);
 }
 
+TEST_F(Engine, UniformBufferWindowBindingAndItsChecks) {
+  // Binding 0 of uniform_window.comp is a uniform buffer: bound to a window of a larger
+  // buffer, the kernel sees the window's floats from its start.
+  Kernel k(ctx(), {"uniform_window", spirv::testing_uniform_window, 2, 4, {}, /*uniform_bindings=*/1u});
+  EXPECT_TRUE(k.is_uniform(0));
+  EXPECT_FALSE(k.is_uniform(1));
+  std::vector<float> x(1024);
+  for (size_t i = 0; i < x.size(); ++i) x[i] = float(i) * 0.5f;
+  Buffer bx(ctx(), x.size() * 4, "x"), by(ctx(), 256 * 4, "y");
+  bx.upload(x);
+  Commands cmd(ctx());
+  const std::size_t offset = 512;  // bytes: a multiple of every device's uniform offset alignment (<= 256)
+  cmd.dispatch(k, {Binding(bx, offset, 256 * 4), &by}, std::uint32_t(256), {4, 1, 1});
+  cmd.submit_and_wait();
+  const auto y = by.download<float>(256);
+  std::size_t bad = 0;
+  for (size_t i = 0; i < 256; ++i) bad += y[i] != 2.0f * x[offset / 4 + i];
+  EXPECT_EQ(bad, 0u);
+  // A window past the end, beyond the device's uniform range, or misaligned: Error, not a
+  // validation message or a crash.
+  EXPECT_THROW(cmd.dispatch(k, {Binding(bx, 4096 - 512, 1024), &by}, std::uint32_t(1), {1, 1, 1}), Error);
+  const std::size_t too_big = std::size_t(ctx().info().max_uniform_buffer_range) + 256;
+  Buffer big(ctx(), too_big, "big");
+  EXPECT_THROW(cmd.dispatch(k, {&big, &by}, std::uint32_t(1), {1, 1, 1}), Error);
+  if (ctx().info().min_uniform_buffer_offset_alignment > 4) {
+    EXPECT_THROW(cmd.dispatch(k, {Binding(bx, 4, 1024), &by}, std::uint32_t(1), {1, 1, 1}), Error);
+  }
+  EXPECT_GE(ctx().info().max_uniform_buffer_range, 16384u);  // the Vulkan minimum
+}
+
 TEST_F(Engine, StageTimestamps) {
   if (!ctx().info().timestamps) GTEST_SKIP() << "device has no timestamps";
   Kernel axpy(ctx(), {"axpy", spirv::testing_axpy, 2, sizeof(AxpyPush), {64, 0}});
