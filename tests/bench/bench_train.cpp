@@ -8,6 +8,10 @@
 //                                     around the origin), then renders the good queries at
 //                                     their true poses (ground_truth/query_poses.json) and
 //                                     reports PSNR / SSIM (3DGS SSIM), time and Gaussians
+//   bench_train --quality OBJ --model MODEL_DIR_or_PLY [--size PX]
+//                                     no training: the same report for a model `splatpose
+//                                     train` wrote (issue #5's quality benchmark), or a
+//                                     checkpoint's model-NNNNNNN.ply
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -20,6 +24,7 @@
 #include "dataset/transforms.hpp"
 #include "render/renderer.hpp"
 #include "splat/model.hpp"
+#include "splat/ply.hpp"
 #include "train/density.hpp"
 #include "train/loss.hpp"
 #include "train/trainer.hpp"
@@ -89,6 +94,8 @@ int speed(const gpu::Context& ctx) {
   return 0;
 }
 
+void evaluate(const gpu::Context& ctx, const MadSimObject& obj, const std::string& root, const splat::GaussianModel& model);
+
 int quality(const gpu::Context& ctx, const std::string& root, int iterations, int size, std::size_t init_count,
             float init_radius, double ref_fraction, std::uint64_t seed) {
   LoadOptions lo;
@@ -115,15 +122,24 @@ int quality(const gpu::Context& ctx, const std::string& root, int iterations, in
               root.c_str(), obj.intrinsics.width, obj.intrinsics.height, views.size(), iterations, init_count, radius,
               ctx.info().name.c_str());
   const train::TrainResult r = train::train_gaussians(ctx, views, init, o);
+  std::printf("  trained in %.1f s (%.2f it/s), %zu Gaussians, final training-view PSNR %.2f dB\n", r.seconds,
+              r.iterations_done / r.seconds, r.model.size(), r.final_psnr);
+  evaluate(ctx, obj, root, r.model);
+  std::printf("  GPU ms/iteration:\n");
+  for (const gpu::StageTime& s : r.stage_ms_per_iteration) std::printf("    %-28s %8.2f\n", s.name.c_str(), s.ms);
+  return 0;
+}
 
+// The good queries of `root` rendered at their true poses, against the query files.
+void evaluate(const gpu::Context& ctx, const MadSimObject& obj, const std::string& root, const splat::GaussianModel& model) {
   const Transforms q = read_transforms(std::filesystem::path(root) / "ground_truth" / "query_poses.json");
   render::DeviceModel dm(ctx);
-  dm.upload(r.model);
+  dm.upload(model);
   render::Renderer renderer(ctx);
   train::ImageLoss metric(ctx);
   const std::size_t px = std::size_t(obj.intrinsics.width) * obj.intrinsics.height;
   gpu::Buffer a(ctx, px * 12, "render"), b(ctx, px * 12, "query"), gr(ctx, px * 12, "unused gradient");
-  double psnr = 0, ssim = 0, host_psnr = 0;
+  double psnr = 0, ssim = 0, host_psnr = 0, min_psnr = 1e9, min_ssim = 1e9;
   int count = 0;
   for (const TransformsFrame& f : q.frames) {
     if (f.file_path.find("/good/") == std::string::npos) continue;
@@ -140,14 +156,25 @@ int quality(const gpu::Context& ctx, const std::string& root, int iterations, in
     host_psnr += -10 * std::log10(se / double(out.pixels.size()));
     psnr += v.psnr;
     ssim += v.ssim;
+    min_psnr = std::min(min_psnr, v.psnr);
+    min_ssim = std::min(min_ssim, v.ssim);
     ++count;
   }
-  std::printf("  trained in %.1f s (%.2f it/s), %zu Gaussians, final training-view PSNR %.2f dB\n", r.seconds,
-              r.iterations_done / r.seconds, r.model.size(), r.final_psnr);
-  std::printf("  good queries at true poses: %d, mean PSNR %.2f dB (host: %.2f dB), mean SSIM %.4f\n", count,
-              psnr / count, host_psnr / count, ssim / count);
-  std::printf("  GPU ms/iteration:\n");
-  for (const gpu::StageTime& s : r.stage_ms_per_iteration) std::printf("    %-28s %8.2f\n", s.name.c_str(), s.ms);
+  if (count == 0) throw Error(root + ": no good queries in ground_truth/query_poses.json");
+  std::printf("  %zu Gaussians; good queries at true poses: %d, mean PSNR %.2f dB (host: %.2f dB, min %.2f), "
+              "mean SSIM %.4f (min %.4f)\n",
+              model.size(), count, psnr / count, host_psnr / count, min_psnr, ssim / count, min_ssim);
+}
+
+int evaluate_model(const gpu::Context& ctx, const std::string& root, const std::string& model, int size) {
+  LoadOptions lo;
+  if (size > 0) lo.size = size;
+  const MadSimObject obj = open_madsim(root, lo);
+  const std::filesystem::path ply =
+      std::filesystem::is_directory(model) ? std::filesystem::path(model) / "point_cloud.ply" : std::filesystem::path(model);
+  std::printf("quality: %s at %dx%d, model %s (device: %s)\n", root.c_str(), obj.intrinsics.width,
+              obj.intrinsics.height, ply.c_str(), ctx.info().name.c_str());
+  evaluate(ctx, obj, root, splat::read_ply(ply));
   return 0;
 }
 
@@ -155,7 +182,7 @@ int quality(const gpu::Context& ctx, const std::string& root, int iterations, in
 
 int main(int argc, char** argv) {
   try {
-    std::string root;
+    std::string root, model;
     int iterations = 15000, size = 0;
     std::size_t init_count = 100000;
     float init_radius = 0;
@@ -168,6 +195,7 @@ int main(int argc, char** argv) {
         return argv[++i];
       };
       if (a == "--quality") root = next();
+      else if (a == "--model") model = next();
       else if (a == "--iterations") iterations = std::stoi(next());
       else if (a == "--size") size = std::stoi(next());
       else if (a == "--init-count") init_count = std::stoul(next());
@@ -177,7 +205,9 @@ int main(int argc, char** argv) {
       else throw Error("bench_train: unknown argument " + a);
     }
     gpu::Context ctx;
-    return root.empty() ? speed(ctx) : quality(ctx, root, iterations, size, init_count, init_radius, ref_fraction, seed);
+    if (root.empty()) return speed(ctx);
+    if (!model.empty()) return evaluate_model(ctx, root, model, size);
+    return quality(ctx, root, iterations, size, init_count, init_radius, ref_fraction, seed);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "bench_train: %s\n", e.what());
     return 1;
