@@ -2,6 +2,8 @@
 // Exit codes: 0 success, 1 runtime failure (one line on stderr), 2 usage error.
 #include <spdlog/spdlog.h>
 
+#include <malloc.h>
+
 #include <csignal>
 #include <iostream>
 
@@ -9,6 +11,13 @@
 #include "core/error.hpp"
 
 int main(int argc, char** argv) {
+  // glibc: keep freed memory in the heap rather than returning it to the kernel. The
+  // per-query buffers (SIFT pyramids, images) otherwise come back as fresh pages that
+  // fault in on every query; `bench` measured localisation features at 67-89 ms instead
+  // of 39-43 ms with these settings (same binary, same model).
+  mallopt(M_MMAP_THRESHOLD, 256 << 20);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  mallopt(M_TOP_PAD, 64 << 20);
   using namespace splatpose::cli;
   CLI::App app{"splatpose: pose-agnostic 3D anomaly detection with Gaussian splatting on Vulkan"};
   app.require_subcommand(1);

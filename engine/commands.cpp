@@ -39,16 +39,19 @@ void Commands::begin_if_needed() {
 }
 
 vk::DescriptorSet Commands::allocate_set(const Kernel& kernel) {
-  if (pools_.empty() || sets_in_last_pool_ == kSetsPerPool) {
-    const std::array<vk::DescriptorPoolSize, 2> sizes{
-        vk::DescriptorPoolSize(vk::DescriptorType::eStorageBuffer, kSetsPerPool * kMaxBindings),
-        vk::DescriptorPoolSize(vk::DescriptorType::eUniformBuffer, kSetsPerPool * kMaxUniformBindings)};
-    pools_.emplace_back(ctx_->device(), vk::DescriptorPoolCreateInfo({}, kSetsPerPool, sizes));
+  if (pools_used_ == 0 || sets_in_last_pool_ == kSetsPerPool) {  // the next pool: a reset one, else a new one
+    if (pools_used_ == pools_.size()) {
+      const std::array<vk::DescriptorPoolSize, 2> sizes{
+          vk::DescriptorPoolSize(vk::DescriptorType::eStorageBuffer, kSetsPerPool * kMaxBindings),
+          vk::DescriptorPoolSize(vk::DescriptorType::eUniformBuffer, kSetsPerPool * kMaxUniformBindings)};
+      pools_.emplace_back(ctx_->device(), vk::DescriptorPoolCreateInfo({}, kSetsPerPool, sizes));
+    }
+    ++pools_used_;
     sets_in_last_pool_ = 0;
   }
   ++sets_in_last_pool_;
   vk::DescriptorSetLayout layout = kernel.set_layout();
-  vk::DescriptorSetAllocateInfo info(*pools_.back(), layout);
+  vk::DescriptorSetAllocateInfo info(*pools_[pools_used_ - 1], layout);
   vk::DescriptorSet set;
   vk::Result r = static_cast<vk::Result>(ctx_->device().getDispatcher()->vkAllocateDescriptorSets(
       *ctx_->device(), reinterpret_cast<const VkDescriptorSetAllocateInfo*>(&info),
@@ -174,7 +177,10 @@ void Commands::submit_and_wait() {
     }
   }
   // The submission is complete: its descriptor sets may go, and the object records anew.
-  pools_.clear();
+  // The pools are reset, not destroyed: recreating them each submission (large host
+  // allocations in the driver) slowed the CPU work after it (`bench`: SIFT +20 ms).
+  for (std::size_t i = 0; i < pools_used_; ++i) pools_[i].reset();
+  pools_used_ = 0;
   sets_in_last_pool_ = 0;
   stage_names_.clear();
 }

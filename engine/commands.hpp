@@ -74,8 +74,9 @@ class Commands {
   const Context* ctx_;
   vk::raii::CommandBuffers buffers_{nullptr};
   vk::raii::Fence fence_{nullptr};
-  std::vector<vk::raii::DescriptorPool> pools_;
-  std::uint32_t sets_in_last_pool_ = 0;
+  std::vector<vk::raii::DescriptorPool> pools_;  // kept across submissions, reset after each
+  std::size_t pools_used_ = 0;                     // by the current recording
+  std::uint32_t sets_in_last_pool_ = 0;            // in pools_[pools_used_ - 1]
   vk::raii::QueryPool queries_{nullptr};
   std::uint32_t max_stages_;
   std::vector<std::string> stage_names_;
