@@ -2,20 +2,20 @@
 # The main job on the built-in default: install everything, build, make a synthetic
 # object (MAD-Sim layout, 400 px, 210 references, 300 queries), train on it, evaluate,
 # and print the metrics and where the results are.
-# Sized for ~20 minutes on 2 CPU cores (lavapipe): 3DGS trains at 200 px for 2400
+# Sized for ~20 minutes on 2 CPU cores (lavapipe): 3DGS trains at 200 px for 3600
 # iterations instead of the reference 15 000 at full size (see README, Status), and
-# densifies every 200 iterations from 200 to 2000: the reference interval of 1000 would
-# densify twice in so short a run (README, Status, has both results).
+# densifies every 200 iterations from 200 to 3000: the reference interval of 1000 would
+# densify three times in so short a run (README, Status, has the results).
 #   SPLATPOSE_DEMO_OUT         output folder (default out/demo)
 #   SPLATPOSE_DEMO_SEED        object seed (default 1)
-#   SPLATPOSE_DEMO_ITERATIONS  3DGS iterations (default 2400)
+#   SPLATPOSE_DEMO_ITERATIONS  3DGS iterations (default 3600)
 #   SPLATPOSE_DEMO_TRAIN_SIZE  3DGS image size (default 200)
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$repo"
 out=${SPLATPOSE_DEMO_OUT:-out/demo}
 seed=${SPLATPOSE_DEMO_SEED:-1}
-iterations=${SPLATPOSE_DEMO_ITERATIONS:-2400}
+iterations=${SPLATPOSE_DEMO_ITERATIONS:-3600}
 train_size=${SPLATPOSE_DEMO_TRAIN_SIZE:-200}
 
 bash ci/install-deps.sh
@@ -34,7 +34,7 @@ mkdir -p "$out"
 stage synth --preset madsim --size 400 --seed "$seed" --out "$out/object"
 "$sp" inspect --data "$out/object" --no-decode
 stage train --data "$out/object" --out "$out/model" --size "$train_size" --iterations "$iterations" \
-  --densify-from 200 --densify-interval 200 --densify-until 2000 --seed "$seed"
+  --densify-from 200 --densify-interval 200 --densify-until 3000 --seed "$seed"
 stage eval --data "$out/object" --model "$out/model" --out "$out/eval"
 
 echo
