@@ -81,8 +81,13 @@ std::vector<float> pack_squeeze_excite(const Layer& l) {
   return p;
 }
 
-bool DeviceOps::supports(const gpu::DeviceInfo& info, PointwiseVariant v) {
-  return v != PointwiseVariant::UniformWeights || info.max_uniform_buffer_range >= kUniformWindowBytes;
+bool DeviceOps::supports(const gpu::DeviceInfo& info, WeightsPath path) {
+  return path != WeightsPath::UniformBuffer || info.max_uniform_buffer_range >= kUniformWindowBytes;
+}
+
+bool DeviceOps::conv_takes_uniform_weights(const Layer& l) {
+  return l.type == OpType::Conv2d &&
+         std::size_t(l.out_channels) * l.in_channels * l.kernel * l.kernel <= kUniformWindowFloats;
 }
 
 bool DeviceOps::takes_depthwise_x4(int in_w, int out_w, int pad_left) {
@@ -93,18 +98,18 @@ bool DeviceOps::takes_uniform_weights(int m, int n, int k) {
   return m > 0 && n > 0 && k > 0 && k % 4 == 0 && n % 4 == 0 && std::size_t(k) * kPointwiseTm <= kUniformWindowFloats;
 }
 
-static DeviceOps::PointwiseVariant default_variant(const gpu::DeviceInfo& info) {
-  using V = DeviceOps::PointwiseVariant;
-  if (info.type != gpu::DeviceType::cpu) return V::Staged;
-  return DeviceOps::supports(info, V::UniformWeights) ? V::UniformWeights : V::Direct;
+static DeviceOps::WeightsPath default_weights_path(const gpu::DeviceInfo& info) {
+  using W = DeviceOps::WeightsPath;
+  if (info.type != gpu::DeviceType::cpu) return W::Staged;
+  return DeviceOps::supports(info, W::UniformBuffer) ? W::UniformBuffer : W::Direct;
 }
 
 DeviceOps::DeviceOps(const gpu::Context& ctx, Choice choice)
     : ctx_(&ctx),
       wg_(std::min<std::uint32_t>(256, std::max<std::uint32_t>(ctx.info().max_workgroup_invocations, 64))),
-      pointwise_(choice.pointwise.value_or(default_variant(ctx.info()))),
+      weights_(choice.weights.value_or(default_weights_path(ctx.info()))),
       depthwise_x4_(choice.depthwise_x4.value_or(ctx.info().type == gpu::DeviceType::cpu)) {
-  if (!supports(ctx.info(), pointwise_)) throw Error(ctx.info().name + ": pointwise variant not supported");
+  if (!supports(ctx.info(), weights_)) throw Error(ctx.info().name + ": uniform-buffer weights not supported");
 }
 
 const gpu::Kernel& DeviceOps::kernel(const std::string& name, std::span<const std::uint32_t> spirv,
@@ -116,6 +121,7 @@ const gpu::Kernel& DeviceOps::kernel(const std::string& name, std::span<const st
   if (it == kernels_.end())
     it = kernels_.emplace(key, std::make_unique<gpu::Kernel>(*ctx_, gpu::KernelDesc{name, spirv, buffers, push_bytes, spec, uniform_bindings}))
              .first;
+  last_kernel_ = name;
   return *it->second;
 }
 
@@ -132,8 +138,7 @@ void DeviceOps::conv(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& weig
   ConvPush p{u32(in_shape.channels), u32(in_shape.height), u32(in_shape.width), u32(batch), u32(oh), u32(ow),
              u32(l.stride),           act_code(l.activation), l.pad.top,        l.pad.left,  u32(l.out_channels)};
   // Dense: the weights through a uniform buffer on CPU drivers when they fit one block.
-  const bool uniform = !dw && pointwise_ == PointwiseVariant::UniformWeights &&
-                       std::size_t(l.out_channels) * l.in_channels * l.kernel * l.kernel <= kUniformWindowFloats;
+  const bool uniform = weights_ == WeightsPath::UniformBuffer && conv_takes_uniform_weights(l);
   // x: pixel blocks; y: planes (depthwise) or image x block of output channels (dense).
   const std::uint64_t pixel_groups = gpu::ceil_div(std::uint64_t(oh) * ow, kConvWg);
   const std::uint64_t y =
@@ -172,7 +177,7 @@ void DeviceOps::pointwise(gpu::Commands& cmd, int m, int n, int k, Activation ac
   const std::uint32_t tiles_n = u32(gpu::ceil_div(n, kPointwiseTn));
   // Without a residual the binding is never read; the input stands in for it.
   const gpu::Buffer& res = residual ? *residual : in;
-  if (pointwise_ == PointwiseVariant::UniformWeights && takes_uniform_weights(m, n, k)) {
+  if (weights_ == WeightsPath::UniformBuffer && takes_uniform_weights(m, n, k)) {
     // One dispatch per window of whole TM-row tiles of W that fits the uniform buffer.
     const std::size_t window_rows = kUniformWindowFloats / std::size_t(k) / kPointwiseTm * kPointwiseTm;
     const std::size_t row_bytes = std::size_t(k) * sizeof(float);
@@ -189,7 +194,7 @@ void DeviceOps::pointwise(gpu::Commands& cmd, int m, int n, int k, Activation ac
     return;
   }
   const std::uint32_t tiles_m = u32(gpu::ceil_div(m, kPointwiseTm));
-  const PointwiseVariant v = pointwise_ == PointwiseVariant::Staged ? PointwiseVariant::Staged : PointwiseVariant::Direct;
+  const WeightsPath v = weights_ == WeightsPath::Staged ? WeightsPath::Staged : WeightsPath::Direct;
   PointwisePush p{u32(m), u32(n), u32(k), act_code(act), residual ? 1u : 0u, tiles_n};
   cmd.dispatch(kernel("pointwise", spirv::scoring_pointwise, 5, sizeof(PointwisePush), {std::uint32_t(v)}),
                {&in, &weights, &bias, &res, &out}, p, gpu::groups_1d(std::uint64_t(tiles_m) * tiles_n, ctx_->info()));

@@ -28,27 +28,33 @@ struct PlaneLayout {
 
 class DeviceOps {
  public:
-  // How the 1x1 convolution gets its weights: a tile staged in shared memory (GPUs:
-  // pointwise.comp), read directly (pointwise.comp without barriers), or through a uniform
-  // buffer with vec4 input loads (CPU drivers: pointwise_uniform.comp, for the shapes
-  // takes_uniform_weights accepts; other shapes then run Direct). UniformWeights also
-  // sends a dense KxK convolution whose weights fit 64 KiB to conv2d_uniform.comp.
-  enum class PointwiseVariant : std::uint32_t { Direct = 0, Staged = 1, UniformWeights = 2 };
-  static bool supports(const gpu::DeviceInfo& info, PointwiseVariant v);
+  // How the convolutions read their weights. Staged: a tile in shared memory (GPUs;
+  // pointwise.comp). Direct: from the storage buffer (pointwise.comp without barriers,
+  // conv2d.comp). UniformBuffer (CPU drivers): through a uniform buffer, with vec4 input
+  // loads in the 1x1 kernel (pointwise_uniform.comp, for the shapes
+  // takes_uniform_weights accepts) and 16 output channels per thread in the dense one
+  // (conv2d_uniform.comp, where conv_takes_uniform_weights); other shapes run Direct.
+  enum class WeightsPath : std::uint32_t { Direct = 0, Staged = 1, UniformBuffer = 2 };
+  static bool supports(const gpu::DeviceInfo& info, WeightsPath path);
   // K and N multiples of 4, and 16 rows of W within pointwise_uniform.comp's 64 KiB window.
   static bool takes_uniform_weights(int m, int n, int k);
+  // A dense convolution whose whole weight tensor fits one 64 KiB window.
+  static bool conv_takes_uniform_weights(const Layer& layer);
   // Depthwise convolutions with 4 outputs per invocation (depthwise_x4.comp; CPU drivers)
   // where the input and output rows are multiples of 4 wide; one output otherwise.
   static bool takes_depthwise_x4(int in_w, int out_w, int pad_left);
   // Which kernel variants to run; empty = the default for the device type (tests and
   // benchmarks pass each).
   struct Choice {
-    std::optional<PointwiseVariant> pointwise;
+    std::optional<WeightsPath> weights;
     std::optional<bool> depthwise_x4;
   };
   explicit DeviceOps(const gpu::Context& ctx, Choice choice = {});
-  PointwiseVariant pointwise_variant() const { return pointwise_; }
+  WeightsPath weights_path() const { return weights_; }
   bool depthwise_x4() const { return depthwise_x4_; }
+  // The kernel the last recording call dispatched ("" before any): lets the tests tell a
+  // variant from its fallback, which compute the same numbers.
+  const std::string& last_kernel() const { return last_kernel_; }
 
   // Conv2d / Depthwise: `layer` supplies kernel, stride, padding, activation and channel
   // counts; weights and bias already on the device.
@@ -81,6 +87,7 @@ class DeviceOps {
             const gpu::Buffer& out);
 
  private:
+  // The cached kernel `name` with these specialisation constants; also sets last_kernel_.
   const gpu::Kernel& kernel(const std::string& name, std::span<const std::uint32_t> spirv, std::uint32_t buffers,
                             std::uint32_t push_bytes, std::vector<std::uint32_t> spec = {},
                             std::uint32_t uniform_bindings = 0);
@@ -88,9 +95,10 @@ class DeviceOps {
 
   const gpu::Context* ctx_;
   std::uint32_t wg_;  // 1-D workgroup size of the elementwise kernels
-  PointwiseVariant pointwise_;
+  WeightsPath weights_;
   bool depthwise_x4_;
   std::map<std::string, std::unique_ptr<gpu::Kernel>> kernels_;  // by name + variant
+  std::string last_kernel_;
 };
 
 // [W1 se x c][b1 se][W2 c x se][b2 c] of a SqueezeExcite layer, as se_gate.comp reads it.

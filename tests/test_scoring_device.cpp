@@ -106,21 +106,38 @@ class ScoringDevice : public testkit::DeviceTest {};
 TEST_F(ScoringDevice, DenseConvAllStridesPadsActivations) {
   // conv2d.comp (Direct) and, where the device takes uniform-buffer weights,
   // conv2d_uniform.comp; 5 and 37 output channels (partial blocks of 8 and 16).
-  using V = DeviceOps::PointwiseVariant;
+  using W = DeviceOps::WeightsPath;
+  gpu::Context& c = ctx();
+  gpu::Commands cmd(c);
   std::uint32_t seed = 10;
-  for (V weights : {V::Direct, V::UniformWeights}) {
-    if (!DeviceOps::supports(ctx().info(), weights)) continue;
+  int uniform_cases = 0;
+  for (W weights : {W::Direct, W::UniformBuffer}) {
+    if (!DeviceOps::supports(c.info(), weights)) continue;
+    DeviceOps ops(c, {.weights = weights});
     for (int out : {5, 37})
       for (int stride : {1, 2})
         for (Padding pad : {Padding{1, 1, 1, 1}, Padding{0, 0, 1, 1}, Padding{0, 0, 0, 0}})
           for (Activation act : kActs) {
             const Layer l = make_layer(OpType::Conv2d, 3, out, 3, stride, pad, act, seed++);
-            expect_network_matches(single(l, 3), random_tensor(3, 13, 11, seed++), 1e-5,
-                                   l.name + " -> " + std::to_string(out) + " pad " + std::to_string(pad.top) +
-                                       std::to_string(pad.bottom) + " " + to_string(act) + " variant " +
-                                       std::to_string(int(weights)),
-                                   {.pointwise = weights});
+            const Tensor x = random_tensor(3, 13, 11, seed++);
+            const Tensor want = run_layer_reference(l, {&x});
+            gpu::Buffer bx(c, x.data.size() * 4, "x"), bw(c, l.weights.size() * 4, "w"),
+                bb(c, l.bias.size() * 4, "b"), by(c, want.data.size() * 4, "y");
+            bx.upload(x.data);
+            bw.upload(l.weights);
+            bb.upload(l.bias);
+            ops.conv(cmd, l, bw, bb, bx, Shape{3, 13, 11}, 1, by);
+            cmd.submit_and_wait();
+            const bool uniform = weights == W::UniformBuffer;
+            EXPECT_EQ(ops.last_kernel(), uniform ? "conv2d_uniform" : "conv2d");
+            uniform_cases += ops.last_kernel() == "conv2d_uniform";
+            EXPECT_LE(relative_l2(by.download<float>(want.data.size()), want.data), 1e-5)
+                << l.name << " -> " << out << " pad " << pad.top << pad.bottom << " " << to_string(act) << " "
+                << ops.last_kernel();
           }
+  }
+  if (DeviceOps::supports(c.info(), W::UniformBuffer)) {
+    EXPECT_EQ(uniform_cases, 36);
   }
 }
 
@@ -161,7 +178,7 @@ TEST_F(ScoringDevice, DepthwiseFourOutputsPerInvocationMatchesOne) {
       const Layer l = make_layer(OpType::Depthwise, channels, channels, cs.k, cs.stride, cs.pad, Activation::Relu6, seed++);
       const Tensor a = random_tensor(channels, cs.h, cs.w, seed++), b = random_tensor(channels, cs.h, cs.w, seed++);
       const Tensor want_a = run_layer_reference(l, {&a}), want_b = run_layer_reference(l, {&b});
-      if (x4 && DeviceOps::takes_depthwise_x4(cs.w, want_a.width, cs.pad.left)) ++x4_cases;
+      const bool takes_x4 = x4 && DeviceOps::takes_depthwise_x4(cs.w, want_a.width, cs.pad.left);
       const size_t in_plane = size_t(cs.h) * cs.w, out_plane = size_t(want_a.height) * want_a.width;
       std::vector<float> in(a.data.size() * 2), want(want_a.data.size() * 2);
       for (int ch = 0; ch < channels; ++ch) {  // [C][B][H][W]
@@ -177,6 +194,8 @@ TEST_F(ScoringDevice, DepthwiseFourOutputsPerInvocationMatchesOne) {
       bb.upload(l.bias);
       ops.conv(cmd, l, bw, bb, bx, Shape{channels, cs.h, cs.w}, batch, by);
       cmd.submit_and_wait();
+      EXPECT_EQ(ops.last_kernel(), takes_x4 ? "depthwise_x4" : "depthwise" + std::to_string(cs.k));
+      x4_cases += ops.last_kernel() == "depthwise_x4";
       EXPECT_LE(relative_l2(by.download<float>(want.size()), want), 1e-6)
           << (x4 ? "x4 " : "x1 ") << l.name << " " << cs.h << "x" << cs.w << " pad left " << cs.pad.left;
     }
@@ -209,21 +228,21 @@ TEST_F(ScoringDevice, PointwiseEveryVariantWithResidual) {
   gpu::Context& c = ctx();
   gpu::Commands cmd(c);
   std::uint32_t seed = 250;
-  using V = DeviceOps::PointwiseVariant;
+  using W = DeviceOps::WeightsPath;
   struct Case {
     int k, m, n;
   };
   const std::vector<Case> cases{{19, 37, 63},  {45, 70, 143}, {1, 1, 1},    {33, 16, 128}, {19, 37, 600},
                                 {45, 70, 667}, {16, 24, 100}, {64, 40, 1028}, {384, 70, 196}};
   int variants = 0, uniform_cases = 0;
-  for (V variant : {V::Direct, V::Staged, V::UniformWeights}) {
+  for (W variant : {W::Direct, W::Staged, W::UniformBuffer}) {
     if (!DeviceOps::supports(c.info(), variant)) continue;
     ++variants;
-    DeviceOps ops(c, {.pointwise = variant});
-    ASSERT_EQ(ops.pointwise_variant(), variant);
+    DeviceOps ops(c, {.weights = variant});
+    ASSERT_EQ(ops.weights_path(), variant);
     for (Case cs : cases)
       for (bool residual : {false, true}) {
-        if (variant == V::UniformWeights && DeviceOps::takes_uniform_weights(cs.m, cs.n, cs.k)) ++uniform_cases;
+        const bool takes_uniform = variant == W::UniformBuffer && DeviceOps::takes_uniform_weights(cs.m, cs.n, cs.k);
         const Layer l = make_layer(OpType::Pointwise, cs.k, cs.m, 1, 1, {}, Activation::None, seed++);
         const Tensor x = random_tensor(cs.k, 1, cs.n, seed++);
         const Tensor r = random_tensor(cs.m, 1, cs.n, seed++);
@@ -235,6 +254,8 @@ TEST_F(ScoringDevice, PointwiseEveryVariantWithResidual) {
         br.upload(r.data);
         ops.pointwise(cmd, cs.m, cs.n, cs.k, Activation::Relu6, bw, bb, bx, residual ? &br : nullptr, by);
         cmd.submit_and_wait();
+        EXPECT_EQ(ops.last_kernel(), takes_uniform ? "pointwise_uniform" : "pointwise");
+        uniform_cases += ops.last_kernel() == "pointwise_uniform";
         Tensor want = run_layer_reference(l, {&x});
         for (size_t i = 0; i < want.data.size(); ++i)
           want.data[i] = apply_activation(Activation::Relu6, want.data[i] + (residual ? r.data[i] : 0.0f));
@@ -245,7 +266,7 @@ TEST_F(ScoringDevice, PointwiseEveryVariantWithResidual) {
   EXPECT_GE(variants, 2);
   EXPECT_FALSE(DeviceOps::takes_uniform_weights(37, 63, 19));  // odd K, N: the Direct fallback ran
   EXPECT_FALSE(DeviceOps::takes_uniform_weights(16, 100, 1028));  // 16 rows of K = 1028 exceed 64 KiB
-  if (DeviceOps::supports(c.info(), V::UniformWeights)) {
+  if (DeviceOps::supports(c.info(), W::UniformBuffer)) {
     EXPECT_EQ(uniform_cases, 6);
   }
 }

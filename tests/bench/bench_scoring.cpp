@@ -156,7 +156,7 @@ int main(int argc, char** argv) {
     // invocation), runs interleaved with the default so machine load hits both alike ---
     {
       ScorerOptions generic_options = options;
-      generic_options.kernels = {DeviceOps::PointwiseVariant::Direct, false};
+      generic_options.kernels = {DeviceOps::WeightsPath::Direct, false};
       Scorer generic(ctx, generic_options);
       generic.anomaly_map(query, render);
       std::vector<double> wall_default, wall_generic, gpu_default, gpu_generic;
