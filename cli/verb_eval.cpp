@@ -4,13 +4,14 @@
 #include <memory>
 
 #include "cli/verbs.hpp"
+#include "core/error.hpp"
 #include "pipeline/evaluate.hpp"
 
 namespace splatpose::cli {
 
 static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
-    std::string data, model, out, weights;
+    std::string data, model, out, weights, poses;
     pipeline::EvalOptions eval;
   };
   auto o = std::make_shared<Opts>();
@@ -22,6 +23,8 @@ static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& ac
   cmd->add_option("--localizer", o->eval.detector.localizer.method, "inprocess (default) or colmap")
       ->check(CLI::IsMember({"inprocess", "colmap"}));
   cmd->add_option("--threshold", o->eval.detector.threshold, "raw threshold for the masks (default: the model's)");
+  cmd->add_option("--poses", o->poses,
+                  "score at these poses instead of localising (a transforms.json, e.g. OBJ/ground_truth/query_poses.json)");
   cmd->add_option("--weights", o->weights, "CNN weights (default: assets/weights/mobilenet_v2.safetensors)");
   cmd->callback([o, &global, &action] {
     action = [o, &global] {
@@ -29,8 +32,11 @@ static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& ac
       o->eval.model = o->model;
       o->eval.out = o->out;
       o->eval.detector.weights = o->weights;
+      if (!o->poses.empty()) o->eval.detector.given_poses = pipeline::load_given_poses(o->poses);
       gpu::Context ctx(gpu::ContextOptions{global.device});
       std::vector<pipeline::EvalSummary> all;
+      if (!o->poses.empty() && !pipeline::is_single_object(o->eval.data))
+        throw splatpose::Error(o->eval.data.string() + ": --poses takes one object, not a folder of objects");
       if (pipeline::is_single_object(o->eval.data))
         all.push_back(pipeline::evaluate_object(ctx, o->eval));
       else

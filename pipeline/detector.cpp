@@ -9,6 +9,7 @@
 
 #include "core/stopwatch.hpp"
 #include "core/error.hpp"
+#include "dataset/transforms.hpp"
 #include "render/renderer.hpp"
 #include "scoring/scorer.hpp"
 #include "splat/ply.hpp"
@@ -27,6 +28,27 @@ struct Detector::Stages {
   render::Renderer renderer;
   scoring::Scorer scorer;
 };
+
+std::map<std::string, Pose> load_given_poses(const fs::path& transforms_json) {
+  std::map<std::string, Pose> poses;
+  for (const TransformsFrame& f : read_transforms(transforms_json).frames) poses[f.file_path] = f.pose();
+  if (poses.empty()) fail_file(transforms_json, "has no frames");
+  return poses;
+}
+
+// The given pose of `name`, or a failed localisation saying it has none.
+static sfm::Localization given_pose(const std::map<std::string, Pose>& poses, const std::string& name) {
+  sfm::Localization l;
+  const auto it = poses.find(name);
+  if (it == poses.end()) {
+    l.status = "failed";
+    l.message = "no given pose for " + name;
+  } else {
+    l.status = "given";
+    l.cam_from_world = it->second;
+  }
+  return l;
+}
 
 Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const DetectorOptions& options)
     : Detector(ctx, model_dir, read_model_info(model_dir), options) {}
@@ -92,7 +114,8 @@ std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, con
     }
     d.total_ms = ms_since(t0);
   }
-  if (options_.localizer.method == "colmap") {
+  const bool given = !options_.given_poses.empty();
+  if (!given && options_.localizer.method == "colmap") {
     std::vector<fs::path> paths;
     for (std::size_t i : readable) paths.push_back(images[i]);
     const auto t0 = Clock::now();
@@ -108,7 +131,9 @@ std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, con
   for (std::size_t i : readable) {
     Detection& d = out[i];
     const auto t0 = Clock::now();
-    if (options_.localizer.method != "colmap") {
+    if (given) {
+      d.pose = given_pose(options_.given_poses, d.name);
+    } else if (options_.localizer.method != "colmap") {
       d.pose = stages_->localizer.localize(d.query);
       d.localize_ms = ms_since(t0);
     }

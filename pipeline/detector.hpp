@@ -2,6 +2,7 @@
 // detect: per query image, localise against the SfM model, render the pseudo-reference
 // with the 3DGS model at that pose, and score query vs render through the CNN.
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
@@ -19,7 +20,14 @@ struct DetectorOptions {
   sfm::LocalizerOptions localizer;     // method "inprocess" (default) or "colmap"
   std::filesystem::path weights;       // CNN weights (empty: the default file)
   std::optional<double> threshold;     // overrides model.json's
+  // Score at these poses instead of localising (status "given"), by query name; a name
+  // missing here fails. For ablations that take localisation error out (load_given_poses).
+  std::map<std::string, Pose> given_poses;
 };
+
+// The frames of a transforms.json (e.g. OBJ/ground_truth/query_poses.json) by file_path,
+// as cam_from_world. Throws Error naming the file on a bad file or an empty frame list.
+std::map<std::string, Pose> load_given_poses(const std::filesystem::path& transforms_json);
 
 struct Detection {
   std::string name;

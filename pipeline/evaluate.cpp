@@ -214,6 +214,7 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
   j["timing_ms"] = {{"localize", mean_of(t_loc)}, {"render", mean_of(t_render)}, {"score", mean_of(t_score)},
                     {"total", mean_of(t_total)}};
   j["localization"] = {{"pnp", status_count["pnp"]}, {"fallback", status_count["fallback"]}, {"failed", status_count["failed"]}};
+  if (status_count["given"] > 0) j["localization"]["given"] = status_count["given"];
   j["not_scored"] = int(detections.size()) - summary.num_images;
   j["threshold"] = detector.threshold() ? json(*detector.threshold()) : json(nullptr);
   j["normalisation"] = "min-max over the object's scored test maps; scores.csv and maps/ hold normalised values";

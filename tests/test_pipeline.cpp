@@ -125,6 +125,35 @@ TEST_F(Pipeline, EvalMetricsAgreeWithScoresCsv) {
   EXPECT_TRUE(fs::exists(out / "heatmaps" / "test" / "Burrs" / "0.png"));
 }
 
+// --poses: every query scored at its given pose (here the true one) without localising;
+// a query the file lacks fails with a reason, and a missing file is a one-line error.
+TEST_F(Pipeline, EvalAtGivenPosesSkipsLocalisation) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  nlohmann::json poses = read_json(obj() / "ground_truth" / "query_poses.json");
+  ASSERT_EQ(poses["frames"].size(), 16u);
+  const std::string dropped = poses["frames"][0]["file_path"].get<std::string>();
+  poses["frames"].erase(poses["frames"].begin());
+  const fs::path file = *root_ / "given_poses.json";
+  std::ofstream(file) << poses.dump();
+  const fs::path out = *root_ / "eval_given";
+  auto r = run_cli({"eval", "--data", obj().string(), "--model", model().string(), "--out", out.string(), "--poses",
+                    file.string()}, 600);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("no given pose for " + dropped), std::string::npos) << r.output;
+  const auto m = read_json(out / "metrics.json");
+  EXPECT_EQ(m["localization"]["given"].get<int>(), 15);
+  EXPECT_EQ(m["localization"]["failed"].get<int>(), 1);
+  EXPECT_EQ(m["localization"]["pnp"].get<int>(), 0);
+  EXPECT_EQ(m["num_images"].get<int>(), 15);
+
+  const fs::path missing = *root_ / "no_such_poses.json";
+  r = run_cli({"eval", "--data", obj().string(), "--model", model().string(), "--out", (*root_ / "eval_bad").string(),
+               "--poses", missing.string()}, 120);
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_EQ(count_lines(r.output), 1) << r.output;
+  EXPECT_NE(r.output.find(missing.string()), std::string::npos) << r.output;
+}
+
 // A test folder of good images only (a production line's day): no AUROC is defined, yet
 // eval scores every image and says so instead of failing.
 TEST_F(Pipeline, EvalOnGoodQueriesOnlyWritesScoresAndNullMetrics) {
