@@ -1,0 +1,169 @@
+// Which terms of the anomaly map separate the defects from the render's own error?
+// study_scoring --object OBJ --eval EVAL_OUT [--weights FILE]
+//
+// Reads the pseudo-references an `eval` run wrote (EVAL_OUT/renders/<name>.png, at the
+// model's size), recomputes for every query the map's five terms (ImageNet-normalised RGB
+// and the four taps, each upsampled to 224, unblurred), and prints image AUROC, pixel
+// AUROC and AUPRO for variants of the map: the reference sum, each term alone, each term
+// left out, and terms scaled to an equal mean over all test maps (label-free). A study,
+// not a test: the renders are 8-bit PNGs, so the reference row only approximates eval's.
+#include <algorithm>
+#include <array>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <numeric>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "core/error.hpp"
+#include "dataset/image.hpp"
+#include "dataset/madsim.hpp"
+#include "engine/context.hpp"
+#include "metrics/metrics.hpp"
+#include "scoring/anomaly_map.hpp"
+#include "scoring/reference_cnn.hpp"
+#include "scoring/scorer.hpp"
+
+using namespace splatpose;
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr int kSize = 224;
+constexpr int kTerms = 5;  // RGB, tap0 .. tap3
+const char* const kTermNames[kTerms] = {"rgb", "tap0 (s2)", "tap1 (s4)", "tap2 (s8)", "tap3 (s16)"};
+
+struct Query {
+  std::string name, type;
+  std::array<std::vector<float>, kTerms> terms;  // 224 x 224 each
+  std::vector<std::uint8_t> mask;
+};
+
+std::vector<std::uint8_t> mask_224(const QueryImage& q) {
+  std::vector<std::uint8_t> out(std::size_t(kSize) * kSize, 0);
+  if (!q.mask_path) return out;
+  const Image m = read_image(*q.mask_path);
+  for (int y = 0; y < kSize; ++y)
+    for (int x = 0; x < kSize; ++x) {
+      const int sx = std::min(m.width - 1, int(double(x) * m.width / kSize));
+      const int sy = std::min(m.height - 1, int(double(y) * m.height / kSize));
+      out[std::size_t(y) * kSize + x] = m.at(sx, sy, 0) > 0.0f ? 1 : 0;
+    }
+  return out;
+}
+
+struct Variant {
+  std::string name;
+  std::array<double, kTerms> weight;
+  float sigma = scoring::kBlurSigma;
+  int taps = scoring::kBlurTaps;
+};
+
+void evaluate(const std::vector<Query>& queries, const Variant& v) {
+  metrics::MapSet set;
+  set.width = set.height = kSize;
+  std::vector<double> scores;
+  std::vector<int> labels;
+  for (const Query& q : queries) {
+    std::vector<float> sum(std::size_t(kSize) * kSize, 0.0f);
+    for (int t = 0; t < kTerms; ++t)
+      if (v.weight[t] != 0)
+        for (std::size_t p = 0; p < sum.size(); ++p) sum[p] += float(v.weight[t]) * q.terms[t][p];
+    set.maps.push_back(scoring::gaussian_blur(sum, kSize, kSize, v.taps, v.sigma));
+    set.masks.push_back(q.mask);
+    labels.push_back(q.type == "good" ? 0 : 1);
+  }
+  metrics::normalize_min_max(set.maps);
+  for (const auto& m : set.maps) scores.push_back(*std::max_element(m.begin(), m.end()));
+  const double image = metrics::roc_auc(scores, labels);
+  const metrics::PixelMetrics px = metrics::pixel_metrics(set);
+  // Per type, image AUROC against the good queries.
+  std::string per_type;
+  for (const char* type : {"Burrs", "Missing", "Stains"}) {
+    std::vector<double> s;
+    std::vector<int> l;
+    for (std::size_t i = 0; i < queries.size(); ++i)
+      if (queries[i].type == "good" || queries[i].type == type) {
+        s.push_back(scores[i]);
+        l.push_back(labels[i]);
+      }
+    char buf[64];
+    std::snprintf(buf, sizeof buf, " %s %.3f", type, metrics::roc_auc(s, l));
+    per_type += buf;
+  }
+  std::printf("%-34s image %.4f  pixel %.4f  AUPRO %.4f |%s\n", v.name.c_str(), image, px.pixel_auroc, px.aupro,
+              per_type.c_str());
+  std::fflush(stdout);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    fs::path object_dir, eval_dir, weights;
+    for (int i = 1; i + 1 < argc; i += 2) {
+      const std::string a = argv[i];
+      if (a == "--object") object_dir = argv[i + 1];
+      else if (a == "--eval") eval_dir = argv[i + 1];
+      else if (a == "--weights") weights = argv[i + 1];
+      else throw Error("unknown option " + a);
+    }
+    if (object_dir.empty() || eval_dir.empty()) throw Error("usage: study_scoring --object OBJ --eval EVAL_OUT");
+    const MadSimObject object = open_madsim(object_dir);
+    gpu::Context ctx;
+    scoring::Scorer scorer(ctx, scoring::ScorerOptions{weights});
+    const scoring::InputSpec rgb_spec = scoring::imagenet_input(kSize);
+
+    std::vector<Query> queries;
+    for (const QueryImage& qi : object.queries) {
+      fs::path render_path = eval_dir / "renders" / qi.name;
+      if (!fs::exists(render_path)) throw Error(render_path.string() + ": no render (run eval first)");
+      const Image render = to_rgb_over(read_image(render_path));
+      const Image query = resize_image(load_rgb(object, qi.image_path), render.width, render.height);
+      const scoring::DeviceFeatures fq = scorer.features(query), fr = scorer.features(render);
+      Query q{qi.name, qi.type, {}, mask_224(qi)};
+      q.terms[0] = scoring::squared_difference(scoring::prepare_input(query, rgb_spec), scoring::prepare_input(render, rgb_spec));
+      for (int t = 0; t < 4; ++t) {
+        const scoring::Tensor& a = fq.taps[t];
+        q.terms[t + 1] = scoring::resize_bilinear(scoring::squared_difference(a, fr.taps[t]), a.height, a.width, kSize, kSize);
+      }
+      queries.push_back(std::move(q));
+    }
+    std::printf("%zu queries of %s, renders from %s\n", queries.size(), object_dir.c_str(), eval_dir.c_str());
+
+    // Each term's mean over every test map, and its share of the reference sum.
+    std::array<double, kTerms> mean{};
+    for (const Query& q : queries)
+      for (int t = 0; t < kTerms; ++t)
+        mean[t] += std::accumulate(q.terms[t].begin(), q.terms[t].end(), 0.0) / q.terms[t].size() / queries.size();
+    const double total = std::accumulate(mean.begin(), mean.end(), 0.0);
+    for (int t = 0; t < kTerms; ++t) std::printf("  %-11s mean %.4g (%.1f %% of the sum)\n", kTermNames[t], mean[t], 100 * mean[t] / total);
+
+    std::vector<Variant> variants{{"reference (all weights 1)", {1, 1, 1, 1, 1}}};
+    for (int t = 0; t < kTerms; ++t) {
+      Variant v{std::string(kTermNames[t]) + " alone", {0, 0, 0, 0, 0}};
+      v.weight[t] = 1;
+      variants.push_back(v);
+    }
+    for (int t = 0; t < kTerms; ++t) {
+      Variant v{std::string("without ") + kTermNames[t], {1, 1, 1, 1, 1}};
+      v.weight[t] = 0;
+      variants.push_back(v);
+    }
+    Variant equal{"equal means", {}};
+    for (int t = 0; t < kTerms; ++t) equal.weight[t] = 1.0 / mean[t];
+    variants.push_back(equal);
+    for (float sigma : {2.0f, 8.0f}) {
+      Variant v{"reference, blur sigma " + std::to_string(int(sigma)) + " (" + std::to_string(4 * int(sigma) + 1) + " taps)",
+                {1, 1, 1, 1, 1}, sigma, 4 * int(sigma) + 1};
+      variants.push_back(v);
+    }
+    for (const Variant& v : variants) evaluate(queries, v);
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "study_scoring: %s\n", e.what());
+    return 1;
+  }
+}
