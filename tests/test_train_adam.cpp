@@ -75,21 +75,26 @@ TEST_F(TrainAdam, FirstStepMovesByTheLearningRate) {
 }
 
 TEST_F(TrainAdam, OnlyTheFirstCountFloatsChange) {
-  const std::size_t n = 300, count = 257;
-  gpu::Buffer bp(ctx(), n * 4, "p"), bg(ctx(), n * 4, "g"), bm(ctx(), n * 4, "m"), bv(ctx(), n * 4, "v"),
-      flags(ctx(), 4, "flags");
-  bp.upload(std::vector<float>(n, 1.0f));
-  bg.upload(std::vector<float>(n, 1.0f));
-  bm.upload(std::vector<float>(n, 0.0f));
-  bv.upload(std::vector<float>(n, 0.0f));
-  flags.upload(std::vector<std::uint32_t>{0});
-  Adam adam(ctx());
-  gpu::Commands cmd(ctx());
-  adam.record(cmd, bp, bg, bm, bv, count, 0.1f, 1, flags, 1);
-  cmd.submit_and_wait();
-  const auto dp = bp.download<float>(n);
-  EXPECT_NEAR(dp[count - 1], 0.9f, 1e-6f);
-  EXPECT_EQ(dp[count], 1.0f);
+  // Whole vec4s, then 0-3 floats left over (adam.comp's tail invocation).
+  const std::size_t n = 300;
+  for (std::size_t count : {256u, 257u, 258u, 259u, 3u}) {
+    gpu::Buffer bp(ctx(), n * 4, "p"), bg(ctx(), n * 4, "g"), bm(ctx(), n * 4, "m"), bv(ctx(), n * 4, "v"),
+        flags(ctx(), 4, "flags");
+    bp.upload(std::vector<float>(n, 1.0f));
+    bg.upload(std::vector<float>(n, 1.0f));
+    bm.upload(std::vector<float>(n, 0.0f));
+    bv.upload(std::vector<float>(n, 0.0f));
+    flags.upload(std::vector<std::uint32_t>{0});
+    Adam adam(ctx());
+    gpu::Commands cmd(ctx());
+    adam.record(cmd, bp, bg, bm, bv, count, 0.1f, 1, flags, 1);
+    cmd.submit_and_wait();
+    const auto dp = bp.download<float>(n);
+    for (std::size_t i = 0; i < n; ++i) {
+      if (i < count) ASSERT_NEAR(dp[i], 0.9f, 1e-6f) << "count " << count << " i " << i;
+      else ASSERT_EQ(dp[i], 1.0f) << "count " << count << " i " << i;
+    }
+  }
 }
 
 TEST_F(TrainAdam, NonFiniteResultSetsItsFlag) {

@@ -18,7 +18,7 @@ struct AdamPush {
 }  // namespace
 
 Adam::Adam(const gpu::Context& ctx, AdamSettings settings)
-    : ctx_(&ctx), settings_(settings), kernel_(ctx, {"adam", spirv::train_adam, 5, sizeof(AdamPush), {kWG}}) {}
+    : ctx_(&ctx), settings_(settings), kernel_(ctx, {"adam", spirv::train_adam, 9, sizeof(AdamPush), {kWG}}) {}
 
 void Adam::record(gpu::Commands& cmd, const gpu::Buffer& param, const gpu::Buffer& grad, const gpu::Buffer& m,
                   const gpu::Buffer& v, std::size_t count, float lr, int step, const gpu::Buffer& flags,
@@ -31,7 +31,11 @@ void Adam::record(gpu::Commands& cmd, const gpu::Buffer& param, const gpu::Buffe
   const double bc2 = 1 - std::pow(double(settings_.beta2), step);
   AdamPush p{std::uint32_t(count), flag_bit, float(lr / bc1), settings_.beta1, settings_.beta2, settings_.eps,
              float(std::sqrt(bc2))};
-  cmd.dispatch(kernel_, {&param, &grad, &m, &v, &flags}, p, gpu::groups_1d(gpu::ceil_div(count, kWG), ctx_->info()));
+  // adam.comp: vec4 views (0-3), then float views of the same buffers (5-8) for the tail;
+  // one invocation per whole vec4 plus one for the 1-3 floats left over.
+  const std::size_t invocations = count / 4 + 1;
+  cmd.dispatch(kernel_, {&param, &grad, &m, &v, &flags, &param, &grad, &m, &v}, p,
+               gpu::groups_1d(gpu::ceil_div(invocations, kWG), ctx_->info()));
 }
 
 void adam_reference(std::vector<float>& param, const std::vector<float>& grad, std::vector<float>& m,

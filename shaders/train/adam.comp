@@ -4,17 +4,25 @@
 //   p -= (lr / bc1) m / (sqrt(v) / sqrt(bc2) + eps),  bc_k = 1 - b_k^step.
 // A non-finite result sets `flag_bit` in flags[0]: the trainer's cheap NaN/Inf check of
 // the parameters (the atomic runs only on the failure path).
+// Each invocation updates 4 consecutive floats through vec4 views of the buffers (CPU
+// drivers turn every storage load into a loop over the SIMD lanes, so one vec4 load costs
+// what one float did); the invocation past the last whole vec4 does the 1-3 left over
+// through float views of the same buffers (bindings 5-8).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 
 layout(constant_id = 0) const uint WG = 256;
 layout(local_size_x_id = 0) in;
 
-layout(std430, binding = 0) buffer Param { float param[]; };
-layout(std430, binding = 1) readonly buffer Grad { float grad[]; };
-layout(std430, binding = 2) buffer M { float m1[]; };
-layout(std430, binding = 3) buffer V { float m2[]; };
+layout(std430, binding = 0) buffer Param4 { vec4 param4[]; };
+layout(std430, binding = 1) readonly buffer Grad4 { vec4 grad4[]; };
+layout(std430, binding = 2) buffer M4 { vec4 m4[]; };
+layout(std430, binding = 3) buffer V4 { vec4 v4[]; };
 layout(std430, binding = 4) buffer Flags { uint flags[]; };
+layout(std430, binding = 5) buffer Param { float param[]; };
+layout(std430, binding = 6) readonly buffer Grad { float grad[]; };
+layout(std430, binding = 7) buffer M { float m1[]; };
+layout(std430, binding = 8) buffer V { float m2[]; };
 layout(push_constant) uniform Push {
   uint n;
   uint flag_bit;
@@ -27,13 +35,26 @@ layout(push_constant) uniform Push {
 
 void main() {
   const uint i = linear_group() * WG + gl_LocalInvocationID.x;
-  if (i >= n) return;
-  const float g = grad[i];
-  const float m = beta1 * m1[i] + (1.0 - beta1) * g;
-  const float v = beta2 * m2[i] + (1.0 - beta2) * g * g;
-  const float p = param[i] - step_size * m / (sqrt(v) / sqrt_bc2 + eps);
-  m1[i] = m;
-  m2[i] = v;
-  param[i] = p;
-  if (isnan(p) || isinf(p)) atomicOr(flags[0], flag_bit);
+  const uint whole = n / 4u;
+  if (i < whole) {
+    const vec4 g = grad4[i];
+    const vec4 m = beta1 * m4[i] + (1.0 - beta1) * g;
+    const vec4 v = beta2 * v4[i] + (1.0 - beta2) * g * g;
+    const vec4 p = param4[i] - step_size * m / (sqrt(v) / sqrt_bc2 + eps);
+    m4[i] = m;
+    v4[i] = v;
+    param4[i] = p;
+    if (any(isnan(p)) || any(isinf(p))) atomicOr(flags[0], flag_bit);
+  } else if (i == whole) {
+    for (uint j = 4u * whole; j < n; ++j) {
+      const float g = grad[j];
+      const float m = beta1 * m1[j] + (1.0 - beta1) * g;
+      const float v = beta2 * m2[j] + (1.0 - beta2) * g * g;
+      const float p = param[j] - step_size * m / (sqrt(v) / sqrt_bc2 + eps);
+      m1[j] = m;
+      m2[j] = v;
+      param[j] = p;
+      if (isnan(p) || isinf(p)) atomicOr(flags[0], flag_bit);
+    }
+  }
 }
