@@ -15,6 +15,10 @@ namespace splatpose::splat {
 inline constexpr int kShRestPerChannel = 15;
 inline constexpr int kShRestPerGaussian = 3 * kShRestPerChannel;  // 45
 
+// The band-0 SH constant: a Gaussian's base colour is 0.5 + kShC0 * f_dc (project.comp has
+// its own copy, as GLSL cannot include this header).
+inline constexpr double kShC0 = 0.28209479177387814;
+
 // Number of rest (non-DC) SH coefficients per colour channel for a degree: 0, 3, 8, 15.
 constexpr int sh_rest_per_channel(int degree) { return (degree + 1) * (degree + 1) - 1; }
 

@@ -17,7 +17,7 @@ namespace splatpose::splat {
 
 namespace {
 
-constexpr double kC0 = 0.28209479177387814;
+constexpr double kC0 = kShC0;
 constexpr double kC1 = 0.4886025119029199;
 constexpr double kC2[5] = {1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792,
                            0.5462742152960396};

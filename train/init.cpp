@@ -10,7 +10,7 @@
 namespace splatpose::train {
 
 namespace {
-constexpr double kC0 = 0.28209479177387814;
+constexpr double kC0 = splat::kShC0;
 
 std::uint64_t splitmix64(std::uint64_t& state) {
   std::uint64_t z = (state += 0x9e3779b97f4a7c15ull);
