@@ -32,11 +32,13 @@ static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& ac
       o->eval.model = o->model;
       o->eval.out = o->out;
       o->eval.detector.weights = o->weights;
-      if (!o->poses.empty()) o->eval.detector.given_poses = pipeline::load_given_poses(o->poses);
+      if (!o->poses.empty()) {
+        if (!pipeline::is_single_object(o->eval.data))
+          throw splatpose::Error(o->eval.data.string() + ": --poses takes one object, not a folder of objects");
+        o->eval.detector.given_poses = pipeline::load_given_poses(o->poses);
+      }
       gpu::Context ctx(gpu::ContextOptions{global.device});
       std::vector<pipeline::EvalSummary> all;
-      if (!o->poses.empty() && !pipeline::is_single_object(o->eval.data))
-        throw splatpose::Error(o->eval.data.string() + ": --poses takes one object, not a folder of objects");
       if (pipeline::is_single_object(o->eval.data))
         all.push_back(pipeline::evaluate_object(ctx, o->eval));
       else
