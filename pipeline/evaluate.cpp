@@ -27,8 +27,6 @@ bool is_single_object(const fs::path& data) {
   return fs::exists(data / "transforms.json", ec) || fs::exists(data / "transforms_train.json", ec);
 }
 
-namespace {
-
 // Ground truth at 224 px, nearest neighbour (PyTorch "nearest": src = floor(dst * in / out)), > 0.
 std::vector<std::uint8_t> mask_224(const QueryImage& q) {
   std::vector<std::uint8_t> out(std::size_t(kMapSize) * kMapSize, 0);
@@ -42,6 +40,8 @@ std::vector<std::uint8_t> mask_224(const QueryImage& q) {
     }
   return out;
 }
+
+namespace {
 
 double mean_of(const std::vector<double>& v) {
   return v.empty() ? 0.0 : std::accumulate(v.begin(), v.end(), 0.0) / double(v.size());

@@ -3,10 +3,13 @@
 // code does), then image AUROC, pixel AUROC and AUPRO against OBJ/ground_truth, overall
 // and per defect type (each type with the good images). A folder of objects gives the
 // per-object table and the mean (the paper's Table 1).
+#include <cstdint>
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <vector>
 
+#include "dataset/madsim.hpp"
 #include "engine/context.hpp"
 #include "pipeline/detector.hpp"
 
@@ -27,6 +30,10 @@ struct EvalSummary {
   int num_images = 0;
   std::filesystem::path metrics_json, report_html;
 };
+
+// A query's ground-truth mask at kMapSize x kMapSize (nearest neighbour, > 0 = defect);
+// all zero for a good query.
+std::vector<std::uint8_t> mask_224(const QueryImage& q);
 
 // OUT/metrics.json, OUT/scores.csv, OUT/maps/<name>.exr (normalised 224x224 maps),
 // OUT/{heatmaps,overlays,masks,renders}/<name>.png, OUT/report.html.

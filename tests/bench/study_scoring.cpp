@@ -22,6 +22,7 @@
 #include "dataset/madsim.hpp"
 #include "engine/context.hpp"
 #include "metrics/metrics.hpp"
+#include "pipeline/evaluate.hpp"
 #include "scoring/anomaly_map.hpp"
 #include "scoring/reference_cnn.hpp"
 #include "scoring/scorer.hpp"
@@ -31,7 +32,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr int kSize = 224;
+constexpr int kSize = pipeline::kMapSize;
 constexpr int kTerms = 5;  // RGB, tap0 .. tap3
 const char* const kTermNames[kTerms] = {"rgb", "tap0 (s2)", "tap1 (s4)", "tap2 (s8)", "tap3 (s16)"};
 
@@ -40,19 +41,6 @@ struct Query {
   std::array<std::vector<float>, kTerms> terms;  // 224 x 224 each
   std::vector<std::uint8_t> mask;
 };
-
-std::vector<std::uint8_t> mask_224(const QueryImage& q) {
-  std::vector<std::uint8_t> out(std::size_t(kSize) * kSize, 0);
-  if (!q.mask_path) return out;
-  const Image m = read_image(*q.mask_path);
-  for (int y = 0; y < kSize; ++y)
-    for (int x = 0; x < kSize; ++x) {
-      const int sx = std::min(m.width - 1, int(double(x) * m.width / kSize));
-      const int sy = std::min(m.height - 1, int(double(y) * m.height / kSize));
-      out[std::size_t(y) * kSize + x] = m.at(sx, sy, 0) > 0.0f ? 1 : 0;
-    }
-  return out;
-}
 
 struct Variant {
   std::string name;
@@ -123,7 +111,7 @@ int main(int argc, char** argv) {
       const Image render = to_rgb_over(read_image(render_path));
       const Image query = resize_image(load_rgb(object, qi.image_path), render.width, render.height);
       const scoring::DeviceFeatures fq = scorer.features(query), fr = scorer.features(render);
-      Query q{qi.name, qi.type, {}, mask_224(qi)};
+      Query q{qi.name, qi.type, {}, pipeline::mask_224(qi)};
       q.terms[0] = scoring::squared_difference(scoring::prepare_input(query, rgb_spec), scoring::prepare_input(render, rgb_spec));
       for (int t = 0; t < 4; ++t) {
         const scoring::Tensor& a = fq.taps[t];
