@@ -5,7 +5,9 @@
 # Sized for ~20 minutes on 2 CPU cores (lavapipe): 3DGS trains at 200 px for 3600
 # iterations instead of the reference 15 000 at full size (see README, Status), and
 # densifies every 200 iterations from 200 to 3000: the reference interval of 1000 would
-# densify three times in so short a run (README, Status, has the results).
+# densify three times in so short a run (README, Status, has the results). The SH degree
+# steps up every 250 iterations for the same reason: at the reference 1000 it would reach
+# degree 3 in the last sixth of the run instead of the last four fifths.
 #   SPLATPOSE_DEMO_OUT         output folder (default out/demo)
 #   SPLATPOSE_DEMO_SEED        object seed (default 1)
 #   SPLATPOSE_DEMO_ITERATIONS  3DGS iterations (default 3600)
@@ -34,7 +36,7 @@ mkdir -p "$out"
 stage synth --preset madsim --size 400 --seed "$seed" --out "$out/object"
 "$sp" inspect --data "$out/object" --no-decode
 stage train --data "$out/object" --out "$out/model" --size "$train_size" --iterations "$iterations" \
-  --densify-from 200 --densify-interval 200 --densify-until 3000 --seed "$seed"
+  --densify-from 200 --densify-interval 200 --densify-until 3000 --sh-interval 250 --seed "$seed"
 stage eval --data "$out/object" --model "$out/model" --out "$out/eval"
 
 echo
