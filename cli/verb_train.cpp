@@ -54,6 +54,7 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
       o->data = *data;
       o->out = *out;
       o->train.stop = &g_stop;
+      o->sfm.stop = &g_stop;  // COLMAP runs in its own process group: Ctrl-C reaches it through this
       o->train.progress_every = 100;
       if (!global.quiet)
         o->train.on_progress = [](const train::Progress& p) {

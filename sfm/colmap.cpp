@@ -60,7 +60,8 @@ std::string last_lines(const fs::path& file, int n) {
   return out;
 }
 
-void run_colmap(const std::string& binary, const std::vector<std::string>& args, const fs::path& log, int timeout_s) {
+void run_colmap(const std::string& binary, const std::vector<std::string>& args, const fs::path& log, int timeout_s,
+                const std::atomic<bool>* stop) {
   std::string command = binary;
   for (const std::string& a : args) command += " " + a;
   {
@@ -95,6 +96,11 @@ void run_colmap(const std::string& binary, const std::vector<std::string>& args,
     const pid_t r = ::waitpid(pid, &status, WNOHANG);
     if (r == pid) break;
     if (r < 0 && errno != EINTR) throw Error("waitpid failed for: " + command);
+    if (stop && stop->load()) {
+      ::kill(-pid, SIGKILL);
+      ::waitpid(pid, &status, 0);
+      throw Error("interrupted while COLMAP ran: " + command);
+    }
     if (std::chrono::steady_clock::now() - start > std::chrono::seconds(timeout_s)) {
       ::kill(-pid, SIGKILL);
       ::waitpid(pid, &status, 0);

@@ -1,6 +1,7 @@
 #pragma once
 // Internal to sfm/: the COLMAP 3.8 CLI as a subprocess, its sqlite database, its text model.
 #include <cstdint>
+#include <atomic>
 #include <filesystem>
 #include <map>
 #include <memory>
@@ -21,9 +22,11 @@ std::string resolve_colmap(const std::string& binary);
 
 // Runs `binary args...`, stdout and stderr appended to `log` (after a "$ command" line).
 // Throws Error with the command and COLMAP's last lines on a non-zero exit, a signal, or when
-// it runs longer than `timeout_s` (then the whole process group is killed).
+// it runs longer than `timeout_s` (then the whole process group is killed). COLMAP runs in
+// its own process group, so a terminal's Ctrl-C does not reach it: `stop` (set by the
+// caller's signal handler) is polled instead, and kills it the same way.
 void run_colmap(const std::string& binary, const std::vector<std::string>& args, const std::filesystem::path& log,
-                int timeout_s);
+                int timeout_s, const std::atomic<bool>* stop = nullptr);
 
 // The last `n` non-empty lines of a text file, joined with " | " (for one-line errors).
 std::string last_lines(const std::filesystem::path& file, int n);

@@ -26,14 +26,15 @@ namespace splatpose::sfm {
 namespace fs = std::filesystem;
 
 
-// Runs body(i) for i in [0, n) on `threads` workers; the first exception is rethrown.
-static void parallel_for(int n, int threads, const std::function<void(int)>& body) {
+// Runs body(i) for i in [0, n) on `threads` workers; the first exception is rethrown. A
+// set `stop` ends the loop at the next item with an Error.
+static void parallel_for(int n, int threads, const std::atomic<bool>* stop, const std::function<void(int)>& body) {
   std::atomic<int> next{0};
   std::atomic<bool> failed{false};
   std::exception_ptr error;
   std::mutex mutex;
   auto work = [&] {
-    while (!failed) {
+    while (!failed && !(stop && stop->load())) {
       const int i = next++;
       if (i >= n) return;
       try {
@@ -50,6 +51,7 @@ static void parallel_for(int n, int threads, const std::function<void(int)>& bod
   work();
   for (std::thread& t : pool) t.join();
   if (error) std::rethrow_exception(error);
+  if (stop && stop->load()) throw Error("SfM interrupted; nothing to resume from: run train again");
 }
 
 std::vector<std::pair<int, int>> similar_pairs(const std::vector<Pose>& poses, int k) {
@@ -150,7 +152,7 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
   std::vector<Features> features(n);
   std::vector<std::vector<float>> globals(n);
   std::vector<Pose> poses(n);
-  parallel_for(n, threads, [&](int i) {
+  parallel_for(n, threads, options.stop, [&](int i) {
     const ReferenceView& v = object.references[reference_indices[i]];
     const Image rgb = load_rgb(object, v.image_path);
     features[i] = extract_features(rgb, options.max_features);
@@ -164,7 +166,7 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
 
   // 2. Database with camera, images (ids 1..n in reference order), keypoints, descriptors.
   t0 = Clock::now();
-  run_colmap(colmap, {"database_creator", "--database_path", db_path.string()}, log, options.colmap_timeout_s);
+  run_colmap(colmap, {"database_creator", "--database_path", db_path.string()}, log, options.colmap_timeout_s, options.stop);
   ColmapDatabase db(db_path);
   db.begin();
   db.add_pinhole_camera(1, K);
@@ -180,12 +182,12 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
   report.pairs = pairs.size();
   std::vector<cv::Mat> floats(n);
   std::vector<std::unique_ptr<DescriptorIndex>> indices(n);
-  parallel_for(n, threads, [&](int i) {
+  parallel_for(n, threads, options.stop, [&](int i) {
     floats[i] = descriptors_as_float(features[i].descriptors);
     indices[i] = std::make_unique<DescriptorIndex>(floats[i]);
   });
   std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> matches(pairs.size());
-  parallel_for(int(pairs.size()), threads, [&](int p) {
+  parallel_for(int(pairs.size()), threads, options.stop, [&](int p) {
     const auto [i, j] = pairs[p];
     matches[p] = match_known_pair(*indices[i], floats[j], features[i], features[j], fundamental(K, poses[i], poses[j]),
                                   options.ratio, options.epipolar_px);
@@ -205,7 +207,7 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
              {"matches_importer", "--database_path", db_path.string(), "--match_list_path", (tmp / "pairs.txt").string(),
               "--match_type", "pairs", "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads",
               std::to_string(threads)},
-             log, options.colmap_timeout_s);
+             log, options.colmap_timeout_s, options.stop);
   std::tie(report.verified_pairs, report.verified_matches) = db.verified_pairs();
   report.verify_ms = ms_since(t_verify);
   report.match_ms = ms_since(t0);
@@ -223,11 +225,11 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
               "--Mapper.extract_colors", "0", "--Mapper.ba_refine_focal_length", "0",
               "--Mapper.ba_refine_principal_point", "0", "--Mapper.ba_refine_extra_params", "0", "--Mapper.num_threads",
               std::to_string(threads)},
-             log, options.colmap_timeout_s);
+             log, options.colmap_timeout_s, options.stop);
   run_colmap(colmap,
              {"model_converter", "--input_path", (tmp / "triangulated").string(), "--output_path",
               (tmp / "model").string(), "--output_type", "TXT"},
-             log, options.colmap_timeout_s);
+             log, options.colmap_timeout_s, options.stop);
   fs::remove_all(tmp / "triangulated", ec);
   fs::remove_all(tmp / "input", ec);
 

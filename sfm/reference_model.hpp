@@ -4,6 +4,7 @@
 // reference pairs (from the known poses), COLMAP geometric verification and
 // `point_triangulator` with every pose held fixed. See sfm/README.md.
 #include <Eigen/Core>
+#include <atomic>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -22,6 +23,9 @@ struct SfmOptions {
   double epipolar_px = 4.0;         // matches farther from the known-pose epipolar line are dropped
   std::size_t min_points = 50;      // fewer triangulated points -> Error
   int colmap_timeout_s = 900;       // per COLMAP command
+  // Set (e.g. by SIGINT): SfM stops at its next check (per image, per pair, or while a
+  // COLMAP command runs) and throws Error. Nothing of it is kept to resume from.
+  const std::atomic<bool>* stop = nullptr;
 };
 
 struct SfmReport {

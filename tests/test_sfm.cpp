@@ -497,6 +497,41 @@ TEST_F(Sfm, ColmapFailureAndTimeoutAreReported) {
   EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 15.0);
 }
 
+// Ctrl-C (the stop flag the train verb's signal handler sets): SfM stops between images,
+// and a COLMAP command, which runs in its own process group and never sees the terminal's
+// signal, is killed within a poll instead of running to its end.
+TEST_F(Sfm, StopFlagEndsSfmAndKillsARunningColmap) {
+  const fs::path dir = testkit::temp_dir("stop-sfm");
+  std::atomic<bool> stop{true};
+  sfm::SfmOptions o;
+  o.stop = &stop;
+  try {
+    sfm::build_reference_model(*object_, {0, 1, 2}, dir / "a", o);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("interrupted"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(dir / "a" / "model"));
+
+  const fs::path hang = dir / "hang.sh";
+  write_text_atomically(hang, "#!/bin/sh\nsleep 30\n");
+  fs::permissions(hang, fs::perms::owner_all);
+  stop = false;
+  std::thread later([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    stop = true;
+  });
+  const auto t0 = std::chrono::steady_clock::now();
+  try {
+    sfm::run_colmap(hang.string(), {}, dir / "colmap.log", 900, &stop);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("interrupted while COLMAP ran"), std::string::npos) << e.what();
+  }
+  later.join();
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 10.0);
+}
+
 TEST_F(Sfm, PairsComeFromTheKnownPoses) {
   std::vector<Pose> poses;
   for (const ReferenceView& v : object_->references) poses.push_back(v.cam_from_world);
