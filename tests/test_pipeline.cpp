@@ -19,6 +19,11 @@ namespace {
 
 int count_lines(const std::string& s) { return int(std::count(s.begin(), s.end(), '\n')); }
 
+std::string read_file_bytes(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), {}};
+}
+
 nlohmann::json read_json(const fs::path& p) {
   std::ifstream in(p);
   return nlohmann::json::parse(in);
@@ -145,6 +150,30 @@ TEST_F(Pipeline, EvalAtGivenPosesSkipsLocalisation) {
   EXPECT_EQ(m["localization"]["failed"].get<int>(), 1);
   EXPECT_EQ(m["localization"]["pnp"].get<int>(), 0);
   EXPECT_EQ(m["num_images"].get<int>(), 15);
+
+  // The statuses alone would pass if eval said "given" but rendered elsewhere: its
+  // pseudo-reference must be the render verb's image at that pose, byte for byte (the
+  // forward renderer is deterministic), and differ from the render at another pose.
+  const auto render_alone = [&](const nlohmann::json& frame, const std::string& tag, int size) {
+    nlohmann::json one = poses;
+    one["frames"] = nlohmann::json::array({frame});
+    const fs::path tf = *root_ / ("render_" + tag + ".json"), dir = *root_ / ("render_" + tag);
+    fs::remove_all(dir);
+    std::ofstream(tf) << one.dump();
+    const auto rr = run_cli({"render", "--model", model().string(), "--transforms", tf.string(), "--out", dir.string(),
+                             "--size", std::to_string(size)}, 120);
+    EXPECT_EQ(rr.exit_code, 0) << rr.output;
+    return read_file_bytes(dir / fs::path(frame["file_path"].get<std::string>()).filename());
+  };
+  const nlohmann::json& frame = poses["frames"][0];
+  const fs::path eval_render = out / "renders" / frame["file_path"].get<std::string>();
+  const int eval_width = read_image_shape(eval_render).width;
+  const std::string eval_bytes = read_file_bytes(eval_render);
+  ASSERT_FALSE(eval_bytes.empty()) << eval_render;
+  EXPECT_TRUE(eval_bytes == render_alone(frame, "same", eval_width)) << eval_render << " is not the render at its given pose";
+  nlohmann::json other = poses["frames"][1];
+  other["file_path"] = frame["file_path"];
+  EXPECT_FALSE(eval_bytes == render_alone(other, "other", eval_width)) << "the check cannot tell two poses apart";
 
   const fs::path missing = *root_ / "no_such_poses.json";
   r = run_cli({"eval", "--data", obj().string(), "--model", model().string(), "--out", (*root_ / "eval_bad").string(),

@@ -23,27 +23,41 @@ std::vector<float> random_floats(std::size_t n, float scale, std::uint64_t seed)
   return v;
 }
 
+// One parameter tensor's device state: p, g, Adam's m and v (zero, as before step 1), and
+// the non-finite flag word.
+struct AdamBuffers {
+  gpu::Buffer p, g, m, v, flags;
+  AdamBuffers(gpu::Context& ctx, const std::vector<float>& p0, const std::vector<float>& g0, std::uint32_t flags0 = 0)
+      : p(ctx, p0.size() * 4, "p"), g(ctx, p0.size() * 4, "g"), m(ctx, p0.size() * 4, "m"), v(ctx, p0.size() * 4, "v"),
+        flags(ctx, 4, "flags") {
+    p.upload(p0);
+    g.upload(g0);
+    m.upload(std::vector<float>(p0.size(), 0.0f));
+    v.upload(std::vector<float>(p0.size(), 0.0f));
+    flags.upload(std::vector<std::uint32_t>{flags0});
+  }
+  // One step over the first `count` floats, waited for.
+  void step(gpu::Context& ctx, Adam& adam, std::size_t count, float lr, int t, std::uint32_t flag_bit = 1) {
+    gpu::Commands cmd(ctx);
+    adam.record(cmd, p, g, m, v, count, lr, t, flags, flag_bit);
+    cmd.submit_and_wait();
+  }
+};
+
 TEST_F(TrainAdam, StepsMatchReference) {
   const std::size_t n = 1000 + 37;  // not a multiple of the workgroup
   std::vector<float> p = random_floats(n, 1, 1), m(n, 0), v(n, 0);
-  gpu::Buffer bp(ctx(), n * 4, "p"), bg(ctx(), n * 4, "g"), bm(ctx(), n * 4, "m"), bv(ctx(), n * 4, "v"),
-      flags(ctx(), 4, "flags");
-  bp.upload(p);
-  bm.upload(m);
-  bv.upload(v);
-  flags.upload(std::vector<std::uint32_t>{0});
+  AdamBuffers b(ctx(), p, std::vector<float>(n, 0.0f));
   Adam adam(ctx());
   const float lrs[] = {1e-3f, 5e-2f, 1.6e-4f, 2.5e-3f};
   for (int step = 1; step <= 4; ++step) {
     // Gradients of very different magnitudes (including exact zeros: eps = 1e-15 matters).
     std::vector<float> g = random_floats(n, step == 2 ? 1e-6f : 0.3f, 10 + step);
     for (std::size_t i = 0; i < n; i += 97) g[i] = 0;
-    bg.upload(g);
-    gpu::Commands cmd(ctx());
-    adam.record(cmd, bp, bg, bm, bv, n, lrs[step - 1], step, flags, 1);
-    cmd.submit_and_wait();
+    b.g.upload(g);
+    b.step(ctx(), adam, n, lrs[step - 1], step);
     adam_reference(p, g, m, v, lrs[step - 1], step);
-    const auto dp = bp.download<float>(n), dm = bm.download<float>(n), dv = bv.download<float>(n);
+    const auto dp = b.p.download<float>(n), dm = b.m.download<float>(n), dv = b.v.download<float>(n);
     for (std::size_t i = 0; i < n; ++i) {
       ASSERT_NEAR(dp[i], p[i], 1e-6f * std::max(1.0f, std::abs(p[i]))) << "step " << step << " i " << i;
       // m = 0.9 m + 0.1 g cancels: compare to the rounding of its ~0.03-sized operands.
@@ -51,26 +65,18 @@ TEST_F(TrainAdam, StepsMatchReference) {
       ASSERT_NEAR(dv[i], v[i], 1e-5f * std::abs(v[i]) + 1e-20f);
     }
   }
-  EXPECT_EQ(flags.download<std::uint32_t>(1)[0], 0u);
+  EXPECT_EQ(b.flags.download<std::uint32_t>(1)[0], 0u);
 }
 
 TEST_F(TrainAdam, FirstStepMovesByTheLearningRate) {
   // m_hat / sqrt(v_hat) = sign(g) on step 1: each parameter moves by lr against its gradient.
   const std::size_t n = 5;
   const std::vector<float> g = {2.0f, -1e-4f, 0.0f, 30.0f, -7.0f};
-  gpu::Buffer bp(ctx(), n * 4, "p"), bg(ctx(), n * 4, "g"), bm(ctx(), n * 4, "m"), bv(ctx(), n * 4, "v"),
-      flags(ctx(), 4, "flags");
-  bp.upload(std::vector<float>(n, 1.0f));
-  bg.upload(g);
-  bm.upload(std::vector<float>(n, 0.0f));
-  bv.upload(std::vector<float>(n, 0.0f));
-  flags.upload(std::vector<std::uint32_t>{0});
+  AdamBuffers b(ctx(), std::vector<float>(n, 1.0f), g);
   Adam adam(ctx());
-  gpu::Commands cmd(ctx());
-  adam.record(cmd, bp, bg, bm, bv, n, 0.01f, 1, flags, 1);
-  cmd.submit_and_wait();
+  b.step(ctx(), adam, n, 0.01f, 1);
   const std::vector<float> expect = {0.99f, 1.01f, 1.0f, 0.99f, 1.01f};
-  const auto dp = bp.download<float>(n);
+  const auto dp = b.p.download<float>(n);
   for (std::size_t i = 0; i < n; ++i) EXPECT_NEAR(dp[i], expect[i], 1e-6f) << i;
 }
 
@@ -78,18 +84,10 @@ TEST_F(TrainAdam, OnlyTheFirstCountFloatsChange) {
   // Whole vec4s, then 0-3 floats left over (adam.comp's tail invocation).
   const std::size_t n = 300;
   for (std::size_t count : {256u, 257u, 258u, 259u, 3u}) {
-    gpu::Buffer bp(ctx(), n * 4, "p"), bg(ctx(), n * 4, "g"), bm(ctx(), n * 4, "m"), bv(ctx(), n * 4, "v"),
-        flags(ctx(), 4, "flags");
-    bp.upload(std::vector<float>(n, 1.0f));
-    bg.upload(std::vector<float>(n, 1.0f));
-    bm.upload(std::vector<float>(n, 0.0f));
-    bv.upload(std::vector<float>(n, 0.0f));
-    flags.upload(std::vector<std::uint32_t>{0});
+    AdamBuffers b(ctx(), std::vector<float>(n, 1.0f), std::vector<float>(n, 1.0f));
     Adam adam(ctx());
-    gpu::Commands cmd(ctx());
-    adam.record(cmd, bp, bg, bm, bv, count, 0.1f, 1, flags, 1);
-    cmd.submit_and_wait();
-    const auto dp = bp.download<float>(n);
+    b.step(ctx(), adam, count, 0.1f, 1);
+    const auto dp = b.p.download<float>(n);
     for (std::size_t i = 0; i < n; ++i) {
       if (i < count) ASSERT_NEAR(dp[i], 0.9f, 1e-6f) << "count " << count << " i " << i;
       else ASSERT_EQ(dp[i], 1.0f) << "count " << count << " i " << i;
@@ -99,21 +97,13 @@ TEST_F(TrainAdam, OnlyTheFirstCountFloatsChange) {
 
 TEST_F(TrainAdam, NonFiniteResultSetsItsFlag) {
   const std::size_t n = 600;
-  gpu::Buffer bp(ctx(), n * 4, "p"), bg(ctx(), n * 4, "g"), bm(ctx(), n * 4, "m"), bv(ctx(), n * 4, "v"),
-      flags(ctx(), 4, "flags");
   std::vector<float> g(n, 0.5f);
   g[433] = std::numeric_limits<float>::quiet_NaN();
-  bp.upload(std::vector<float>(n, 0.0f));
-  bg.upload(g);
-  bm.upload(std::vector<float>(n, 0.0f));
-  bv.upload(std::vector<float>(n, 0.0f));
-  flags.upload(std::vector<std::uint32_t>{0x10});
+  AdamBuffers b(ctx(), std::vector<float>(n, 0.0f), g, 0x10);
   Adam adam(ctx());
-  gpu::Commands cmd(ctx());
-  adam.record(cmd, bp, bg, bm, bv, n, 0.1f, 1, flags, 0x4);
-  cmd.submit_and_wait();
-  EXPECT_EQ(flags.download<std::uint32_t>(1)[0], 0x14u);  // ORed into what was there
-  EXPECT_TRUE(std::isnan(bp.download<float>(n)[433]));
+  b.step(ctx(), adam, n, 0.1f, 1, 0x4);
+  EXPECT_EQ(b.flags.download<std::uint32_t>(1)[0], 0x14u);  // ORed into what was there
+  EXPECT_TRUE(std::isnan(b.p.download<float>(n)[433]));
 }
 
 TEST(TrainAdamSchedule, ExponentialLearningRate) {
