@@ -138,6 +138,15 @@ const std::vector<std::string>& synth_presets() {
   return names;
 }
 
+// Burrs copy their host's material (plan.cpp), so scaling the scene covers defects too.
+static LegoObject with_specular_scaled(LegoObject object, float scale) {
+  if (scale == 1.0f) return object;
+  std::vector<Primitive> prims = object.scene.prims();
+  for (Primitive& p : prims) p.specular *= scale;
+  object.scene = Scene(std::move(prims));
+  return object;
+}
+
 SynthSummary generate_object(const SynthOptions& options) {
   const auto start = std::chrono::steady_clock::now();
   const Resolved r = resolve(options);
@@ -150,7 +159,7 @@ SynthSummary generate_object(const SynthOptions& options) {
 
   SynthSummary summary;
   try {
-    const LegoObject object = build_object(options.seed, options.shape);
+    const LegoObject object = with_specular_scaled(build_object(options.seed, options.shape), options.specular);
     const int size = r.size;
     const Intrinsics K = intrinsics_for(size);
     const std::vector<int> rig = select_rig_views(r.views);
@@ -278,6 +287,7 @@ SynthSummary generate_object(const SynthOptions& options) {
     meta["references"] = views;
     meta["queries_per_type"] = nq;
     meta["shape"] = object.shape;
+    meta["specular"] = options.specular;
     meta["parts"] = object.parts.size();
     meta["rig_radius"] = object.rig_radius;
     meta["colours"] = nlohmann::json::array();

@@ -31,6 +31,7 @@ struct SynthOptions {
   std::optional<int> views;     // reference views (1..210), evenly spread over the rig
   std::optional<int> queries;   // queries per type (>= 0)
   std::string shape;            // "animal", "vehicle", "robot", "building", "sculpture"; empty: from the seed
+  float specular = 1.0f;        // scales every material's highlight (0: matte Lambertian plastic), for studies
   int threads = 0;              // 0 = hardware concurrency
   std::function<void(int done, int total)> progress;  // called from worker threads, serialised
 };

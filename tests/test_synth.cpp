@@ -168,6 +168,32 @@ TEST(SynthDeterminism, OtherSeedOtherObject) {
   EXPECT_EQ(sb.shape, ob.shape);
 }
 
+// --specular scales the highlights only: a highlight adds light, so every pixel of the
+// matte object is at most as bright as the glossy one, and somewhere it is darker.
+TEST(SynthOptions, SpecularScaleChangesOnlyTheHighlights) {
+  const fs::path glossy = testkit::temp_dir("glossy"), matte = testkit::temp_dir("matte");
+  SynthOptions o = small_options(glossy, 3);
+  o.queries = 0;
+  generate_object(o);
+  o.out = matte;
+  o.specular = 0;
+  generate_object(o);
+  int darker = 0;
+  for (int k = 0; k < 6; ++k) {
+    const std::string name = "train/good/" + std::to_string(k) + ".png";
+    const Image g = read_image(glossy / name), m = read_image(matte / name);
+    ASSERT_EQ(g.pixels.size(), m.pixels.size()) << name;
+    for (int y = 0; y < g.height; ++y)
+      for (int x = 0; x < g.width; ++x) {
+        for (int c = 0; c < 3; ++c) {
+          ASSERT_LE(m.at(x, y, c), g.at(x, y, c)) << name << " at " << x << "," << y;
+          darker += m.at(x, y, c) < g.at(x, y, c) - 0.05f;
+        }
+      }
+  }
+  EXPECT_GT(darker, 20) << "no highlight was removed";
+}
+
 TEST(SynthObjects, PartsColoursAndSizeForEveryShape) {
   std::set<std::string> random_shapes;
   for (std::uint64_t seed = 0; seed < 12; ++seed) {
