@@ -28,6 +28,14 @@ static json summary(std::vector<double> v) {
   return {{"mean", sum / v.size()}, {"p95", v[p95]}, {"median", v[v.size() / 2]}, {"n", v.size()}};
 }
 
+// One value per query and pass name (a pass recorded several times in one call is summed).
+static void add_gpu_passes(std::map<std::string, std::vector<double>>& t, const std::string& prefix,
+                           const std::vector<gpu::StageTime>& stages) {
+  std::map<std::string, double> per_pass;
+  for (const gpu::StageTime& s : stages) per_pass[s.name] += s.ms;
+  for (const auto& [name, ms] : per_pass) t[prefix + name].push_back(ms);
+}
+
 static void add_bench_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
     std::string data, model, out, weights;
@@ -78,11 +86,15 @@ static void add_bench_verb(CLI::App& app, const GlobalOptions& global, Action& a
         t["localize.matching"].push_back(d.pose.matching_ms);
         t["localize.pnp"].push_back(d.pose.pnp_ms);
         t["localize.refine"].push_back(d.pose.refine_ms);
+        add_gpu_passes(t, "render.gpu.", d.render_gpu);
+        add_gpu_passes(t, "score.gpu.", d.score_gpu);
       }
       json per_query = json::object();
       for (const char* key : {"localize", "render", "score", "total", "localize.features", "localize.retrieval",
                               "localize.matching", "localize.pnp", "localize.refine"})
         per_query[key] = summary(t[key]);
+      for (const auto& [key, values] : t)
+        if (key.find(".gpu.") != std::string::npos) per_query[key] = summary(values);
       json j;
       j["device"] = ctx.info().name;
       j["object"] = detector.model().object;

@@ -86,9 +86,11 @@ void Detector::render_and_score(Detection& d) {
   auto t0 = Clock::now();
   d.render = stages_->renderer.render(stages_->model, info_.camera, d.pose.cam_from_world).rgb;
   d.render_ms = ms_since(t0);
+  d.render_gpu = stages_->renderer.last_stats().stages;
   t0 = Clock::now();
   d.map = stages_->scorer.anomaly_map(d.query, d.render);
   d.score_ms = ms_since(t0);
+  d.score_gpu = stages_->scorer.last_stage_times();
   d.scored = true;
 }
 

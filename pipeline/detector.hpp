@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "dataset/image.hpp"
+#include "engine/commands.hpp"
 #include "engine/context.hpp"
 #include "pipeline/model_dir.hpp"
 #include "scoring/anomaly_map.hpp"
@@ -39,6 +40,7 @@ struct Detection {
   bool scored = false;
   std::string error;                   // why it was not scored
   double localize_ms = 0, render_ms = 0, score_ms = 0, total_ms = 0;
+  std::vector<gpu::StageTime> render_gpu, score_gpu;  // device time per pass of the render and the scorer
 };
 
 class Detector {

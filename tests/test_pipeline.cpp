@@ -258,6 +258,21 @@ TEST_F(Pipeline, BenchPrintsStageTimings) {
     EXPECT_GE(j["per_query_ms"][stage]["p95"].get<double>(), j["per_query_ms"][stage]["median"].get<double>()) << stage;
   }
   EXPECT_TRUE(j["training"]["train"]["stage_ms_per_iteration"].is_object());
+  // The device passes of the render and the scorer, each inside its stage's wall time.
+  for (const std::string stage : {"render", "score"}) {
+    double gpu = 0;
+    int passes = 0;
+    for (const auto& [key, v] : j["per_query_ms"].items())
+      if (key.rfind(stage + ".gpu.", 0) == 0) {
+        gpu += v["mean"].get<double>();
+        ++passes;
+      }
+    EXPECT_GE(passes, stage == "render" ? 3 : 4) << stage;
+    EXPECT_GT(gpu, 0.0) << stage;
+    EXPECT_LE(gpu, j["per_query_ms"][stage]["mean"].get<double>() * 1.01) << stage;
+  }
+  EXPECT_TRUE(j["per_query_ms"].contains("render.gpu.composite"));
+  EXPECT_TRUE(j["per_query_ms"].contains("score.gpu.pointwise"));
 }
 
 TEST(PipelineErrors, ModelWithoutModelJsonIsOneLine) {
