@@ -13,9 +13,16 @@ sp=${SPLATPOSE_BIN:-$repo/build/splatpose}
 mkdir -p "$out"
 field() { grep -m1 "\"$2\":" "$1" | sed -E 's/.*: *([0-9.eE+-]+|null).*/\1/'; }
 rows=()
+failed=0
 for f in 0.2 0.4 0.6 0.8 1.0; do
   pct=$(awk "BEGIN{print int($f*100+0.5)}")
-  "$sp" train --data "$obj" --out "$out/model_$pct" --ref-fraction "$f" "$@"
+  # A fraction too sparse to train (SfM finds too few points) is a row of the study, not
+  # the end of it: the table says why, and the script's status says that one failed.
+  if ! "$sp" train --data "$obj" --out "$out/model_$pct" --ref-fraction "$f" "$@" 2>&1 | tee "$out/train_$pct.log"; then
+    rows+=("| $pct % | train failed: $(tail -n 1 "$out/train_$pct.log" | sed 's/^splatpose: error: //' | head -c 200 | tr '|' '/') | | |")
+    failed=$((failed + 1))
+    continue
+  fi
   "$sp" eval --data "$obj" --model "$out/model_$pct" --out "$out/eval_$pct"
   m=$out/eval_$pct/metrics.json
   rows+=("| $pct % | $(field "$m" image_auroc) | $(field "$m" pixel_auroc) | $(field "$m" aupro) |")
@@ -26,3 +33,4 @@ done
   printf '%s\n' "${rows[@]}"
 } > "$out/table.md.tmp" && mv "$out/table.md.tmp" "$out/table.md"
 cat "$out/table.md"
+[ "$failed" -eq 0 ] || { echo "sparse-view: error: $failed of 5 fractions failed to train (see $out/table.md)" >&2; exit 1; }

@@ -236,9 +236,11 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
   std::vector<ModelPoint> points = read_model_points(tmp / "model" / "points3D.txt");
   const std::map<int, ModelImage> images = read_model_images(tmp / "model" / "images.txt");
   if (points.size() < options.min_points)
-    throw Error(sparse_dir.string() + ": SfM triangulated only " + std::to_string(points.size()) + " points (" +
-                std::to_string(report.verified_pairs) + " of " + std::to_string(report.pairs) +
-                " pairs verified); COLMAP: " + last_lines(log, 4));
+    // COLMAP ran fine (the log's tail is the converter's banner): what is missing is overlap.
+    throw Error(sparse_dir.string() + ": SfM triangulated only " + std::to_string(points.size()) + " points from " +
+                std::to_string(n) + " reference views (" + std::to_string(report.verified_pairs) + " of " +
+                std::to_string(report.pairs) + " pairs verified; " + std::to_string(options.min_points) +
+                " points needed): the views overlap too little; train on more of them");
   // Colours: the mean image colour over each point's observations.
   double err_sum = 0, obs = 0;
   for (ModelPoint& p : points) {

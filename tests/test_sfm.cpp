@@ -465,6 +465,26 @@ TEST_F(Sfm, MissingColmapNamesItAndTheFix) {
   EXPECT_THROW(sfm::localize_with_colmap(sparse(), {object_->queries[0].image_path}, lo), Error);
 }
 
+// Too few points (here: a bar no model meets) is the references' fault, not COLMAP's: one
+// line that counts what was found and says what to do, and no model left behind.
+TEST_F(Sfm, TooFewPointsSaysTheViewsOverlapTooLittle) {
+  const fs::path out = testkit::temp_dir("few-points") / "sparse";
+  sfm::SfmOptions o;
+  o.min_points = 1000000;
+  try {
+    sfm::build_reference_model(*object_, {0, 1, 2}, out, o);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find(out.string() + ": SfM triangulated only "), std::string::npos) << what;
+    EXPECT_NE(what.find("from 3 reference views"), std::string::npos) << what;
+    EXPECT_NE(what.find("1000000 points needed"), std::string::npos) << what;
+    EXPECT_NE(what.find("train on more of them"), std::string::npos) << what;
+    EXPECT_EQ(what.find('\n'), std::string::npos) << what;
+  }
+  EXPECT_FALSE(fs::exists(out));
+}
+
 // A failing COLMAP command reports its last lines; a hanging one is killed at the timeout.
 TEST_F(Sfm, ColmapFailureAndTimeoutAreReported) {
   const fs::path dir = testkit::temp_dir("fake-colmap");
