@@ -44,7 +44,7 @@ struct SqdiffPush {
   std::uint32_t channels, plane_size, accumulate;
 };
 struct ResizePush {
-  std::uint32_t in_h, in_w, out_len, axis, div, s_q, s_r, sy, sx, accumulate, count;
+  std::uint32_t in_h, in_w, out_len, axis, div, s_q, s_r, sy, sx, accumulate;
 };
 constexpr int kMaxBlurTaps = 15;
 struct BlurPush {
@@ -241,16 +241,19 @@ void DeviceOps::normalize(gpu::Commands& cmd, const gpu::Buffer& in, const gpu::
 void DeviceOps::resize(gpu::Commands& cmd, const gpu::Buffer& in, PlaneLayout layout, int planes, int in_h, int in_w,
                        int out_h, int out_w, const gpu::Buffer& tmp, const gpu::Buffer& out, bool accumulate) {
   if (in_h <= 0 || in_w <= 0 || out_h <= 0 || out_w <= 0 || planes <= 0) throw Error("resize: empty size");
+  // Grid (columns / wg, rows, planes): see resize_axis.comp.
+  const auto& limit = ctx_->info().max_workgroup_count;
+  if (u32(std::max(in_h, out_h)) > limit[1] || u32(planes) > limit[2])
+    throw Error("resize: " + std::to_string(planes) + " planes of " + std::to_string(std::max(in_h, out_h)) +
+                " rows exceed the device's workgroup grid");
   const gpu::Kernel& k = kernel("resize_axis", spirv::scoring_resize_axis, 2, sizeof(ResizePush), {wg_});
-  const std::size_t n1 = std::size_t(planes) * in_h * out_w;
   cmd.dispatch(k, {&in, &tmp}, ResizePush{u32(in_h), u32(in_w), u32(out_w), 0, layout.div, layout.s_q, layout.s_r,
-                                          layout.sy, layout.sx, 0, u32(n1)},
-               groups(n1, wg_));
+                                          layout.sy, layout.sx, 0},
+               gpu::Groups{u32(gpu::ceil_div(u32(out_w), wg_)), u32(in_h), u32(planes)});
   const PlaneLayout mid = PlaneLayout::planar(in_h, out_w);
-  const std::size_t n2 = std::size_t(planes) * out_h * out_w;
   cmd.dispatch(k, {&tmp, &out}, ResizePush{u32(in_h), u32(out_w), u32(out_h), 1, mid.div, mid.s_q, mid.s_r, mid.sy,
-                                           mid.sx, accumulate ? 1u : 0u, u32(n2)},
-               groups(n2, wg_));
+                                           mid.sx, accumulate ? 1u : 0u},
+               gpu::Groups{u32(gpu::ceil_div(u32(out_w), wg_)), u32(out_h), u32(planes)});
 }
 
 void DeviceOps::squared_difference(gpu::Commands& cmd, const gpu::Buffer& pair, int channels, int plane_size,

@@ -327,9 +327,10 @@ TEST_F(ScoringDevice, ResizeShrinksAntialiasedGrowsBilinear) {
   struct Case {
     int ih, iw, oh, ow;
   };
-  // Shrink both, grow both, mixed, identity, odd ratios, to and from one pixel.
+  // Shrink both, grow both, mixed, identity, odd ratios, to and from one pixel, rows wider
+  // than a workgroup (x is split over workgroups), a wide shrink (long filter windows).
   for (Case c : {Case{29, 37, 11, 16}, Case{4, 5, 17, 13}, Case{30, 7, 12, 20}, Case{9, 9, 9, 9}, Case{300, 260, 224, 224},
-                 Case{1, 1, 3, 5}, Case{6, 8, 1, 1}}) {
+                 Case{1, 1, 3, 5}, Case{6, 8, 1, 1}, Case{2, 100, 3, 700}, Case{3, 2000, 2, 224}}) {
     const int planes = 2;
     const std::vector<float> src = random_values(size_t(planes) * c.ih * c.iw, 500 + c.ih);
     gpu::Buffer in(ctx, src.size() * 4, "in"), tmp(ctx, size_t(planes) * c.ih * c.ow * 4, "tmp"),

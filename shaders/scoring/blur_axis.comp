@@ -17,6 +17,9 @@ layout(push_constant) uniform Push {
 
 int reflect_index(int i, int n) {
   if (n == 1) return 0;
+  if (i >= 0 && i < n) return i;            // most taps: no integer division (div_small)
+  if (i < 0 && -i < n) return -i;           // one reflection at either edge
+  if (i >= n && i < 2 * n - 1) return 2 * (n - 1) - i;
   const int period = 2 * (n - 1);
   i = i % period;
   if (i < 0) i += period;
@@ -26,7 +29,8 @@ int reflect_index(int i, int n) {
 void main() {
   const uint i = linear_group() * WG + gl_LocalInvocationID.x;
   if (i >= w * h) return;
-  const int x = int(i % w), y = int(i / w);
+  const uint row = div_small(i, w);
+  const int x = int(i - row * w), y = int(row);
   const int r = int(radius);
   float acc = 0.0;
   for (int o = -r; o <= r; ++o) {

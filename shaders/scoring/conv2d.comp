@@ -7,6 +7,7 @@
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_control_flow_attributes : require
 #include "cnn_common.glsl"
+#include "common.glsl"
 
 layout(constant_id = 0) const uint WG = 64;
 layout(constant_id = 1) const uint K = 3;
@@ -29,7 +30,7 @@ void main() {
   const uint b = gl_WorkGroupID.y % batch, o0 = (gl_WorkGroupID.y / batch) * OCB;
   const uint plane_out = out_h * out_w;
   if (pix >= plane_out) return;
-  const uint x = pix % out_w, y = pix / out_w;
+  const uint y = div_small(pix, out_w), x = pix - y * out_w;
   const int iy0 = int(y * stride) - pad_top, ix0 = int(x * stride) - pad_left;
   float acc[OCB];
   [[unroll]] for (uint j = 0; j < OCB; ++j) acc[j] = 0.0;

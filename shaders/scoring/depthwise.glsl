@@ -7,6 +7,7 @@
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_control_flow_attributes : require
 #include "cnn_common.glsl"
+#include "common.glsl"
 
 layout(constant_id = 0) const uint WG = 64;
 layout(local_size_x_id = 0) in;
@@ -27,8 +28,8 @@ void main() {
   const uint pix_raw = gl_WorkGroupID.x * WG + gl_LocalInvocationID.x;
   const uint pix = min(pix_raw, plane_out - 1u);
   const uint plane = gl_WorkGroupID.y;  // c * batch + b
-  const uint c = plane / batch;
-  const uint x = pix % out_w, y = pix / out_w;
+  const uint c = div_small(plane, batch);
+  const uint y = div_small(pix, out_w), x = pix - y * out_w;
   const int iy0 = int(y * stride) - pad_top, ix0 = int(x * stride) - pad_left;
   const uint base = plane * in_h * in_w;
   float acc = bias[c];

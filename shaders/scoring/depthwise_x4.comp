@@ -9,6 +9,7 @@
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_control_flow_attributes : require
 #include "cnn_common.glsl"
+#include "common.glsl"
 
 layout(constant_id = 0) const uint WG = 64;
 layout(constant_id = 1) const uint K = 3;
@@ -37,8 +38,8 @@ void main() {
   const uint q_raw = gl_WorkGroupID.x * WG + gl_LocalInvocationID.x;
   const uint q = min(q_raw, quads - 1u);  // out-of-range threads compute a valid quad, store nothing
   const uint plane = gl_WorkGroupID.y;    // c * batch + b
-  const uint c = plane / batch;
-  const uint y = q / quads_per_row, x0 = (q % quads_per_row) * OUT;
+  const uint c = div_small(plane, batch);
+  const uint y = div_small(q, quads_per_row), x0 = (q - y * quads_per_row) * OUT;
   // x0 * STRIDE is a multiple of 4, so the span starts LEAD columns into block `first`.
   const int first = (int(x0 * STRIDE) - int(PAD_LEFT) - int(LEAD)) / 4;
   const int row_blocks = int(in_w / 4u);

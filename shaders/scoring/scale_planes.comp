@@ -15,5 +15,5 @@ layout(push_constant) uniform Push {
 
 void main() {
   const uint i = linear_group() * WG + gl_LocalInvocationID.x;
-  if (i < count) dst[i] = src[i] * gates[i / hw];
+  if (i < count) dst[i] = src[i] * gates[div_small(i, hw)];
 }
