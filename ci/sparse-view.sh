@@ -14,15 +14,25 @@ mkdir -p "$out"
 field() { grep -m1 "\"$2\":" "$1" | sed -E 's/.*: *([0-9.eE+-]+|null).*/\1/'; }
 rows=()
 failed=0
+interrupted=0
+trap 'interrupted=1' INT  # Ctrl-C: train checkpoints and exits; then the study stops too
 for f in 0.2 0.4 0.6 0.8 1.0; do
   pct=$(awk "BEGIN{print int($f*100+0.5)}")
   # A fraction too sparse to train (SfM finds too few points) is a row of the study, not
   # the end of it: the table says why, and the script's status says that one failed.
-  if ! "$sp" train --data "$obj" --out "$out/model_$pct" --ref-fraction "$f" "$@" 2>&1 | tee "$out/train_$pct.log"; then
-    rows+=("| $pct % | train failed: $(tail -n 1 "$out/train_$pct.log" | sed 's/^splatpose: error: //' | head -c 200 | tr '|' '/') | | |")
+  if ! "$sp" train --data "$obj" --out "$out/model_$pct" --ref-fraction "$f" "$@" 2>&1 | tee -i "$out/train_$pct.log"; then
+    # Interrupted (the trap, or train's own last line when SIGINT reached only train):
+    # stop the study, the checkpoint is there for --resume.
+    if [ "$interrupted" -ne 0 ] || tail -n 1 "$out/train_$pct.log" | grep -q 'interrupted'; then
+      echo "sparse-view: interrupted" >&2
+      exit 130
+    fi
+    why=$(grep -m1 '^splatpose: error: ' "$out/train_$pct.log" || tail -n 1 "$out/train_$pct.log")
+    rows+=("| $pct % | train failed: $(echo "$why" | sed 's/^splatpose: error: //' | head -c 200 | tr '|' '/') | | |")
     failed=$((failed + 1))
     continue
   fi
+  [ "$interrupted" -eq 0 ] || { echo "sparse-view: interrupted" >&2; exit 130; }
   "$sp" eval --data "$obj" --model "$out/model_$pct" --out "$out/eval_$pct"
   m=$out/eval_$pct/metrics.json
   rows+=("| $pct % | $(field "$m" image_auroc) | $(field "$m" pixel_auroc) | $(field "$m" aupro) |")

@@ -78,8 +78,10 @@ static void add_bench_verb(CLI::App& app, const GlobalOptions& global, Action& a
         if (k < o->warmup) continue;
         status[d.pose.status]++;
         t["localize"].push_back(d.localize_ms);
-        t["render"].push_back(d.render_ms);
-        t["score"].push_back(d.score_ms);
+        if (d.scored) {  // a query that failed to localise was neither rendered nor scored
+          t["render"].push_back(d.render_ms);
+          t["score"].push_back(d.score_ms);
+        }
         t["total"].push_back(d.total_ms);
         t["localize.features"].push_back(d.pose.features_ms);
         t["localize.retrieval"].push_back(d.pose.retrieval_ms);

@@ -241,11 +241,8 @@ void DeviceOps::normalize(gpu::Commands& cmd, const gpu::Buffer& in, const gpu::
 void DeviceOps::resize(gpu::Commands& cmd, const gpu::Buffer& in, PlaneLayout layout, int planes, int in_h, int in_w,
                        int out_h, int out_w, const gpu::Buffer& tmp, const gpu::Buffer& out, bool accumulate) {
   if (in_h <= 0 || in_w <= 0 || out_h <= 0 || out_w <= 0 || planes <= 0) throw Error("resize: empty size");
-  // Grid (columns / wg, rows, planes): see resize_axis.comp.
-  const auto& limit = ctx_->info().max_workgroup_count;
-  if (u32(std::max(in_h, out_h)) > limit[1] || u32(planes) > limit[2])
-    throw Error("resize: " + std::to_string(planes) + " planes of " + std::to_string(std::max(in_h, out_h)) +
-                " rows exceed the device's workgroup grid");
+  // Grid (columns / wg, rows, planes): see resize_axis.comp; Commands::dispatch checks it
+  // against the device's workgroup-count limits.
   const gpu::Kernel& k = kernel("resize_axis", spirv::scoring_resize_axis, 2, sizeof(ResizePush), {wg_});
   cmd.dispatch(k, {&in, &tmp}, ResizePush{u32(in_h), u32(in_w), u32(out_w), 0, layout.div, layout.s_q, layout.s_r,
                                           layout.sy, layout.sx, 0},

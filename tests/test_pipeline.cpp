@@ -163,7 +163,9 @@ TEST_F(Pipeline, EvalAtGivenPosesSkipsLocalisation) {
     const auto rr = run_cli({"render", "--model", model().string(), "--transforms", tf.string(), "--out", dir.string(),
                              "--size", std::to_string(size)}, 120);
     EXPECT_EQ(rr.exit_code, 0) << rr.output;
-    return read_file_bytes(dir / fs::path(frame["file_path"].get<std::string>()).filename());
+    const std::string bytes = read_file_bytes(dir / fs::path(frame["file_path"].get<std::string>()).filename());
+    EXPECT_FALSE(bytes.empty()) << "render verb wrote no " << frame["file_path"];
+    return bytes;
   };
   const nlohmann::json& frame = poses["frames"][0];
   const fs::path eval_render = out / "renders" / frame["file_path"].get<std::string>();
@@ -258,7 +260,9 @@ TEST_F(Pipeline, BenchPrintsStageTimings) {
     EXPECT_GE(j["per_query_ms"][stage]["p95"].get<double>(), j["per_query_ms"][stage]["median"].get<double>()) << stage;
   }
   EXPECT_TRUE(j["training"]["train"]["stage_ms_per_iteration"].is_object());
-  // The device passes of the render and the scorer, each inside its stage's wall time.
+  // The device passes of the render and the scorer, each inside its stage's wall time
+  // (over the same queries: both are recorded only for scored ones).
+  if (!testkit::context().info().timestamps) GTEST_SKIP() << "device has no timestamps";
   for (const std::string stage : {"render", "score"}) {
     double gpu = 0;
     int passes = 0;

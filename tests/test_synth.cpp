@@ -169,7 +169,9 @@ TEST(SynthDeterminism, OtherSeedOtherObject) {
 }
 
 // --specular scales the highlights only: a highlight adds light, so every pixel of the
-// matte object is at most as bright as the glossy one, and somewhere it is darker.
+// matte object is at most as bright as the glossy one, somewhere darker, and where no
+// highlight falls the very same (44 % of the object's pixels in these six views: two
+// lights, shininess 40); a change that darkened the albedo too would leave none.
 TEST(SynthOptions, SpecularScaleChangesOnlyTheHighlights) {
   const fs::path glossy = testkit::temp_dir("glossy"), matte = testkit::temp_dir("matte");
   SynthOptions o = small_options(glossy, 3);
@@ -178,20 +180,30 @@ TEST(SynthOptions, SpecularScaleChangesOnlyTheHighlights) {
   o.out = matte;
   o.specular = 0;
   generate_object(o);
-  int darker = 0;
+  int darker = 0, object_pixels = 0, same = 0;
   for (int k = 0; k < 6; ++k) {
     const std::string name = "train/good/" + std::to_string(k) + ".png";
     const Image g = read_image(glossy / name), m = read_image(matte / name);
     ASSERT_EQ(g.pixels.size(), m.pixels.size()) << name;
     for (int y = 0; y < g.height; ++y)
       for (int x = 0; x < g.width; ++x) {
+        bool background = true, equal = true;
         for (int c = 0; c < 3; ++c) {
           ASSERT_LE(m.at(x, y, c), g.at(x, y, c)) << name << " at " << x << "," << y;
           darker += m.at(x, y, c) < g.at(x, y, c) - 0.05f;
+          background = background && g.at(x, y, c) == 1.0f;
+          equal = equal && m.at(x, y, c) == g.at(x, y, c);
+        }
+        if (!background) {
+          ++object_pixels;
+          same += equal;
         }
       }
   }
   EXPECT_GT(darker, 20) << "no highlight was removed";
+  EXPECT_GT(same, object_pixels / 3) << "more than the highlights changed";
+  std::ifstream meta(matte / "synth.json");
+  EXPECT_EQ(nlohmann::json::parse(meta)["specular"].get<float>(), 0.0f);
 }
 
 TEST(SynthObjects, PartsColoursAndSizeForEveryShape) {

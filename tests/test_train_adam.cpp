@@ -30,6 +30,7 @@ struct AdamBuffers {
   AdamBuffers(gpu::Context& ctx, const std::vector<float>& p0, const std::vector<float>& g0, std::uint32_t flags0 = 0)
       : p(ctx, p0.size() * 4, "p"), g(ctx, p0.size() * 4, "g"), m(ctx, p0.size() * 4, "m"), v(ctx, p0.size() * 4, "v"),
         flags(ctx, 4, "flags") {
+    EXPECT_EQ(g0.size(), p0.size());
     p.upload(p0);
     g.upload(g0);
     m.upload(std::vector<float>(p0.size(), 0.0f));

@@ -17,7 +17,7 @@ layout(push_constant) uniform Push {
 
 int reflect_index(int i, int n) {
   if (n == 1) return 0;
-  if (i >= 0 && i < n) return i;            // most taps: no integer division (div_small)
+  if (i >= 0 && i < n) return i;            // most taps: no `%` (lane by lane on CPU drivers)
   if (i < 0 && -i < n) return -i;           // one reflection at either edge
   if (i >= n && i < 2 * n - 1) return 2 * (n - 1) - i;
   const int period = 2 * (n - 1);

@@ -17,6 +17,6 @@ layout(push_constant) uniform Push {
 void main() {
   const uint i = linear_group() * WG + gl_LocalInvocationID.x;
   if (i >= count) return;
-  const uint c = div_small(div_small(i, plane_size), batch);
+  const uint c = div_small(i, plane_size * batch);
   dst[i] = (src[i] - mean[c]) * inv_std[c];
 }
