@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "core/atomic_file.hpp"
 #include "core/error.hpp"
 #include "dataset/image.hpp"
 #include "pipeline/model_dir.hpp"
@@ -18,11 +19,6 @@ namespace fs = std::filesystem;
 namespace {
 
 int count_lines(const std::string& s) { return int(std::count(s.begin(), s.end(), '\n')); }
-
-std::string read_file_bytes(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  return {std::istreambuf_iterator<char>(in), {}};
-}
 
 nlohmann::json read_json(const fs::path& p) {
   std::ifstream in(p);
@@ -163,14 +159,14 @@ TEST_F(Pipeline, EvalAtGivenPosesSkipsLocalisation) {
     const auto rr = run_cli({"render", "--model", model().string(), "--transforms", tf.string(), "--out", dir.string(),
                              "--size", std::to_string(size)}, 120);
     EXPECT_EQ(rr.exit_code, 0) << rr.output;
-    const std::string bytes = read_file_bytes(dir / fs::path(frame["file_path"].get<std::string>()).filename());
+    const std::string bytes = read_text_file(dir / fs::path(frame["file_path"].get<std::string>()).filename());
     EXPECT_FALSE(bytes.empty()) << "render verb wrote no " << frame["file_path"];
     return bytes;
   };
   const nlohmann::json& frame = poses["frames"][0];
   const fs::path eval_render = out / "renders" / frame["file_path"].get<std::string>();
   const int eval_width = read_image_shape(eval_render).width;
-  const std::string eval_bytes = read_file_bytes(eval_render);
+  const std::string eval_bytes = read_text_file(eval_render);
   ASSERT_FALSE(eval_bytes.empty()) << eval_render;
   EXPECT_TRUE(eval_bytes == render_alone(frame, "same", eval_width)) << eval_render << " is not the render at its given pose";
   nlohmann::json other = poses["frames"][1];
