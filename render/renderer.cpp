@@ -13,10 +13,10 @@ namespace {
 constexpr std::uint32_t kProjectWG = 128, kTile = 16;
 
 struct EmitPush {
-  std::uint32_t n, grid_x;
+  std::uint32_t n, grid_x, tile_shift;
 };
 struct RangesPush {
-  std::uint32_t count;
+  std::uint32_t count, tile_shift;
 };
 }  // namespace
 
@@ -26,6 +26,17 @@ static bool pick_staged(const gpu::Context& ctx, std::optional<bool> wanted) {
     return *wanted;
   }
   return !(ctx.info().type == gpu::DeviceType::cpu && ctx.info().subgroup_vote);
+}
+
+TileKeys tile_keys(std::uint32_t tiles) {
+  const std::uint32_t tile_bits = std::uint32_t(std::bit_width(std::max<std::uint32_t>(tiles - 1, 1)));
+  if (tile_bits <= 12) return {1, 32 - tile_bits, 32};
+  return {2, 0, 32 + tile_bits};
+}
+
+std::uint32_t packed_tile_key(const TileKeys& layout, std::uint32_t tile, float depth) {
+  if (layout.words != 1) throw Error("packed_tile_key: the layout has two words");
+  return (tile << layout.tile_shift) | ((std::bit_cast<std::uint32_t>(depth) << 1) >> (32 - layout.tile_shift));
 }
 
 Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
@@ -126,17 +137,18 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
 
   // Phase 2: keys, sort, ranges, composite.
   if (count > 0) {
-    const gpu::Buffer& keys = keys_.at_least(std::size_t(count) * 8);
+    const TileKeys layout = tile_keys(tiles);
+    const gpu::Buffer& keys = keys_.at_least(std::size_t(count) * 4 * layout.words);
     const gpu::Buffer& values = values_.at_least(std::size_t(count) * 4);
     cmd.stage("emit");
-    cmd.dispatch(emit_, {&projected, &offsets, &keys, &values}, EmitPush{n, grid_x},
+    cmd.dispatch(emit_, {&projected, &offsets, &keys, &values}, EmitPush{n, grid_x, layout.tile_shift},
                  gpu::groups_1d(gpu::ceil_div(n, kProjectWG), info));
     cmd.stage("sort");
-    const std::uint32_t tile_bits = std::uint32_t(std::bit_width(std::max<std::uint32_t>(tiles - 1, 1)));
-    sort_.record(cmd, keys, values, count, 2, 32 + tile_bits);
+    sort_.record(cmd, keys, values, count, layout.words, layout.sort_bits);
     cmd.stage("ranges");
     cmd.fill(ranges, 0);
-    cmd.dispatch(ranges_, {&keys, &ranges}, RangesPush{count}, gpu::groups_1d(gpu::ceil_div(count, 256), info));
+    cmd.dispatch(ranges_, {&keys, &ranges}, RangesPush{count, layout.tile_shift},
+                 gpu::groups_1d(gpu::ceil_div(count, 256), info));
   } else {
     cmd.stage("ranges");
     cmd.fill(ranges, 0);

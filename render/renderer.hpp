@@ -25,6 +25,19 @@ struct RenderedImage {
   Image depth;  // alpha-weighted view-space depth
 };
 
+// How emit_keys.comp packs (tile, depth) sort keys for a frame of `tiles` tiles: one
+// word (tile above the depth's top 32 - tile_bits bits) while tile_bits <= 12, which
+// keeps at least 12 mantissa bits (2.4e-4 relative depth) and sorts in 4 passes instead
+// of 6; two words (full depth, tile) beyond that (over 4096 tiles, about 1024x1024).
+struct TileKeys {
+  std::uint32_t words = 2;       // 1 = packed
+  std::uint32_t tile_shift = 0;  // packed: 32 - tile_bits; 0 for two words
+  std::uint32_t sort_bits = 0;   // key bits the radix sort looks at
+};
+TileKeys tile_keys(std::uint32_t tiles);
+// The packed key of emit_keys.comp (words == 1), for tests.
+std::uint32_t packed_tile_key(const TileKeys& layout, std::uint32_t tile, float depth);
+
 struct FrameStats {
   std::size_t gaussians = 0, intersections = 0;
   std::vector<gpu::StageTime> stages;  // GPU time per pass, ms

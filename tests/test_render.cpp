@@ -9,6 +9,7 @@
 #include "splat/ply.hpp"
 #include "splat/reference_rasterizer.hpp"
 #include "core/atomic_file.hpp"
+#include "core/error.hpp"
 #include "testing/testing.hpp"
 
 using namespace splatpose;
@@ -114,6 +115,73 @@ TEST_F(Render, EverythingBehindTheCamera) {
   render::RenderedImage img = renderer.render(model, camera_for(32, 32), o.camera);
   EXPECT_EQ(renderer.last_stats().intersections, 0u);
   for (float a : img.alpha.pixels) EXPECT_EQ(a, 0.0f);
+}
+
+// Sort keys: one word while the tile index needs at most 12 bits, two beyond that.
+TEST(RenderTileKeys, PackedWhileTwelveTileBitsFit) {
+  const render::TileKeys k400 = render::tile_keys(25 * 25);  // 400x400: 10 tile bits
+  EXPECT_EQ(k400.words, 1u);
+  EXPECT_EQ(k400.tile_shift, 22u);
+  EXPECT_EQ(k400.sort_bits, 32u);
+  EXPECT_EQ(render::tile_keys(1).words, 1u);
+  EXPECT_EQ(render::tile_keys(4096).words, 1u);
+  const render::TileKeys wide = render::tile_keys(4097);
+  EXPECT_EQ(wide.words, 2u);
+  EXPECT_EQ(wide.sort_bits, 45u);
+  EXPECT_THROW(render::packed_tile_key(wide, 0, 1.0f), Error);
+
+  // The tile dominates; within a tile, depths 2.5e-4 apart (relative) stay ordered at the
+  // coarsest packed layout (12 tile bits; 2^-12), 1e-4 apart at 400 px (2^-14), over the
+  // depth range a camera sees.
+  const render::TileKeys k12 = render::tile_keys(4096);
+  EXPECT_LT(render::packed_tile_key(k12, 5, 1000.0f), render::packed_tile_key(k12, 6, 0.2f));
+  EXPECT_EQ(render::packed_tile_key(k12, 4095, 1000.0f) >> k12.tile_shift, 4095u);
+  for (float d = 0.2f; d < 1000.0f; d *= 1.37f) {
+    EXPECT_LT(render::packed_tile_key(k12, 7, d), render::packed_tile_key(k12, 7, d * 1.00025f)) << d;
+    EXPECT_LT(render::packed_tile_key(k400, 7, d), render::packed_tile_key(k400, 7, d * 1.0001f)) << d;
+  }
+}
+
+// Two opaque discs 3e-4 apart in depth (above the packed keys' resolution, far below a
+// pixel): the front one must win whichever index it has.
+TEST_F(Render, CloseDepthsKeepTheirOrder) {
+  render::DeviceModel model(ctx());
+  render::Renderer renderer(ctx());
+  for (int front = 0; front < 2; ++front) {
+    splat::GaussianModel scene;
+    scene.resize(2);
+    for (int g = 0; g < 2; ++g) {
+      scene.positions[3 * g + 2] = g == front ? 3.0f : 3.0f * 1.0003f;
+      for (int a = 0; a < 3; ++a) scene.log_scales[3 * g + a] = std::log(a == 2 ? 0.01f : 1.0f);
+      scene.opacity_logits[g] = 8.0f;
+      for (int c = 0; c < 3; ++c)  // colour 0.5 + 0.2821 dc: front red, back blue
+        scene.sh_dc[3 * g + c] = c == (g == front ? 0 : 2) ? 1.8f : -1.8f;
+    }
+    const Intrinsics k = camera_for(64, 48);
+    const splat::RenderResult ref = splat::render_reference(scene, k, Pose{});
+    model.upload(scene);
+    const render::RenderedImage got = renderer.render(model, k, Pose{});
+    EXPECT_GE(psnr(got.rgb, ref.rgb), 45.0) << "front Gaussian " << front;
+    EXPECT_GT(got.rgb.at(32, 24, 0), 0.9f) << "front Gaussian " << front;
+    EXPECT_LT(got.rgb.at(32, 24, 2), 0.1f) << "front Gaussian " << front;
+  }
+}
+
+// Over 4096 tiles the keys take two words (render::tile_keys); the same bar as above.
+TEST_F(Render, WideKeysBeyond4096Tiles) {
+  const int w = 1040, h = 1040;  // 65 x 65 tiles
+  ASSERT_EQ(render::tile_keys(65 * 65).words, 2u);
+  splat::RandomSceneOptions o;
+  o.tan_half_x = o.tan_half_y = 0.6;
+  splat::GaussianModel scene = splat::random_scene(11, 400, 1, o);
+  const Intrinsics k = camera_for(w, h);
+  const splat::RenderResult ref = splat::render_reference(scene, k, o.camera);
+  render::DeviceModel model(ctx());
+  render::Renderer renderer(ctx());
+  model.upload(scene);
+  const render::RenderedImage got = renderer.render(model, k, o.camera);
+  EXPECT_GE(psnr(got.rgb, ref.rgb), 45.0);
+  EXPECT_GE(psnr(got.alpha, ref.alpha), 45.0);
 }
 
 // `splatpose render` on a .ply written by our writer: PNGs named after file_path, equal
