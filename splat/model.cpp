@@ -88,13 +88,14 @@ GaussianModel random_scene(std::uint64_t seed, std::size_t n, int sh_degree, con
   for (std::size_t g = 0; g < n; ++g) {
     // Pick the case first so every Gaussian draws the same number of values per case.
     const double u = rng.uniform();
-    enum { ordinary, behind, large, small, flat, border } kind = ordinary;
+    enum { ordinary, behind, large, small, flat, border, faint } kind = ordinary;
     double edge = o.behind_fraction;
     if (u < edge) kind = behind;
     else if (u < (edge += o.large_fraction)) kind = large;
     else if (u < (edge += o.small_fraction)) kind = small;
     else if (u < (edge += o.flat_fraction)) kind = flat;
     else if (u < (edge += o.border_fraction)) kind = border;
+    else if (u < (edge += o.faint_fraction)) kind = faint;
 
     double z = rng.uniform(o.depth_min, o.depth_max);
     double sx = rng.uniform(-o.tan_half_x, o.tan_half_x);
@@ -123,7 +124,8 @@ GaussianModel random_scene(std::uint64_t seed, std::size_t n, int sh_degree, con
     q *= rng.uniform(0.5, 2.0) / q.norm();
     for (int a = 0; a < 4; ++a) m.rotations[4 * g + a] = static_cast<float>(q[a]);
 
-    m.opacity_logits[g] = static_cast<float>(rng.uniform(-2.0, 5.0));
+    const double logit = rng.uniform(-2.0, 5.0);
+    m.opacity_logits[g] = static_cast<float>(kind == faint ? -7.0 + (logit + 2.0) * 4.0 / 7.0 : logit);
     for (int c = 0; c < 3; ++c) m.sh_dc[3 * g + c] = static_cast<float>(rng.uniform(-1.5, 1.5));
     for (int c = 0; c < 3; ++c)
       for (int k = 1; k <= rest_k; ++k) m.rest(g, c, k) = static_cast<float>(0.15 * rng.normal());

@@ -63,10 +63,13 @@ struct RandomSceneOptions {
   // Centre within 10 % of the cone's edge (|x/z| ~ tan_half_x or |y/z| ~ tan_half_y); with
   // tan_half_x = W / (2 fx), tan_half_y = H / (2 fy) that straddles the image border.
   double border_fraction = 0;
+  // Opacity logits in [-7, -3] (opacity 0.0009-0.047): below and near the 1/255 alpha
+  // cut, where the renderer's tile box shrinks or the Gaussian is culled.
+  double faint_fraction = 0;
 };
 
 // Deterministic for a given seed on every platform (own generator, no std distributions).
-// Opacity logits in [-2, 5], DC in [-1.5, 1.5], rest coefficients ~ N(0, 0.15) up to
+// Opacity logits in [-2, 5] (faint ones: [-7, -3]), DC in [-1.5, 1.5], rest coefficients ~ N(0, 0.15) up to
 // sh_degree (zero above), quaternions with random norm in [0.5, 2].
 GaussianModel random_scene(std::uint64_t seed, std::size_t n, int sh_degree, const RandomSceneOptions& options = {});
 

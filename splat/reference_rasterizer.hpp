@@ -10,11 +10,18 @@
 //    Jacobian only; cov2d = J R_cw Sigma R_cw^T J^T + 0.3 I; culled if det <= 0.
 //  * mean2d = (fx x/z + cx - 0.5, fy y/z + cy - 0.5): pixel (i, j) is sampled at (i, j).
 //  * radius = ceil(3 sqrt(lambda_max)), lambda_max = mid + sqrt(max(0.1, mid^2 - det));
-//    tile rectangle as 3DGS getRect, half-open [rect_min, rect_max) in tiles; culled if
-//    empty. A Gaussian touches a pixel only if the pixel's tile lies in its rectangle.
+//    tile rectangle as 3DGS getRect, half-open [rect_min, rect_max) in tiles.
+//  * culled as transparent if opacity < 1/255: no pixel can pass the alpha cut below.
+//  * extent = reach (sqrt(a), sqrt(c)) for cov2d (a, b, c), reach = sqrt(2 ln(255
+//    opacity)): the box around the ellipse outside which opacity exp(power) < 1/255.
+//    The rectangle keeps only the tiles the box touches, so it drops only blends the
+//    alpha cut skips anyway: images equal 3DGS's (tested against render_naive, which
+//    uses 3DGS's rectangle alone). Culled if the rectangle is empty. A Gaussian touches a
+//    pixel only if the pixel's tile lies in its rectangle.
 //  * colour = max(0, SH(dir) + 0.5), dir = normalise(position - camera centre), real SH
 //    in the order of 3DGS computeColorFromSH, no upper clamp.
-//  * Blend order: p_cam.z ascending, ties by Gaussian index.
+//  * Blend order: p_cam.z ascending, ties by Gaussian index. (The device sorts by the
+//    depth's top bits, render::tile_keys: depths within 2.4e-4 relative may tie there.)
 //  * Per pixel front to back: skip power > 0, alpha = min(0.99, opacity exp(power)),
 //    skip alpha < 1/255, stop before a Gaussian that would take T below 1e-4.
 //    rgb = C + T background, alpha = 1 - T, depth = sum z alpha T (not normalised).
@@ -43,7 +50,7 @@ struct RenderResult {
 };
 
 // Why a Gaussian is not drawn (the first test that fails, in this order).
-enum class Cull { none, near_plane, degenerate, off_screen };
+enum class Cull { none, near_plane, degenerate, transparent, off_screen };
 
 struct ProjectedGaussian {
   bool visible = false;  // cull == Cull::none
@@ -53,7 +60,8 @@ struct ProjectedGaussian {
   Eigen::Vector2d mean2d = Eigen::Vector2d::Zero();  // pixel coordinates, pixel (i, j) at (i, j)
   Eigen::Vector3d cov2d = Eigen::Vector3d::Zero();   // (a, b, c) = (xx, xy, yy) including the 0.3 low-pass
   Eigen::Vector3d conic = Eigen::Vector3d::Zero();   // (c, -b, a) / det
-  int radius = 0;                                    // pixels
+  int radius = 0;                                    // pixels (3DGS's)
+  Eigen::Vector2d extent = Eigen::Vector2d::Zero();  // pixels, half-size of the alpha-cut box
   Eigen::Vector2i rect_min = Eigen::Vector2i::Zero();  // tiles, inclusive
   Eigen::Vector2i rect_max = Eigen::Vector2i::Zero();  // tiles, exclusive
   Eigen::Vector3d colour = Eigen::Vector3d::Zero();  // after + 0.5 and the clamp at 0

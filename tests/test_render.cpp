@@ -61,6 +61,7 @@ TEST_F(Render, MatchesReferenceOnRandomScenes) {
     o.small_fraction = 0.05;
     o.flat_fraction = 0.05;
     o.border_fraction = 0.1;
+    o.faint_fraction = 0.1;
     splat::GaussianModel scene = splat::random_scene(seed + c.n, c.n, c.sh_degree, o);
     const Intrinsics k = camera_for(c.width, c.height);
     splat::RenderResult ref = splat::render_reference(scene, k, o.camera);

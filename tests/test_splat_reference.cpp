@@ -341,11 +341,56 @@ TEST(SplatReference, TileRectangleDecidesWhoContributes) {
   EXPECT_GT(rw.alpha.at(16, 14, 0), 0.0f);
 }
 
-// The same compositing written directly from the definition: every Gaussian in blend
-// order, tile test inside the pixel loop, no pre-filtering.
+TEST(SplatReference, FaintGaussiansKeepOnlyTheTilesTheAlphaCutCanReach) {
+  // sigma = 10 px, opacity 0.02: reach = sqrt(2 ln 5.1) = 1.805, so the box is +-18.4 px
+  // against 3DGS's radius 31. Mean at x = 40: 3DGS's tiles [0, 5), the box's [1, 4).
+  const Intrinsics wide = camera(101, 29);
+  const double z = 2.0;
+  GaussianModel m;
+  add(m, {(40.0 - 50.0) * z / wide.fx, 0, z}, 10.0 * z / wide.fx, 0.02, Eigen::Vector3d::Constant(dc_for(0.0)));
+  const ProjectedGaussian p = project_reference(m, 0, wide, Pose{});
+  ASSERT_TRUE(p.visible);
+  EXPECT_EQ(p.radius, 31);
+  EXPECT_NEAR(p.extent.x(), std::sqrt(2 * std::log(255 * p.opacity)) * std::sqrt(p.cov2d[0]), 1e-9);
+  EXPECT_NEAR(p.extent.x(), 18.4, 0.1);  // cov2d[0] = 104 with the off-axis term of J
+  EXPECT_EQ(p.rect_min.x(), 1);
+  EXPECT_EQ(p.rect_max.x(), 4);
+  // Pixel 15 (tile 0) and pixel 64 (tile 4) are beyond the cut, as the box says.
+  EXPECT_LT(p.opacity * std::exp(-0.5 * 25.0 * 25.0 / p.cov2d[0]), 1.0 / 255.0);
+  EXPECT_LT(p.opacity * std::exp(-0.5 * 24.0 * 24.0 / p.cov2d[0]), 1.0 / 255.0);
+  const RenderResult r = render_reference(m, wide, Pose{});
+  EXPECT_GT(r.alpha.at(40, 14, 0), 0.019f);
+  EXPECT_EQ(r.alpha.at(15, 14, 0), 0.0f);
+
+  // Opacity 0.003 < 1/255: nothing can pass the cut anywhere.
+  GaussianModel t;
+  add(t, {0, 0, z}, 10.0 * z / wide.fx, 0.003, Eigen::Vector3d::Constant(dc_for(0.0)));
+  EXPECT_EQ(project_reference(t, 0, wide, Pose{}).cull, Cull::transparent);
+  for (float a : render_reference(t, wide, Pose{}).alpha.pixels) EXPECT_EQ(a, 0.0f);
+}
+
+// 3DGS's getRect with its square radius, [x0, x1, y0, y1) in tiles.
+static std::array<int, 4> rect_3dgs(const ProjectedGaussian& p, const Intrinsics& k, int tile) {
+  const double r = p.radius;
+  const auto bound = [&](double v, int grid) { return std::min(grid, std::max(0, static_cast<int>(std::max(-1.0, v / tile)))); };
+  const int gx = (k.width + tile - 1) / tile, gy = (k.height + tile - 1) / tile;
+  return {bound(p.mean2d.x() - r, gx), bound(p.mean2d.x() + r + tile - 1, gx), bound(p.mean2d.y() - r, gy),
+          bound(p.mean2d.y() + r + tile - 1, gy)};
+}
+
+// The same compositing written directly from 3DGS's definition: every projected Gaussian
+// (transparent and off-screen ones too) in blend order, 3DGS's rectangle tested inside
+// the pixel loop, no pre-filtering. Equal images show that the reference's smaller
+// rectangles drop nothing the alpha cut keeps.
 static RenderResult render_naive(const GaussianModel& m, const Intrinsics& k, const Pose& cw, const RenderSettings& s) {
   const auto proj = project_all_reference(m, k, cw, s);
-  const auto order = blend_order(proj);
+  std::vector<std::size_t> order;
+  for (std::size_t g = 0; g < proj.size(); ++g)
+    if (proj[g].cull == Cull::none || proj[g].cull == Cull::transparent || proj[g].cull == Cull::off_screen)
+      order.push_back(g);
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t x, std::size_t y) { return proj[x].depth < proj[y].depth; });
+  std::vector<std::array<int, 4>> rects(proj.size());
+  for (std::size_t g : order) rects[g] = rect_3dgs(proj[g], k, s.tile);
   RenderResult r{Image(k.width, k.height, 3), Image(k.width, k.height, 1), Image(k.width, k.height, 1)};
   for (int j = 0; j < k.height; ++j)
     for (int i = 0; i < k.width; ++i) {
@@ -354,7 +399,8 @@ static RenderResult render_naive(const GaussianModel& m, const Intrinsics& k, co
       for (std::size_t g : order) {
         const auto& p = proj[g];
         const int tx = i / s.tile, ty = j / s.tile;
-        if (tx < p.rect_min.x() || tx >= p.rect_max.x() || ty < p.rect_min.y() || ty >= p.rect_max.y()) continue;
+        const std::array<int, 4>& rect = rects[g];
+        if (tx < rect[0] || tx >= rect[1] || ty < rect[2] || ty >= rect[3]) continue;
         const Eigen::Vector2d d = p.mean2d - Eigen::Vector2d(i, j);
         const double power = -0.5 * (p.conic[0] * d.x() * d.x() + p.conic[2] * d.y() * d.y()) - p.conic[1] * d.x() * d.y();
         if (power > 0) continue;
@@ -383,6 +429,7 @@ static RandomSceneOptions hard_cases(const Intrinsics& k, const Pose& cam) {
   o.small_fraction = 0.1;
   o.flat_fraction = 0.1;
   o.border_fraction = 0.15;
+  o.faint_fraction = 0.1;
   return o;
 }
 
@@ -486,6 +533,18 @@ TEST(SplatReference, ProjectionAgreesWithIndependentComputations) {
     if (mid * mid - cov.determinant() > 0.1) {
       EXPECT_EQ(p.radius, static_cast<int>(std::ceil(3 * std::sqrt(lmax) - 1e-12)));
     }
+    // The alpha-cut box holds the ellipse opacity exp(power) = 1/255 (sampled on it), and
+    // the rectangle lies within 3DGS's.
+    const double reach = std::sqrt(2 * std::log(255 * p.opacity));
+    const Eigen::Matrix2d L = Eigen::LLT<Eigen::Matrix2d>(cov).matrixL();
+    for (int t = 0; t < 64; ++t) {
+      const double phi = 2 * std::numbers::pi * t / 64;
+      const Eigen::Vector2d d = reach * (L * Eigen::Vector2d(std::cos(phi), std::sin(phi)));
+      EXPECT_LE(std::abs(d.x()), p.extent.x() * (1 + 1e-9)) << g;
+      EXPECT_LE(std::abs(d.y()), p.extent.y() * (1 + 1e-9)) << g;
+    }
+    const std::array<int, 4> r3 = rect_3dgs(p, k, 16);
+    EXPECT_TRUE(p.rect_min.x() >= r3[0] && p.rect_max.x() <= r3[1] && p.rect_min.y() >= r3[2] && p.rect_max.y() <= r3[3]) << g;
     ++checked;
   }
   EXPECT_GT(checked, 100);

@@ -1,6 +1,6 @@
 #version 450
 // Per Gaussian: view transform, near-plane cull, EWA projection with the 0.3 px low-pass,
-// 3-sigma tile rectangle, view-dependent SH colour.
+// tile rectangle (3DGS's, cut to where alpha can reach 1/255), view-dependent SH colour.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "splat_common.glsl"
@@ -121,16 +121,25 @@ void main() {
   // Truncation toward zero, as the reference's int() does; clamped first, because
   // converting a float outside the int range is undefined.
   const vec2 gridf = vec2(grid) + 1.0;
-  const ivec2 lo = min(grid, max(ivec2(0), ivec2(clamp((mean - radius) / float(TILE), vec2(-1.0), gridf))));
-  const ivec2 hi = min(grid, max(ivec2(0), ivec2(clamp((mean + radius + float(TILE - 1)) / float(TILE), vec2(-1.0), gridf))));
-  const uint tiles = uint((hi.x - lo.x) * (hi.y - lo.y));
-  if (tiles == 0u) {
+  ivec2 lo = min(grid, max(ivec2(0), ivec2(clamp((mean - radius) / float(TILE), vec2(-1.0), gridf))));
+  ivec2 hi = min(grid, max(ivec2(0), ivec2(clamp((mean + radius + float(TILE - 1)) / float(TILE), vec2(-1.0), gridf))));
+  // Only the tiles of the box outside which opacity exp(power) < 1/255, the composite's
+  // cut (reference_rasterizer.hpp, "extent"): same image, fewer intersections.
+  const float opacity = 1.0 / (1.0 + exp(-opacity_logits[g]));
+  if (255.0 * opacity < 1.0) {
     cull(g);
     return;
   }
+  const vec2 extent = sqrt(2.0 * log(255.0 * opacity)) * sqrt(vec2(a, c));
+  lo = max(lo, ivec2(clamp(floor((mean - extent) / float(TILE)), vec2(-1.0), vec2(grid))));
+  hi = min(hi, ivec2(clamp(floor((mean + extent) / float(TILE)), vec2(-1.0), vec2(grid))) + 1);
+  if (hi.x <= lo.x || hi.y <= lo.y) {
+    cull(g);
+    return;
+  }
+  const uint tiles = uint((hi.x - lo.x) * (hi.y - lo.y));
 
   const vec3 dir = normalize(p - center_near.xyz);
-  const float opacity = 1.0 / (1.0 + exp(-opacity_logits[g]));
   Projected o;
   o.mean = mean;
   o.depth = pc.z;
