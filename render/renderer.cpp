@@ -42,7 +42,7 @@ std::uint32_t packed_tile_key(const TileKeys& layout, std::uint32_t tile, float 
 Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
     : ctx_(&ctx),
       staged_(pick_staged(ctx, staged)),
-      project_(ctx, {"project", spirv::render_project, 10, sizeof(ViewPush), {kProjectWG}}),
+      project_(ctx, {"project", spirv::render_project, 11, sizeof(ViewPush), {kProjectWG}}),
       emit_(ctx, {"emit_keys", spirv::render_emit_keys, 4, sizeof(EmitPush), {kProjectWG}}),
       ranges_(ctx, {"tile_ranges", spirv::render_tile_ranges, 2, sizeof(RangesPush), {256}}),
       composite_(ctx, staged_ ? gpu::KernelDesc{"composite", spirv::render_composite, 8, sizeof(CompositePush)}
@@ -52,6 +52,7 @@ Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
       sort_(ctx),
       projected_(ctx, "projected gaussians"),
       tiles_(ctx, "tiles touched"),
+      visible_(ctx, "visible (3DGS radii > 0)"),
       offsets_(ctx, "intersection offsets"),
       total_(ctx, "intersection count"),
       keys_(ctx, "tile/depth keys"),
@@ -80,6 +81,11 @@ const gpu::Buffer& Renderer::tiles_buffer() const {
   return *frame_.tiles;
 }
 
+const gpu::Buffer& Renderer::visible_buffer() const {
+  if (!frame_.valid) throw Error("render: visible_buffer() before the first forward()");
+  return *frame_.visible;
+}
+
 RenderedImage Renderer::render(const DeviceModel& model, const Intrinsics& k, const Pose& pose,
                                const RenderOptions& options) {
   forward(model, k, pose, options);
@@ -105,6 +111,7 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
 
   const gpu::Buffer& projected = projected_.at_least(std::max<std::size_t>(n, 1) * 64);
   const gpu::Buffer& touched = tiles_.at_least(std::max<std::size_t>(n, 1) * 4);
+  const gpu::Buffer& visible = visible_.at_least(std::max<std::size_t>(n, 1) * 4);
   const gpu::Buffer& offsets = offsets_.at_least(std::max<std::size_t>(n, 1) * 4);
   const gpu::Buffer& total = total_.at_least(4);
   const gpu::Buffer& ranges = tile_ranges_.at_least(std::size_t(tiles) * 8);
@@ -125,7 +132,7 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
     cmd.dispatch(project_,
                  {&model.buffer(A::kPositions), &model.buffer(A::kLogScales), &model.buffer(A::kRotations),
                   &model.buffer(A::kOpacity), &model.buffer(A::kShDc), &model.buffer(A::kShRestR),
-                  &model.buffer(A::kShRestG), &model.buffer(A::kShRestB), &projected, &touched},
+                  &model.buffer(A::kShRestG), &model.buffer(A::kShRestB), &projected, &touched, &visible},
                  p, gpu::groups_1d(gpu::ceil_div(n, kProjectWG), info));
     cmd.stage("scan");
     scan_.record(cmd, touched, offsets, n, &total);
@@ -181,6 +188,7 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
   frame_.alpha = &alpha;
   frame_.depth = &depth;
   frame_.tiles = &touched;
+  frame_.visible = &visible;
 }
 
 }  // namespace splatpose::render

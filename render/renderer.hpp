@@ -62,9 +62,14 @@ class Renderer {
   // composited (what render() downloads), H*W float32 alpha (1 - final transmittance).
   const gpu::Buffer& color_buffer() const;
   const gpu::Buffer& alpha_buffer() const;
-  // Per Gaussian of the last forward(), uint32: the tiles its 3-sigma square touches; 0
-  // for every culled Gaussian (3DGS's radii == 0), so it is also the visibility mask.
+  // Per Gaussian of the last forward(), uint32: the tiles its rectangle touches (0: it
+  // blends nowhere).
   const gpu::Buffer& tiles_buffer() const;
+  // Per Gaussian of the last forward(), uint32: 1 where 3DGS would count it visible (its
+  // radii > 0: in front of the near plane, non-degenerate, 3DGS's rectangle on screen),
+  // even if it is too faint to blend anywhere; 0 elsewhere. The densification statistics
+  // count views by it.
+  const gpu::Buffer& visible_buffer() const;
 
   // Records the backward pass of the last forward() into `cmd` (the caller submits).
   // grad_color = dL/d(color_buffer()), same layout. `grads` is resized to model.size()
@@ -89,7 +94,8 @@ class Renderer {
     Pose pose;
     RenderOptions options;
     const gpu::Buffer *projected = nullptr, *values = nullptr, *ranges = nullptr, *last = nullptr,
-                      *final_T = nullptr, *color = nullptr, *alpha = nullptr, *depth = nullptr, *tiles = nullptr;
+                      *final_T = nullptr, *color = nullptr, *alpha = nullptr, *depth = nullptr, *tiles = nullptr,
+                      *visible = nullptr;
   };
 
   const gpu::Context* ctx_;
@@ -97,7 +103,7 @@ class Renderer {
   gpu::Kernel project_, emit_, ranges_, composite_;
   gpu::PrefixSum scan_;
   gpu::RadixSorter sort_;
-  gpu::ScratchBuffer projected_, tiles_, offsets_, total_, keys_, values_, tile_ranges_;
+  gpu::ScratchBuffer projected_, tiles_, visible_, offsets_, total_, keys_, values_, tile_ranges_;
   gpu::ScratchBuffer color_, alpha_, depth_, last_, final_T_;
   gpu::Commands cmd_;  // reused every frame
   FrameStats stats_;

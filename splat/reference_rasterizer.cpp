@@ -152,6 +152,11 @@ ProjectedGaussian project_reference(const GaussianModel& m, std::size_t g, const
   out.rect_max = Eigen::Vector2i(tile_bound(out.mean2d.x() + radius + s.tile - 1, s.tile, gx),
                                  tile_bound(out.mean2d.y() + radius + s.tile - 1, s.tile, gy));
 
+  if (out.rect_max.x() <= out.rect_min.x() || out.rect_max.y() <= out.rect_min.y()) {
+    out.cull = Cull::off_screen;
+    return out;
+  }
+
   // No pixel reaches the alpha cut (opacity exp(power) >= 1/255) beyond Mahalanobis
   // distance sqrt(2 ln(255 opacity)): none at all below opacity 1/255, and otherwise none
   // outside the box around that ellipse, +-reach sqrt(a) by +-reach sqrt(c). The
@@ -161,14 +166,14 @@ ProjectedGaussian project_reference(const GaussianModel& m, std::size_t g, const
     return out;
   }
   const double reach = std::sqrt(2.0 * std::log(255.0 * out.opacity));
-  out.extent = Eigen::Vector2d(reach * std::sqrt(a), reach * std::sqrt(c));
+  out.extent = kExtentMargin * reach * Eigen::Vector2d(std::sqrt(a), std::sqrt(c));
   for (int axis = 0; axis < 2; ++axis) {
     const int grid = axis == 0 ? gx : gy;
     out.rect_min[axis] = std::max(out.rect_min[axis], tile_floor(out.mean2d[axis] - out.extent[axis], s.tile, grid));
     out.rect_max[axis] = std::min(out.rect_max[axis], tile_floor(out.mean2d[axis] + out.extent[axis], s.tile, grid) + 1);
   }
   if (out.rect_max.x() <= out.rect_min.x() || out.rect_max.y() <= out.rect_min.y()) {
-    out.cull = Cull::off_screen;
+    out.cull = Cull::transparent;
     return out;
   }
   out.visible = true;

@@ -10,14 +10,16 @@
 //    Jacobian only; cov2d = J R_cw Sigma R_cw^T J^T + 0.3 I; culled if det <= 0.
 //  * mean2d = (fx x/z + cx - 0.5, fy y/z + cy - 0.5): pixel (i, j) is sampled at (i, j).
 //  * radius = ceil(3 sqrt(lambda_max)), lambda_max = mid + sqrt(max(0.1, mid^2 - det));
-//    tile rectangle as 3DGS getRect, half-open [rect_min, rect_max) in tiles.
+//    tile rectangle as 3DGS getRect, half-open [rect_min, rect_max) in tiles; culled as
+//    off_screen if empty (3DGS's radii == 0).
 //  * culled as transparent if opacity < 1/255: no pixel can pass the alpha cut below.
-//  * extent = reach (sqrt(a), sqrt(c)) for cov2d (a, b, c), reach = sqrt(2 ln(255
-//    opacity)): the box around the ellipse outside which opacity exp(power) < 1/255.
+//  * extent = kExtentMargin reach (sqrt(a), sqrt(c)) for cov2d (a, b, c), reach =
+//    sqrt(2 ln(255 opacity)): the box around the ellipse outside which opacity exp(power)
+//    < 1/255, widened by 1 % for the device, whose float conic loses bits to cancellation.
 //    The rectangle keeps only the tiles the box touches, so it drops only blends the
 //    alpha cut skips anyway: images equal 3DGS's (tested against render_naive, which
-//    uses 3DGS's rectangle alone). Culled if the rectangle is empty. A Gaussian touches a
-//    pixel only if the pixel's tile lies in its rectangle.
+//    uses 3DGS's rectangle alone). Culled as transparent if that leaves it empty. A
+//    Gaussian touches a pixel only if the pixel's tile lies in its rectangle.
 //  * colour = max(0, SH(dir) + 0.5), dir = normalise(position - camera centre), real SH
 //    in the order of 3DGS computeColorFromSH, no upper clamp.
 //  * Blend order: p_cam.z ascending, ties by Gaussian index. (The device sorts by the
@@ -37,6 +39,8 @@
 
 namespace splatpose::splat {
 
+inline constexpr double kExtentMargin = 1.01;  // shaders/include/splat_common.glsl: EXTENT_MARGIN
+
 struct RenderSettings {
   Eigen::Vector3d background{1, 1, 1};
   double near = 0.2;
@@ -50,7 +54,9 @@ struct RenderResult {
 };
 
 // Why a Gaussian is not drawn (the first test that fails, in this order).
-enum class Cull { none, near_plane, degenerate, transparent, off_screen };
+// transparent: on screen for 3DGS (its radii > 0, so it counts as visible there) but
+// too faint to blend at any pixel of its rectangle.
+enum class Cull { none, near_plane, degenerate, off_screen, transparent };
 
 struct ProjectedGaussian {
   bool visible = false;  // cull == Cull::none

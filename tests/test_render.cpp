@@ -144,10 +144,13 @@ TEST(RenderTileKeys, PackedWhileTwelveTileBitsFit) {
 }
 
 // Two opaque discs 3e-4 apart in depth (above the packed keys' resolution, far below a
-// pixel): the front one must win whichever index it has.
+// pixel): the front one must win whichever index it has, with few tiles (28 depth bits
+// kept) and with 4096 (1024 px: 20 bits, the coarsest packed layout).
 TEST_F(Render, CloseDepthsKeepTheirOrder) {
   render::DeviceModel model(ctx());
   render::Renderer renderer(ctx());
+  ASSERT_EQ(render::tile_keys(64 * 48).tile_shift, 20u);  // 1024 x 768: 12 tile bits
+  for (const int size : {64, 1024})
   for (int front = 0; front < 2; ++front) {
     splat::GaussianModel scene;
     scene.resize(2);
@@ -158,14 +161,46 @@ TEST_F(Render, CloseDepthsKeepTheirOrder) {
       for (int c = 0; c < 3; ++c)  // colour 0.5 + 0.2821 dc: front red, back blue
         scene.sh_dc[3 * g + c] = c == (g == front ? 0 : 2) ? 1.8f : -1.8f;
     }
-    const Intrinsics k = camera_for(64, 48);
+    const Intrinsics k = camera_for(size, size * 3 / 4);
     const splat::RenderResult ref = splat::render_reference(scene, k, Pose{});
     model.upload(scene);
     const render::RenderedImage got = renderer.render(model, k, Pose{});
-    EXPECT_GE(psnr(got.rgb, ref.rgb), 45.0) << "front Gaussian " << front;
-    EXPECT_GT(got.rgb.at(32, 24, 0), 0.9f) << "front Gaussian " << front;
-    EXPECT_LT(got.rgb.at(32, 24, 2), 0.1f) << "front Gaussian " << front;
+    EXPECT_GE(psnr(got.rgb, ref.rgb), 45.0) << size << " px, front Gaussian " << front;
+    EXPECT_GT(got.rgb.at(size / 2, size * 3 / 8, 0), 0.9f) << size << " px, front Gaussian " << front;
+    EXPECT_LT(got.rgb.at(size / 2, size * 3 / 8, 2), 0.1f) << size << " px, front Gaussian " << front;
   }
+}
+
+// visible_buffer() is 3DGS's visibility (radii > 0); tiles_buffer() what is blended. A
+// Gaussian too faint to blend is visible with no tiles, as the reference's `transparent`.
+TEST_F(Render, FaintGaussiansAreVisibleWithoutTiles) {
+  splat::GaussianModel scene;
+  scene.resize(4);
+  const float pos[4][3] = {{0, 0, 3}, {0.1f, 0, 3}, {40, 0, 3}, {0, 0, -2}};  // in view, in view, aside, behind
+  const float logit[4] = {2.0f, -7.0f, 2.0f, 2.0f};                           // g1: opacity 0.0009
+  for (int g = 0; g < 4; ++g) {
+    for (int a = 0; a < 3; ++a) {
+      scene.positions[3 * g + a] = pos[g][a];
+      scene.log_scales[3 * g + a] = std::log(0.05f);
+    }
+    scene.opacity_logits[g] = logit[g];
+  }
+  const Intrinsics k = camera_for(64, 48);
+  render::DeviceModel model(ctx());
+  render::Renderer renderer(ctx());
+  model.upload(scene);
+  renderer.forward(model, k, Pose{});
+  const std::vector<std::uint32_t> tiles = renderer.tiles_buffer().download<std::uint32_t>(4);
+  const std::vector<std::uint32_t> visible = renderer.visible_buffer().download<std::uint32_t>(4);
+  EXPECT_GT(tiles[0], 0u);
+  EXPECT_EQ(tiles[1], 0u);
+  EXPECT_EQ(tiles[2], 0u);
+  EXPECT_EQ(tiles[3], 0u);
+  EXPECT_EQ(visible, (std::vector<std::uint32_t>{1, 1, 0, 0}));
+  const auto proj = splat::project_all_reference(scene, k, Pose{});
+  EXPECT_EQ(proj[1].cull, splat::Cull::transparent);
+  for (int g = 0; g < 4; ++g)
+    EXPECT_EQ(visible[g] == 1u, proj[g].cull == splat::Cull::none || proj[g].cull == splat::Cull::transparent) << g;
 }
 
 // Over 4096 tiles the keys take two words (render::tile_keys); the same bar as above.

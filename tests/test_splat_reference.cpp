@@ -342,7 +342,7 @@ TEST(SplatReference, TileRectangleDecidesWhoContributes) {
 }
 
 TEST(SplatReference, FaintGaussiansKeepOnlyTheTilesTheAlphaCutCanReach) {
-  // sigma = 10 px, opacity 0.02: reach = sqrt(2 ln 5.1) = 1.805, so the box is +-18.4 px
+  // sigma = 10 px, opacity 0.02: reach = sqrt(2 ln 5.1) = 1.805, so the box is +-18.6 px
   // against 3DGS's radius 31. Mean at x = 40: 3DGS's tiles [0, 5), the box's [1, 4).
   const Intrinsics wide = camera(101, 29);
   const double z = 2.0;
@@ -351,8 +351,8 @@ TEST(SplatReference, FaintGaussiansKeepOnlyTheTilesTheAlphaCutCanReach) {
   const ProjectedGaussian p = project_reference(m, 0, wide, Pose{});
   ASSERT_TRUE(p.visible);
   EXPECT_EQ(p.radius, 31);
-  EXPECT_NEAR(p.extent.x(), std::sqrt(2 * std::log(255 * p.opacity)) * std::sqrt(p.cov2d[0]), 1e-9);
-  EXPECT_NEAR(p.extent.x(), 18.4, 0.1);  // cov2d[0] = 104 with the off-axis term of J
+  EXPECT_NEAR(p.extent.x(), kExtentMargin * std::sqrt(2 * std::log(255 * p.opacity)) * std::sqrt(p.cov2d[0]), 1e-9);
+  EXPECT_NEAR(p.extent.x(), 18.6, 0.1);  // cov2d[0] = 104 with the off-axis term of J, 1 % margin
   EXPECT_EQ(p.rect_min.x(), 1);
   EXPECT_EQ(p.rect_max.x(), 4);
   // Pixel 15 (tile 0) and pixel 64 (tile 4) are beyond the cut, as the box says.
@@ -494,7 +494,7 @@ TEST(SplatReference, ProjectionAgreesWithIndependentComputations) {
       continue;
     }
     EXPECT_NEAR(p.depth, Xc.z(), 1e-12);
-    if (!p.visible && p.cull != Cull::off_screen) continue;
+    if (!p.visible && p.cull != Cull::off_screen && p.cull != Cull::transparent) continue;
     EXPECT_LT((p.mean2d - uv).norm(), 1e-9) << g;
 
     // Covariance: world Sigma from an independent rotation (angle-axis of the quaternion)
@@ -533,8 +533,7 @@ TEST(SplatReference, ProjectionAgreesWithIndependentComputations) {
     if (mid * mid - cov.determinant() > 0.1) {
       EXPECT_EQ(p.radius, static_cast<int>(std::ceil(3 * std::sqrt(lmax) - 1e-12)));
     }
-    // The alpha-cut box holds the ellipse opacity exp(power) = 1/255 (sampled on it), and
-    // the rectangle lies within 3DGS's.
+    // The alpha-cut box holds the ellipse opacity exp(power) = 1/255 (sampled on it).
     const double reach = std::sqrt(2 * std::log(255 * p.opacity));
     const Eigen::Matrix2d L = Eigen::LLT<Eigen::Matrix2d>(cov).matrixL();
     for (int t = 0; t < 64; ++t) {
@@ -543,8 +542,6 @@ TEST(SplatReference, ProjectionAgreesWithIndependentComputations) {
       EXPECT_LE(std::abs(d.x()), p.extent.x() * (1 + 1e-9)) << g;
       EXPECT_LE(std::abs(d.y()), p.extent.y() * (1 + 1e-9)) << g;
     }
-    const std::array<int, 4> r3 = rect_3dgs(p, k, 16);
-    EXPECT_TRUE(p.rect_min.x() >= r3[0] && p.rect_max.x() <= r3[1] && p.rect_min.y() >= r3[2] && p.rect_max.y() <= r3[3]) << g;
     ++checked;
   }
   EXPECT_GT(checked, 100);

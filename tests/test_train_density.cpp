@@ -234,7 +234,7 @@ TEST_F(TrainDensity, StatisticsCountOnlyVisibleGaussians) {
   renderer.forward(view, k, Pose{});
   for (int rep = 0; rep < 2; ++rep) {
     gpu::Commands cmd(ctx());
-    dc.record_stats(cmd, dg, renderer.tiles_buffer(), grad);
+    dc.record_stats(cmd, dg, renderer.visible_buffer(), grad);
     cmd.submit_and_wait();
   }
   const auto acc = dg.grad_accum().download<float>(4), views = dg.view_count().download<float>(4);

@@ -31,7 +31,7 @@ class DensityControl {
   explicit DensityControl(const gpu::Context& ctx);
 
   // Accumulates |mean2d gradient| (2 floats per Gaussian) and the view count for the
-  // Gaussians the view drew: `visible` is nonzero for them (Renderer::tiles_buffer()).
+  // Gaussians the view drew: `visible` is nonzero for them (Renderer::visible_buffer()).
   void record_stats(gpu::Commands& cmd, const DeviceGaussians& model, const gpu::Buffer& visible,
                     const gpu::Buffer& mean2d_grad);
   // Clone, split and prune; submits its own work. Zeroes the statistics of every Gaussian.

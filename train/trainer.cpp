@@ -178,7 +178,7 @@ TrainResult train_gaussians(const gpu::Context& ctx, const std::vector<TrainingV
     renderer.record_backward(cmd, view_model, grad_color, grads);
     if (in_densify) {
       cmd.stage("densify stats");
-      density.record_stats(cmd, model, renderer.tiles_buffer(), grads.mean2d());
+      density.record_stats(cmd, model, renderer.visible_buffer(), grads.mean2d());
     }
     // 3DGS replaces the parameter tensors when it densifies (and the opacity when it
     // resets it); the new tensors have no gradient, so that iteration takes no step.

@@ -20,6 +20,9 @@ layout(std430, binding = 6) readonly buffer ShRestG { float sh_rest_g[]; };
 layout(std430, binding = 7) readonly buffer ShRestB { float sh_rest_b[]; };
 layout(std430, binding = 8) writeonly buffer Out { Projected projected[]; };
 layout(std430, binding = 9) writeonly buffer Tiles { uint tiles_touched[]; };
+// 1 where 3DGS's own rectangle is not empty (its radii > 0): the densification statistics
+// count the view then, even where the cut below leaves no tile.
+layout(std430, binding = 10) writeonly buffer Visible { uint visible[]; };
 
 layout(push_constant) uniform Push {
   vec4 r0;              // rows of R (world -> camera) with t in w
@@ -67,6 +70,14 @@ vec3 sh_color(uint g, vec3 dir, uint degree) {
 void cull(uint g) {
   tiles_touched[g] = 0u;
   projected[g].tiles = 0u;
+  visible[g] = 0u;
+}
+
+// In 3DGS's rectangle but nowhere bright enough to blend: no tiles, still visible.
+void transparent(uint g) {
+  tiles_touched[g] = 0u;
+  projected[g].tiles = 0u;
+  visible[g] = 1u;
 }
 
 void main() {
@@ -118,23 +129,29 @@ void main() {
   const float lambda = mid + sqrt(max(0.1, mid * mid - det));
   const float radius = ceil(3.0 * sqrt(lambda));
   const ivec2 grid = ivec2((sizes.z + TILE - 1) / TILE, (sizes.w + TILE - 1) / TILE);
-  // Truncation toward zero, as the reference's int() does; clamped first, because
-  // converting a float outside the int range is undefined.
+  // 3DGS's rectangle (getRect). Truncation toward zero, as the reference's int() does;
+  // clamped first, because converting a float outside the int range is undefined.
   const vec2 gridf = vec2(grid) + 1.0;
   ivec2 lo = min(grid, max(ivec2(0), ivec2(clamp((mean - radius) / float(TILE), vec2(-1.0), gridf))));
   ivec2 hi = min(grid, max(ivec2(0), ivec2(clamp((mean + radius + float(TILE - 1)) / float(TILE), vec2(-1.0), gridf))));
-  // Only the tiles of the box outside which opacity exp(power) < 1/255, the composite's
-  // cut (reference_rasterizer.hpp, "extent"): same image, fewer intersections.
-  const float opacity = 1.0 / (1.0 + exp(-opacity_logits[g]));
-  if (255.0 * opacity < 1.0) {
+  if (hi.x <= lo.x || hi.y <= lo.y) {
     cull(g);
     return;
   }
-  const vec2 extent = sqrt(2.0 * log(255.0 * opacity)) * sqrt(vec2(a, c));
+  // Cut to the tiles of the box outside which opacity exp(power) < 1/255, the composite's
+  // cut (reference_rasterizer.hpp, "extent"): same image, fewer intersections. The box
+  // is widened by EXTENT_MARGIN: the composite tests the float conic, whose det loses
+  // bits to cancellation. NaN (a NaN logit mid-training) fails the test and is culled.
+  const float opacity = 1.0 / (1.0 + exp(-opacity_logits[g]));
+  const vec2 extent = EXTENT_MARGIN * sqrt(2.0 * log(255.0 * opacity)) * sqrt(vec2(a, c));
+  if (!(255.0 * opacity >= 1.0 && extent.x >= 0.0 && extent.y >= 0.0)) {
+    transparent(g);
+    return;
+  }
   lo = max(lo, ivec2(clamp(floor((mean - extent) / float(TILE)), vec2(-1.0), vec2(grid))));
   hi = min(hi, ivec2(clamp(floor((mean + extent) / float(TILE)), vec2(-1.0), vec2(grid))) + 1);
   if (hi.x <= lo.x || hi.y <= lo.y) {
-    cull(g);
+    transparent(g);
     return;
   }
   const uint tiles = uint((hi.x - lo.x) * (hi.y - lo.y));
@@ -149,4 +166,5 @@ void main() {
   o.rect = uvec4(lo.x, hi.x, lo.y, hi.y);
   projected[g] = o;
   tiles_touched[g] = tiles;
+  visible[g] = 1u;
 }
