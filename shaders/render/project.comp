@@ -67,17 +67,12 @@ vec3 sh_color(uint g, vec3 dir, uint degree) {
   return max(result + 0.5, 0.0);
 }
 
-void cull(uint g) {
+// No tiles to blend. `visible`: 3DGS still counts it (its rectangle is on screen, but it
+// is nowhere bright enough to blend).
+void cull(uint g, bool visible_to_3dgs) {
   tiles_touched[g] = 0u;
   projected[g].tiles = 0u;
-  visible[g] = 0u;
-}
-
-// In 3DGS's rectangle but nowhere bright enough to blend: no tiles, still visible.
-void transparent(uint g) {
-  tiles_touched[g] = 0u;
-  projected[g].tiles = 0u;
-  visible[g] = 1u;
+  visible[g] = visible_to_3dgs ? 1u : 0u;
 }
 
 void main() {
@@ -88,7 +83,7 @@ void main() {
   const mat3 R = transpose(mat3(r0.xyz, r1.xyz, r2.xyz));  // GLSL matrices are column-major
   const vec3 pc = R * p + vec3(r0.w, r1.w, r2.w);
   if (pc.z <= center_near.w) {
-    cull(g);
+    cull(g, false);
     return;
   }
 
@@ -119,7 +114,7 @@ void main() {
   const float c = dot(t1, sigma * t1) + 0.3;
   const float det = a * c - b * b;
   if (!(det > 0.0)) {
-    cull(g);
+    cull(g, false);
     return;
   }
   const vec3 conic = vec3(c, -b, a) / det;
@@ -135,7 +130,7 @@ void main() {
   ivec2 lo = min(grid, max(ivec2(0), ivec2(clamp((mean - radius) / float(TILE), vec2(-1.0), gridf))));
   ivec2 hi = min(grid, max(ivec2(0), ivec2(clamp((mean + radius + float(TILE - 1)) / float(TILE), vec2(-1.0), gridf))));
   if (hi.x <= lo.x || hi.y <= lo.y) {
-    cull(g);
+    cull(g, false);
     return;
   }
   // Cut to the tiles of the box outside which opacity exp(power) < 1/255, the composite's
@@ -145,13 +140,13 @@ void main() {
   const float opacity = 1.0 / (1.0 + exp(-opacity_logits[g]));
   const vec2 extent = EXTENT_MARGIN * sqrt(2.0 * log(255.0 * opacity)) * sqrt(vec2(a, c));
   if (!(255.0 * opacity >= 1.0 && extent.x >= 0.0 && extent.y >= 0.0)) {
-    transparent(g);
+    cull(g, true);
     return;
   }
   lo = max(lo, ivec2(clamp(floor((mean - extent) / float(TILE)), vec2(-1.0), vec2(grid))));
   hi = min(hi, ivec2(clamp(floor((mean + extent) / float(TILE)), vec2(-1.0), vec2(grid))) + 1);
   if (hi.x <= lo.x || hi.y <= lo.y) {
-    transparent(g);
+    cull(g, true);
     return;
   }
   const uint tiles = uint((hi.x - lo.x) * (hi.y - lo.y));
