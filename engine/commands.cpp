@@ -10,6 +10,7 @@ namespace splatpose::gpu {
 static constexpr std::uint32_t kSetsPerPool = 256;
 static constexpr std::uint32_t kMaxBindings = 16;
 static constexpr std::uint32_t kMaxUniformBindings = 2;  // per set, on average over a pool
+static constexpr std::uint32_t kMaxTexelBindings = 2;    // per set, on average over a pool
 
 Groups groups_1d(std::uint64_t count, const DeviceInfo& info) {
   const std::uint64_t max_x = std::max<std::uint32_t>(1, info.max_workgroup_count[0]);
@@ -41,9 +42,10 @@ void Commands::begin_if_needed() {
 vk::DescriptorSet Commands::allocate_set(const Kernel& kernel) {
   if (pools_used_ == 0 || sets_in_last_pool_ == kSetsPerPool) {  // the next pool: a reset one, else a new one
     if (pools_used_ == pools_.size()) {
-      const std::array<vk::DescriptorPoolSize, 2> sizes{
+      const std::array<vk::DescriptorPoolSize, 3> sizes{
           vk::DescriptorPoolSize(vk::DescriptorType::eStorageBuffer, kSetsPerPool * kMaxBindings),
-          vk::DescriptorPoolSize(vk::DescriptorType::eUniformBuffer, kSetsPerPool * kMaxUniformBindings)};
+          vk::DescriptorPoolSize(vk::DescriptorType::eUniformBuffer, kSetsPerPool * kMaxUniformBindings),
+          vk::DescriptorPoolSize(vk::DescriptorType::eUniformTexelBuffer, kSetsPerPool * kMaxTexelBindings)};
       pools_.emplace_back(ctx_->device(), vk::DescriptorPoolCreateInfo({}, kSetsPerPool, sizes));
     }
     ++pools_used_;
@@ -98,11 +100,27 @@ void Commands::dispatch(const Kernel& kernel, std::initializer_list<Binding> buf
       throw Error("kernel " + kernel.name() + ": uniform binding " + std::to_string(binding) + " of " + b.buffer->label() +
                   " exceeds the device's uniform-buffer range or offset alignment");
     infos.emplace_back(b.buffer->handle(), b.offset, b.range ? b.range : VK_WHOLE_SIZE);
+    if (kernel.is_texel(binding)) {
+      // Whole vec4s only: a trailing partial texel (a buffer size not a multiple of 16) is
+      // not addressable, as it would not be through a vec4 storage-buffer array either.
+      constexpr std::size_t texel = 16;  // R32G32B32A32_SFLOAT
+      const std::size_t texels = range / texel;
+      if (texels == 0 || texels > info.max_texel_buffer_elements ||
+          b.offset % std::max<std::uint64_t>(info.min_texel_buffer_offset_alignment, 1))
+        throw Error("kernel " + kernel.name() + ": texel binding " + std::to_string(binding) + " of " +
+                    b.buffer->label() + " (" + std::to_string(range) +
+                    " bytes) is empty or exceeds the device's texel-buffer size or offset alignment");
+      views_.emplace_back(ctx_->device(), vk::BufferViewCreateInfo({}, b.buffer->handle(), vk::Format::eR32G32B32A32Sfloat,
+                                                                   b.offset, texels * texel));
+    }
     ++binding;
   }
   std::vector<vk::WriteDescriptorSet> writes;
-  for (std::uint32_t i = 0; i < infos.size(); ++i)
-    writes.emplace_back(set, i, 0, 1, kernel.descriptor_type(i), nullptr, &infos[i]);
+  std::size_t view = views_.size();
+  for (std::uint32_t i = infos.size(); i-- > 0;) {  // backwards: the views of this dispatch are the last ones
+    if (kernel.is_texel(i)) writes.emplace_back(set, i, 0, 1, kernel.descriptor_type(i), nullptr, nullptr, &*views_[--view]);
+    else writes.emplace_back(set, i, 0, 1, kernel.descriptor_type(i), nullptr, &infos[i]);
+  }
   ctx_->device().updateDescriptorSets(writes, {});
 
   const vk::raii::CommandBuffer& cmd = buffers_[0];
@@ -180,6 +198,7 @@ void Commands::submit_and_wait() {
   // The pools are reset, not destroyed: recreating them each submission (large host
   // allocations in the driver) slowed the CPU work after it (`bench`: SIFT +20 ms).
   for (std::size_t i = 0; i < pools_used_; ++i) pools_[i].reset();
+  views_.clear();
   pools_used_ = 0;
   sets_in_last_pool_ = 0;
   stage_names_.clear();

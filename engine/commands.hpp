@@ -26,6 +26,7 @@ inline std::uint64_t ceil_div(std::uint64_t a, std::uint64_t b) { return (a + b 
 
 // One buffer binding of a dispatch: a whole buffer (implicit from a pointer), or a
 // window of it, which a uniform-buffer binding needs (at most max_uniform_buffer_range).
+// A texel binding (KernelDesc::texel_bindings) views the window as whole vec4 texels.
 struct Binding {
   const Buffer* buffer = nullptr;
   std::size_t offset = 0, range = 0;  // range 0: to the end of the buffer
@@ -77,6 +78,7 @@ class Commands {
   std::vector<vk::raii::DescriptorPool> pools_;  // kept across submissions, reset after each
   std::size_t pools_used_ = 0;                     // by the current recording
   std::uint32_t sets_in_last_pool_ = 0;            // in pools_[pools_used_ - 1]
+  std::vector<vk::raii::BufferView> views_;        // texel-buffer views of the current recording
   vk::raii::QueryPool queries_{nullptr};
   std::uint32_t max_stages_;
   std::vector<std::string> stage_names_;

@@ -36,6 +36,8 @@ struct DeviceInfo {
   std::uint64_t max_storage_buffer_range = 0;
   std::uint32_t max_uniform_buffer_range = 0;        // 64 KiB on most devices
   std::uint64_t min_uniform_buffer_offset_alignment = 0;
+  std::uint32_t max_texel_buffer_elements = 0;         // 65536 guaranteed, 2^27 on lavapipe
+  std::uint64_t min_texel_buffer_offset_alignment = 0;
   std::uint64_t max_memory_allocation_size = 0;
   std::uint32_t max_shared_memory_bytes = 0;
   std::uint32_t max_workgroup_invocations = 0;

@@ -19,6 +19,10 @@ struct KernelDesc {
   std::uint32_t push_bytes = 0;          // size of the push-constant block (multiple of 4)
   std::vector<std::uint32_t> spec;       // specialisation constants, by id
   std::uint32_t uniform_bindings = 0;    // bit i set: binding i is a uniform buffer, not a storage buffer
+  // Bit i set: binding i is a uniform texel buffer of vec4 (R32G32B32A32_SFLOAT; GLSL
+  // `uniform samplerBuffer`, read with texelFetch). Why: lavapipe turns each storage-buffer
+  // load into a branchy loop over the SIMD lanes, a texel fetch into straight-line loads.
+  std::uint32_t texel_bindings = 0;
 };
 
 class Kernel {
@@ -28,8 +32,11 @@ class Kernel {
   const std::string& name() const { return desc_.name; }
   std::uint32_t buffer_count() const { return desc_.buffers; }
   bool is_uniform(std::uint32_t binding) const { return (desc_.uniform_bindings >> binding) & 1u; }
+  bool is_texel(std::uint32_t binding) const { return (desc_.texel_bindings >> binding) & 1u; }
   vk::DescriptorType descriptor_type(std::uint32_t binding) const {
-    return is_uniform(binding) ? vk::DescriptorType::eUniformBuffer : vk::DescriptorType::eStorageBuffer;
+    return is_texel(binding)     ? vk::DescriptorType::eUniformTexelBuffer
+           : is_uniform(binding) ? vk::DescriptorType::eUniformBuffer
+                                 : vk::DescriptorType::eStorageBuffer;
   }
   std::uint32_t push_bytes() const { return desc_.push_bytes; }
   vk::Pipeline pipeline() const { return *pipeline_; }

@@ -114,6 +114,8 @@ DeviceInfo probe_device(const vk::raii::PhysicalDevice& device, std::uint32_t in
   d.max_storage_buffer_range = p.limits.maxStorageBufferRange;
   d.max_uniform_buffer_range = p.limits.maxUniformBufferRange;
   d.min_uniform_buffer_offset_alignment = p.limits.minUniformBufferOffsetAlignment;
+  d.max_texel_buffer_elements = p.limits.maxTexelBufferElements;
+  d.min_texel_buffer_offset_alignment = p.limits.minTexelBufferOffsetAlignment;
   vk::PhysicalDeviceMaintenance3Properties m3;
   vk::PhysicalDeviceProperties2 props_m3;
   props_m3.pNext = &m3;

@@ -55,9 +55,13 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
   std::optional<gpu::Kernel>& composite = composite_bw_[cas][reduce][direct];
   if (!composite) {
     const std::uint32_t rows = direct ? kDirectRows : 1;
-    composite.emplace(*ctx_, gpu::KernelDesc{cas ? "composite_backward_cas" : "composite_backward",
-                                             cas ? spirv::render_composite_backward_cas : spirv::render_composite_backward,
-                                             7, sizeof(CompositePush), {reduce ? 1u : 0u, rows, 16 / rows}});
+    // The direct kernels read the Projected records as a texel buffer (blend_inputs.glsl).
+    const char* name = direct ? (cas ? "composite_backward_cas_direct" : "composite_backward_direct")
+                              : (cas ? "composite_backward_cas" : "composite_backward");
+    const auto spirv = direct ? (cas ? spirv::render_composite_backward_cas_direct : spirv::render_composite_backward_direct)
+                              : (cas ? spirv::render_composite_backward_cas : spirv::render_composite_backward);
+    composite.emplace(*ctx_, gpu::KernelDesc{name, spirv, 7, sizeof(CompositePush), {reduce ? 1u : 0u, rows, 16 / rows},
+                                             0, /*texel_bindings=*/direct ? 1u : 0u});
   }
   if (!project_bw_)
     project_bw_.emplace(*ctx_, gpu::KernelDesc{"project_backward", spirv::render_project_backward, 19,

@@ -47,7 +47,8 @@ Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
       ranges_(ctx, {"tile_ranges", spirv::render_tile_ranges, 2, sizeof(RangesPush), {256}}),
       composite_(ctx, staged_ ? gpu::KernelDesc{"composite", spirv::render_composite, 8, sizeof(CompositePush)}
                               : gpu::KernelDesc{"composite_direct", spirv::render_composite_direct, 8,
-                                                sizeof(CompositePush), {kDirectRows, 16 / kDirectRows}}),
+                                                sizeof(CompositePush), {kDirectRows, 16 / kDirectRows}, 0,
+                                                /*texel_bindings=*/1u}),
       scan_(ctx),
       sort_(ctx),
       projected_(ctx, "projected gaussians"),

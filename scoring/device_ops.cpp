@@ -20,9 +20,6 @@ struct ConvPush {
 struct PointwisePush {
   std::uint32_t m, n, k, act, has_residual, tiles_n;
 };
-struct PointwiseUniformPush {
-  std::uint32_t m, n, k, act, has_residual, tiles_n, m_base;
-};
 struct SeMeanPush {
   std::uint32_t planes, hw;
 };
@@ -52,9 +49,9 @@ struct BlurPush {
   float k[kMaxBlurTaps];
 };
 
-constexpr std::uint32_t kPointwiseTm = 16, kPointwiseTn = 64 * 4;  // pointwise{,_uniform}.comp: TM channels x 256 pixels
-// pointwise_uniform.comp's weight window: `uniform Weights { vec4 w[4096]; }`.
-constexpr std::size_t kUniformWindowBytes = 4096 * 16, kUniformWindowFloats = kUniformWindowBytes / 4;
+constexpr std::uint32_t kPointwiseTm = 16, kPointwiseTn = 64 * 4;  // pointwise{,_texel}.comp: TM channels x 256 pixels
+// conv2d_uniform.comp's weight window.
+constexpr std::size_t kUniformWindowBytes = 64 * 1024, kUniformWindowFloats = kUniformWindowBytes / 4;
 constexpr std::uint32_t kConvWg = 64, kConvChannels = 8;  // conv2d.comp: OCB
 constexpr std::uint32_t kConvUniformChannels = 16;       // conv2d_uniform.comp: OCB
 
@@ -82,7 +79,7 @@ std::vector<float> pack_squeeze_excite(const Layer& l) {
 }
 
 bool DeviceOps::supports(const gpu::DeviceInfo& info, WeightsPath path) {
-  return path != WeightsPath::UniformBuffer || info.max_uniform_buffer_range >= kUniformWindowBytes;
+  return path != WeightsPath::Uniform || info.max_uniform_buffer_range >= kUniformWindowBytes;
 }
 
 bool DeviceOps::conv_takes_uniform_weights(const Layer& l) {
@@ -94,14 +91,16 @@ bool DeviceOps::takes_depthwise_x4(int in_w, int out_w, int pad_left) {
   return in_w > 0 && out_w > 0 && in_w % 4 == 0 && out_w % 4 == 0 && pad_left >= 0;
 }
 
-bool DeviceOps::takes_uniform_weights(int m, int n, int k) {
-  return m > 0 && n > 0 && k > 0 && k % 4 == 0 && n % 4 == 0 && std::size_t(k) * kPointwiseTm <= kUniformWindowFloats;
+bool DeviceOps::takes_pointwise_texel(const gpu::DeviceInfo& info, int m, int n, int k) {
+  if (m <= 0 || n <= 0 || k <= 0 || m % 4 || n % 4 || k % 4) return false;
+  const std::size_t most = std::max({std::size_t(m) * k, std::size_t(k) * n, std::size_t(m) * n}) / 4;
+  return most <= info.max_texel_buffer_elements;
 }
 
 static DeviceOps::WeightsPath default_weights_path(const gpu::DeviceInfo& info) {
   using W = DeviceOps::WeightsPath;
   if (info.type != gpu::DeviceType::cpu) return W::Staged;
-  return DeviceOps::supports(info, W::UniformBuffer) ? W::UniformBuffer : W::Direct;
+  return DeviceOps::supports(info, W::Uniform) ? W::Uniform : W::Direct;
 }
 
 DeviceOps::DeviceOps(const gpu::Context& ctx, Choice choice)
@@ -114,12 +113,12 @@ DeviceOps::DeviceOps(const gpu::Context& ctx, Choice choice)
 
 const gpu::Kernel& DeviceOps::kernel(const std::string& name, std::span<const std::uint32_t> spirv,
                                      std::uint32_t buffers, std::uint32_t push_bytes, std::vector<std::uint32_t> spec,
-                                     std::uint32_t uniform_bindings) {
+                                     std::uint32_t uniform_bindings, std::uint32_t texel_bindings) {
   std::string key = name;
   for (std::uint32_t s : spec) key += "/" + std::to_string(s);
   auto it = kernels_.find(key);
   if (it == kernels_.end())
-    it = kernels_.emplace(key, std::make_unique<gpu::Kernel>(*ctx_, gpu::KernelDesc{name, spirv, buffers, push_bytes, spec, uniform_bindings}))
+    it = kernels_.emplace(key, std::make_unique<gpu::Kernel>(*ctx_, gpu::KernelDesc{name, spirv, buffers, push_bytes, spec, uniform_bindings, texel_bindings}))
              .first;
   last_kernel_ = name;
   return *it->second;
@@ -138,7 +137,7 @@ void DeviceOps::conv(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& weig
   ConvPush p{u32(in_shape.channels), u32(in_shape.height), u32(in_shape.width), u32(batch), u32(oh), u32(ow),
              u32(l.stride),           act_code(l.activation), l.pad.top,        l.pad.left,  u32(l.out_channels)};
   // Dense: the weights through a uniform buffer on CPU drivers when they fit one block.
-  const bool uniform = weights_ == WeightsPath::UniformBuffer && conv_takes_uniform_weights(l);
+  const bool uniform = weights_ == WeightsPath::Uniform && conv_takes_uniform_weights(l);
   // x: pixel blocks; y: planes (depthwise) or image x block of output channels (dense).
   const std::uint64_t pixel_groups = gpu::ceil_div(std::uint64_t(oh) * ow, kConvWg);
   const std::uint64_t y =
@@ -177,27 +176,23 @@ void DeviceOps::pointwise(gpu::Commands& cmd, int m, int n, int k, Activation ac
   const std::uint32_t tiles_n = u32(gpu::ceil_div(n, kPointwiseTn));
   // Without a residual the binding is never read; the input stands in for it.
   const gpu::Buffer& res = residual ? *residual : in;
-  if (weights_ == WeightsPath::UniformBuffer && takes_uniform_weights(m, n, k)) {
-    // One dispatch per window of whole TM-row tiles of W that fits the uniform buffer.
-    const std::size_t window_rows = kUniformWindowFloats / std::size_t(k) / kPointwiseTm * kPointwiseTm;
-    const std::size_t row_bytes = std::size_t(k) * sizeof(float);
-    if (weights.size() < std::size_t(m) * row_bytes) throw Error("pointwise: weights buffer smaller than M x K");
-    const gpu::Kernel& kern = kernel("pointwise_uniform", spirv::scoring_pointwise_uniform, 5,
-                                     sizeof(PointwiseUniformPush), {}, /*uniform_bindings=*/1u << 1);
-    for (std::size_t m_base = 0; m_base < std::size_t(m); m_base += window_rows) {
-      const std::size_t rows = std::min(window_rows, std::size_t(m) - m_base), offset = m_base * row_bytes;
-      const std::size_t range = std::min(kUniformWindowBytes, weights.size() - offset);
-      PointwiseUniformPush p{u32(m), u32(n), u32(k), act_code(act), residual ? 1u : 0u, tiles_n, u32(m_base)};
-      cmd.dispatch(kern, {&in, gpu::Binding(weights, offset, range), &bias, &res, &out}, p,
-                   gpu::groups_1d(gpu::ceil_div(rows, kPointwiseTm) * tiles_n, ctx_->info()));
-    }
+  const std::uint32_t tiles_m = u32(gpu::ceil_div(m, kPointwiseTm));
+  PointwisePush p{u32(m), u32(n), u32(k), act_code(act), residual ? 1u : 0u, tiles_n};
+  const gpu::Groups groups = gpu::groups_1d(std::uint64_t(tiles_m) * tiles_n, ctx_->info());
+  if (weights_ == WeightsPath::Uniform && takes_pointwise_texel(ctx_->info(), m, n, k)) {
+    // Each operand viewed as exactly its vec4s (the buffers may be larger scratch).
+    const auto view = [](const gpu::Buffer& b, std::size_t floats) { return gpu::Binding(b, 0, floats * sizeof(float)); };
+    const std::size_t mk = std::size_t(m) * k, kn = std::size_t(k) * n, mn = std::size_t(m) * n;
+    if (weights.size() < mk * 4 || bias.size() < std::size_t(m) * 4 || in.size() < kn * 4 || (residual && res.size() < mn * 4))
+      throw Error("pointwise: an operand buffer is smaller than its shape");
+    cmd.dispatch(kernel("pointwise_texel", spirv::scoring_pointwise_texel, 5, sizeof(PointwisePush), {}, 0,
+                        /*texel_bindings=*/0b1111),
+                 {view(in, kn), view(weights, mk), view(bias, m), view(res, residual ? mn : 4), &out}, p, groups);
     return;
   }
-  const std::uint32_t tiles_m = u32(gpu::ceil_div(m, kPointwiseTm));
   const WeightsPath v = weights_ == WeightsPath::Staged ? WeightsPath::Staged : WeightsPath::Direct;
-  PointwisePush p{u32(m), u32(n), u32(k), act_code(act), residual ? 1u : 0u, tiles_n};
   cmd.dispatch(kernel("pointwise", spirv::scoring_pointwise, 5, sizeof(PointwisePush), {std::uint32_t(v)}),
-               {&in, &weights, &bias, &res, &out}, p, gpu::groups_1d(std::uint64_t(tiles_m) * tiles_n, ctx_->info()));
+               {&in, &weights, &bias, &res, &out}, p, groups);
 }
 
 void DeviceOps::squeeze_excite(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& packed, const gpu::Buffer& in,

@@ -30,14 +30,15 @@ class DeviceOps {
  public:
   // How the convolutions read their weights. Staged: a tile in shared memory (GPUs;
   // pointwise.comp). Direct: from the storage buffer (pointwise.comp without barriers,
-  // conv2d.comp). UniformBuffer (CPU drivers): through a uniform buffer, with vec4 input
-  // loads in the 1x1 kernel (pointwise_uniform.comp, for the shapes
-  // takes_uniform_weights accepts) and 16 output channels per thread in the dense one
-  // (conv2d_uniform.comp, where conv_takes_uniform_weights); other shapes run Direct.
-  enum class WeightsPath : std::uint32_t { Direct = 0, Staged = 1, UniformBuffer = 2 };
+  // conv2d.comp). Uniform (CPU drivers): through uniform descriptors: the 1x1 kernel reads
+  // weights, inputs, bias and residual as uniform texel buffers of vec4
+  // (pointwise_texel.comp, for the shapes takes_pointwise_texel accepts), the dense one
+  // its weights from a uniform buffer, 16 output channels per thread (conv2d_uniform.comp,
+  // where conv_takes_uniform_weights); other shapes run Direct.
+  enum class WeightsPath : std::uint32_t { Direct = 0, Staged = 1, Uniform = 2 };
   static bool supports(const gpu::DeviceInfo& info, WeightsPath path);
-  // K and N multiples of 4, and 16 rows of W within pointwise_uniform.comp's 64 KiB window.
-  static bool takes_uniform_weights(int m, int n, int k);
+  // M, N and K multiples of 4 (vec4 texels), each operand within the device's texel-buffer size.
+  static bool takes_pointwise_texel(const gpu::DeviceInfo& info, int m, int n, int k);
   // A dense convolution whose whole weight tensor fits one 64 KiB window.
   static bool conv_takes_uniform_weights(const Layer& layer);
   // Depthwise convolutions with 4 outputs per invocation (depthwise_x4.comp; CPU drivers)
@@ -90,7 +91,7 @@ class DeviceOps {
   // The cached kernel `name` with these specialisation constants; also sets last_kernel_.
   const gpu::Kernel& kernel(const std::string& name, std::span<const std::uint32_t> spirv, std::uint32_t buffers,
                             std::uint32_t push_bytes, std::vector<std::uint32_t> spec = {},
-                            std::uint32_t uniform_bindings = 0);
+                            std::uint32_t uniform_bindings = 0, std::uint32_t texel_bindings = 0);
   gpu::Groups groups(std::uint64_t items, std::uint32_t wg) const;
 
   const gpu::Context* ctx_;

@@ -153,6 +153,37 @@ TEST_F(Engine, UniformBufferWindowBindingAndItsChecks) {
   EXPECT_GE(ctx().info().max_uniform_buffer_range, 16384u);  // the Vulkan minimum
 }
 
+TEST_F(Engine, TexelBufferWindowBindingAndItsChecks) {
+  // Binding 0 of texel_window.comp is a uniform texel buffer of vec4: bound to a window of a
+  // larger buffer, texel i is float 4 i of the window; the view holds whole texels only.
+  Kernel k(ctx(), {"texel_window", spirv::testing_texel_window, 2, 4, {}, 0, /*texel_bindings=*/1u});
+  EXPECT_TRUE(k.is_texel(0));
+  EXPECT_FALSE(k.is_texel(1));
+  EXPECT_EQ(k.descriptor_type(0), vk::DescriptorType::eUniformTexelBuffer);
+  std::vector<float> x(1024);
+  for (size_t i = 0; i < x.size(); ++i) x[i] = float(i) * 0.5f;
+  Buffer bx(ctx(), x.size() * 4, "x"), by(ctx(), 65 * 16, "y");
+  bx.upload(x);
+  Commands cmd(ctx());
+  const std::size_t offset = 1024;  // bytes: a multiple of every device's texel offset alignment (<= 256)
+  // 64 texels and 2 floats: the partial texel is not part of the view.
+  cmd.dispatch(k, {Binding(bx, offset, 64 * 16 + 8), &by}, std::uint32_t(64), {1, 1, 1});
+  cmd.submit_and_wait();
+  const auto y = by.download<float>(65 * 4);
+  std::size_t bad = 0;
+  for (size_t i = 0; i < 256; ++i) bad += y[i] != 2.0f * x[offset / 4 + i];
+  EXPECT_EQ(bad, 0u);
+  EXPECT_EQ(y[256], 64.0f);  // textureSize: the whole texels of the window
+  // Past the end, empty, or misaligned: Error, not a validation message or a crash.
+  EXPECT_THROW(cmd.dispatch(k, {Binding(bx, 4096 - 512, 1024), &by}, std::uint32_t(1), {1, 1, 1}), Error);
+  EXPECT_THROW(cmd.dispatch(k, {Binding(bx, 0, 8), &by}, std::uint32_t(1), {1, 1, 1}), Error);
+  if (ctx().info().min_texel_buffer_offset_alignment > 4) {
+    EXPECT_THROW(cmd.dispatch(k, {Binding(bx, 4, 1024), &by}, std::uint32_t(1), {1, 1, 1}), Error);
+  }
+  EXPECT_GE(ctx().info().max_texel_buffer_elements, 65536u);  // the Vulkan minimum
+  EXPECT_THROW(Kernel(ctx(), {"both", spirv::testing_texel_window, 2, 4, {}, 1u, 1u}), Error);
+}
+
 TEST_F(Engine, StageTimestamps) {
   if (!ctx().info().timestamps) GTEST_SKIP() << "device has no timestamps";
   Kernel axpy(ctx(), {"axpy", spirv::testing_axpy, 2, sizeof(AxpyPush), {64, 0}});

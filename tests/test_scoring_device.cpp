@@ -111,7 +111,7 @@ TEST_F(ScoringDevice, DenseConvAllStridesPadsActivations) {
   gpu::Commands cmd(c);
   std::uint32_t seed = 10;
   int uniform_cases = 0;
-  for (W weights : {W::Direct, W::UniformBuffer}) {
+  for (W weights : {W::Direct, W::Uniform}) {
     if (!DeviceOps::supports(c.info(), weights)) continue;
     DeviceOps ops(c, {.weights = weights});
     for (int out : {5, 37})
@@ -128,7 +128,7 @@ TEST_F(ScoringDevice, DenseConvAllStridesPadsActivations) {
             bb.upload(l.bias);
             ops.conv(cmd, l, bw, bb, bx, Shape{3, 13, 11}, 1, by);
             cmd.submit_and_wait();
-            const bool uniform = weights == W::UniformBuffer;
+            const bool uniform = weights == W::Uniform;
             EXPECT_EQ(ops.last_kernel(), uniform ? "conv2d_uniform" : "conv2d");
             uniform_cases += ops.last_kernel() == "conv2d_uniform";
             EXPECT_LE(relative_l2(by.download<float>(want.data.size()), want.data), 1e-5)
@@ -136,7 +136,7 @@ TEST_F(ScoringDevice, DenseConvAllStridesPadsActivations) {
                 << ops.last_kernel();
           }
   }
-  if (DeviceOps::supports(c.info(), W::UniformBuffer)) {
+  if (DeviceOps::supports(c.info(), W::Uniform)) {
     EXPECT_EQ(uniform_cases, 36);
   }
 }
@@ -233,16 +233,16 @@ TEST_F(ScoringDevice, PointwiseEveryVariantWithResidual) {
     int k, m, n;
   };
   const std::vector<Case> cases{{19, 37, 63},  {45, 70, 143}, {1, 1, 1},    {33, 16, 128}, {19, 37, 600},
-                                {45, 70, 667}, {16, 24, 100}, {64, 40, 1028}, {384, 70, 196}};
-  int variants = 0, uniform_cases = 0;
-  for (W variant : {W::Direct, W::Staged, W::UniformBuffer}) {
+                                {45, 70, 667}, {16, 24, 100}, {64, 40, 1028}, {384, 70, 196}, {384, 72, 196}};
+  int variants = 0, texel_cases = 0;
+  for (W variant : {W::Direct, W::Staged, W::Uniform}) {
     if (!DeviceOps::supports(c.info(), variant)) continue;
     ++variants;
     DeviceOps ops(c, {.weights = variant});
     ASSERT_EQ(ops.weights_path(), variant);
     for (Case cs : cases)
       for (bool residual : {false, true}) {
-        const bool takes_uniform = variant == W::UniformBuffer && DeviceOps::takes_uniform_weights(cs.m, cs.n, cs.k);
+        const bool takes_texel = variant == W::Uniform && DeviceOps::takes_pointwise_texel(c.info(), cs.m, cs.n, cs.k);
         const Layer l = make_layer(OpType::Pointwise, cs.k, cs.m, 1, 1, {}, Activation::None, seed++);
         const Tensor x = random_tensor(cs.k, 1, cs.n, seed++);
         const Tensor r = random_tensor(cs.m, 1, cs.n, seed++);
@@ -254,8 +254,8 @@ TEST_F(ScoringDevice, PointwiseEveryVariantWithResidual) {
         br.upload(r.data);
         ops.pointwise(cmd, cs.m, cs.n, cs.k, Activation::Relu6, bw, bb, bx, residual ? &br : nullptr, by);
         cmd.submit_and_wait();
-        EXPECT_EQ(ops.last_kernel(), takes_uniform ? "pointwise_uniform" : "pointwise");
-        uniform_cases += ops.last_kernel() == "pointwise_uniform";
+        EXPECT_EQ(ops.last_kernel(), takes_texel ? "pointwise_texel" : "pointwise");
+        texel_cases += ops.last_kernel() == "pointwise_texel";
         Tensor want = run_layer_reference(l, {&x});
         for (size_t i = 0; i < want.data.size(); ++i)
           want.data[i] = apply_activation(Activation::Relu6, want.data[i] + (residual ? r.data[i] : 0.0f));
@@ -264,10 +264,14 @@ TEST_F(ScoringDevice, PointwiseEveryVariantWithResidual) {
       }
   }
   EXPECT_GE(variants, 2);
-  EXPECT_FALSE(DeviceOps::takes_uniform_weights(37, 63, 19));  // odd K, N: the Direct fallback ran
-  EXPECT_FALSE(DeviceOps::takes_uniform_weights(16, 100, 1028));  // 16 rows of K = 1028 exceed 64 KiB
-  if (DeviceOps::supports(c.info(), W::UniformBuffer)) {
-    EXPECT_EQ(uniform_cases, 6);
+  EXPECT_FALSE(DeviceOps::takes_pointwise_texel(c.info(), 37, 63, 19));  // odd K, N: the Direct fallback ran
+  EXPECT_FALSE(DeviceOps::takes_pointwise_texel(c.info(), 70, 196, 384));  // M not whole vec4s of bias
+  gpu::DeviceInfo small = c.info();
+  small.max_texel_buffer_elements = 65536;  // the guaranteed minimum: 4 x 65536 floats per operand
+  EXPECT_TRUE(DeviceOps::takes_pointwise_texel(small, 64, 4096, 64));
+  EXPECT_FALSE(DeviceOps::takes_pointwise_texel(small, 64, 4100, 64));
+  if (DeviceOps::supports(c.info(), W::Uniform)) {
+    EXPECT_EQ(texel_cases, 6);  // {16, 24, 100}, {64, 40, 1028}, {384, 72, 196}, each with and without residual
   }
 }
 

@@ -18,12 +18,12 @@
 #include "common.glsl"
 #include "splat_common.glsl"
 #include "blend_common.glsl"
+#include "blend_inputs.glsl"  // binding 0
 
 layout(constant_id = 0) const uint REDUCE = 1;
 layout(constant_id = 1) const uint ROWS = 1;
 layout(local_size_x = 16, local_size_y_id = 2) in;  // 16 / ROWS
 
-layout(std430, binding = 0) readonly buffer In { Projected projected[]; };
 layout(std430, binding = 1) readonly buffer Values { uint values[]; };  // sorted Gaussian ids
 layout(std430, binding = 2) readonly buffer Ranges { uvec2 ranges[]; };
 layout(std430, binding = 3) readonly buffer Last { uint walked_in[]; };
@@ -102,7 +102,7 @@ void main() {
     bool contributes = false;
     // Loaded outside the branch: with REDUCE the index is subgroup-uniform, and an
     // unmasked uniform load stays a scalar load on CPU drivers (a masked one is a gather).
-    const Projected p = projected[g];
+    const BlendInputs p = read_blend_inputs(g);
     for (uint r = 0u; r < ROWS; ++r) {
       if (k > walked[r]) continue;
       const vec2 d = p.mean - vec2(first.x, first.y + r);
@@ -113,9 +113,9 @@ void main() {
       T[r] = T[r] / (1.0 - alpha);  // transmittance in front of this Gaussian
       const vec3 dcolor = (alpha * T[r]) * dpix[r];
       behind[r] = last_alpha[r] * last_color[r] + (1.0 - last_alpha[r]) * behind[r];
-      last_color[r] = p.color.rgb;
+      last_color[r] = p.color;
       last_alpha[r] = alpha;
-      const float dalpha = dot(p.color.rgb - behind[r], dpix[r]) * T[r] + background_term[r] / (1.0 - alpha);
+      const float dalpha = dot(p.color - behind[r], dpix[r]) * T[r] + background_term[r] / (1.0 - alpha);
       // alpha = min(0.99, opacity G): no gradient through the clamp.
       if (p.conic_opacity.w * G <= 0.99) {
         const vec3 co = p.conic_opacity.xyz;

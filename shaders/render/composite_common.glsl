@@ -5,8 +5,8 @@
 #define SPLATPOSE_COMPOSITE_COMMON_GLSL
 #include "splat_common.glsl"
 #include "blend_common.glsl"
+#include "blend_inputs.glsl"  // binding 0
 
-layout(std430, binding = 0) readonly buffer In { Projected projected[]; };
 layout(std430, binding = 1) readonly buffer Values { uint values[]; };  // sorted Gaussian ids
 layout(std430, binding = 2) readonly buffer Ranges { uvec2 ranges[]; };
 layout(std430, binding = 3) writeonly buffer Color { float out_color[]; };  // 3 per pixel
