@@ -8,9 +8,11 @@
 namespace splatpose::gpu {
 
 static constexpr std::uint32_t kSetsPerPool = 256;
+// A pool's capacity: sets, and descriptors of each type (per set on average). A set that
+// would overdraw any of them goes to the next pool.
 static constexpr std::uint32_t kMaxBindings = 16;
-static constexpr std::uint32_t kMaxUniformBindings = 2;  // per set, on average over a pool
-static constexpr std::uint32_t kMaxTexelBindings = 2;    // per set, on average over a pool
+static constexpr std::uint32_t kMaxUniformBindings = 2;
+static constexpr std::uint32_t kMaxTexelBindings = 2;
 
 Groups groups_1d(std::uint64_t count, const DeviceInfo& info) {
   const std::uint64_t max_x = std::max<std::uint32_t>(1, info.max_workgroup_count[0]);
@@ -40,7 +42,14 @@ void Commands::begin_if_needed() {
 }
 
 vk::DescriptorSet Commands::allocate_set(const Kernel& kernel) {
-  if (pools_used_ == 0 || sets_in_last_pool_ == kSetsPerPool) {  // the next pool: a reset one, else a new one
+  PoolUse need{1, 0, 0, 0};
+  for (std::uint32_t b = 0; b < kernel.buffer_count(); ++b)
+    ++(kernel.is_texel(b) ? need.texel : kernel.is_uniform(b) ? need.uniform : need.storage);
+  PoolUse& use = last_pool_use_;
+  const bool fits = use.sets + need.sets <= kSetsPerPool && use.storage + need.storage <= kSetsPerPool * kMaxBindings &&
+                    use.uniform + need.uniform <= kSetsPerPool * kMaxUniformBindings &&
+                    use.texel + need.texel <= kSetsPerPool * kMaxTexelBindings;
+  if (pools_used_ == 0 || !fits) {  // the next pool: a reset one, else a new one
     if (pools_used_ == pools_.size()) {
       const std::array<vk::DescriptorPoolSize, 3> sizes{
           vk::DescriptorPoolSize(vk::DescriptorType::eStorageBuffer, kSetsPerPool * kMaxBindings),
@@ -49,9 +58,12 @@ vk::DescriptorSet Commands::allocate_set(const Kernel& kernel) {
       pools_.emplace_back(ctx_->device(), vk::DescriptorPoolCreateInfo({}, kSetsPerPool, sizes));
     }
     ++pools_used_;
-    sets_in_last_pool_ = 0;
+    use = {};
   }
-  ++sets_in_last_pool_;
+  use.sets += need.sets;
+  use.storage += need.storage;
+  use.uniform += need.uniform;
+  use.texel += need.texel;
   vk::DescriptorSetLayout layout = kernel.set_layout();
   vk::DescriptorSetAllocateInfo info(*pools_[pools_used_ - 1], layout);
   vk::DescriptorSet set;
@@ -88,6 +100,7 @@ void Commands::dispatch(const Kernel& kernel, std::initializer_list<Binding> buf
 
   vk::DescriptorSet set = allocate_set(kernel);
   std::vector<vk::DescriptorBufferInfo> infos;
+  std::vector<vk::BufferView> views(buffers.size());  // by binding, for the texel ones
   infos.reserve(buffers.size());
   std::uint32_t binding = 0;
   for (const Binding& b : buffers) {
@@ -110,15 +123,15 @@ void Commands::dispatch(const Kernel& kernel, std::initializer_list<Binding> buf
         throw Error("kernel " + kernel.name() + ": texel binding " + std::to_string(binding) + " of " +
                     b.buffer->label() + " (" + std::to_string(range) +
                     " bytes) is empty or exceeds the device's texel-buffer size or offset alignment");
-      views_.emplace_back(ctx_->device(), vk::BufferViewCreateInfo({}, b.buffer->handle(), vk::Format::eR32G32B32A32Sfloat,
-                                                                   b.offset, texels * texel));
+      views[binding] = *views_.emplace_back(ctx_->device(), vk::BufferViewCreateInfo({}, b.buffer->handle(),
+                                                                                  vk::Format::eR32G32B32A32Sfloat,
+                                                                                  b.offset, texels * texel));
     }
     ++binding;
   }
   std::vector<vk::WriteDescriptorSet> writes;
-  std::size_t view = views_.size();
-  for (std::uint32_t i = infos.size(); i-- > 0;) {  // backwards: the views of this dispatch are the last ones
-    if (kernel.is_texel(i)) writes.emplace_back(set, i, 0, 1, kernel.descriptor_type(i), nullptr, nullptr, &*views_[--view]);
+  for (std::uint32_t i = 0; i < infos.size(); ++i) {
+    if (kernel.is_texel(i)) writes.emplace_back(set, i, 0, 1, kernel.descriptor_type(i), nullptr, nullptr, &views[i]);
     else writes.emplace_back(set, i, 0, 1, kernel.descriptor_type(i), nullptr, &infos[i]);
   }
   ctx_->device().updateDescriptorSets(writes, {});
@@ -200,7 +213,7 @@ void Commands::submit_and_wait() {
   for (std::size_t i = 0; i < pools_used_; ++i) pools_[i].reset();
   views_.clear();
   pools_used_ = 0;
-  sets_in_last_pool_ = 0;
+  last_pool_use_ = {};
   stage_names_.clear();
 }
 

@@ -65,6 +65,9 @@ class Commands {
   void submit_and_wait();
   // Per-stage GPU time of the last submission, repeated names summed, in first-seen order.
   std::vector<StageTime> stage_times() const { return times_; }
+  // Descriptor pools the current recording has drawn sets from (tests: a pool is left
+  // when any of its descriptor counts, not only its set count, would be overdrawn).
+  std::size_t pools_in_use() const { return pools_used_; }
 
 
  private:
@@ -77,7 +80,11 @@ class Commands {
   vk::raii::Fence fence_{nullptr};
   std::vector<vk::raii::DescriptorPool> pools_;  // kept across submissions, reset after each
   std::size_t pools_used_ = 0;                     // by the current recording
-  std::uint32_t sets_in_last_pool_ = 0;            // in pools_[pools_used_ - 1]
+  // What the sets allocated from pools_[pools_used_ - 1] took, against what a pool holds.
+  struct PoolUse {
+    std::uint32_t sets = 0, storage = 0, uniform = 0, texel = 0;
+  };
+  PoolUse last_pool_use_;
   std::vector<vk::raii::BufferView> views_;        // texel-buffer views of the current recording
   vk::raii::QueryPool queries_{nullptr};
   std::uint32_t max_stages_;

@@ -55,13 +55,20 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
   std::optional<gpu::Kernel>& composite = composite_bw_[cas][reduce][direct];
   if (!composite) {
     const std::uint32_t rows = direct ? kDirectRows : 1;
-    // The direct kernels read the Projected records as a texel buffer (blend_inputs.glsl).
-    const char* name = direct ? (cas ? "composite_backward_cas_direct" : "composite_backward_direct")
-                              : (cas ? "composite_backward_cas" : "composite_backward");
-    const auto spirv = direct ? (cas ? spirv::render_composite_backward_cas_direct : spirv::render_composite_backward_direct)
-                              : (cas ? spirv::render_composite_backward_cas : spirv::render_composite_backward);
-    composite.emplace(*ctx_, gpu::KernelDesc{name, spirv, 7, sizeof(CompositePush), {reduce ? 1u : 0u, rows, 16 / rows},
-                                             0, /*texel_bindings=*/direct ? 1u : 0u});
+    // [cas][direct]; the direct kernels read the Projected records (binding 0) as a texel
+    // buffer (blend_inputs.glsl).
+    struct Source {
+      const char* name;
+      std::span<const std::uint32_t> spirv;
+    };
+    const Source sources[2][2] = {
+        {{"composite_backward", spirv::render_composite_backward},
+         {"composite_backward_direct", spirv::render_composite_backward_direct}},
+        {{"composite_backward_cas", spirv::render_composite_backward_cas},
+         {"composite_backward_cas_direct", spirv::render_composite_backward_cas_direct}}};
+    const Source& src = sources[cas][direct];
+    composite.emplace(*ctx_, gpu::KernelDesc{src.name, src.spirv, 7, sizeof(CompositePush),
+                                             {reduce ? 1u : 0u, rows, 16 / rows}, 0, /*texel_bindings=*/direct ? 1u : 0u});
   }
   if (!project_bw_)
     project_bw_.emplace(*ctx_, gpu::KernelDesc{"project_backward", spirv::render_project_backward, 19,

@@ -123,16 +123,27 @@ TEST_F(Engine, DispatchChecksItsArguments) {
   EXPECT_THROW(Kernel(ctx(), {"odd push", spirv::testing_axpy, 2, 6, {}}), Error);
 }
 
+// x[i] = i / 2: exact in float, distinct per element.
+std::vector<float> half_ramp(std::size_t n) {
+  std::vector<float> x(n);
+  for (size_t i = 0; i < n; ++i) x[i] = float(i) * 0.5f;
+  return x;
+}
+
+Buffer upload(const Context& c, const std::vector<float>& x, const std::string& label) {
+  Buffer b(c, x.size() * 4, label);
+  b.upload(x);
+  return b;
+}
+
 TEST_F(Engine, UniformBufferWindowBindingAndItsChecks) {
   // Binding 0 of uniform_window.comp is a uniform buffer: bound to a window of a larger
   // buffer, the kernel sees the window's floats from its start.
   Kernel k(ctx(), {"uniform_window", spirv::testing_uniform_window, 2, 4, {}, /*uniform_bindings=*/1u});
   EXPECT_TRUE(k.is_uniform(0));
   EXPECT_FALSE(k.is_uniform(1));
-  std::vector<float> x(1024);
-  for (size_t i = 0; i < x.size(); ++i) x[i] = float(i) * 0.5f;
-  Buffer bx(ctx(), x.size() * 4, "x"), by(ctx(), 256 * 4, "y");
-  bx.upload(x);
+  const std::vector<float> x = half_ramp(1024);
+  Buffer bx = upload(ctx(), x, "x"), by(ctx(), 256 * 4, "y");
   Commands cmd(ctx());
   const std::size_t offset = 512;  // bytes: a multiple of every device's uniform offset alignment (<= 256)
   cmd.dispatch(k, {Binding(bx, offset, 256 * 4), &by}, std::uint32_t(256), {4, 1, 1});
@@ -160,10 +171,8 @@ TEST_F(Engine, TexelBufferWindowBindingAndItsChecks) {
   EXPECT_TRUE(k.is_texel(0));
   EXPECT_FALSE(k.is_texel(1));
   EXPECT_EQ(k.descriptor_type(0), vk::DescriptorType::eUniformTexelBuffer);
-  std::vector<float> x(1024);
-  for (size_t i = 0; i < x.size(); ++i) x[i] = float(i) * 0.5f;
-  Buffer bx(ctx(), x.size() * 4, "x"), by(ctx(), 65 * 16, "y");
-  bx.upload(x);
+  const std::vector<float> x = half_ramp(1024);
+  Buffer bx = upload(ctx(), x, "x"), by(ctx(), 65 * 16, "y");
   Commands cmd(ctx());
   const std::size_t offset = 1024;  // bytes: a multiple of every device's texel offset alignment (<= 256)
   // 64 texels and 2 floats: the partial texel is not part of the view.
@@ -182,6 +191,30 @@ TEST_F(Engine, TexelBufferWindowBindingAndItsChecks) {
   }
   EXPECT_GE(ctx().info().max_texel_buffer_elements, 65536u);  // the Vulkan minimum
   EXPECT_THROW(Kernel(ctx(), {"both", spirv::testing_texel_window, 2, 4, {}, 1u, 1u}), Error);
+}
+
+TEST_F(Engine, ManyTexelSetsInOneSubmissionSpillToTheNextPool) {
+  // 200 dispatches of 4 texel bindings in one recording: 800 texel descriptors in 200 sets,
+  // more than a pool's 512, though fewer sets than its 256. Commands must move to the next
+  // pool by descriptor count, not only by set count (lavapipe does not enforce the counts,
+  // so the pool count is what shows it); every dispatch must have run.
+  Kernel k(ctx(), {"texel_sum", spirv::testing_texel_sum, 5, 8, {}, 0, /*texel_bindings=*/0b1111});
+  const std::vector<float> x = half_ramp(256);  // 64 texels
+  Buffer bx = upload(ctx(), x, "x");
+  const std::uint32_t dispatches = 200, texels = 64;
+  Buffer by(ctx(), std::size_t(dispatches) * texels * 16, "y");
+  Commands cmd(ctx());
+  struct Push {
+    std::uint32_t n, base;
+  };
+  for (std::uint32_t d = 0; d < dispatches; ++d) cmd.dispatch(k, {&bx, &bx, &bx, &bx, &by}, Push{texels, d * texels}, {1, 1, 1});
+  EXPECT_EQ(cmd.pools_in_use(), 2u);  // 128 sets (512 texels) in the first, 72 in the second
+  cmd.submit_and_wait();
+  EXPECT_EQ(cmd.pools_in_use(), 0u);
+  const auto y = by.download<float>(std::size_t(dispatches) * texels * 4);
+  std::size_t bad = 0;
+  for (size_t i = 0; i < y.size(); ++i) bad += y[i] != 4.0f * x[i % x.size()];
+  EXPECT_EQ(bad, 0u);
 }
 
 TEST_F(Engine, StageTimestamps) {

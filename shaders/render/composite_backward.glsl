@@ -1,5 +1,6 @@
-// Backward of composite.comp (included by composite_backward.comp, float atomics, and
-// composite_backward_cas.comp, compare-and-swap): one workgroup per 16x16 tile, one
+// Backward of composite.comp (included by composite_backward{,_direct}.comp, float
+// atomics, and composite_backward_cas{,_direct}.comp, compare-and-swap; the _direct ones
+// read the Projected records as a texel buffer, blend_inputs.glsl): one workgroup per 16x16 tile, one
 // invocation per pixel. Each pixel replays its walk back to front from its last entry
 // (out_last of the forward), dividing the final transmittance back through each blended
 // Gaussian as the 3DGS reference does, and adds its share of dL/d(mean2d in pixels,
@@ -100,8 +101,7 @@ void main() {
     vec4 s0 = vec4(0), s1 = vec4(0);
     float s2 = 0.0;
     bool contributes = false;
-    // Loaded outside the branch: with REDUCE the index is subgroup-uniform, and an
-    // unmasked uniform load stays a scalar load on CPU drivers (a masked one is a gather).
+    // Loaded outside the branch: a load under a divergent mask costs more on CPU drivers.
     const BlendInputs p = read_blend_inputs(g);
     for (uint r = 0u; r < ROWS; ++r) {
       if (k > walked[r]) continue;
