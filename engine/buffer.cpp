@@ -40,7 +40,7 @@ Buffer::Buffer(const Context& context, std::size_t bytes, std::string label, Buf
                 mib(info.max_memory_allocation_size));
   const std::size_t alloc_bytes = std::max<std::size_t>(bytes, 16);  // Vulkan forbids size 0
   const auto usage = vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eUniformBuffer |
-                     vk::BufferUsageFlagBits::eUniformTexelBuffer |
+                     vk::BufferUsageFlagBits::eUniformTexelBuffer | vk::BufferUsageFlagBits::eStorageTexelBuffer |
                      vk::BufferUsageFlagBits::eTransferSrc |
                      vk::BufferUsageFlagBits::eTransferDst;
   vk::MemoryPropertyFlags got;

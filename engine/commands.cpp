@@ -13,6 +13,7 @@ static constexpr std::uint32_t kSetsPerPool = 256;
 static constexpr std::uint32_t kMaxBindings = 16;
 static constexpr std::uint32_t kMaxUniformBindings = 2;
 static constexpr std::uint32_t kMaxTexelBindings = 2;
+static constexpr std::uint32_t kMaxImageBindings = 2;
 
 Groups groups_1d(std::uint64_t count, const DeviceInfo& info) {
   const std::uint64_t max_x = std::max<std::uint32_t>(1, info.max_workgroup_count[0]);
@@ -42,19 +43,24 @@ void Commands::begin_if_needed() {
 }
 
 vk::DescriptorSet Commands::allocate_set(const Kernel& kernel) {
-  PoolUse need{1, 0, 0, 0};
+  PoolUse need{1, 0, 0, 0, 0};
   for (std::uint32_t b = 0; b < kernel.buffer_count(); ++b)
-    ++(kernel.is_texel(b) ? need.texel : kernel.is_uniform(b) ? need.uniform : need.storage);
+    ++(kernel.is_texel(b)     ? need.texel
+       : kernel.is_image(b)   ? need.image
+       : kernel.is_uniform(b) ? need.uniform
+                              : need.storage);
   PoolUse& use = last_pool_use_;
   const bool fits = use.sets + need.sets <= kSetsPerPool && use.storage + need.storage <= kSetsPerPool * kMaxBindings &&
                     use.uniform + need.uniform <= kSetsPerPool * kMaxUniformBindings &&
-                    use.texel + need.texel <= kSetsPerPool * kMaxTexelBindings;
+                    use.texel + need.texel <= kSetsPerPool * kMaxTexelBindings &&
+                    use.image + need.image <= kSetsPerPool * kMaxImageBindings;
   if (pools_used_ == 0 || !fits) {  // the next pool: a reset one, else a new one
     if (pools_used_ == pools_.size()) {
-      const std::array<vk::DescriptorPoolSize, 3> sizes{
+      const std::array<vk::DescriptorPoolSize, 4> sizes{
           vk::DescriptorPoolSize(vk::DescriptorType::eStorageBuffer, kSetsPerPool * kMaxBindings),
           vk::DescriptorPoolSize(vk::DescriptorType::eUniformBuffer, kSetsPerPool * kMaxUniformBindings),
-          vk::DescriptorPoolSize(vk::DescriptorType::eUniformTexelBuffer, kSetsPerPool * kMaxTexelBindings)};
+          vk::DescriptorPoolSize(vk::DescriptorType::eUniformTexelBuffer, kSetsPerPool * kMaxTexelBindings),
+          vk::DescriptorPoolSize(vk::DescriptorType::eStorageTexelBuffer, kSetsPerPool * kMaxImageBindings)};
       pools_.emplace_back(ctx_->device(), vk::DescriptorPoolCreateInfo({}, kSetsPerPool, sizes));
     }
     ++pools_used_;
@@ -64,6 +70,7 @@ vk::DescriptorSet Commands::allocate_set(const Kernel& kernel) {
   use.storage += need.storage;
   use.uniform += need.uniform;
   use.texel += need.texel;
+  use.image += need.image;
   vk::DescriptorSetLayout layout = kernel.set_layout();
   vk::DescriptorSetAllocateInfo info(*pools_[pools_used_ - 1], layout);
   vk::DescriptorSet set;
@@ -113,10 +120,10 @@ void Commands::dispatch(const Kernel& kernel, std::initializer_list<Binding> buf
       throw Error("kernel " + kernel.name() + ": uniform binding " + std::to_string(binding) + " of " + b.buffer->label() +
                   " exceeds the device's uniform-buffer range or offset alignment");
     infos.emplace_back(b.buffer->handle(), b.offset, b.range ? b.range : VK_WHOLE_SIZE);
-    if (kernel.is_texel(binding)) {
-      // Whole vec4s only: a trailing partial texel (a buffer size not a multiple of 16) is
+    if (kernel.is_texel(binding) || kernel.is_image(binding)) {
+      // Whole texels only: a trailing partial vec4 (a buffer size not a multiple of 16) is
       // not addressable, as it would not be through a vec4 storage-buffer array either.
-      constexpr std::size_t texel = 16;  // R32G32B32A32_SFLOAT
+      const std::size_t texel = kernel.texel_bytes(binding);
       const std::size_t texels = range / texel;
       if (texels == 0 || texels > info.max_texel_buffer_elements ||
           b.offset % std::max<std::uint64_t>(info.min_texel_buffer_offset_alignment, 1))
@@ -124,14 +131,14 @@ void Commands::dispatch(const Kernel& kernel, std::initializer_list<Binding> buf
                     b.buffer->label() + " (" + std::to_string(range) +
                     " bytes) is empty or exceeds the device's texel-buffer size or offset alignment");
       views[binding] = *views_.emplace_back(ctx_->device(), vk::BufferViewCreateInfo({}, b.buffer->handle(),
-                                                                                  vk::Format::eR32G32B32A32Sfloat,
+                                                                                  kernel.texel_format(binding),
                                                                                   b.offset, texels * texel));
     }
     ++binding;
   }
   std::vector<vk::WriteDescriptorSet> writes;
   for (std::uint32_t i = 0; i < infos.size(); ++i) {
-    if (kernel.is_texel(i)) writes.emplace_back(set, i, 0, 1, kernel.descriptor_type(i), nullptr, nullptr, &views[i]);
+    if (kernel.is_texel(i) || kernel.is_image(i)) writes.emplace_back(set, i, 0, 1, kernel.descriptor_type(i), nullptr, nullptr, &views[i]);
     else writes.emplace_back(set, i, 0, 1, kernel.descriptor_type(i), nullptr, &infos[i]);
   }
   ctx_->device().updateDescriptorSets(writes, {});

@@ -26,7 +26,8 @@ inline std::uint64_t ceil_div(std::uint64_t a, std::uint64_t b) { return (a + b 
 
 // One buffer binding of a dispatch: a whole buffer (implicit from a pointer), or a
 // window of it, which a uniform-buffer binding needs (at most max_uniform_buffer_range).
-// A texel binding (KernelDesc::texel_bindings) views the window as whole vec4 texels.
+// A texel or image binding (KernelDesc::texel_bindings, image_bindings) views the window
+// as whole texels (vec4, or float where KernelDesc::float_texel_bindings says so).
 struct Binding {
   const Buffer* buffer = nullptr;
   std::size_t offset = 0, range = 0;  // range 0: to the end of the buffer
@@ -82,7 +83,7 @@ class Commands {
   std::size_t pools_used_ = 0;                     // by the current recording
   // What the sets allocated from pools_[pools_used_ - 1] took, against what a pool holds.
   struct PoolUse {
-    std::uint32_t sets = 0, storage = 0, uniform = 0, texel = 0;
+    std::uint32_t sets = 0, storage = 0, uniform = 0, texel = 0, image = 0;
   };
   PoolUse last_pool_use_;
   std::vector<vk::raii::BufferView> views_;        // texel-buffer views of the current recording

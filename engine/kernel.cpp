@@ -10,8 +10,11 @@ Kernel::Kernel(const Context& ctx, KernelDesc desc) : desc_(std::move(desc)) {
     throw Error("kernel " + desc_.name + ": push-constant block of " + std::to_string(desc_.push_bytes) +
                 " bytes is not a multiple of 4 or exceeds the device limit of " +
                 std::to_string(ctx.info().max_push_constant_bytes));
-  if (desc_.uniform_bindings & desc_.texel_bindings)
-    throw Error("kernel " + desc_.name + ": a binding cannot be both a uniform buffer and a texel buffer");
+  if ((desc_.uniform_bindings & desc_.texel_bindings) || (desc_.uniform_bindings & desc_.image_bindings) ||
+      (desc_.texel_bindings & desc_.image_bindings))
+    throw Error("kernel " + desc_.name + ": a binding can be only one of uniform buffer, texel buffer, image buffer");
+  if (desc_.float_texel_bindings & ~(desc_.texel_bindings | desc_.image_bindings))
+    throw Error("kernel " + desc_.name + ": a float-texel binding must be a texel or an image binding");
   try {
     std::vector<vk::DescriptorSetLayoutBinding> bindings;
     for (std::uint32_t i = 0; i < desc_.buffers; ++i)

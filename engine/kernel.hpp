@@ -23,6 +23,12 @@ struct KernelDesc {
   // `uniform samplerBuffer`, read with texelFetch). Why: lavapipe turns each storage-buffer
   // load into a branchy loop over the SIMD lanes, a texel fetch into straight-line loads.
   std::uint32_t texel_bindings = 0;
+  // Bit i set: binding i is a storage texel buffer (GLSL `imageBuffer`, imageStore /
+  // imageLoad), the store-side counterpart: lavapipe's storage-buffer stores are lane loops too.
+  std::uint32_t image_bindings = 0;
+  // Bit i set: the texel or image binding i holds float texels (R32_SFLOAT; `r32f`) instead
+  // of vec4s, for data that is not laid out in groups of four.
+  std::uint32_t float_texel_bindings = 0;
 };
 
 class Kernel {
@@ -33,8 +39,15 @@ class Kernel {
   std::uint32_t buffer_count() const { return desc_.buffers; }
   bool is_uniform(std::uint32_t binding) const { return (desc_.uniform_bindings >> binding) & 1u; }
   bool is_texel(std::uint32_t binding) const { return (desc_.texel_bindings >> binding) & 1u; }
+  bool is_image(std::uint32_t binding) const { return (desc_.image_bindings >> binding) & 1u; }
+  // Texel and image bindings are bound through a buffer view of this format.
+  vk::Format texel_format(std::uint32_t binding) const {
+    return (desc_.float_texel_bindings >> binding) & 1u ? vk::Format::eR32Sfloat : vk::Format::eR32G32B32A32Sfloat;
+  }
+  std::size_t texel_bytes(std::uint32_t binding) const { return (desc_.float_texel_bindings >> binding) & 1u ? 4 : 16; }
   vk::DescriptorType descriptor_type(std::uint32_t binding) const {
     return is_texel(binding)     ? vk::DescriptorType::eUniformTexelBuffer
+           : is_image(binding)   ? vk::DescriptorType::eStorageTexelBuffer
            : is_uniform(binding) ? vk::DescriptorType::eUniformBuffer
                                  : vk::DescriptorType::eStorageBuffer;
   }

@@ -193,6 +193,52 @@ TEST_F(Engine, TexelBufferWindowBindingAndItsChecks) {
   EXPECT_THROW(Kernel(ctx(), {"both", spirv::testing_texel_window, 2, 4, {}, 1u, 1u}), Error);
 }
 
+TEST_F(Engine, FloatTexelAndImageBindingsReadAndWriteLikeStorageBuffers) {
+  // One computation, y[i] = x[i] + ... + x[min(i + 3, n - 1)], through every access path the
+  // engine binds (shaders/testing/access_*.comp, the kernels of bench_engine): float and
+  // vec4 texel reads, float and vec4 image writes, vec4 image reads, against C++.
+  const std::uint32_t n = 4 * 301;  // not a multiple of the workgroup
+  const std::vector<float> x = half_ramp(n);
+  Buffer bx = upload(ctx(), x, "x"), by(ctx(), n * 4, "y");
+  struct Path {
+    KernelDesc desc;
+    bool vec4;
+  };
+  const std::vector<Path> paths = {
+      {{"access_ssbo", spirv::testing_access_ssbo, 2, 4, {}}, false},
+      {{"access_texel", spirv::testing_access_texel, 2, 4, {}, 0, 1u, 0, 1u}, false},
+      {{"access_image", spirv::testing_access_image, 2, 4, {}, 0, 1u, 2u, 3u}, false},
+      {{"access4_ssbo", spirv::testing_access4_ssbo, 2, 4, {}}, true},
+      {{"access4_texel", spirv::testing_access4_texel, 2, 4, {}, 0, 1u}, true},
+      {{"access4_image", spirv::testing_access4_image, 2, 4, {}, 0, 1u, 2u}, true},
+      {{"access4_imageload", spirv::testing_access4_imageload, 2, 4, {}, 0, 0, 3u}, true}};
+  for (const Path& p : paths) {
+    Kernel k(ctx(), p.desc);
+    const std::uint32_t items = p.vec4 ? n / 4 : n, width = p.vec4 ? 4 : 1;
+    Commands cmd(ctx());
+    cmd.fill(by, 0);
+    cmd.dispatch(k, {&bx, &by}, items, {(items + 63) / 64, 1, 1});
+    cmd.submit_and_wait();
+    const auto y = by.download<float>(n);
+    std::size_t bad = 0;
+    for (std::uint32_t i = 0; i < items; ++i)
+      for (std::uint32_t c = 0; c < width; ++c) {
+        float want = 0;
+        for (std::uint32_t t = 0; t < 4; ++t) want += x[std::min(i + t, items - 1) * width + c];
+        bad += std::abs(y[i * width + c] - want) > 1e-5f * std::abs(want) + 1e-6f;
+      }
+    EXPECT_EQ(bad, 0u) << p.desc.name;
+  }
+  Kernel image(ctx(), paths[2].desc);
+  EXPECT_TRUE(image.is_image(1));
+  EXPECT_EQ(image.descriptor_type(1), vk::DescriptorType::eStorageTexelBuffer);
+  EXPECT_EQ(image.texel_format(0), vk::Format::eR32Sfloat);
+  EXPECT_EQ(image.texel_bytes(0), 4u);
+  // A float-texel bit on a storage binding, or a binding both texel and image: Error.
+  EXPECT_THROW(Kernel(ctx(), {"bad", spirv::testing_access_ssbo, 2, 4, {}, 0, 0, 0, 1u}), Error);
+  EXPECT_THROW(Kernel(ctx(), {"bad", spirv::testing_access_image, 2, 4, {}, 0, 3u, 2u, 3u}), Error);
+}
+
 TEST_F(Engine, ManyTexelSetsInOneSubmissionSpillToTheNextPool) {
   // 200 dispatches of 4 texel bindings in one recording: 800 texel descriptors in 200 sets,
   // more than a pool's 512, though fewer sets than its 256. Commands must move to the next

@@ -15,6 +15,13 @@ namespace {
 
 class TrainAdam : public testkit::DeviceTest {};
 
+// Both kernels: storage-buffer reads (adam.comp) and texel reads (adam_texel.comp).
+AdamSettings reads(bool texel) {
+  AdamSettings s;
+  s.texel_reads = texel;
+  return s;
+}
+
 std::vector<float> random_floats(std::size_t n, float scale, std::uint64_t seed) {
   std::mt19937_64 rng(seed);
   std::normal_distribution<float> d(0, scale);
@@ -47,26 +54,30 @@ struct AdamBuffers {
 
 TEST_F(TrainAdam, StepsMatchReference) {
   const std::size_t n = 1000 + 37;  // not a multiple of the workgroup
-  std::vector<float> p = random_floats(n, 1, 1), m(n, 0), v(n, 0);
-  AdamBuffers b(ctx(), p, std::vector<float>(n, 0.0f));
-  Adam adam(ctx());
-  const float lrs[] = {1e-3f, 5e-2f, 1.6e-4f, 2.5e-3f};
-  for (int step = 1; step <= 4; ++step) {
-    // Gradients of very different magnitudes (including exact zeros: eps = 1e-15 matters).
-    std::vector<float> g = random_floats(n, step == 2 ? 1e-6f : 0.3f, 10 + step);
-    for (std::size_t i = 0; i < n; i += 97) g[i] = 0;
-    b.g.upload(g);
-    b.step(ctx(), adam, n, lrs[step - 1], step);
-    adam_reference(p, g, m, v, lrs[step - 1], step);
-    const auto dp = b.p.download<float>(n), dm = b.m.download<float>(n), dv = b.v.download<float>(n);
-    for (std::size_t i = 0; i < n; ++i) {
-      ASSERT_NEAR(dp[i], p[i], 1e-6f * std::max(1.0f, std::abs(p[i]))) << "step " << step << " i " << i;
-      // m = 0.9 m + 0.1 g cancels: compare to the rounding of its ~0.03-sized operands.
-      ASSERT_NEAR(dm[i], m[i], 1e-6f * std::abs(m[i]) + 2e-8f) << "step " << step << " i " << i;
-      ASSERT_NEAR(dv[i], v[i], 1e-5f * std::abs(v[i]) + 1e-20f);
+  for (bool texel : {false, true}) {
+    SCOPED_TRACE(texel ? "texel reads" : "storage-buffer reads");
+    std::vector<float> p = random_floats(n, 1, 1), m(n, 0), v(n, 0);
+    AdamBuffers b(ctx(), p, std::vector<float>(n, 0.0f));
+    Adam adam(ctx(), reads(texel));
+    ASSERT_EQ(adam.takes_texel_reads(n), texel);
+    const float lrs[] = {1e-3f, 5e-2f, 1.6e-4f, 2.5e-3f};
+    for (int step = 1; step <= 4; ++step) {
+      // Gradients of very different magnitudes (including exact zeros: eps = 1e-15 matters).
+      std::vector<float> g = random_floats(n, step == 2 ? 1e-6f : 0.3f, 10 + step);
+      for (std::size_t i = 0; i < n; i += 97) g[i] = 0;
+      b.g.upload(g);
+      b.step(ctx(), adam, n, lrs[step - 1], step);
+      adam_reference(p, g, m, v, lrs[step - 1], step);
+      const auto dp = b.p.download<float>(n), dm = b.m.download<float>(n), dv = b.v.download<float>(n);
+      for (std::size_t i = 0; i < n; ++i) {
+        ASSERT_NEAR(dp[i], p[i], 1e-6f * std::max(1.0f, std::abs(p[i]))) << "step " << step << " i " << i;
+        // m = 0.9 m + 0.1 g cancels: compare to the rounding of its ~0.03-sized operands.
+        ASSERT_NEAR(dm[i], m[i], 1e-6f * std::abs(m[i]) + 2e-8f) << "step " << step << " i " << i;
+        ASSERT_NEAR(dv[i], v[i], 1e-5f * std::abs(v[i]) + 1e-20f);
+      }
     }
+    EXPECT_EQ(b.flags.download<std::uint32_t>(1)[0], 0u);
   }
-  EXPECT_EQ(b.flags.download<std::uint32_t>(1)[0], 0u);
 }
 
 TEST_F(TrainAdam, FirstStepMovesByTheLearningRate) {
@@ -84,27 +95,35 @@ TEST_F(TrainAdam, FirstStepMovesByTheLearningRate) {
 TEST_F(TrainAdam, OnlyTheFirstCountFloatsChange) {
   // Whole vec4s, then 0-3 floats left over (adam.comp's tail invocation).
   const std::size_t n = 300;
-  for (std::size_t count : {256u, 257u, 258u, 259u, 3u}) {
-    AdamBuffers b(ctx(), std::vector<float>(n, 1.0f), std::vector<float>(n, 1.0f));
-    Adam adam(ctx());
-    b.step(ctx(), adam, count, 0.1f, 1);
-    const auto dp = b.p.download<float>(n);
-    for (std::size_t i = 0; i < n; ++i) {
-      if (i < count) ASSERT_NEAR(dp[i], 0.9f, 1e-6f) << "count " << count << " i " << i;
-      else ASSERT_EQ(dp[i], 1.0f) << "count " << count << " i " << i;
+  for (bool texel : {false, true})
+    for (std::size_t count : {256u, 257u, 258u, 259u, 3u}) {
+      SCOPED_TRACE(texel ? "texel reads" : "storage-buffer reads");
+      AdamBuffers b(ctx(), std::vector<float>(n, 1.0f), std::vector<float>(n, 1.0f));
+      Adam adam(ctx(), reads(texel));
+      // Fewer than 4 floats: no whole texel to view, the storage-buffer kernel runs.
+      ASSERT_EQ(adam.takes_texel_reads(count), texel && count >= 4);
+      b.step(ctx(), adam, count, 0.1f, 1);
+      const auto dp = b.p.download<float>(n);
+      for (std::size_t i = 0; i < n; ++i) {
+        if (i < count)
+          ASSERT_NEAR(dp[i], 0.9f, 1e-6f) << "count " << count << " i " << i;
+        else
+          ASSERT_EQ(dp[i], 1.0f) << "count " << count << " i " << i;
+      }
     }
-  }
 }
 
 TEST_F(TrainAdam, NonFiniteResultSetsItsFlag) {
   const std::size_t n = 600;
   std::vector<float> g(n, 0.5f);
   g[433] = std::numeric_limits<float>::quiet_NaN();
-  AdamBuffers b(ctx(), std::vector<float>(n, 0.0f), g, 0x10);
-  Adam adam(ctx());
-  b.step(ctx(), adam, n, 0.1f, 1, 0x4);
-  EXPECT_EQ(b.flags.download<std::uint32_t>(1)[0], 0x14u);  // ORed into what was there
-  EXPECT_TRUE(std::isnan(b.p.download<float>(n)[433]));
+  for (bool texel : {false, true}) {
+    AdamBuffers b(ctx(), std::vector<float>(n, 0.0f), g, 0x10);
+    Adam adam(ctx(), reads(texel));
+    b.step(ctx(), adam, n, 0.1f, 1, 0x4);
+    EXPECT_EQ(b.flags.download<std::uint32_t>(1)[0], 0x14u) << texel;  // ORed into what was there
+    EXPECT_TRUE(std::isnan(b.p.download<float>(n)[433])) << texel;
+  }
 }
 
 TEST(TrainAdamSchedule, ExponentialLearningRate) {

@@ -18,7 +18,15 @@ struct AdamPush {
 }  // namespace
 
 Adam::Adam(const gpu::Context& ctx, AdamSettings settings)
-    : ctx_(&ctx), settings_(settings), kernel_(ctx, {"adam", spirv::train_adam, 9, sizeof(AdamPush), {kWG}}) {}
+    : ctx_(&ctx), settings_(settings), kernel_(ctx, {"adam", spirv::train_adam, 9, sizeof(AdamPush), {kWG}}) {
+  if (settings_.texel_reads.value_or(ctx.info().type == gpu::DeviceType::cpu))
+    texel_kernel_.emplace(ctx, gpu::KernelDesc{"adam_texel", spirv::train_adam_texel, 12, sizeof(AdamPush), {kWG}, 0,
+                                               /*texel_bindings=*/0xFu});
+}
+
+bool Adam::takes_texel_reads(std::size_t count) const {
+  return texel_kernel_ && count >= 4 && count / 4 <= ctx_->info().max_texel_buffer_elements;
+}
 
 void Adam::record(gpu::Commands& cmd, const gpu::Buffer& param, const gpu::Buffer& grad, const gpu::Buffer& m,
                   const gpu::Buffer& v, std::size_t count, float lr, int step, const gpu::Buffer& flags,
@@ -34,8 +42,11 @@ void Adam::record(gpu::Commands& cmd, const gpu::Buffer& param, const gpu::Buffe
   // adam.comp: vec4 views (0-3), then float views of the same buffers (5-8) for the tail;
   // one invocation per whole vec4 plus one for the 1-3 floats left over.
   const std::size_t invocations = count / 4 + 1;
-  cmd.dispatch(kernel_, {&param, &grad, &m, &v, &flags, &param, &grad, &m, &v}, p,
-               gpu::groups_1d(gpu::ceil_div(invocations, kWG), ctx_->info()));
+  const gpu::Groups groups = gpu::groups_1d(gpu::ceil_div(invocations, kWG), ctx_->info());
+  if (takes_texel_reads(count))  // adam_texel.comp: texel reads (0-3), vec4 storage writes (9-11)
+    cmd.dispatch(*texel_kernel_, {&param, &grad, &m, &v, &flags, &param, &grad, &m, &v, &param, &m, &v}, p, groups);
+  else
+    cmd.dispatch(kernel_, {&param, &grad, &m, &v, &flags, &param, &grad, &m, &v}, p, groups);
 }
 
 void adam_reference(std::vector<float>& param, const std::vector<float>& grad, std::vector<float>& m,

@@ -1,6 +1,7 @@
 #pragma once
 // Adam on the device, as torch.optim.Adam (what 3DGS uses): betas (0.9, 0.999), eps 1e-15.
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include "engine/commands.hpp"
@@ -9,6 +10,10 @@ namespace splatpose::train {
 
 struct AdamSettings {
   float beta1 = 0.9f, beta2 = 0.999f, eps = 1e-15f;
+  // Read the operands through texel views (shaders/train/adam_texel.comp). Default: on CPU
+  // drivers. Either way a step over fewer than 4 floats, or more than the device's
+  // texel-buffer size, uses the storage-buffer kernel.
+  std::optional<bool> texel_reads;
 };
 
 class Adam {
@@ -21,11 +26,14 @@ class Adam {
   void record(gpu::Commands& cmd, const gpu::Buffer& param, const gpu::Buffer& grad, const gpu::Buffer& m,
               const gpu::Buffer& v, std::size_t count, float lr, int step, const gpu::Buffer& flags,
               std::uint32_t flag_bit) const;
+  // Whether a step over `count` floats reads through texel views (tests).
+  bool takes_texel_reads(std::size_t count) const;
 
  private:
   const gpu::Context* ctx_;
   AdamSettings settings_;
   gpu::Kernel kernel_;
+  std::optional<gpu::Kernel> texel_kernel_;
 };
 
 // Plain C++ reference (double arithmetic, float storage), same update.
