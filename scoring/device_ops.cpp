@@ -87,8 +87,10 @@ bool DeviceOps::conv_takes_uniform_weights(const Layer& l) {
          std::size_t(l.out_channels) * l.in_channels * l.kernel * l.kernel <= kUniformWindowFloats;
 }
 
-bool DeviceOps::takes_depthwise_x4(int in_w, int out_w, int pad_left) {
-  return in_w > 0 && out_w > 0 && in_w % 4 == 0 && out_w % 4 == 0 && pad_left >= 0;
+bool DeviceOps::takes_depthwise_x4(const gpu::DeviceInfo& info, int in_w, int out_w, int pad_left,
+                                   std::size_t in_floats, std::size_t weight_floats) {
+  return in_w > 0 && out_w > 0 && in_w % 4 == 0 && out_w % 4 == 0 && pad_left >= 0 &&
+         in_floats / 4 <= info.max_texel_buffer_elements && weight_floats <= info.max_texel_buffer_elements;
 }
 
 bool DeviceOps::takes_pointwise_texel(const gpu::DeviceInfo& info, int m, int n, int k) {
@@ -113,12 +115,13 @@ DeviceOps::DeviceOps(const gpu::Context& ctx, Choice choice)
 
 const gpu::Kernel& DeviceOps::kernel(const std::string& name, std::span<const std::uint32_t> spirv,
                                      std::uint32_t buffers, std::uint32_t push_bytes, std::vector<std::uint32_t> spec,
-                                     std::uint32_t uniform_bindings, std::uint32_t texel_bindings) {
+                                     std::uint32_t uniform_bindings, std::uint32_t texel_bindings,
+                                     std::uint32_t float_texel_bindings) {
   std::string key = name;
   for (std::uint32_t s : spec) key += "/" + std::to_string(s);
   auto it = kernels_.find(key);
   if (it == kernels_.end())
-    it = kernels_.emplace(key, std::make_unique<gpu::Kernel>(*ctx_, gpu::KernelDesc{name, spirv, buffers, push_bytes, spec, uniform_bindings, texel_bindings}))
+    it = kernels_.emplace(key, std::make_unique<gpu::Kernel>(*ctx_, gpu::KernelDesc{name, spirv, buffers, push_bytes, spec, uniform_bindings, texel_bindings, 0, float_texel_bindings}))
              .first;
   last_kernel_ = name;
   return *it->second;
@@ -148,11 +151,19 @@ void DeviceOps::conv(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& weig
     throw Error("layer '" + l.name + "': feature map too large for one dispatch");
   if (dw && l.kernel != 3 && l.kernel != 5)
     throw Error("layer '" + l.name + "': depthwise kernels are 3x3 or 5x5, not " + std::to_string(l.kernel));
-  if (dw && depthwise_x4_ && takes_depthwise_x4(in_shape.width, ow, l.pad.left)) {
+  const std::size_t in_floats = std::size_t(in_shape.channels) * batch * in_shape.height * in_shape.width;
+  const std::size_t weight_floats = std::size_t(l.out_channels) * l.kernel * l.kernel;
+  if (dw && depthwise_x4_ && takes_depthwise_x4(info, in_shape.width, ow, l.pad.left, in_floats, weight_floats)) {
     const std::uint64_t quad_groups = gpu::ceil_div(std::uint64_t(oh) * ow / 4, kConvWg);
+    // Texel reads of all three operands (vec4 input; float weights and bias).
     const gpu::Kernel& k4 = kernel("depthwise_x4", spirv::scoring_depthwise_x4, 4, sizeof(ConvPush),
-                                   {kConvWg, u32(l.kernel), u32(l.stride), u32(l.pad.left)});
-    if (oh > 0) cmd.dispatch(k4, {&in, &weights, &bias, &out}, p, gpu::Groups{u32(quad_groups), u32(y), 1});
+                                   {kConvWg, u32(l.kernel), u32(l.stride), u32(l.pad.left)}, 0,
+                                   /*texel_bindings=*/0b111u, /*float_texel_bindings=*/0b110u);
+    if (oh > 0 && in_floats > 0)
+      cmd.dispatch(k4,
+                   {gpu::Binding(in, 0, in_floats * 4), gpu::Binding(weights, 0, weight_floats * 4),
+                    gpu::Binding(bias, 0, std::size_t(l.out_channels) * 4), &out},
+                   p, gpu::Groups{u32(quad_groups), u32(y), 1});
     return;
   }
   if (uniform) {

@@ -42,8 +42,10 @@ class DeviceOps {
   // A dense convolution whose whole weight tensor fits one 64 KiB window.
   static bool conv_takes_uniform_weights(const Layer& layer);
   // Depthwise convolutions with 4 outputs per invocation (depthwise_x4.comp; CPU drivers)
-  // where the input and output rows are multiples of 4 wide; one output otherwise.
-  static bool takes_depthwise_x4(int in_w, int out_w, int pad_left);
+  // where the input and output rows are multiples of 4 wide and the input (`in_floats`) and
+  // weights fit the device's texel-buffer size; one output otherwise.
+  static bool takes_depthwise_x4(const gpu::DeviceInfo& info, int in_w, int out_w, int pad_left,
+                                 std::size_t in_floats, std::size_t weight_floats);
   // Which kernel variants to run; empty = the default for the device type (tests and
   // benchmarks pass each).
   struct Choice {
@@ -91,7 +93,8 @@ class DeviceOps {
   // The cached kernel `name` with these specialisation constants; also sets last_kernel_.
   const gpu::Kernel& kernel(const std::string& name, std::span<const std::uint32_t> spirv, std::uint32_t buffers,
                             std::uint32_t push_bytes, std::vector<std::uint32_t> spec = {},
-                            std::uint32_t uniform_bindings = 0, std::uint32_t texel_bindings = 0);
+                            std::uint32_t uniform_bindings = 0, std::uint32_t texel_bindings = 0,
+                            std::uint32_t float_texel_bindings = 0);
   gpu::Groups groups(std::uint64_t items, std::uint32_t wg) const;
 
   const gpu::Context* ctx_;

@@ -178,7 +178,8 @@ TEST_F(ScoringDevice, DepthwiseFourOutputsPerInvocationMatchesOne) {
       const Layer l = make_layer(OpType::Depthwise, channels, channels, cs.k, cs.stride, cs.pad, Activation::Relu6, seed++);
       const Tensor a = random_tensor(channels, cs.h, cs.w, seed++), b = random_tensor(channels, cs.h, cs.w, seed++);
       const Tensor want_a = run_layer_reference(l, {&a}), want_b = run_layer_reference(l, {&b});
-      const bool takes_x4 = x4 && DeviceOps::takes_depthwise_x4(cs.w, want_a.width, cs.pad.left);
+      const bool takes_x4 = x4 && DeviceOps::takes_depthwise_x4(c.info(), cs.w, want_a.width, cs.pad.left,
+                                                                 a.data.size() * batch, l.weights.size());
       const size_t in_plane = size_t(cs.h) * cs.w, out_plane = size_t(want_a.height) * want_a.width;
       std::vector<float> in(a.data.size() * 2), want(want_a.data.size() * 2);
       for (int ch = 0; ch < channels; ++ch) {  // [C][B][H][W]
@@ -201,6 +202,13 @@ TEST_F(ScoringDevice, DepthwiseFourOutputsPerInvocationMatchesOne) {
     }
   }
   EXPECT_EQ(x4_cases, 6);
+  // The x4 kernel reads its operands as texels: an input past the device's texel-buffer
+  // size (here the Vulkan minimum, 65536 vec4s) takes the one-output kernel.
+  gpu::DeviceInfo small = c.info();
+  small.max_texel_buffer_elements = 65536;
+  EXPECT_TRUE(DeviceOps::takes_depthwise_x4(small, 16, 16, 1, 65536 * 4, 9 * 32));
+  EXPECT_FALSE(DeviceOps::takes_depthwise_x4(small, 16, 16, 1, 65536 * 4 + 4, 9 * 32));
+  EXPECT_FALSE(DeviceOps::takes_depthwise_x4(small, 16, 16, 1, 64, 65537));
 }
 
 TEST_F(ScoringDevice, PointwiseTiledProductOddShapes) {

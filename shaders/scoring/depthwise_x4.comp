@@ -6,6 +6,8 @@
 // weights are read once per 4 outputs. Needs in_w and out_w multiples of 4
 // (DeviceOps::conv falls back to depthwise.glsl otherwise). K, stride and the left padding
 // are specialisation constants, so every window index below is a compile-time constant.
+// All operands are read as texel buffers (vec4 input, float weights and bias): on
+// llvmpipe a texel fetch is straight-line code, a storage-buffer load a lane loop.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_control_flow_attributes : require
 #include "cnn_common.glsl"
@@ -22,9 +24,9 @@ const uint SPAN = (OUT - 1u) * STRIDE + K;       // input columns they read
 const uint LEAD = (4u - PAD_LEFT % 4u) % 4u;     // where the span starts in its first block
 const uint BLOCKS = (LEAD + SPAN + 3u) / 4u;     // vec4 blocks covering the span
 
-layout(std430, binding = 0) readonly buffer In { vec4 src[]; };
-layout(std430, binding = 1) readonly buffer Weights { float w[]; };  // [c][K][K]
-layout(std430, binding = 2) readonly buffer Bias { float bias[]; };
+layout(binding = 0) uniform samplerBuffer src;      // vec4 texels: 4 columns of a row
+layout(binding = 1) uniform samplerBuffer weights;  // float texels, [c][K][K]
+layout(binding = 2) uniform samplerBuffer bias;     // float texels
 layout(std430, binding = 3) writeonly buffer Out { vec4 dst[]; };
 layout(push_constant) uniform Push {
   uint in_c, in_h, in_w, batch;
@@ -46,9 +48,9 @@ void main() {
   const uint base = plane * in_h * uint(row_blocks);
 
   float wk[K * K];
-  [[unroll]] for (uint i = 0; i < K * K; ++i) wk[i] = w[c * K * K + i];
+  [[unroll]] for (uint i = 0; i < K * K; ++i) wk[i] = texelFetch(weights, int(c * K * K + i)).x;
   float acc[OUT];
-  [[unroll]] for (uint o = 0; o < OUT; ++o) acc[o] = bias[c];
+  [[unroll]] for (uint o = 0; o < OUT; ++o) acc[o] = texelFetch(bias, int(c)).x;
 
   [[unroll]] for (uint ky = 0; ky < K; ++ky) {
     const int iy = int(y * STRIDE) - pad_top + int(ky);
@@ -57,7 +59,7 @@ void main() {
     float v[BLOCKS * 4u];
     [[unroll]] for (uint b = 0; b < BLOCKS; ++b) {
       const int bi = first + int(b);
-      const vec4 t = src[row + uint(clamp(bi, 0, row_blocks - 1))];  // padding reads a valid block, weighs 0
+      const vec4 t = texelFetch(src, int(row + uint(clamp(bi, 0, row_blocks - 1))));  // padding reads a valid block, weighs 0
       const vec4 vb = (row_in && bi >= 0 && bi < row_blocks) ? t : vec4(0.0);
       v[4u * b] = vb.x;
       v[4u * b + 1u] = vb.y;
