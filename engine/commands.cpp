@@ -121,8 +121,8 @@ void Commands::dispatch(const Kernel& kernel, std::initializer_list<Binding> buf
                   " exceeds the device's uniform-buffer range or offset alignment");
     infos.emplace_back(b.buffer->handle(), b.offset, b.range ? b.range : VK_WHOLE_SIZE);
     if (kernel.is_texel(binding) || kernel.is_image(binding)) {
-      // Whole texels only: a trailing partial vec4 (a buffer size not a multiple of 16) is
-      // not addressable, as it would not be through a vec4 storage-buffer array either.
+      // Whole texels only: a trailing partial texel (a range not a multiple of the texel
+      // size) is not addressable, as it would not be through a vec4 storage-buffer array.
       const std::size_t texel = kernel.texel_bytes(binding);
       const std::size_t texels = range / texel;
       if (texels == 0 || texels > info.max_texel_buffer_elements ||

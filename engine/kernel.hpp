@@ -24,7 +24,8 @@ struct KernelDesc {
   // load into a branchy loop over the SIMD lanes, a texel fetch into straight-line loads.
   std::uint32_t texel_bindings = 0;
   // Bit i set: binding i is a storage texel buffer (GLSL `imageBuffer`, imageStore /
-  // imageLoad), the store-side counterpart: lavapipe's storage-buffer stores are lane loops too.
+  // imageLoad). On lavapipe an image store measured no cheaper than a storage-buffer store
+  // (tests/bench/bench_engine.cpp), so the kernels still write storage buffers.
   std::uint32_t image_bindings = 0;
   // Bit i set: the texel or image binding i holds float texels (R32_SFLOAT; `r32f`) instead
   // of vec4s, for data that is not laid out in groups of four.

@@ -43,10 +43,17 @@ void Adam::record(gpu::Commands& cmd, const gpu::Buffer& param, const gpu::Buffe
   // one invocation per whole vec4 plus one for the 1-3 floats left over.
   const std::size_t invocations = count / 4 + 1;
   const gpu::Groups groups = gpu::groups_1d(gpu::ceil_div(invocations, kWG), ctx_->info());
-  if (takes_texel_reads(count))  // adam_texel.comp: texel reads (0-3), vec4 storage writes (9-11)
-    cmd.dispatch(*texel_kernel_, {&param, &grad, &m, &v, &flags, &param, &grad, &m, &v, &param, &m, &v}, p, groups);
-  else
+  if (takes_texel_reads(count)) {  // adam_texel.comp: texel reads (0-3), vec4 storage writes (9-11)
+    // Views of exactly the whole vec4s stepped: the buffers may be larger (they grow by
+    // half again), and the check above is on `count`.
+    const std::size_t bytes = count / 4 * 16;
+    cmd.dispatch(*texel_kernel_,
+                 {gpu::Binding(param, 0, bytes), gpu::Binding(grad, 0, bytes), gpu::Binding(m, 0, bytes),
+                  gpu::Binding(v, 0, bytes), &flags, &param, &grad, &m, &v, &param, &m, &v},
+                 p, groups);
+  } else {
     cmd.dispatch(kernel_, {&param, &grad, &m, &v, &flags, &param, &grad, &m, &v}, p, groups);
+  }
 }
 
 void adam_reference(std::vector<float>& param, const std::vector<float>& grad, std::vector<float>& m,

@@ -2,7 +2,8 @@
 // kernel (y[i] = x[i] + ... + x[i+3], shaders/testing/access_common.glsl) reading a storage
 // buffer or a float texel buffer, writing a storage buffer or a float image buffer. On
 // lavapipe the storage-buffer paths compile to loops over the SIMD lanes; the numbers here
-// are why the CPU-driver kernels read texels and write images. GPU ms per pass.
+// are why the CPU-driver kernels read texels (and why they still write storage buffers:
+// an image store is no cheaper). GPU ms per pass.
 //   build/tests/bench/bench_engine [elements=4194304] [repeats=5]
 #include <cstdio>
 #include <cstdlib>
