@@ -4,6 +4,7 @@
 // along columns: G*dmu + 2 x G*dExx + y G*dExy (see ssim_forward_v). One invocation per
 // RUN consecutive pixels of a column of one channel.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_control_flow_attributes : require
 #include "common.glsl"
 #include "loss_common.glsl"
 
@@ -21,17 +22,17 @@ void main() {
   if (i >= 3u * runs * width) return;
   const uint c = i / (runs * width), row0 = ((i / width) % runs) * RUN, col = i % width;
   vec3 v[SPAN];
-  for (uint k = 0; k < SPAN; ++k) {
+  [[unroll]] for (uint k = 0; k < SPAN; ++k) {
     const int rr = int(row0 + k) - int(HALF);
     const bool inside = rr >= 0 && rr < int(height);
     const uint j = inside ? c * hw + uint(rr) * width + col : 0u;
     v[k] = inside ? vec3(deriv[j], deriv[3u * hw + j], deriv[6u * hw + j]) : vec3(0);
   }
-  for (uint o = 0; o < RUN; ++o) {
+  [[unroll]] for (uint o = 0; o < RUN; ++o) {
     const uint row = row0 + o;
     if (row >= height) break;
     vec3 g = vec3(0);
-    for (uint k = 0; k < TAPS; ++k) g += weights[k] * v[o + k];
+    [[unroll]] for (uint k = 0; k < TAPS; ++k) g += weights[k] * v[o + k];
     const uint pix = row * width + col;
     const float x = render[3u * pix + c], y = target[3u * pix + c];
     grad[3u * pix + c] = scale_l1 * sign(x - y) + g.x + 2.0 * x * g.y + y * g.z;

@@ -3,6 +3,7 @@
 // zero padding (loss_grad.comp does the vertical half as it reads). One invocation per
 // RUN consecutive pixels of a row.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_control_flow_attributes : require
 #include "common.glsl"
 #include "loss_common.glsl"
 
@@ -18,15 +19,15 @@ void main() {
   if (i >= planes * height * runs) return;
   const uint line = i / runs, col0 = (i % runs) * RUN;  // line = plane * height + row
   float v[SPAN];
-  for (uint k = 0; k < SPAN; ++k) {
+  [[unroll]] for (uint k = 0; k < SPAN; ++k) {
     const int cc = int(col0 + k) - int(HALF);
     const bool inside = cc >= 0 && cc < int(width);
     v[k] = inside ? src[line * width + uint(cc)] : 0.0;
   }
-  for (uint o = 0; o < RUN; ++o) {
+  [[unroll]] for (uint o = 0; o < RUN; ++o) {
     if (col0 + o >= width) break;
     float s = 0.0;
-    for (uint k = 0; k < TAPS; ++k) s += weights[k] * v[o + k];
+    [[unroll]] for (uint k = 0; k < TAPS; ++k) s += weights[k] * v[o + k];
     dst[line * width + col0 + o] = s;
   }
 }

@@ -4,6 +4,7 @@
 // Output plane q*3 + c (q = x, y, xx, yy, xy) holds width*height floats. One invocation
 // per RUN consecutive pixels of a row of one channel.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_control_flow_attributes : require
 #include "common.glsl"
 #include "loss_common.glsl"
 
@@ -20,17 +21,17 @@ void main() {
   if (i >= 3u * height * runs) return;
   const uint c = i / (height * runs), row = (i / runs) % height, col0 = (i % runs) * RUN;
   float x[SPAN], y[SPAN];
-  for (uint k = 0; k < SPAN; ++k) {
+  [[unroll]] for (uint k = 0; k < SPAN; ++k) {
     const int cc = int(col0 + k) - int(HALF);
     const bool inside = cc >= 0 && cc < int(width);
     const uint j = inside ? 3u * (row * width + uint(cc)) + c : 0u;
     x[k] = inside ? render[j] : 0.0;
     y[k] = inside ? target[j] : 0.0;
   }
-  for (uint o = 0; o < RUN; ++o) {
+  [[unroll]] for (uint o = 0; o < RUN; ++o) {
     if (col0 + o >= width) break;
     float s[5] = float[](0, 0, 0, 0, 0);
-    for (uint k = 0; k < TAPS; ++k) {
+    [[unroll]] for (uint k = 0; k < TAPS; ++k) {
       const float a = x[o + k], b = y[o + k], w = weights[k];
       s[0] += w * a;
       s[1] += w * b;
@@ -39,6 +40,6 @@ void main() {
       s[4] += w * a * b;
     }
     const uint out_i = c * hw + row * width + col0 + o;
-    for (uint q = 0; q < 5u; ++q) blurred[q * 3u * hw + out_i] = s[q];
+    [[unroll]] for (uint q = 0; q < 5u; ++q) blurred[q * 3u * hw + out_i] = s[q];
   }
 }

@@ -7,6 +7,7 @@
 // Each workgroup also writes its sums of |x - y|, (x - y)^2 and S for loss_reduce.
 // One invocation per RUN consecutive pixels of a column of one channel.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_control_flow_attributes : require
 #include "common.glsl"
 #include "loss_common.glsl"
 
@@ -30,18 +31,18 @@ void main() {
   if (i < 3u * runs * width) {
     const uint c = i / (runs * width), row0 = ((i / width) % runs) * RUN, col = i % width;
     float v[5][SPAN];
-    for (uint k = 0; k < SPAN; ++k) {
+    [[unroll]] for (uint k = 0; k < SPAN; ++k) {
       const int rr = int(row0 + k) - int(HALF);
       const bool inside = rr >= 0 && rr < int(height);
       const uint j = inside ? c * hw + uint(rr) * width + col : 0u;
-      for (uint q = 0; q < 5u; ++q) v[q][k] = inside ? blurred[q * 3u * hw + j] : 0.0;
+      [[unroll]] for (uint q = 0; q < 5u; ++q) v[q][k] = inside ? blurred[q * 3u * hw + j] : 0.0;
     }
-    for (uint o = 0; o < RUN; ++o) {
+    [[unroll]] for (uint o = 0; o < RUN; ++o) {
       const uint row = row0 + o;
       if (row >= height) break;
       float s[5] = float[](0, 0, 0, 0, 0);
-      for (uint k = 0; k < TAPS; ++k)
-        for (uint q = 0; q < 5u; ++q) s[q] += weights[k] * v[q][o + k];
+      [[unroll]] for (uint k = 0; k < TAPS; ++k)
+        [[unroll]] for (uint q = 0; q < 5u; ++q) s[q] += weights[k] * v[q][o + k];
       const float m1 = s[0], m2 = s[1];
       const float s11 = s[2] - m1 * m1, s22 = s[3] - m2 * m2, s12 = s[4] - m1 * m2;
       const float A = 2.0 * m1 * m2 + C1, B = 2.0 * s12 + C2;
