@@ -5,6 +5,7 @@
 // the 1.3 tan(fov/2) clamp (no x, y gradient through a clamped Jacobian entry), the
 // 0.3 px low-pass (a constant), the colour clamp at 0 (no gradient where clamped).
 #extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_control_flow_attributes : require
 #include "common.glsl"
 #include "splat_common.glsl"
 
@@ -97,7 +98,7 @@ void main() {
   float d_logit = 0.0;
   vec2 d_mean_ndc = vec2(0);
   vec3 d_rest[15];
-  for (uint k = 0u; k < 15u; ++k) d_rest[k] = vec3(0);
+  [[unroll]] for (uint k = 0u; k < 15u; ++k) d_rest[k] = vec3(0);
 
   if (projected[g].tiles != 0u) {
     const uint a9 = 9u * g;
@@ -192,7 +193,11 @@ void main() {
     sh_basis(dir, basis, dbasis);
     vec3 d_dir = vec3(0);
     d_dc = C0 * d_color;
-    for (uint k = 1u; k <= rest_count; ++k) {
+    // A fixed trip count, unrolled, with a uniform branch per coefficient: every index of
+    // d_rest, basis and dbasis is then a constant, so the arrays stay in registers (a
+    // runtime bound left them indexed, which CPU drivers do through memory).
+    [[unroll]] for (uint k = 1u; k <= 15u; ++k) {
+      if (k > rest_count) break;
       d_rest[k - 1u] = basis[k] * d_color;
       d_dir += dot(d_color, vec3(rest(g, 0u, k), rest(g, 1u, k), rest(g, 2u, k))) * dbasis[k];
     }
@@ -208,7 +213,7 @@ void main() {
   }
   g_rotations[g] = d_rotation;
   g_opacity_logits[g] = d_logit;
-  for (uint k = 1u; k <= 15u; ++k)
-    for (uint ch = 0u; ch < 3u; ++ch) write_rest(g, ch, k, d_rest[k - 1u][ch]);
+  [[unroll]] for (uint k = 1u; k <= 15u; ++k)
+    [[unroll]] for (uint ch = 0u; ch < 3u; ++ch) write_rest(g, ch, k, d_rest[k - 1u][ch]);
   g_mean2d[g] = d_mean_ndc;
 }
