@@ -63,6 +63,16 @@ int speed(const gpu::Context& ctx) {
     wall.push_back(std::chrono::duration<double, std::milli>(now - last).count());
     last = now;
   };
+  // Warm-up: llvmpipe compiles a kernel at its first dispatch, inside the GPU timestamps,
+  // unless Mesa's disk cache has it (the first run after a shader change does not: its
+  // stage means came out up to twice the steady ones). A short run first fills the cache.
+  {
+    train::TrainOptions w = o;
+    w.iterations = 4;
+    w.on_progress = nullptr;
+    splat::GaussianModel warm = model;
+    train::train_gaussians(ctx, {view}, warm, w);
+  }
   splat::GaussianModel init = model;
   const train::TrainResult r = train::train_gaussians(ctx, {view}, init, o);
   double tail = 0;
@@ -70,7 +80,7 @@ int speed(const gpu::Context& ctx) {
   tail /= double(wall.size() - 4);
   std::printf("train iteration, 400x400, 100k Gaussians, SH degree 3 (device: %s)\n", ctx.info().name.c_str());
   std::printf("  wall %.1f ms/iteration (mean of iterations 5-12)\n", tail);
-  std::printf("  GPU ms/iteration (mean of all 12, SH degree 0-3):\n");
+  std::printf("  GPU ms/iteration (mean of all 12, SH degree 0-3, after a 4-iteration warm-up run):\n");
   for (const gpu::StageTime& s : r.stage_ms_per_iteration) std::printf("    %-28s %8.2f\n", s.name.c_str(), s.ms);
 
   // Densification of the 100 k model with a tenth selected, amortised over 1000 iterations.
