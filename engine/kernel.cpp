@@ -13,8 +13,10 @@ Kernel::Kernel(const Context& ctx, KernelDesc desc) : desc_(std::move(desc)) {
   if ((desc_.uniform_bindings & desc_.texel_bindings) || (desc_.uniform_bindings & desc_.image_bindings) ||
       (desc_.texel_bindings & desc_.image_bindings))
     throw Error("kernel " + desc_.name + ": a binding can be only one of uniform buffer, texel buffer, image buffer");
-  if (desc_.float_texel_bindings & ~(desc_.texel_bindings | desc_.image_bindings))
-    throw Error("kernel " + desc_.name + ": a float-texel binding must be a texel or an image binding");
+  if ((desc_.float_texel_bindings | desc_.uint_texel_bindings) & ~(desc_.texel_bindings | desc_.image_bindings))
+    throw Error("kernel " + desc_.name + ": a float- or uint-texel binding must be a texel or an image binding");
+  if (desc_.float_texel_bindings & desc_.uint_texel_bindings)
+    throw Error("kernel " + desc_.name + ": a texel binding cannot hold both float and uint texels");
   try {
     std::vector<vk::DescriptorSetLayoutBinding> bindings;
     for (std::uint32_t i = 0; i < desc_.buffers; ++i)

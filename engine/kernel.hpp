@@ -30,6 +30,8 @@ struct KernelDesc {
   // Bit i set: the texel or image binding i holds float texels (R32_SFLOAT; `r32f`) instead
   // of vec4s, for data that is not laid out in groups of four.
   std::uint32_t float_texel_bindings = 0;
+  // Bit i set: the texel binding i holds uint texels (R32_UINT; `usamplerBuffer`).
+  std::uint32_t uint_texel_bindings = 0;
 };
 
 class Kernel {
@@ -43,9 +45,13 @@ class Kernel {
   bool is_image(std::uint32_t binding) const { return (desc_.image_bindings >> binding) & 1u; }
   // Texel and image bindings are bound through a buffer view of this format.
   vk::Format texel_format(std::uint32_t binding) const {
-    return (desc_.float_texel_bindings >> binding) & 1u ? vk::Format::eR32Sfloat : vk::Format::eR32G32B32A32Sfloat;
+    return (desc_.float_texel_bindings >> binding) & 1u  ? vk::Format::eR32Sfloat
+           : (desc_.uint_texel_bindings >> binding) & 1u ? vk::Format::eR32Uint
+                                                          : vk::Format::eR32G32B32A32Sfloat;
   }
-  std::size_t texel_bytes(std::uint32_t binding) const { return (desc_.float_texel_bindings >> binding) & 1u ? 4 : 16; }
+  std::size_t texel_bytes(std::uint32_t binding) const {
+    return ((desc_.float_texel_bindings | desc_.uint_texel_bindings) >> binding) & 1u ? 4 : 16;
+  }
   vk::DescriptorType descriptor_type(std::uint32_t binding) const {
     return is_texel(binding)     ? vk::DescriptorType::eUniformTexelBuffer
            : is_image(binding)   ? vk::DescriptorType::eStorageTexelBuffer

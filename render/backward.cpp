@@ -68,7 +68,9 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
          {"composite_backward_cas_direct", spirv::render_composite_backward_cas_direct}}};
     const Source& src = sources[cas][direct];
     composite.emplace(*ctx_, gpu::KernelDesc{src.name, src.spirv, 7, sizeof(CompositePush),
-                                             {reduce ? 1u : 0u, rows, 16 / rows}, 0, /*texel_bindings=*/direct ? 1u : 0u});
+                                             {reduce ? 1u : 0u, rows, 16 / rows}, 0,
+                                             /*texel_bindings=*/direct ? 0b11u : 0u, 0, 0,
+                                             /*uint_texel_bindings=*/direct ? 0b10u : 0u});
   }
   if (!project_bw_)
     project_bw_.emplace(*ctx_, gpu::KernelDesc{"project_backward", spirv::render_project_backward, 19,
@@ -81,7 +83,9 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
     const Eigen::Vector3f& bg = frame_.options.background;
     CompositePush c{{bg.x(), bg.y(), bg.z(), 0}, {frame_.width, frame_.height, frame_.grid_x, 0}};
     cmd.dispatch(*composite,
-                 {frame_.projected, frame_.values, frame_.ranges, frame_.last, frame_.final_T, &grad_color, &accum}, c,
+                 {frame_.projected, gpu::Binding(*frame_.values, 0, std::size_t(frame_.intersections) * 4),
+                  frame_.ranges, frame_.last, frame_.final_T, &grad_color, &accum},
+                 c,
                  gpu::groups_1d(std::uint64_t(frame_.grid_x) * frame_.grid_y, info));
   }
 

@@ -48,7 +48,7 @@ Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
       composite_(ctx, staged_ ? gpu::KernelDesc{"composite", spirv::render_composite, 8, sizeof(CompositePush)}
                               : gpu::KernelDesc{"composite_direct", spirv::render_composite_direct, 8,
                                                 sizeof(CompositePush), {kDirectRows, 16 / kDirectRows}, 0,
-                                                /*texel_bindings=*/1u}),
+                                                /*texel_bindings=*/0b11u, 0, 0, /*uint_texel_bindings=*/0b10u}),
       scan_(ctx),
       sort_(ctx),
       projected_(ctx, "projected gaussians"),
@@ -165,7 +165,9 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
   CompositePush c{{options.background.x(), options.background.y(), options.background.z(), 0}, {W, H, grid_x, 0}};
   // With no intersections every range is empty and the values binding is never read.
   const gpu::Buffer& sorted_values = count > 0 ? values_.at_least(std::size_t(count) * 4) : touched;
-  cmd.dispatch(composite_, {&projected, &sorted_values, &ranges, &color, &alpha, &depth, &last, &final_T}, c,
+  // The values window is exactly the sorted ids (a texel view on CPU drivers).
+  const gpu::Binding values_window(sorted_values, 0, count > 0 ? std::size_t(count) * 4 : 4);
+  cmd.dispatch(composite_, {&projected, values_window, &ranges, &color, &alpha, &depth, &last, &final_T}, c,
                gpu::groups_1d(tiles, info));
   cmd.submit_and_wait();
   for (const gpu::StageTime& t : cmd.stage_times()) stats_.stages.push_back(t);

@@ -237,6 +237,11 @@ TEST_F(Engine, FloatTexelAndImageBindingsReadAndWriteLikeStorageBuffers) {
   // A float-texel bit on a storage binding, or a binding both texel and image: Error.
   EXPECT_THROW(Kernel(ctx(), {"bad", spirv::testing_access_ssbo, 2, 4, {}, 0, 0, 0, 1u}), Error);
   EXPECT_THROW(Kernel(ctx(), {"bad", spirv::testing_access_image, 2, 4, {}, 0, 3u, 2u, 3u}), Error);
+  // uint texels (the compositors' sorted ids): R32_UINT, 4 bytes; not float and uint at once.
+  Kernel uints(ctx(), {"uints", spirv::testing_access_texel, 2, 4, {}, 0, 1u, 0, 0, 1u});
+  EXPECT_EQ(uints.texel_format(0), vk::Format::eR32Uint);
+  EXPECT_EQ(uints.texel_bytes(0), 4u);
+  EXPECT_THROW(Kernel(ctx(), {"bad", spirv::testing_access_texel, 2, 4, {}, 0, 1u, 0, 1u, 1u}), Error);
 }
 
 TEST_F(Engine, ManyTexelSetsInOneSubmissionSpillToTheNextPool) {

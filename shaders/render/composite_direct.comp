@@ -11,6 +11,7 @@
 #extension GL_KHR_shader_subgroup_vote : enable
 #include "common.glsl"
 #define PROJECTED_TEXELS  // blend_inputs.glsl
+#define VALUES_TEXELS     // composite_common.glsl
 layout(constant_id = 0) const uint ROWS = 8;         // render::kDirectRows
 layout(local_size_x = 16, local_size_y_id = 1) in;  // 16 / ROWS
 #include "composite_common.glsl"
@@ -27,7 +28,7 @@ void main() {
     bool all_done = true;
     for (uint r = 0u; r < ROWS; ++r) all_done = all_done && done[r];
     if (subgroupAll(all_done)) break;
-    const BlendInputs p = read_blend_inputs(values[i]);
+    const BlendInputs p = read_blend_inputs(sorted_id(i));
     for (uint r = 0u; r < ROWS; ++r)
       if (!done[r]) blend_step(r, vec2(first.x, first.y + r), p.mean, p.conic_opacity, p.color, p.depth);
   }
