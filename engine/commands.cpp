@@ -120,7 +120,7 @@ void Commands::dispatch(const Kernel& kernel, std::initializer_list<Binding> buf
       throw Error("kernel " + kernel.name() + ": uniform binding " + std::to_string(binding) + " of " + b.buffer->label() +
                   " exceeds the device's uniform-buffer range or offset alignment");
     infos.emplace_back(b.buffer->handle(), b.offset, b.range ? b.range : VK_WHOLE_SIZE);
-    if (kernel.is_texel(binding) || kernel.is_image(binding)) {
+    if (kernel.is_view(binding)) {
       // Whole texels only: a trailing partial texel (a range not a multiple of the texel
       // size) is not addressable, as it would not be through a vec4 storage-buffer array.
       const std::size_t texel = kernel.texel_bytes(binding);
@@ -138,7 +138,7 @@ void Commands::dispatch(const Kernel& kernel, std::initializer_list<Binding> buf
   }
   std::vector<vk::WriteDescriptorSet> writes;
   for (std::uint32_t i = 0; i < infos.size(); ++i) {
-    if (kernel.is_texel(i) || kernel.is_image(i)) writes.emplace_back(set, i, 0, 1, kernel.descriptor_type(i), nullptr, nullptr, &views[i]);
+    if (kernel.is_view(i)) writes.emplace_back(set, i, 0, 1, kernel.descriptor_type(i), nullptr, nullptr, &views[i]);
     else writes.emplace_back(set, i, 0, 1, kernel.descriptor_type(i), nullptr, &infos[i]);
   }
   ctx_->device().updateDescriptorSets(writes, {});

@@ -43,6 +43,8 @@ class Kernel {
   bool is_uniform(std::uint32_t binding) const { return (desc_.uniform_bindings >> binding) & 1u; }
   bool is_texel(std::uint32_t binding) const { return (desc_.texel_bindings >> binding) & 1u; }
   bool is_image(std::uint32_t binding) const { return (desc_.image_bindings >> binding) & 1u; }
+  // Bound through a buffer view (texel or image binding).
+  bool is_view(std::uint32_t binding) const { return is_texel(binding) || is_image(binding); }
   // Texel and image bindings are bound through a buffer view of this format.
   vk::Format texel_format(std::uint32_t binding) const {
     return (desc_.float_texel_bindings >> binding) & 1u  ? vk::Format::eR32Sfloat

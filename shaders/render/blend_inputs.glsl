@@ -1,8 +1,9 @@
 // How the compositing kernels read a Gaussian's blend inputs from the Projected records
-// at binding 0. With PROJECTED_TEXELS defined (the CPU-driver kernels; KernelDesc::
-// texel_bindings bit 0) the records are a uniform texel buffer of vec4, 4 texels each:
-// on llvmpipe a texel fetch is straight-line code, a storage-buffer load a branchy loop
-// over the SIMD lanes. Otherwise a storage buffer.
+// at binding 0, and the tile-sorted Gaussian ids at binding 1 (sorted_id). With
+// PROJECTED_TEXELS defined (the CPU-driver kernels; KernelDesc::texel_bindings bits 0-1)
+// the records are a uniform texel buffer of vec4, 4 texels each, and the ids one of uint
+// (uint_texel_bindings bit 1): on llvmpipe a texel fetch is straight-line code, a
+// storage-buffer load a branchy loop over the SIMD lanes. Otherwise storage buffers.
 #ifndef SPLATPOSE_BLEND_INPUTS_GLSL
 #define SPLATPOSE_BLEND_INPUTS_GLSL
 #include "splat_common.glsl"
@@ -22,12 +23,16 @@ BlendInputs read_blend_inputs(uint g) {
   return BlendInputs(mean_depth.xy, mean_depth.z, texelFetch(projected_texels, at + 1),
                      texelFetch(projected_texels, at + 2).rgb);
 }
+layout(binding = 1) uniform usamplerBuffer values_texels;
+uint sorted_id(uint i) { return texelFetch(values_texels, int(i)).x; }
 #else
 layout(std430, binding = 0) readonly buffer In { Projected projected[]; };
 BlendInputs read_blend_inputs(uint g) {
   const Projected p = projected[g];
   return BlendInputs(p.mean, p.depth, p.conic_opacity, p.color.rgb);
 }
+layout(std430, binding = 1) readonly buffer Values { uint values[]; };
+uint sorted_id(uint i) { return values[i]; }
 #endif
 
 #endif

@@ -32,7 +32,7 @@ void main() {
     if (done[0]) atomicAdd(s_done, 1u);
     const uint i = start + local;
     if (i < range.y) {
-      const BlendInputs p = read_blend_inputs(values[i]);
+      const BlendInputs p = read_blend_inputs(sorted_id(i));
       s_mean[local] = p.mean;
       s_conic_opacity[local] = p.conic_opacity;
       s_color_depth[local] = vec4(p.color.rgb, p.depth);

@@ -19,19 +19,12 @@
 #include "common.glsl"
 #include "splat_common.glsl"
 #include "blend_common.glsl"
-#include "blend_inputs.glsl"  // binding 0
+#include "blend_inputs.glsl"  // bindings 0-1
 
 layout(constant_id = 0) const uint REDUCE = 1;
 layout(constant_id = 1) const uint ROWS = 1;
 layout(local_size_x = 16, local_size_y_id = 2) in;  // 16 / ROWS
 
-#ifdef PROJECTED_TEXELS  // the _direct kernels: the sorted ids as uint texels too
-layout(binding = 1) uniform usamplerBuffer values_t;  // sorted Gaussian ids
-uint sorted_id(uint i) { return texelFetch(values_t, int(i)).x; }
-#else
-layout(std430, binding = 1) readonly buffer Values { uint values[]; };  // sorted Gaussian ids
-uint sorted_id(uint i) { return values[i]; }
-#endif
 layout(std430, binding = 2) readonly buffer Ranges { uvec2 ranges[]; };
 layout(std430, binding = 3) readonly buffer Last { uint walked_in[]; };
 layout(std430, binding = 4) readonly buffer FinalT { float final_T[]; };

@@ -5,15 +5,8 @@
 #define SPLATPOSE_COMPOSITE_COMMON_GLSL
 #include "splat_common.glsl"
 #include "blend_common.glsl"
-#include "blend_inputs.glsl"  // binding 0
+#include "blend_inputs.glsl"  // bindings 0-1
 
-#ifdef VALUES_TEXELS  // uint texels (CPU drivers: a texel fetch is straight-line code)
-layout(binding = 1) uniform usamplerBuffer values_t;  // sorted Gaussian ids
-uint sorted_id(uint i) { return texelFetch(values_t, int(i)).x; }
-#else
-layout(std430, binding = 1) readonly buffer Values { uint values[]; };  // sorted Gaussian ids
-uint sorted_id(uint i) { return values[i]; }
-#endif
 layout(std430, binding = 2) readonly buffer Ranges { uvec2 ranges[]; };
 layout(std430, binding = 3) writeonly buffer Color { float out_color[]; };  // 3 per pixel
 layout(std430, binding = 4) writeonly buffer Alpha { float out_alpha[]; };

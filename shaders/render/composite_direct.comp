@@ -11,7 +11,6 @@
 #extension GL_KHR_shader_subgroup_vote : enable
 #include "common.glsl"
 #define PROJECTED_TEXELS  // blend_inputs.glsl
-#define VALUES_TEXELS     // composite_common.glsl
 layout(constant_id = 0) const uint ROWS = 8;         // render::kDirectRows
 layout(local_size_x = 16, local_size_y_id = 1) in;  // 16 / ROWS
 #include "composite_common.glsl"
