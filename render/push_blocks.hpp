@@ -17,8 +17,10 @@ struct ViewPush {
 
 // Pixels per invocation (a column of the 16x16 tile) of the CPU-driver compositing
 // kernels, forward (composite_direct.comp) and backward (composite_backward.glsl); their
-// ROWS specialisation constant. 16 measured about the same on lavapipe (bench_backward).
-inline constexpr std::uint32_t kDirectRows = 8;
+// ROWS specialisation constant. 16 (the whole column, two subgroups of 8 per tile on
+// llvmpipe) halves the per-Gaussian loads, skips and reductions per pixel against 8;
+// bench_train measured the backward composite 6-30 % faster (render/README.md).
+inline constexpr std::uint32_t kDirectRows = 16;
 
 struct CompositePush {
   float background[4];

@@ -13,7 +13,7 @@ struct Projected {
   float depth;         // view-space z
   uint tiles;          // tiles its rectangle touches (0 = nothing to blend)
   vec4 conic_opacity;  // inverse 2D covariance (a, b, c) and opacity
-  vec4 color;          // rgb (SH + 0.5 clamped at 0), w unused
+  vec4 color;          // rgb (SH + 0.5 clamped at 0); w: reach, max of the alpha-cut box's half-sizes (px)
   uvec4 rect;          // tile rectangle [x0, x1) x [y0, y1)
 };
 

@@ -13,6 +13,7 @@ struct BlendInputs {
   float depth;
   vec4 conic_opacity;
   vec3 color;
+  float reach;  // px: no pixel farther than this from mean in x or y gets alpha >= 1/255
 };
 
 #ifdef PROJECTED_TEXELS
@@ -20,8 +21,9 @@ layout(binding = 0) uniform samplerBuffer projected_texels;
 BlendInputs read_blend_inputs(uint g) {
   const int at = 4 * int(g);  // Projected: mean.xy, depth, tiles | conic_opacity | color | rect
   const vec4 mean_depth = texelFetch(projected_texels, at);
-  return BlendInputs(mean_depth.xy, mean_depth.z, texelFetch(projected_texels, at + 1),
-                     texelFetch(projected_texels, at + 2).rgb);
+  const vec4 color_reach = texelFetch(projected_texels, at + 2);
+  return BlendInputs(mean_depth.xy, mean_depth.z, texelFetch(projected_texels, at + 1), color_reach.rgb,
+                     color_reach.w);
 }
 layout(binding = 1) uniform usamplerBuffer values_texels;
 uint sorted_id(uint i) { return texelFetch(values_texels, int(i)).x; }
@@ -29,10 +31,20 @@ uint sorted_id(uint i) { return texelFetch(values_texels, int(i)).x; }
 layout(std430, binding = 0) readonly buffer In { Projected projected[]; };
 BlendInputs read_blend_inputs(uint g) {
   const Projected p = projected[g];
-  return BlendInputs(p.mean, p.depth, p.conic_opacity, p.color.rgb);
+  return BlendInputs(p.mean, p.depth, p.conic_opacity, p.color.rgb, p.color.w);
 }
 layout(std430, binding = 1) readonly buffer Values { uint values[]; };
 uint sorted_id(uint i) { return values[i]; }
 #endif
+
+BlendInputs no_blend_inputs() { return BlendInputs(vec2(0), 0.0, vec4(0), vec3(0), 0.0); }
+
+// Whether a Gaussian can reach any pixel of the column x = column.x, y in [column.y,
+// column.y + rows - 1]: false only where splat_alpha is 0 at all of them (the same box as
+// project.comp's tile cut, so no blended pixel is lost).
+bool reaches_column(BlendInputs p, uvec2 column, uint rows) {
+  return abs(p.mean.x - float(column.x)) <= p.reach && p.mean.y + p.reach >= float(column.y) &&
+         p.mean.y - p.reach <= float(column.y + rows - 1u);
+}
 
 #endif

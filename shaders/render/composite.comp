@@ -42,10 +42,11 @@ void main() {
     const uint count = min(BATCH, range.y - start);
     for (uint j = 0; j < count; ++j) {
       if (done[0]) continue;
-      blend_step(0, pf, s_mean[j], s_conic_opacity[j], s_color_depth[j].rgb, s_color_depth[j].w);
+      blend_step(0, start - range.x + j, pf, s_mean[j], s_conic_opacity[j], s_color_depth[j].rgb, s_color_depth[j].w);
     }
     barrier();  // the next batch overwrites shared memory
   }
+  finish_walk(0, range.y - range.x);
 
   if (inside) store_pixel(0, pixel.y * width + pixel.x);
 }

@@ -95,13 +95,24 @@ void main() {
   }
 
   const uint top = REDUCE != 0u ? subgroupMax(longest) : longest;
-  for (uint k = top; k > 0u; --k) {
-    const uint g = sorted_id(range.x + k - 1u);
+  for (uint k = top;; --k) {
+    // Step over the entries that reach none of the pixels (of the subgroup, where it walks
+    // together) in a loop of their own: llvmpipe masks an `if` rather than branching
+    // around it, so only a loop's exit skips work, and the row loop below costs as much
+    // masked off as blending. Loaded outside any branch: a load under a divergent mask
+    // costs more on CPU drivers.
+    uint g = 0u;
+    BlendInputs p = no_blend_inputs();
+    for (; k > 0u; --k) {
+      g = sorted_id(range.x + k - 1u);
+      p = read_blend_inputs(g);
+      const bool reaches = reaches_column(p, first, ROWS);
+      if (REDUCE != 0u ? subgroupAny(reaches) : reaches) break;
+    }
+    if (k == 0u) break;
     vec4 s0 = vec4(0), s1 = vec4(0);
     float s2 = 0.0;
     bool contributes = false;
-    // Loaded outside the branch: a load under a divergent mask costs more on CPU drivers.
-    const BlendInputs p = read_blend_inputs(g);
     for (uint r = 0u; r < ROWS; ++r) {
       if (k > walked[r]) continue;
       const vec2 d = p.mean - vec2(first.x, first.y + r);

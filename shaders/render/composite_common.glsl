@@ -29,7 +29,7 @@ layout(push_constant) uniform Push {
 vec3 C[ROWS];     // colour so far
 float T[ROWS];    // transmittance
 float D[ROWS];    // depth so far
-uint walked[ROWS];  // entries considered before the pixel stopped
+uint walked[ROWS];  // entries considered before the pixel stopped (set when it stops)
 bool done[ROWS];
 
 void pixel_start(uint r, bool inside) {
@@ -40,22 +40,27 @@ void pixel_start(uint r, bool inside) {
   done[r] = !inside;
 }
 
-// Blends one Gaussian into row r's pixel at pf; a Gaussian that would take T below 1e-4
-// is not blended and ends the pixel.
-void blend_step(uint r, vec2 pf, vec2 mean, vec4 conic_opacity, vec3 color, float depth) {
-  ++walked[r];
+// Blends the tile's entry `entry` (0-based) into row r's pixel at pf; a Gaussian that
+// would take T below 1e-4 is not blended and ends the pixel. The walk is counted only
+// there and in finish_walk, so a kernel may skip entries that reach none of its pixels.
+void blend_step(uint r, uint entry, vec2 pf, vec2 mean, vec4 conic_opacity, vec3 color, float depth) {
   float G;
   const float alpha = splat_alpha(mean - pf, conic_opacity, G);
   if (alpha == 0.0) return;
   const float test_T = T[r] * (1.0 - alpha);
   if (test_T < 1e-4) {
     done[r] = true;
-    --walked[r];
+    walked[r] = entry;
     return;
   }
   C[r] += color * alpha * T[r];
   D[r] += depth * alpha * T[r];
   T[r] = test_T;
+}
+
+// A pixel still open after all `entries` of its tile walked all of them.
+void finish_walk(uint r, uint entries) {
+  if (!done[r]) walked[r] = entries;
 }
 
 void store_pixel(uint r, uint pix) {

@@ -11,7 +11,7 @@
 #extension GL_KHR_shader_subgroup_vote : enable
 #include "common.glsl"
 #define PROJECTED_TEXELS  // blend_inputs.glsl
-layout(constant_id = 0) const uint ROWS = 8;         // render::kDirectRows
+layout(constant_id = 0) const uint ROWS = 16;        // render::kDirectRows
 layout(local_size_x = 16, local_size_y_id = 1) in;  // 16 / ROWS
 #include "composite_common.glsl"
 
@@ -23,15 +23,25 @@ void main() {
   const uvec2 range = ranges[tile];
   for (uint r = 0u; r < ROWS; ++r) pixel_start(r, first.x < width && first.y + r < height);
 
-  for (uint i = range.x; i < range.y; ++i) {
+  for (uint i = range.x;; ++i) {
     bool all_done = true;
     for (uint r = 0u; r < ROWS; ++r) all_done = all_done && done[r];
     if (subgroupAll(all_done)) break;
-    const BlendInputs p = read_blend_inputs(sorted_id(i));
+    // Step over the entries that reach none of the subgroup's pixels in a loop of their
+    // own: llvmpipe masks an `if` rather than branching around it, so only a loop's exit
+    // skips work, and the row loop below costs as much masked off as blending.
+    BlendInputs p = no_blend_inputs();
+    for (; i < range.y; ++i) {
+      p = read_blend_inputs(sorted_id(i));
+      if (subgroupAny(reaches_column(p, first, ROWS))) break;
+    }
+    if (i >= range.y) break;
     for (uint r = 0u; r < ROWS; ++r)
-      if (!done[r]) blend_step(r, vec2(first.x, first.y + r), p.mean, p.conic_opacity, p.color, p.depth);
+      if (!done[r]) blend_step(r, i - range.x, vec2(first.x, first.y + r), p.mean, p.conic_opacity, p.color, p.depth);
   }
 
-  for (uint r = 0u; r < ROWS; ++r)
+  for (uint r = 0u; r < ROWS; ++r) {
+    finish_walk(r, range.y - range.x);
     if (first.x < width && first.y + r < height) store_pixel(r, (first.y + r) * width + first.x);
+  }
 }

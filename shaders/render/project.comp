@@ -157,7 +157,7 @@ void main() {
   o.depth = pc.z;
   o.tiles = tiles;
   o.conic_opacity = vec4(conic, opacity);
-  o.color = vec4(sh_color(g, dir, sizes.y), 0);
+  o.color = vec4(sh_color(g, dir, sizes.y), max(extent.x, extent.y));
   o.rect = uvec4(lo.x, hi.x, lo.y, hi.y);
   projected[g] = o;
   tiles_touched[g] = tiles;
