@@ -22,10 +22,11 @@ struct RangesPush {
 
 static bool pick_staged(const gpu::Context& ctx, std::optional<bool> wanted) {
   if (wanted) {
-    if (!*wanted && !ctx.info().subgroup_vote) throw Error("render: the unstaged compositor needs subgroup vote");
+    if (!*wanted && !ctx.info().subgroup_arithmetic)
+      throw Error("render: the unstaged compositor needs subgroup arithmetic");
     return *wanted;
   }
-  return !(ctx.info().type == gpu::DeviceType::cpu && ctx.info().subgroup_vote);
+  return !(ctx.info().type == gpu::DeviceType::cpu && ctx.info().subgroup_arithmetic);
 }
 
 TileKeys tile_keys(std::uint32_t tiles) {

@@ -48,7 +48,7 @@ TEST_F(Render, MatchesReferenceOnRandomScenes) {
   render::DeviceModel model(ctx());
   render::Renderer staged(ctx(), true);
   std::optional<render::Renderer> direct;
-  if (ctx().info().subgroup_vote) direct.emplace(ctx(), false);
+  if (ctx().info().subgroup_arithmetic) direct.emplace(ctx(), false);
   std::uint64_t seed = 7;
   for (const Case& c : cases)
   for (render::Renderer* r : {&staged, direct ? &*direct : &staged}) {

@@ -39,12 +39,12 @@ uint sorted_id(uint i) { return values[i]; }
 
 BlendInputs no_blend_inputs() { return BlendInputs(vec2(0), 0.0, vec4(0), vec3(0), 0.0); }
 
-// Whether a Gaussian can reach any pixel of the column x = column.x, y in [column.y,
-// column.y + rows - 1]: false only where splat_alpha is 0 at all of them (the same box as
+// Whether a Gaussian can reach any pixel of the box [lo, hi] (pixel coordinates,
+// inclusive): false only where splat_alpha is 0 at all of them (the same box as
 // project.comp's tile cut, so no blended pixel is lost).
-bool reaches_column(BlendInputs p, uvec2 column, uint rows) {
-  return abs(p.mean.x - float(column.x)) <= p.reach && p.mean.y + p.reach >= float(column.y) &&
-         p.mean.y - p.reach <= float(column.y + rows - 1u);
+bool reaches_box(BlendInputs p, vec2 lo, vec2 hi) {
+  return p.mean.x + p.reach >= lo.x && p.mean.x - p.reach <= hi.x && p.mean.y + p.reach >= lo.y &&
+         p.mean.y - p.reach <= hi.y;
 }
 
 #endif

@@ -95,6 +95,14 @@ void main() {
   }
 
   const uint top = REDUCE != 0u ? subgroupMax(longest) : longest;
+  // The pixels an entry is tested against before the row loop: the subgroup's box where it
+  // walks together (a min and max, uniform whatever the layout of invocations into
+  // subgroups, so the test needs no vote), else the invocation's column.
+  vec2 lo = vec2(first), hi = vec2(first.x, first.y + ROWS - 1u);
+  if (REDUCE != 0u) {
+    lo = vec2(subgroupMin(first.x), subgroupMin(first.y));
+    hi = vec2(subgroupMax(first.x), subgroupMax(first.y) + ROWS - 1u);
+  }
   for (uint k = top;; --k) {
     // Step over the entries that reach none of the pixels (of the subgroup, where it walks
     // together) in a loop of their own: llvmpipe masks an `if` rather than branching
@@ -106,8 +114,7 @@ void main() {
     for (; k > 0u; --k) {
       g = sorted_id(range.x + k - 1u);
       p = read_blend_inputs(g);
-      const bool reaches = reaches_column(p, first, ROWS);
-      if (REDUCE != 0u ? subgroupAny(reaches) : reaches) break;
+      if (reaches_box(p, lo, hi)) break;
     }
     if (k == 0u) break;
     vec4 s0 = vec4(0), s1 = vec4(0);
