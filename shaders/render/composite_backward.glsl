@@ -127,24 +127,24 @@ void main() {
       const float alpha = splat_alpha(d, p.conic_opacity, G);
       if (alpha == 0.0) continue;
       contributes = true;
-      T[r] = T[r] / (1.0 - alpha);  // transmittance in front of this Gaussian
+      const float inv_transmit = 1.0 / (1.0 - alpha);
+      T[r] *= inv_transmit;  // transmittance in front of this Gaussian
       const vec3 dcolor = (alpha * T[r]) * dpix[r];
       behind[r] = last_alpha[r] * last_color[r] + (1.0 - last_alpha[r]) * behind[r];
       last_color[r] = p.color;
       last_alpha[r] = alpha;
-      const float dalpha = dot(p.color - behind[r], dpix[r]) * T[r] + background_term[r] / (1.0 - alpha);
-      // alpha = min(0.99, opacity G): no gradient through the clamp.
-      if (p.conic_opacity.w * G <= 0.99) {
-        const vec3 co = p.conic_opacity.xyz;
-        const float dG = p.conic_opacity.w * dalpha;
-        // power = -0.5 (a dx^2 + c dy^2) - b dx dy with d = mean - pixel.
-        const float gdx = G * d.x, gdy = G * d.y;
-        const vec2 dmean = dG * vec2(-gdx * co.x - gdy * co.y, -gdy * co.z - gdx * co.y);
-        const vec3 dconic = dG * vec3(-0.5 * gdx * d.x, -gdx * d.y, -0.5 * gdy * d.y);
-        s0 += vec4(dmean, dconic.xy);
-        s1 += vec4(dconic.z, G * dalpha, 0, 0);
-      }
-      s1.zw += dcolor.xy;
+      const float dalpha = dot(p.color - behind[r], dpix[r]) * T[r] + background_term[r] * inv_transmit;
+      // alpha = min(0.99, opacity G): no gradient through the clamp. A factor rather than
+      // a branch: on CPU drivers a branch is masked and costs both sides anyway.
+      const float dalpha_live = p.conic_opacity.w * G <= 0.99 ? dalpha : 0.0;
+      const vec3 co = p.conic_opacity.xyz;
+      const float dG = p.conic_opacity.w * dalpha_live;
+      // power = -0.5 (a dx^2 + c dy^2) - b dx dy with d = mean - pixel.
+      const float gdx = G * d.x, gdy = G * d.y;
+      const vec2 dmean = dG * vec2(-gdx * co.x - gdy * co.y, -gdy * co.z - gdx * co.y);
+      const vec3 dconic = dG * vec3(-0.5 * gdx * d.x, -gdx * d.y, -0.5 * gdy * d.y);
+      s0 += vec4(dmean, dconic.xy);
+      s1 += vec4(dconic.z, G * dalpha_live, dcolor.xy);
       s2 += dcolor.z;
     }
     if (REDUCE != 0u) {
