@@ -1,6 +1,7 @@
 // The device loss (0.8 L1 + 0.2 (1 - SSIM)), its gradient and PSNR against the float64
 // C++ reference, and the reference's gradient against central finite differences.
 #include <cmath>
+#include <optional>
 #include <random>
 
 #include "core/error.hpp"
@@ -40,18 +41,21 @@ Image perturbed(const Image& im, std::uint64_t seed) {
 struct DeviceResult {
   LossValues values;
   std::vector<float> grad;
+  bool took_texels = false;  // ImageLoss::takes_texel_reads at this size
 };
 
-DeviceResult run_device(gpu::Context& ctx, const Image& x, const Image& y, float lambda = 0.2f) {
+// texel_reads: ImageLoss's choice of kernels (default: the device's).
+DeviceResult run_device(gpu::Context& ctx, const Image& x, const Image& y, float lambda = 0.2f,
+                        std::optional<bool> texel_reads = {}) {
   const std::size_t n = x.pixels.size();
   gpu::Buffer bx(ctx, n * 4, "render"), by(ctx, n * 4, "target"), bg(ctx, n * 4, "grad");
   bx.upload(x.pixels);
   by.upload(y.pixels);
-  ImageLoss loss(ctx, lambda);
+  ImageLoss loss(ctx, lambda, texel_reads);
   gpu::Commands cmd(ctx);
   loss.record(cmd, bx, by, x.width, x.height, bg);
   cmd.submit_and_wait();
-  return {loss.read_values(), bg.download<float>(n)};
+  return {loss.read_values(), bg.download<float>(n), loss.takes_texel_reads(x.width, x.height)};
 }
 
 TEST(TrainLossWindow, IsNormalisedAndSymmetric) {
@@ -67,12 +71,17 @@ TEST(TrainLossWindow, IsNormalisedAndSymmetric) {
 TEST_F(TrainLoss, ValueAndGradientMatchReference) {
   // Odd sizes (not multiples of the workgroup or of a blur run), and one large enough for
   // > 256 partial sums (3 x 700 x ceil(250 / 8) column runs = 263 workgroups).
+  // Both kernel sets: storage-buffer reads (GPUs) and texel reads (CPU drivers).
+  for (bool texels : {false, true})
   for (auto [w, h] : {std::pair{37, 29}, std::pair{8, 5}, std::pair{5, 9}, std::pair{700, 250}}) {
     const Image x = random_image(w, h, std::uint64_t(w)), y = perturbed(random_image(w, h, std::uint64_t(w)), 7);
     std::vector<double> ref_grad;
     const LossValues ref = loss_reference(x, y, 0.2, &ref_grad);
-    const DeviceResult dev = run_device(ctx(), x, y);
-    EXPECT_NEAR(dev.values.loss, ref.loss, 2e-6 + 1e-5 * ref.loss) << w << "x" << h;
+    const DeviceResult dev = run_device(ctx(), x, y, 0.2f, texels);
+    // The texel kernels only where the 15 blurred planes fit the device's texel limit.
+    const bool fits = 15ull * w * h <= ctx().info().max_texel_buffer_elements;
+    EXPECT_EQ(dev.took_texels, texels && fits) << w << "x" << h;
+    EXPECT_NEAR(dev.values.loss, ref.loss, 2e-6 + 1e-5 * ref.loss) << w << "x" << h << (texels ? " texels" : "");
     EXPECT_NEAR(dev.values.l1, ref.l1, 1e-5 * ref.l1);
     EXPECT_NEAR(dev.values.ssim, ref.ssim, 1e-5);
     EXPECT_NEAR(dev.values.mse, ref.mse, 1e-5 * ref.mse);

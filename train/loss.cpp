@@ -35,19 +35,36 @@ std::array<float, 11> ssim_window() {
   return out;
 }
 
-ImageLoss::ImageLoss(const gpu::Context& ctx, float lambda_dssim)
+ImageLoss::ImageLoss(const gpu::Context& ctx, float lambda_dssim, std::optional<bool> texel_reads)
     : ctx_(&ctx),
       lambda_(lambda_dssim),
-      forward_h_(ctx, {"ssim_forward_h", spirv::train_ssim_forward_h, 3, sizeof(LossPush), {kWG, kRun}}),
-      forward_v_(ctx, {"ssim_forward_v", spirv::train_ssim_forward_v, 5, sizeof(LossPush), {kWG, kRun}}),
-      blur_(ctx, {"ssim_blur", spirv::train_ssim_blur, 2, sizeof(LossPush), {kWG, kRun}}),
-      grad_(ctx, {"loss_grad", spirv::train_loss_grad, 4, sizeof(LossPush), {kWG, kRun}}),
+      storage_{{ctx, {"ssim_forward_h", spirv::train_ssim_forward_h, 3, sizeof(LossPush), {kWG, kRun}}},
+               {ctx, {"ssim_forward_v", spirv::train_ssim_forward_v, 5, sizeof(LossPush), {kWG, kRun}}},
+               {ctx, {"ssim_blur", spirv::train_ssim_blur, 2, sizeof(LossPush), {kWG, kRun}}},
+               {ctx, {"loss_grad", spirv::train_loss_grad, 4, sizeof(LossPush), {kWG, kRun}}}},
       reduce_(ctx, {"loss_reduce", spirv::train_loss_reduce, 2, sizeof(ReducePush), {kWG}}),
       blurred_(ctx, "ssim blurred moments"),
       deriv_(ctx, "ssim derivatives"),
       deriv_blurred_(ctx, "ssim derivatives (blurred)"),
       partials_(ctx, "loss partial sums"),
-      values_(ctx, 8 * sizeof(float), "loss values") {}
+      values_(ctx, 8 * sizeof(float), "loss values") {
+  if (texel_reads.value_or(ctx.info().type == gpu::DeviceType::cpu)) {
+    // Float texels at the input bindings (texel_bindings and float_texel_bindings).
+    auto texel = [&](const char* name, std::span<const std::uint32_t> spirv, std::uint32_t buffers,
+                     std::uint32_t inputs) {
+      return gpu::Kernel(ctx, {name, spirv, buffers, sizeof(LossPush), {kWG, kRun}, 0, inputs, 0, inputs});
+    };
+    texel_.emplace(Passes{texel("ssim_forward_h_texel", spirv::train_ssim_forward_h_texel, 3, 0b11u),
+                          texel("ssim_forward_v_texel", spirv::train_ssim_forward_v_texel, 5, 0b111u),
+                          texel("ssim_blur_texel", spirv::train_ssim_blur_texel, 2, 0b1u),
+                          texel("loss_grad_texel", spirv::train_loss_grad_texel, 4, 0b111u)});
+  }
+}
+
+bool ImageLoss::takes_texel_reads(int width, int height) const {
+  // The largest view is the 15 blurred planes.
+  return texel_ && 15 * std::uint64_t(width) * std::uint64_t(height) <= ctx_->info().max_texel_buffer_elements;
+}
 
 void ImageLoss::record(gpu::Commands& cmd, const gpu::Buffer& render, const gpu::Buffer& target, int width,
                        int height, const gpu::Buffer& grad) {
@@ -74,11 +91,17 @@ void ImageLoss::record(gpu::Commands& cmd, const gpu::Buffer& render, const gpu:
   p.scale_ssim = float(-double(lambda_) / double(n));
   p.scale_l1 = float((1.0 - double(lambda_)) / double(n));
   const gpu::DeviceInfo& info = ctx_->info();
-  cmd.dispatch(forward_h_, {&render, &target, &blurred}, p, gpu::groups_1d(gpu::ceil_div(3 * row_runs, kWG), info));
-  cmd.dispatch(forward_v_, {&render, &target, &blurred, &deriv, &partials}, p, gpu::groups_1d(groups, info));
+  // Windows of exactly the planes used: the scratch buffers may be larger, and a texel view
+  // of them must stay within the limit takes_texel_reads() checked.
+  const gpu::Binding render_w(render, 0, n * sizeof(float)), target_w(target, 0, n * sizeof(float));
+  const gpu::Binding blurred_w(blurred, 0, 15 * hw * sizeof(float));
+  const gpu::Binding deriv_w(deriv, 0, 9 * hw * sizeof(float)), deriv_blurred_w(deriv_blurred, 0, 9 * hw * sizeof(float));
+  const Passes& k = takes_texel_reads(width, height) ? *texel_ : storage_;
+  cmd.dispatch(k.forward_h, {render_w, target_w, blurred_w}, p, gpu::groups_1d(gpu::ceil_div(3 * row_runs, kWG), info));
+  cmd.dispatch(k.forward_v, {render_w, target_w, blurred_w, deriv_w, &partials}, p, gpu::groups_1d(groups, info));
   p.planes = 9;
-  cmd.dispatch(blur_, {&deriv, &deriv_blurred}, p, gpu::groups_1d(gpu::ceil_div(9 * row_runs, kWG), info));
-  cmd.dispatch(grad_, {&render, &target, &deriv_blurred, &grad}, p, gpu::groups_1d(groups, info));
+  cmd.dispatch(k.blur, {deriv_w, deriv_blurred_w}, p, gpu::groups_1d(gpu::ceil_div(9 * row_runs, kWG), info));
+  cmd.dispatch(k.grad, {render_w, target_w, deriv_blurred_w, &grad}, p, gpu::groups_1d(groups, info));
   cmd.dispatch(reduce_, {&partials, &values_}, ReducePush{std::uint32_t(groups), float(1.0 / double(n)), lambda_},
                gpu::Groups{1, 1, 1});
 }

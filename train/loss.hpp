@@ -6,6 +6,7 @@
 // dL/dx, and the loss value and PSNR reduced on the device (5 floats come back).
 // Images are float H*W*3, RGB interleaved, x = the render, y = the target.
 #include <array>
+#include <optional>
 #include <vector>
 
 #include "dataset/image.hpp"
@@ -22,7 +23,9 @@ std::array<float, 11> ssim_window();
 
 class ImageLoss {
  public:
-  explicit ImageLoss(const gpu::Context& ctx, float lambda_dssim = 0.2f);
+  // texel_reads: read the inputs of the passes as texel buffers (the _texel kernels);
+  // default: on CPU drivers, where a texel fetch is cheaper than a storage-buffer load.
+  explicit ImageLoss(const gpu::Context& ctx, float lambda_dssim = 0.2f, std::optional<bool> texel_reads = {});
 
   // Records the loss of `render` against `target` (width x height) and writes dL/d render
   // to `grad` (same layout). The values are in values() once the submission completed.
@@ -30,11 +33,19 @@ class ImageLoss {
               const gpu::Buffer& grad);
   const gpu::Buffer& values() const { return values_; }
   LossValues read_values() const;  // after the submission
+  // Whether record() at this size takes the texel kernels: chosen, and every view within
+  // the device's texel limit.
+  bool takes_texel_reads(int width, int height) const;
 
  private:
+  struct Passes {  // the four blur passes, storage-buffer or texel reads
+    gpu::Kernel forward_h, forward_v, blur, grad;
+  };
   const gpu::Context* ctx_;
   float lambda_;
-  gpu::Kernel forward_h_, forward_v_, blur_, grad_, reduce_;
+  Passes storage_;
+  std::optional<Passes> texel_;
+  gpu::Kernel reduce_;
   gpu::ScratchBuffer blurred_, deriv_, deriv_blurred_, partials_;
   gpu::Buffer values_;
 };
