@@ -19,7 +19,7 @@ static std::uint32_t pick_items(const Context& ctx, std::uint32_t wanted) {
   return ctx.info().type == DeviceType::cpu ? 1024 : 256;
 }
 
-RadixSorter::RadixSorter(const Context& ctx, std::uint32_t items_per_thread)
+RadixSorter::RadixSorter(const Context& ctx, std::uint32_t items_per_thread, std::optional<bool> texel_reads)
     : ctx_(&ctx),
       items_(pick_items(ctx, items_per_thread)),
       histogram_(ctx, {"radix_histogram", spirv::primitives_radix_histogram, 3, sizeof(RadixPush), {kThreads, items_}}),
@@ -28,7 +28,19 @@ RadixSorter::RadixSorter(const Context& ctx, std::uint32_t items_per_thread)
       keys_tmp_(ctx, "radix ping-pong A"),
       values_tmp_(ctx, "radix ping-pong B"),
       hist_(ctx, "radix histogram"),
-      thread_offsets_(ctx, "radix per-thread offsets") {}
+      thread_offsets_(ctx, "radix per-thread offsets") {
+  if (texel_reads.value_or(ctx.info().type == DeviceType::cpu)) {
+    // uint texels at bindings 0 (keys) and 1 (values; the scatter only).
+    histogram_texel_.emplace(ctx, KernelDesc{"radix_histogram_texel", spirv::primitives_radix_histogram_texel, 3,
+                                             sizeof(RadixPush), {kThreads, items_}, 0, 0b1u, 0, 0, 0b1u});
+    scatter_texel_.emplace(ctx, KernelDesc{"radix_scatter_texel", spirv::primitives_radix_scatter_texel, 6,
+                                           sizeof(RadixPush), {kThreads, items_}, 0, 0b11u, 0, 0, 0b11u});
+  }
+}
+
+bool RadixSorter::takes_texel_reads(std::uint32_t n, std::uint32_t stride) const {
+  return histogram_texel_ && std::uint64_t(n) * stride <= ctx_->info().max_texel_buffer_elements;
+}
 
 void RadixSorter::record(Commands& cmd, const Buffer& keys, const Buffer& values, std::uint32_t n,
                          std::uint32_t key_words, std::uint32_t key_bits) {
@@ -63,6 +75,14 @@ void RadixSorter::record(Commands& cmd, const Buffer& keys, const Buffer& values
                          in.paired ? pair_words : key_words,
                          out.paired ? pair_words : key_words,
                          (in.paired ? 1u : 0u) | (out.paired ? 2u : 0u)};
+    if (takes_texel_reads(n, push.in_stride)) {
+      // Views of exactly the elements sorted: the buffers may be larger.
+      const Binding keys_in(*in.keys, 0, std::size_t(n) * push.in_stride * 4), values_in(*in.values, 0, std::size_t(n) * 4);
+      cmd.dispatch(*histogram_texel_, {keys_in, &hist, &thread_offsets}, push, groups);
+      scan_.record(cmd, hist, hist, blocks * kRadix);
+      cmd.dispatch(*scatter_texel_, {keys_in, values_in, &hist, &thread_offsets, out.keys, out.values}, push, groups);
+      return;
+    }
     cmd.dispatch(histogram_, {in.keys, &hist, &thread_offsets}, push, groups);
     scan_.record(cmd, hist, hist, blocks * kRadix);
     cmd.dispatch(scatter_, {in.keys, in.values, &hist, &thread_offsets, out.keys, out.values}, push, groups);

@@ -139,7 +139,8 @@ TEST_F(Primitives, RadixSort32MatchesStableSort) {
 }
 
 TEST_F(Primitives, RadixSortSmallBlocksAsOnGpus) {
-  RadixSorter sorter(ctx(), 64);
+  RadixSorter sorter(ctx(), 64, /*texel_reads=*/false);
+  EXPECT_FALSE(sorter.takes_texel_reads(1000, 2));
   std::uint64_t seed = 50;
   for (std::uint32_t n : {3u, 2049u, 100003u, 1048576u + 7u}) {
     check_sort<std::uint32_t>(ctx(), sorter, n, 32, seed++);
@@ -152,6 +153,19 @@ TEST_F(Primitives, RadixSort64MatchesStableSort) {
   std::uint64_t seed = 10;
   for (std::uint32_t n : {1u, 2u, 2047u, 2049u, 100003u, 1048576u + 5u})
     for (std::uint32_t bits : {64u, 45u, 32u}) check_sort<std::uint64_t>(ctx(), sorter, n, bits, seed++);
+}
+
+TEST_F(Primitives, RadixSortStorageAndTexelReadsAgree) {
+  // The two kernel sets on the same inputs (the tests above take the device's default).
+  for (bool texels : {false, true}) {
+    RadixSorter sorter(ctx(), 0, texels);
+    EXPECT_EQ(sorter.takes_texel_reads(100003, 3), texels && 300009 <= ctx().info().max_texel_buffer_elements);
+    std::uint64_t seed = 70;
+    for (std::uint32_t n : {2u, 100003u}) {
+      check_sort<std::uint32_t>(ctx(), sorter, n, 32, seed++);
+      check_sort<std::uint64_t>(ctx(), sorter, n, 45, seed++);
+    }
+  }
 }
 
 TEST_F(Primitives, RadixSortEightMillionPairs) {

@@ -10,6 +10,17 @@
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 
+// The keys at binding 0, read with key_in(i). With RADIX_TEXELS defined (the _texel
+// kernels, for CPU drivers; gpu::RadixSorter picks them) a uniform texel buffer of uints:
+// on llvmpipe a texel fetch is a gather, a storage-buffer load a loop over the SIMD lanes.
+#ifdef RADIX_TEXELS
+layout(binding = 0) uniform usamplerBuffer keys_texels;
+uint key_in(uint i) { return texelFetch(keys_texels, int(i)).x; }
+#else
+layout(std430, binding = 0) readonly buffer KeysIn { uint keys_in[]; };
+uint key_in(uint i) { return keys_in[i]; }
+#endif
+
 layout(constant_id = 0) const uint WG = 32;
 layout(constant_id = 1) const uint ITEMS = 64;
 layout(local_size_x_id = 0) in;
@@ -40,7 +51,7 @@ void count_block(uint block, uint t) {
   for (uint w = 0; w < RADIX / 2; ++w) counts[w * WG + t] = 0u;
   const uint first = block * WG * ITEMS + t * ITEMS;
   const uint last = min(first + ITEMS, n);
-  for (uint i = first; i < last; ++i) count_add(digit_of(keys_in[i * in_stride + word]), t, 1u);
+  for (uint i = first; i < last; ++i) count_add(digit_of(key_in(i * in_stride + word)), t, 1u);
   barrier();
 }
 #endif
