@@ -17,4 +17,24 @@ uint div_small(uint a, uint b) {
   return q;
 }
 
+// A read-only input at binding B, read with READER(index). With TEXEL_INPUTS defined (the
+// `_texel` kernels for CPU drivers: loss, radix sort) a uniform texel buffer TEXELS of
+// floats or uints: on llvmpipe a texel fetch is a gather, a storage-buffer load a loop
+// over the SIMD lanes. Otherwise the storage buffer BLOCK { ARRAY[] }.
+#ifdef TEXEL_INPUTS
+#define FLOAT_INPUT(B, TEXELS, BLOCK, ARRAY, READER) \
+  layout(binding = B) uniform samplerBuffer TEXELS; \
+  float READER(uint i) { return texelFetch(TEXELS, int(i)).r; }
+#define UINT_INPUT(B, TEXELS, BLOCK, ARRAY, READER) \
+  layout(binding = B) uniform usamplerBuffer TEXELS; \
+  uint READER(uint i) { return texelFetch(TEXELS, int(i)).r; }
+#else
+#define FLOAT_INPUT(B, TEXELS, BLOCK, ARRAY, READER) \
+  layout(std430, binding = B) readonly buffer BLOCK { float ARRAY[]; }; \
+  float READER(uint i) { return ARRAY[i]; }
+#define UINT_INPUT(B, TEXELS, BLOCK, ARRAY, READER) \
+  layout(std430, binding = B) readonly buffer BLOCK { uint ARRAY[]; }; \
+  uint READER(uint i) { return ARRAY[i]; }
+#endif
+
 #endif

@@ -10,16 +10,7 @@
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 
-// The keys at binding 0, read with key_in(i). With RADIX_TEXELS defined (the _texel
-// kernels, for CPU drivers; gpu::RadixSorter picks them) a uniform texel buffer of uints:
-// on llvmpipe a texel fetch is a gather, a storage-buffer load a loop over the SIMD lanes.
-#ifdef RADIX_TEXELS
-layout(binding = 0) uniform usamplerBuffer keys_texels;
-uint key_in(uint i) { return texelFetch(keys_texels, int(i)).x; }
-#else
-layout(std430, binding = 0) readonly buffer KeysIn { uint keys_in[]; };
-uint key_in(uint i) { return keys_in[i]; }
-#endif
+UINT_INPUT(0, keys_texels, KeysIn, keys_in, key_in)  // common.glsl; texels in the _texel kernels
 
 layout(constant_id = 0) const uint WG = 32;
 layout(constant_id = 1) const uint ITEMS = 64;

@@ -1,5 +1,5 @@
 #version 450
 // Radix sort histogram, texel reads (CPU drivers; gpu::RadixSorter picks it): radix_histogram.glsl.
 #extension GL_GOOGLE_include_directive : require
-#define RADIX_TEXELS
+#define TEXEL_INPUTS
 #include "radix_histogram.glsl"

@@ -4,13 +4,8 @@
 // block, the per-thread prefix of each digit that radix_histogram.comp stored.
 #extension GL_GOOGLE_include_directive : require
 
-#ifdef RADIX_TEXELS  // binding 0: radix_common.glsl
-layout(binding = 1) uniform usamplerBuffer values_texels;
-uint value_in(uint i) { return texelFetch(values_texels, int(i)).x; }
-#else
-layout(std430, binding = 1) readonly buffer ValuesIn { uint values_in[]; };
-uint value_in(uint i) { return values_in[i]; }
-#endif
+#include "common.glsl"
+UINT_INPUT(1, values_texels, ValuesIn, values_in, value_in)  // binding 0, the keys: radix_common.glsl
 layout(std430, binding = 2) readonly buffer Offsets { uint offsets[]; };  // scanned hist
 layout(std430, binding = 3) readonly buffer ThreadOffsets { uint thread_offsets[]; };
 layout(std430, binding = 4) writeonly buffer KeysOut { uint keys_out[]; };

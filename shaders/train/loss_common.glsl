@@ -20,20 +20,6 @@ layout(push_constant) uniform Push {
   float scale_l1;    // (1 - lambda) / N
 };
 
-// A read-only float input of a loss pass at binding B, read with READER(index). With
-// LOSS_TEXELS defined (the _texel kernels, for CPU drivers; train::ImageLoss picks them) a
-// uniform texel buffer of floats: on llvmpipe a texel fetch is a gather, a storage-buffer
-// load a loop over the SIMD lanes, and the loss passes are mostly loads.
-#ifdef LOSS_TEXELS
-#define LOSS_INPUT(B, TEXELS, BLOCK, ARRAY, READER) \
-  layout(binding = B) uniform samplerBuffer TEXELS; \
-  float READER(uint i) { return texelFetch(TEXELS, int(i)).r; }
-#else
-#define LOSS_INPUT(B, TEXELS, BLOCK, ARRAY, READER) \
-  layout(std430, binding = B) readonly buffer BLOCK { float ARRAY[]; }; \
-  float READER(uint i) { return ARRAY[i]; }
-#endif
-
 // SSIM stabilisers for images in [0, 1] (3DGS: (0.01)^2 and (0.03)^2).
 const float C1 = 0.0001;
 const float C2 = 0.0009;

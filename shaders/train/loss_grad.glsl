@@ -10,9 +10,9 @@
 layout(constant_id = 0) const uint WG = 256;
 layout(local_size_x_id = 0) in;
 
-LOSS_INPUT(0, render_texels, Render, render, render_at)
-LOSS_INPUT(1, target_texels, Target, target, target_at)
-LOSS_INPUT(2, deriv_texels, Deriv, deriv, deriv_at)  // 9 planes, blurred along rows
+FLOAT_INPUT(0, render_texels, Render, render, render_at)
+FLOAT_INPUT(1, target_texels, Target, target, target_at)
+FLOAT_INPUT(2, deriv_texels, Deriv, deriv, deriv_at)  // 9 planes, blurred along rows
 layout(std430, binding = 3) writeonly buffer Grad { float grad[]; };   // H*W*3 interleaved
 
 void main() {

@@ -9,7 +9,7 @@
 layout(constant_id = 0) const uint WG = 256;
 layout(local_size_x_id = 0) in;
 
-LOSS_INPUT(0, src_texels, In, src, src_at)
+FLOAT_INPUT(0, src_texels, In, src, src_at)
 layout(std430, binding = 1) writeonly buffer Out { float dst[]; };
 
 void main() {

@@ -10,8 +10,8 @@
 layout(constant_id = 0) const uint WG = 256;
 layout(local_size_x_id = 0) in;
 
-LOSS_INPUT(0, render_texels, Render, render, render_at)  // H*W*3 interleaved
-LOSS_INPUT(1, target_texels, Target, target, target_at)
+FLOAT_INPUT(0, render_texels, Render, render, render_at)  // H*W*3 interleaved
+FLOAT_INPUT(1, target_texels, Target, target, target_at)
 layout(std430, binding = 2) writeonly buffer Out { float blurred[]; };   // 15 planes
 
 void main() {

@@ -13,9 +13,9 @@
 layout(constant_id = 0) const uint WG = 256;
 layout(local_size_x_id = 0) in;
 
-LOSS_INPUT(0, render_texels, Render, render, render_at)
-LOSS_INPUT(1, target_texels, Target, target, target_at)
-LOSS_INPUT(2, blurred_texels, Blurred, blurred, blurred_at)  // 15 planes (ssim_forward_h)
+FLOAT_INPUT(0, render_texels, Render, render, render_at)
+FLOAT_INPUT(1, target_texels, Target, target, target_at)
+FLOAT_INPUT(2, blurred_texels, Blurred, blurred, blurred_at)  // 15 planes (ssim_forward_h)
 layout(std430, binding = 3) writeonly buffer Deriv { float deriv[]; };     // 9 planes: q*3 + c
 layout(std430, binding = 4) writeonly buffer Partials { vec4 partials[]; };  // per workgroup
 
