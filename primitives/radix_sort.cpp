@@ -75,17 +75,14 @@ void RadixSorter::record(Commands& cmd, const Buffer& keys, const Buffer& values
                          in.paired ? pair_words : key_words,
                          out.paired ? pair_words : key_words,
                          (in.paired ? 1u : 0u) | (out.paired ? 2u : 0u)};
-    if (takes_texel_reads(n, push.in_stride)) {
-      // Views of exactly the elements sorted: the buffers may be larger.
-      const Binding keys_in(*in.keys, 0, std::size_t(n) * push.in_stride * 4), values_in(*in.values, 0, std::size_t(n) * 4);
-      cmd.dispatch(*histogram_texel_, {keys_in, &hist, &thread_offsets}, push, groups);
-      scan_.record(cmd, hist, hist, blocks * kRadix);
-      cmd.dispatch(*scatter_texel_, {keys_in, values_in, &hist, &thread_offsets, out.keys, out.values}, push, groups);
-      return;
-    }
-    cmd.dispatch(histogram_, {in.keys, &hist, &thread_offsets}, push, groups);
+    // Windows of exactly the elements sorted (the buffers may be larger): a texel view of
+    // them is what takes_texel_reads() checked against the limit.
+    const bool texels = takes_texel_reads(n, push.in_stride);
+    const Binding keys_in(*in.keys, 0, std::size_t(n) * push.in_stride * 4), values_in(*in.values, 0, std::size_t(n) * 4);
+    cmd.dispatch(texels ? *histogram_texel_ : histogram_, {keys_in, &hist, &thread_offsets}, push, groups);
     scan_.record(cmd, hist, hist, blocks * kRadix);
-    cmd.dispatch(scatter_, {in.keys, in.values, &hist, &thread_offsets, out.keys, out.values}, push, groups);
+    cmd.dispatch(texels ? *scatter_texel_ : scatter_, {keys_in, values_in, &hist, &thread_offsets, out.keys, out.values},
+                 push, groups);
   };
   const Side user{&keys, &values, false};
   if (passes == 1) {

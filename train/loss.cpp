@@ -3,6 +3,7 @@
 #include <shaders/spirv.hpp>
 
 #include <cmath>
+#include <span>
 
 #include "core/error.hpp"
 
@@ -19,6 +20,12 @@ struct LossPush {
   float scale_ssim, scale_l1;
 };
 static_assert(sizeof(LossPush) == 64);
+
+// A blur pass; `texel_inputs`: the bindings it reads as float texels (its _texel twin).
+gpu::Kernel blur_pass(const gpu::Context& ctx, const char* name, std::span<const std::uint32_t> spirv,
+                      std::uint32_t buffers, std::uint32_t texel_inputs = 0) {
+  return gpu::Kernel(ctx, {name, spirv, buffers, sizeof(LossPush), {kWG, kRun}, 0, texel_inputs, 0, texel_inputs});
+}
 
 struct ReducePush {
   std::uint32_t count;
@@ -38,27 +45,21 @@ std::array<float, 11> ssim_window() {
 ImageLoss::ImageLoss(const gpu::Context& ctx, float lambda_dssim, std::optional<bool> texel_reads)
     : ctx_(&ctx),
       lambda_(lambda_dssim),
-      storage_{{ctx, {"ssim_forward_h", spirv::train_ssim_forward_h, 3, sizeof(LossPush), {kWG, kRun}}},
-               {ctx, {"ssim_forward_v", spirv::train_ssim_forward_v, 5, sizeof(LossPush), {kWG, kRun}}},
-               {ctx, {"ssim_blur", spirv::train_ssim_blur, 2, sizeof(LossPush), {kWG, kRun}}},
-               {ctx, {"loss_grad", spirv::train_loss_grad, 4, sizeof(LossPush), {kWG, kRun}}}},
+      storage_{blur_pass(ctx, "ssim_forward_h", spirv::train_ssim_forward_h, 3),
+               blur_pass(ctx, "ssim_forward_v", spirv::train_ssim_forward_v, 5),
+               blur_pass(ctx, "ssim_blur", spirv::train_ssim_blur, 2),
+               blur_pass(ctx, "loss_grad", spirv::train_loss_grad, 4)},
       reduce_(ctx, {"loss_reduce", spirv::train_loss_reduce, 2, sizeof(ReducePush), {kWG}}),
       blurred_(ctx, "ssim blurred moments"),
       deriv_(ctx, "ssim derivatives"),
       deriv_blurred_(ctx, "ssim derivatives (blurred)"),
       partials_(ctx, "loss partial sums"),
       values_(ctx, 8 * sizeof(float), "loss values") {
-  if (texel_reads.value_or(ctx.info().type == gpu::DeviceType::cpu)) {
-    // Float texels at the input bindings (texel_bindings and float_texel_bindings).
-    auto texel = [&](const char* name, std::span<const std::uint32_t> spirv, std::uint32_t buffers,
-                     std::uint32_t inputs) {
-      return gpu::Kernel(ctx, {name, spirv, buffers, sizeof(LossPush), {kWG, kRun}, 0, inputs, 0, inputs});
-    };
-    texel_.emplace(Passes{texel("ssim_forward_h_texel", spirv::train_ssim_forward_h_texel, 3, 0b11u),
-                          texel("ssim_forward_v_texel", spirv::train_ssim_forward_v_texel, 5, 0b111u),
-                          texel("ssim_blur_texel", spirv::train_ssim_blur_texel, 2, 0b1u),
-                          texel("loss_grad_texel", spirv::train_loss_grad_texel, 4, 0b111u)});
-  }
+  if (texel_reads.value_or(ctx.info().type == gpu::DeviceType::cpu))
+    texel_.emplace(Passes{blur_pass(ctx, "ssim_forward_h_texel", spirv::train_ssim_forward_h_texel, 3, 0b11u),
+                          blur_pass(ctx, "ssim_forward_v_texel", spirv::train_ssim_forward_v_texel, 5, 0b111u),
+                          blur_pass(ctx, "ssim_blur_texel", spirv::train_ssim_blur_texel, 2, 0b1u),
+                          blur_pass(ctx, "loss_grad_texel", spirv::train_loss_grad_texel, 4, 0b111u)});
 }
 
 bool ImageLoss::takes_texel_reads(int width, int height) const {

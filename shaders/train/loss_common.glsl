@@ -2,6 +2,12 @@
 // 11-tap Gaussian window and the push block every loss pass takes.
 #ifndef SPLATPOSE_LOSS_COMMON_GLSL
 #define SPLATPOSE_LOSS_COMMON_GLSL
+#extension GL_EXT_control_flow_attributes : require
+#include "common.glsl"  // FLOAT_INPUT for the passes' inputs
+
+// One invocation per RUN outputs; WG invocations per workgroup (train/loss.cpp: kWG).
+layout(constant_id = 0) const uint WG = 256;
+layout(local_size_x_id = 0) in;
 
 const uint TAPS = 11, HALF = 5;
 // Each invocation of a blur pass computes RUN consecutive outputs along the blur direction

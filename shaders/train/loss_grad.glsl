@@ -3,12 +3,7 @@
 // along columns: G*dmu + 2 x G*dExx + y G*dExy (see ssim_forward_v). One invocation per
 // RUN consecutive pixels of a column of one channel.
 #extension GL_GOOGLE_include_directive : require
-#extension GL_EXT_control_flow_attributes : require
-#include "common.glsl"
 #include "loss_common.glsl"
-
-layout(constant_id = 0) const uint WG = 256;
-layout(local_size_x_id = 0) in;
 
 FLOAT_INPUT(0, render_texels, Render, render, render_at)
 FLOAT_INPUT(1, target_texels, Target, target, target_at)

@@ -2,12 +2,7 @@
 // zero padding (loss_grad.comp does the vertical half as it reads). One invocation per
 // RUN consecutive pixels of a row.
 #extension GL_GOOGLE_include_directive : require
-#extension GL_EXT_control_flow_attributes : require
-#include "common.glsl"
 #include "loss_common.glsl"
-
-layout(constant_id = 0) const uint WG = 256;
-layout(local_size_x_id = 0) in;
 
 FLOAT_INPUT(0, src_texels, In, src, src_at)
 layout(std430, binding = 1) writeonly buffer Out { float dst[]; };

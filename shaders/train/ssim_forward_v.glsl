@@ -6,12 +6,7 @@
 // Each workgroup also writes its sums of |x - y|, (x - y)^2 and S for loss_reduce.
 // One invocation per RUN consecutive pixels of a column of one channel.
 #extension GL_GOOGLE_include_directive : require
-#extension GL_EXT_control_flow_attributes : require
-#include "common.glsl"
 #include "loss_common.glsl"
-
-layout(constant_id = 0) const uint WG = 256;
-layout(local_size_x_id = 0) in;
 
 FLOAT_INPUT(0, render_texels, Render, render, render_at)
 FLOAT_INPUT(1, target_texels, Target, target, target_at)
