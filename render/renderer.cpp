@@ -2,7 +2,9 @@
 
 #include <shaders/spirv.hpp>
 
+#include <algorithm>
 #include <bit>
+#include <cmath>
 
 #include "core/error.hpp"
 #include "render/push_blocks.hpp"
@@ -11,9 +13,14 @@ namespace splatpose::render {
 
 namespace {
 constexpr std::uint32_t kProjectWG = 128, kTile = 16;
+// depth_range.comp: Gaussians per invocation; kMinDepthBits: the packed keys' depth code.
+constexpr std::uint32_t kDepthRangeRun = 32, kMinDepthBits = 14;
 
 struct EmitPush {
   std::uint32_t n, grid_x, tile_shift;
+};
+struct DepthRangePush {
+  std::uint32_t n;
 };
 struct RangesPush {
   std::uint32_t count, tile_shift;
@@ -31,20 +38,31 @@ static bool pick_staged(const gpu::Context& ctx, std::optional<bool> wanted) {
 
 TileKeys tile_keys(std::uint32_t tiles) {
   const std::uint32_t tile_bits = std::uint32_t(std::bit_width(std::max<std::uint32_t>(tiles - 1, 1)));
-  if (tile_bits <= 12) return {1, 32 - tile_bits, 32};
-  return {2, 0, 32 + tile_bits};
+  if (tile_bits > 12) return {2, 0, 32 + tile_bits};
+  const std::uint32_t key_bits = std::min<std::uint32_t>(32, (tile_bits + kMinDepthBits + 7) / 8 * 8);
+  return {1, key_bits - tile_bits, key_bits};
 }
 
-std::uint32_t packed_tile_key(const TileKeys& layout, std::uint32_t tile, float depth) {
+std::uint32_t packed_depth_code(std::uint32_t bits, float depth, float min_depth, float max_depth) {
+  // emit_keys.comp's depth_code(), in float as the shader computes it.
+  const float lmin = std::log2(min_depth), span = std::log2(max_depth) - lmin;
+  const float top = float((1u << bits) - 1u);
+  const float scale = span > 0.0f ? top / span : 0.0f;
+  return std::uint32_t(std::clamp((std::log2(depth) - lmin) * scale, 0.0f, top));
+}
+
+std::uint32_t packed_tile_key(const TileKeys& layout, std::uint32_t tile, float depth, float min_depth,
+                              float max_depth) {
   if (layout.words != 1) throw Error("packed_tile_key: the layout has two words");
-  return (tile << layout.tile_shift) | ((std::bit_cast<std::uint32_t>(depth) << 1) >> (32 - layout.tile_shift));
+  return (tile << layout.tile_shift) | packed_depth_code(layout.tile_shift, depth, min_depth, max_depth);
 }
 
 Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
     : ctx_(&ctx),
       staged_(pick_staged(ctx, staged)),
       project_(ctx, {"project", spirv::render_project, 11, sizeof(ViewPush), {kProjectWG}}),
-      emit_(ctx, {"emit_keys", spirv::render_emit_keys, 4, sizeof(EmitPush), {kProjectWG}}),
+      depth_range_(ctx, {"depth_range", spirv::render_depth_range, 2, sizeof(DepthRangePush), {kProjectWG, kDepthRangeRun}}),
+      emit_(ctx, {"emit_keys", spirv::render_emit_keys, 5, sizeof(EmitPush), {kProjectWG}}),
       ranges_(ctx, {"tile_ranges", spirv::render_tile_ranges, 2, sizeof(RangesPush), {256}}),
       composite_(ctx, staged_ ? gpu::KernelDesc{"composite", spirv::render_composite, 8, sizeof(CompositePush)}
                               : gpu::KernelDesc{"composite_direct", spirv::render_composite_direct, 8,
@@ -57,6 +75,7 @@ Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
       visible_(ctx, "visible (3DGS radii > 0)"),
       offsets_(ctx, "intersection offsets"),
       total_(ctx, "intersection count"),
+      depths_(ctx, "blending depth range"),
       keys_(ctx, "tile/depth keys"),
       values_(ctx, "tile/depth values"),
       tile_ranges_(ctx, "tile ranges"),
@@ -116,6 +135,7 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
   const gpu::Buffer& visible = visible_.at_least(std::max<std::size_t>(n, 1) * 4);
   const gpu::Buffer& offsets = offsets_.at_least(std::max<std::size_t>(n, 1) * 4);
   const gpu::Buffer& total = total_.at_least(4);
+  const gpu::Buffer& depths = depths_.at_least(8);
   const gpu::Buffer& ranges = tile_ranges_.at_least(std::size_t(tiles) * 8);
   const std::size_t pixels = std::size_t(W) * H;
   const gpu::Buffer& color = color_.at_least(pixels * 12);
@@ -136,6 +156,10 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
                   &model.buffer(A::kOpacity), &model.buffer(A::kShDc), &model.buffer(A::kShRestR),
                   &model.buffer(A::kShRestG), &model.buffer(A::kShRestB), &projected, &touched, &visible},
                  p, gpu::groups_1d(gpu::ceil_div(n, kProjectWG), info));
+    cmd.stage("depth range");
+    cmd.fill(depths, 0xffffffffu);  // both bounds reduce with atomicMin
+    cmd.dispatch(depth_range_, {&projected, &depths}, DepthRangePush{n},
+                 gpu::groups_1d(gpu::ceil_div(n, kProjectWG * kDepthRangeRun), info));
     cmd.stage("scan");
     scan_.record(cmd, touched, offsets, n, &total);
     cmd.submit_and_wait();
@@ -150,7 +174,7 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
     const gpu::Buffer& keys = keys_.at_least(std::size_t(count) * 4 * layout.words);
     const gpu::Buffer& values = values_.at_least(std::size_t(count) * 4);
     cmd.stage("emit");
-    cmd.dispatch(emit_, {&projected, &offsets, &keys, &values}, EmitPush{n, grid_x, layout.tile_shift},
+    cmd.dispatch(emit_, {&projected, &offsets, &keys, &values, &depths}, EmitPush{n, grid_x, layout.tile_shift},
                  gpu::groups_1d(gpu::ceil_div(n, kProjectWG), info));
     cmd.stage("sort");
     sort_.record(cmd, keys, values, count, layout.words, layout.sort_bits);

@@ -26,17 +26,23 @@ struct RenderedImage {
 };
 
 // How emit_keys.comp packs (tile, depth) sort keys for a frame of `tiles` tiles: one
-// word (tile above the depth's top 32 - tile_bits bits) while tile_bits <= 12, which
-// keeps at least 12 mantissa bits (2.4e-4 relative depth) and sorts in 4 passes instead
-// of 6; two words (full depth, tile) beyond that (over 4096 tiles, about 1024x1024).
+// word while tile_bits <= 12, the tile index above a depth code of at least 14 bits
+// (the key rounded up to whole 8-bit radix passes: 400 px, 10 tile bits, 14 depth bits,
+// 3 passes; 1024 px, 12 and 20, 4 passes); two words (depth float bits, tile) beyond
+// that (over 4096 tiles, about 1024x1024), 6 passes.
 struct TileKeys {
   std::uint32_t words = 2;       // 1 = packed
-  std::uint32_t tile_shift = 0;  // packed: 32 - tile_bits; 0 for two words
+  std::uint32_t tile_shift = 0;  // packed: bits of the depth code; 0 for two words
   std::uint32_t sort_bits = 0;   // key bits the radix sort looks at
 };
 TileKeys tile_keys(std::uint32_t tiles);
+// The packed depth code of emit_keys.comp: log2(depth) quantised to `bits` bits over
+// [log2 min_depth, log2 max_depth], the range of the frame's blending depths
+// (depth_range.comp); for tests.
+std::uint32_t packed_depth_code(std::uint32_t bits, float depth, float min_depth, float max_depth);
 // The packed key of emit_keys.comp (words == 1), for tests.
-std::uint32_t packed_tile_key(const TileKeys& layout, std::uint32_t tile, float depth);
+std::uint32_t packed_tile_key(const TileKeys& layout, std::uint32_t tile, float depth, float min_depth,
+                              float max_depth);
 
 struct FrameStats {
   std::size_t gaussians = 0, intersections = 0;
@@ -100,10 +106,10 @@ class Renderer {
 
   const gpu::Context* ctx_;
   bool staged_;
-  gpu::Kernel project_, emit_, ranges_, composite_;
+  gpu::Kernel project_, depth_range_, emit_, ranges_, composite_;
   gpu::PrefixSum scan_;
   gpu::RadixSorter sort_;
-  gpu::ScratchBuffer projected_, tiles_, visible_, offsets_, total_, keys_, values_, tile_ranges_;
+  gpu::ScratchBuffer projected_, tiles_, visible_, offsets_, total_, depths_, keys_, values_, tile_ranges_;
   gpu::ScratchBuffer color_, alpha_, depth_, last_, final_T_;
   gpu::Commands cmd_;  // reused every frame
   FrameStats stats_;

@@ -22,8 +22,9 @@
 //    Gaussian touches a pixel only if the pixel's tile lies in its rectangle.
 //  * colour = max(0, SH(dir) + 0.5), dir = normalise(position - camera centre), real SH
 //    in the order of 3DGS computeColorFromSH, no upper clamp.
-//  * Blend order: p_cam.z ascending, ties by Gaussian index. (The device sorts by the
-//    depth's top bits, render::tile_keys: depths within 2.4e-4 relative may tie there.)
+//  * Blend order: p_cam.z ascending, ties by Gaussian index. (The device sorts by a
+//    log-depth code over the frame's depth range, render::tile_keys: depths within
+//    ln(max / min) / (2^bits - 1) relative may tie there, 4.2e-5 at 400 px over 2.5-5.)
 //  * Per pixel front to back: skip power > 0, alpha = min(0.99, opacity exp(power)),
 //    skip alpha < 1/255, stop before a Gaussian that would take T below 1e-4.
 //    rgb = C + T background, alpha = 1 - T, depth = sum z alpha T (not normalised).

@@ -118,48 +118,65 @@ TEST_F(Render, EverythingBehindTheCamera) {
   for (float a : img.alpha.pixels) EXPECT_EQ(a, 0.0f);
 }
 
-// Sort keys: one word while the tile index needs at most 12 bits, two beyond that.
+// Sort keys: one word while the tile index needs at most 12 bits (the tile above a log-depth
+// code of at least 14 bits, rounded up to whole radix passes), two beyond that.
 TEST(RenderTileKeys, PackedWhileTwelveTileBitsFit) {
   const render::TileKeys k400 = render::tile_keys(25 * 25);  // 400x400: 10 tile bits
   EXPECT_EQ(k400.words, 1u);
-  EXPECT_EQ(k400.tile_shift, 22u);
-  EXPECT_EQ(k400.sort_bits, 32u);
+  EXPECT_EQ(k400.tile_shift, 14u);
+  EXPECT_EQ(k400.sort_bits, 24u);  // 3 radix passes
+  const render::TileKeys k200 = render::tile_keys(13 * 13);  // 200x200: 8 tile bits
+  EXPECT_EQ(k200.tile_shift, 16u);
+  EXPECT_EQ(k200.sort_bits, 24u);
   EXPECT_EQ(render::tile_keys(1).words, 1u);
   EXPECT_EQ(render::tile_keys(4096).words, 1u);
+  EXPECT_EQ(render::tile_keys(4096).tile_shift, 20u);
+  EXPECT_EQ(render::tile_keys(4096).sort_bits, 32u);
   const render::TileKeys wide = render::tile_keys(4097);
   EXPECT_EQ(wide.words, 2u);
   EXPECT_EQ(wide.sort_bits, 45u);
-  EXPECT_THROW(render::packed_tile_key(wide, 0, 1.0f), Error);
+  EXPECT_THROW(render::packed_tile_key(wide, 0, 1.0f, 0.2f, 1000.0f), Error);
 
-  // The tile dominates; within a tile, depths 2.5e-4 apart (relative) stay ordered at the
-  // coarsest packed layout (12 tile bits; 2^-12), 1e-4 apart at 400 px (2^-14), over the
-  // depth range a camera sees.
+  // The tile dominates; the ends of the range take the ends of the code; within a tile,
+  // depths apart by more than ln(max / min) / (2^bits - 1) (relative) stay ordered: at
+  // 400 px over an object's 2.5-5 (4.2e-5) and over a near-plane-to-1000 frame (5.2e-4).
   const render::TileKeys k12 = render::tile_keys(4096);
-  EXPECT_LT(render::packed_tile_key(k12, 5, 1000.0f), render::packed_tile_key(k12, 6, 0.2f));
-  EXPECT_EQ(render::packed_tile_key(k12, 4095, 1000.0f) >> k12.tile_shift, 4095u);
-  for (float d = 0.2f; d < 1000.0f; d *= 1.37f) {
-    EXPECT_LT(render::packed_tile_key(k12, 7, d), render::packed_tile_key(k12, 7, d * 1.00025f)) << d;
-    EXPECT_LT(render::packed_tile_key(k400, 7, d), render::packed_tile_key(k400, 7, d * 1.0001f)) << d;
+  EXPECT_LT(render::packed_tile_key(k12, 5, 1000.0f, 0.2f, 1000.0f), render::packed_tile_key(k12, 6, 0.2f, 0.2f, 1000.0f));
+  EXPECT_EQ(render::packed_tile_key(k12, 4095, 1000.0f, 0.2f, 1000.0f) >> k12.tile_shift, 4095u);
+  EXPECT_EQ(render::packed_depth_code(14, 2.5f, 2.5f, 5.0f), 0u);
+  EXPECT_EQ(render::packed_depth_code(14, 5.0f, 2.5f, 5.0f), (1u << 14) - 1u);
+  EXPECT_EQ(render::packed_depth_code(14, 3.0f, 3.0f, 3.0f), 0u);  // one depth: no range to spread
+  for (float d = 2.5f; d < 5.0f / 1.0001f; d *= 1.013f)
+    EXPECT_LT(render::packed_tile_key(k400, 7, d, 2.5f, 5.0f), render::packed_tile_key(k400, 7, d * 1.0001f, 2.5f, 5.0f))
+        << d;
+  for (float d = 0.2f; d < 1000.0f / 1.0011f; d *= 1.37f) {
+    EXPECT_LT(render::packed_tile_key(k400, 7, d, 0.2f, 1000.0f), render::packed_tile_key(k400, 7, d * 1.0011f, 0.2f, 1000.0f))
+        << d;
+    EXPECT_LT(render::packed_tile_key(k12, 7, d, 0.2f, 1000.0f), render::packed_tile_key(k12, 7, d * 1.00002f, 0.2f, 1000.0f))
+        << d;
   }
 }
 
 // Two opaque discs 3e-4 apart in depth (above the packed keys' resolution, far below a
-// pixel): the front one must win whichever index it has, with few tiles (28 depth bits
-// kept) and with 4096 (1024 px: 20 bits, the coarsest packed layout).
+// pixel) in front of a third Gaussian at depth 12 that stretches the frame's depth range
+// (render::tile_keys' code spreads over it): the front disc must win whichever index it
+// has, with few tiles (20 depth bits), at 400 x 300 (15 bits, 4.2e-5 relative over 3-12)
+// and with 4096 tiles (1024 px: 20 bits).
 TEST_F(Render, CloseDepthsKeepTheirOrder) {
   render::DeviceModel model(ctx());
   render::Renderer renderer(ctx());
   ASSERT_EQ(render::tile_keys(64 * 48).tile_shift, 20u);  // 1024 x 768: 12 tile bits
-  for (const int size : {64, 1024})
+  ASSERT_EQ(render::tile_keys(25 * 19).tile_shift, 15u);  // 400 x 300: 9 tile bits
+  for (const int size : {64, 400, 1024})
   for (int front = 0; front < 2; ++front) {
     splat::GaussianModel scene;
-    scene.resize(2);
-    for (int g = 0; g < 2; ++g) {
-      scene.positions[3 * g + 2] = g == front ? 3.0f : 3.0f * 1.0003f;
+    scene.resize(3);
+    for (int g = 0; g < 3; ++g) {
+      scene.positions[3 * g + 2] = g == 2 ? 12.0f : g == front ? 3.0f : 3.0f * 1.0003f;
       for (int a = 0; a < 3; ++a) scene.log_scales[3 * g + a] = std::log(a == 2 ? 0.01f : 1.0f);
       scene.opacity_logits[g] = 8.0f;
-      for (int c = 0; c < 3; ++c)  // colour 0.5 + 0.2821 dc: front red, back blue
-        scene.sh_dc[3 * g + c] = c == (g == front ? 0 : 2) ? 1.8f : -1.8f;
+      for (int c = 0; c < 3; ++c)  // colour 0.5 + 0.2821 dc: front red, back blue, far green
+        scene.sh_dc[3 * g + c] = c == (g == 2 ? 1 : g == front ? 0 : 2) ? 1.8f : -1.8f;
     }
     const Intrinsics k = camera_for(size, size * 3 / 4);
     const splat::RenderResult ref = splat::render_reference(scene, k, Pose{});

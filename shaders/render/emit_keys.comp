@@ -1,11 +1,14 @@
 #version 450
 // One (key, value) per Gaussian-tile intersection, at the Gaussian's scanned offset;
-// value = Gaussian index. Depths are > near > 0, so their float bits order like the
-// floats. Two key layouts (Renderer's TileKeys):
-//   packed (tile_shift > 0): one word, tile index above the depth's top (32 - tile_bits)
-//     bits, sign bit dropped (always 0). 400 px: 14 of 23 mantissa bits kept, depth
-//     resolution 6e-5 relative; equal truncated depths keep Gaussian-index order.
-//   wide (tile_shift == 0): two words, (depth bits, tile index).
+// value = Gaussian index. Two key layouts (Renderer's TileKeys):
+//   packed (tile_shift > 0): one word, tile index above a tile_shift-bit depth code, the
+//     log of the depth quantised over the range of the frame's blending depths
+//     (depth_range.comp): relative resolution ln(max / min) / (2^tile_shift - 1), at
+//     400 px 14 bits, 4.2e-5 for depths 2.5-5. Fewer key bits than the depth's float
+//     bits need, so fewer radix passes (400 px: 3 instead of 4). Equal codes keep
+//     Gaussian-index order (the sort is stable).
+//   wide (tile_shift == 0): two words, (depth float bits, tile index); depths are
+//     > near > 0, so their float bits order like the floats.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "splat_common.glsl"
@@ -17,19 +20,28 @@ layout(std430, binding = 0) readonly buffer In { Projected projected[]; };
 layout(std430, binding = 1) readonly buffer Offsets { uint offsets[]; };
 layout(std430, binding = 2) writeonly buffer Keys { uint keys[]; };  // packed: [count], wide: [count][2]
 layout(std430, binding = 3) writeonly buffer Values { uint values[]; };
+layout(std430, binding = 4) readonly buffer Range { uint range[2]; };  // depth_range.comp
 
 layout(push_constant) uniform Push {
   uint n;
   uint grid_x;
-  uint tile_shift;  // packed: 32 - tile_bits; 0 = wide
+  uint tile_shift;  // packed: bits of the depth code; 0 = wide
 };
+
+// render::packed_depth_code() is the host's copy, for tests.
+uint depth_code(float depth) {
+  const float lmin = log2(uintBitsToFloat(range[0])), span = log2(uintBitsToFloat(~range[1])) - lmin;
+  const float top = float((1u << tile_shift) - 1u);
+  const float scale = span > 0.0 ? top / span : 0.0;
+  return uint(clamp((log2(depth) - lmin) * scale, 0.0, top));
+}
 
 void main() {
   const uint g = linear_group() * WG + gl_LocalInvocationID.x;
   if (g >= n || projected[g].tiles == 0u) return;
   const uvec4 r = projected[g].rect;
   const uint depth_bits = floatBitsToUint(projected[g].depth);
-  const uint packed_depth = tile_shift > 0u ? (depth_bits << 1) >> (32u - tile_shift) : 0u;
+  const uint packed_depth = tile_shift > 0u ? depth_code(projected[g].depth) : 0u;
   uint at = offsets[g];
   for (uint y = r.z; y < r.w; ++y)
     for (uint x = r.x; x < r.y; ++x) {

@@ -12,7 +12,7 @@ layout(std430, binding = 1) buffer Ranges { uvec2 ranges[]; };
 
 layout(push_constant) uniform Push {
   uint count;
-  uint tile_shift;  // packed: 32 - tile_bits; 0 = wide
+  uint tile_shift;  // packed: bits of the depth code below the tile; 0 = wide
 };
 
 uint tile_of(uint i) { return tile_shift > 0u ? keys[i] >> tile_shift : keys[2u * i + 1u]; }
