@@ -72,9 +72,17 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
                                              /*texel_bindings=*/direct ? 0b11u : 0u, 0, 0,
                                              /*uint_texel_bindings=*/direct ? 0b10u : 0u});
   }
-  if (!project_bw_)
-    project_bw_.emplace(*ctx_, gpu::KernelDesc{"project_backward", spirv::render_project_backward, 19,
-                                               sizeof(ViewPush), {kProjectWG}});
+  // The texel twin reads the model (kModelTexelBindings), the Projected records as uint
+  // texels (8) and the accumulators as float texels (9).
+  const bool texels = takes_texel_reads(n);
+  std::optional<gpu::Kernel>& project = texels ? project_bw_texel_ : project_bw_;
+  if (!project)
+    project.emplace(*ctx_, texels ? gpu::KernelDesc{"project_backward_texel", spirv::render_project_backward_texel, 19,
+                                                    sizeof(ViewPush), {kProjectWG}, 0,
+                                                    kModelTexelBindings | 0x300u, 0,
+                                                    kModelFloatTexelBindings | 0x200u, 0x100u}
+                                  : gpu::KernelDesc{"project_backward", spirv::render_project_backward, 19,
+                                                    sizeof(ViewPush), {kProjectWG}});
 
   const gpu::Buffer& accum = grad_projected_.at_least(std::size_t(n) * kAccumFloats * sizeof(float));
   cmd.stage("backward composite");
@@ -92,10 +100,12 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
   cmd.stage("backward project");
   const ViewPush p = make_view_push(frame_.camera, frame_.pose, frame_.options.near, n, model.sh_degree());
   using A = DeviceModel;
-  cmd.dispatch(*project_bw_,
-               {&model.buffer(A::kPositions), &model.buffer(A::kLogScales), &model.buffer(A::kRotations),
-                &model.buffer(A::kOpacity), &model.buffer(A::kShDc), &model.buffer(A::kShRestR),
-                &model.buffer(A::kShRestG), &model.buffer(A::kShRestB), frame_.projected, &accum,
+  cmd.dispatch(*project,
+               {model.window(A::kPositions), model.window(A::kLogScales), model.window(A::kRotations),
+                model.window(A::kOpacity), model.window(A::kShDc), model.window(A::kShRestR),
+                model.window(A::kShRestG), model.window(A::kShRestB),
+                gpu::Binding(*frame_.projected, 0, std::size_t(n) * 64),
+                gpu::Binding(accum, 0, std::size_t(n) * kAccumFloats * sizeof(float)),
                 &grads.buffer(A::kPositions), &grads.buffer(A::kLogScales), &grads.buffer(A::kRotations),
                 &grads.buffer(A::kOpacity), &grads.buffer(A::kShDc), &grads.buffer(A::kShRestR),
                 &grads.buffer(A::kShRestG), &grads.buffer(A::kShRestB), &grads.mean2d()},

@@ -5,6 +5,7 @@
 #include <array>
 
 #include "engine/buffer.hpp"
+#include "engine/commands.hpp"
 #include "splat/model.hpp"
 
 namespace splatpose::render {
@@ -38,6 +39,11 @@ class DeviceModel {
   }();
 
   const gpu::Buffer& buffer(Attribute a) const { return *current_[a]; }
+  // Exactly the size() Gaussians of an attribute (the buffer may be larger): a texel view
+  // of it is what Renderer::takes_texel_reads() checked against the limit. size() > 0.
+  gpu::Binding window(Attribute a) const {
+    return gpu::Binding(buffer(a), 0, count_ * kFloats[a] * sizeof(float));
+  }
 
  private:
   std::size_t count_ = 0;

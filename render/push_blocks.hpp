@@ -15,6 +15,11 @@ struct ViewPush {
   std::uint32_t sizes[4];     // Gaussians, SH degree, width, height
 };
 
+// The texel twins of the projection kernels (project_texel.comp, project_backward_texel
+// .comp; model_inputs.glsl) read the model's bindings 0-7 as texels: float texels, except
+// the rotations (binding 2), one vec4 each.
+inline constexpr std::uint32_t kModelTexelBindings = 0xffu, kModelFloatTexelBindings = 0xfbu;
+
 // Pixels per invocation (a column of the 16x16 tile) of the CPU-driver compositing
 // kernels, forward (composite_direct.comp) and backward (composite_backward.glsl); their
 // ROWS specialisation constant. 16 (the whole column, two subgroups of 8 per tile on

@@ -57,9 +57,10 @@ std::uint32_t packed_tile_key(const TileKeys& layout, std::uint32_t tile, float 
   return (tile << layout.tile_shift) | packed_depth_code(layout.tile_shift, depth, min_depth, max_depth);
 }
 
-Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
+Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged, std::optional<bool> texel_reads)
     : ctx_(&ctx),
       staged_(pick_staged(ctx, staged)),
+      texel_reads_(texel_reads.value_or(ctx.info().type == gpu::DeviceType::cpu)),
       project_(ctx, {"project", spirv::render_project, 11, sizeof(ViewPush), {kProjectWG}}),
       depth_range_(ctx, {"depth_range", spirv::render_depth_range, 2, sizeof(DepthRangePush), {kProjectWG, kDepthRangeRun}}),
       emit_(ctx, {"emit_keys", spirv::render_emit_keys, 5, sizeof(EmitPush), {kProjectWG}}),
@@ -85,7 +86,16 @@ Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged)
       last_(ctx, "rendered walk length"),
       final_T_(ctx, "rendered final transmittance"),
       cmd_(ctx),
-      grad_projected_(ctx, "projected gaussian gradients") {}
+      grad_projected_(ctx, "projected gaussian gradients") {
+  if (texel_reads_)  // model bindings 0-7 as texels, the rotations (2) as vec4
+    project_texel_.emplace(ctx, gpu::KernelDesc{"project_texel", spirv::render_project_texel, 11, sizeof(ViewPush),
+                                                {kProjectWG}, 0, kModelTexelBindings, 0, kModelFloatTexelBindings});
+}
+
+bool Renderer::takes_texel_reads(std::size_t gaussians) const {
+  // The largest view: project_backward's Projected records, 16 uint texels per Gaussian.
+  return texel_reads_ && gaussians > 0 && 16 * std::uint64_t(gaussians) <= ctx_->info().max_texel_buffer_elements;
+}
 
 const gpu::Buffer& Renderer::color_buffer() const {
   if (!frame_.valid) throw Error("render: color_buffer() before the first forward()");
@@ -151,10 +161,10 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
     const ViewPush p = make_view_push(k, pose, options.near, n, model.sh_degree());
     using A = DeviceModel;
     cmd.stage("project");
-    cmd.dispatch(project_,
-                 {&model.buffer(A::kPositions), &model.buffer(A::kLogScales), &model.buffer(A::kRotations),
-                  &model.buffer(A::kOpacity), &model.buffer(A::kShDc), &model.buffer(A::kShRestR),
-                  &model.buffer(A::kShRestG), &model.buffer(A::kShRestB), &projected, &touched, &visible},
+    cmd.dispatch(takes_texel_reads(n) ? *project_texel_ : project_,
+                 {model.window(A::kPositions), model.window(A::kLogScales), model.window(A::kRotations),
+                  model.window(A::kOpacity), model.window(A::kShDc), model.window(A::kShRestR),
+                  model.window(A::kShRestG), model.window(A::kShRestB), &projected, &touched, &visible},
                  p, gpu::groups_1d(gpu::ceil_div(n, kProjectWG), info));
     cmd.stage("depth range");
     cmd.fill(depths, 0xffffffffu);  // both bounds reduce with atomicMin

@@ -54,8 +54,14 @@ class Renderer {
   // The compositing variant follows the device: shared-memory staging on GPUs
   // (shaders/render/composite.comp), direct reads, several pixels per invocation, on CPU
   // drivers (composite_direct.comp); `staged` overrides.
-  explicit Renderer(const gpu::Context& ctx, std::optional<bool> staged = std::nullopt);
+  // The projection kernels, forward and backward, read the model through texel views on
+  // CPU drivers (shaders/render/project_texel.comp, project_backward_texel.comp) while
+  // the views fit maxTexelBufferElements; `texel_reads` overrides the device default.
+  explicit Renderer(const gpu::Context& ctx, std::optional<bool> staged = std::nullopt,
+                    std::optional<bool> texel_reads = std::nullopt);
   bool staged() const { return staged_; }
+  // Whether the projection of `gaussians` Gaussians, forward and backward, reads texels.
+  bool takes_texel_reads(std::size_t gaussians) const;
 
   // forward() + download.
   RenderedImage render(const DeviceModel& model, const Intrinsics& camera, const Pose& cam_from_world,
@@ -106,7 +112,9 @@ class Renderer {
 
   const gpu::Context* ctx_;
   bool staged_;
+  bool texel_reads_;
   gpu::Kernel project_, depth_range_, emit_, ranges_, composite_;
+  std::optional<gpu::Kernel> project_texel_;
   gpu::PrefixSum scan_;
   gpu::RadixSorter sort_;
   gpu::ScratchBuffer projected_, tiles_, visible_, offsets_, total_, depths_, keys_, values_, tile_ranges_;
@@ -117,7 +125,7 @@ class Renderer {
   // device has them: the capability must not even appear in a module otherwise) and with
   // compare-and-swap, each with and without the subgroup reduction (specialisation).
   std::optional<gpu::Kernel> composite_bw_[2][2][2];  // [cas][subgroup reduce][direct]
-  std::optional<gpu::Kernel> project_bw_;
+  std::optional<gpu::Kernel> project_bw_, project_bw_texel_;
   gpu::ScratchBuffer grad_projected_;  // per Gaussian: dL/d(mean2d, conic, opacity, colour)
   Frame frame_;
 };

@@ -46,9 +46,15 @@ Intrinsics camera_for(int w, int h) {
 TEST_F(Render, MatchesReferenceOnRandomScenes) {
   const Case cases[] = {{1, 40, 30, 0}, {12, 67, 45, 1}, {300, 100, 75, 2}, {5000, 129, 97, 3}, {50000, 96, 80, 3}};
   render::DeviceModel model(ctx());
-  render::Renderer staged(ctx(), true);
+  // The staged compositor with storage-buffer projection reads (as on GPUs), the direct one
+  // with the device's default (texel reads on CPU drivers).
+  render::Renderer staged(ctx(), true, false);
   std::optional<render::Renderer> direct;
   if (ctx().info().subgroup_arithmetic) direct.emplace(ctx(), false);
+  EXPECT_FALSE(staged.takes_texel_reads(50000));
+  if (direct) {
+    EXPECT_EQ(direct->takes_texel_reads(50000), ctx().info().type == gpu::DeviceType::cpu);
+  }
   std::uint64_t seed = 7;
   for (const Case& c : cases)
   for (render::Renderer* r : {&staged, direct ? &*direct : &staged}) {

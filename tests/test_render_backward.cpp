@@ -27,6 +27,7 @@
 #include <array>
 #include <cstdio>
 #include <random>
+#include <sstream>
 #include <string>
 
 #include <Eigen/Geometry>
@@ -342,8 +343,9 @@ TEST_F(RenderBackward, EarlyTerminationUnderManyOverlappingGaussians) {
 }
 
 // Float atomics and compare-and-swap, each with and without the subgroup reduction, one
-// pixel or a column of 8 per invocation, give the same gradients up to float summation order
-// (the finite-difference tests above check the device's default variant).
+// pixel or a column per invocation, and the projection's texel or storage-buffer reads give
+// the same gradients up to float summation order (the finite-difference tests above check
+// the device's default variant).
 TEST_F(RenderBackward, AtomicAndCompareAndSwapAgree) {
   const Intrinsics k = camera_for(64, 48);
   const Pose pose = tilted_camera();
@@ -376,8 +378,7 @@ TEST_F(RenderBackward, AtomicAndCompareAndSwapAgree) {
   double nonzero = 0;
   for (float v : first.attr[A::kPositions]) nonzero += v != 0 ? 1 : 0;
   EXPECT_GT(nonzero, 0.3 * double(first.attr[A::kPositions].size()));
-  for (std::size_t v = 1; v < variants.size(); ++v) {
-    const DeviceGradients other = device_backward(ctx(), renderer, model, k, pose, G, variants[v]);
+  auto expect_same = [&](const DeviceGradients& other, const std::string& what) {
     for (int a = 0; a <= A::kAttributes; ++a) {
       const std::vector<float>& x = a < A::kAttributes ? first.attr[a] : first.mean2d;
       const std::vector<float>& y = a < A::kAttributes ? other.attr[a] : other.mean2d;
@@ -385,12 +386,22 @@ TEST_F(RenderBackward, AtomicAndCompareAndSwapAgree) {
       for (float f : x) scale = std::max(scale, std::abs(f));
       std::size_t bad = 0;
       for (std::size_t i = 0; i < x.size(); ++i) bad += std::abs(x[i] - y[i]) > 1e-4f * std::abs(x[i]) + 1e-5f * scale;
-      EXPECT_EQ(bad, 0u) << kNames[a] << ": variant cas=" << *variants[v].force_cas
-                         << " reduce=" << *variants[v].subgroup_reduce << " direct=" << *variants[v].direct
-                         << " vs cas=" << *variants[0].force_cas << " reduce=" << *variants[0].subgroup_reduce
-                         << " direct=" << *variants[0].direct;
+      EXPECT_EQ(bad, 0u) << kNames[a] << ": " << what << " vs cas=" << *variants[0].force_cas
+                         << " reduce=" << *variants[0].subgroup_reduce << " direct=" << *variants[0].direct;
     }
+  };
+  for (std::size_t v = 1; v < variants.size(); ++v) {
+    std::ostringstream what;
+    what << "variant cas=" << *variants[v].force_cas << " reduce=" << *variants[v].subgroup_reduce
+         << " direct=" << *variants[v].direct;
+    expect_same(device_backward(ctx(), renderer, model, k, pose, G, variants[v]), what.str());
   }
+  // The projection kernels' two input paths (forward and backward): texel reads, the CPU
+  // drivers' default, and storage-buffer reads, the GPUs'.
+  render::Renderer other_reads(ctx(), std::nullopt, !renderer.takes_texel_reads(model.size()));
+  ASSERT_NE(other_reads.takes_texel_reads(model.size()), renderer.takes_texel_reads(model.size()));
+  expect_same(device_backward(ctx(), other_reads, model, k, pose, G, variants[0]),
+              other_reads.takes_texel_reads(model.size()) ? "texel reads" : "storage-buffer reads");
 }
 
 // The trainer's view: forward() leaves colour/alpha on the device (equal to render()), a
