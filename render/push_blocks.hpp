@@ -16,7 +16,7 @@ struct ViewPush {
 };
 
 // The texel twins of the projection kernels (project_texel.comp, project_backward_texel
-// .comp; model_inputs.glsl) read the model's bindings 0-7 as texels: float texels, except
+// .comp; project_common.glsl) read the model's bindings 0-7 as texels: float texels, except
 // the rotations (binding 2), one vec4 each.
 inline constexpr std::uint32_t kModelTexelBindings = 0xffu, kModelFloatTexelBindings = 0xfbu;
 

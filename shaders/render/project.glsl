@@ -1,9 +1,7 @@
 // Per Gaussian: view transform, near-plane cull, EWA projection with the 0.3 px low-pass,
 // tile rectangle (3DGS's, cut to where alpha can reach 1/255), view-dependent SH colour.
 #extension GL_GOOGLE_include_directive : require
-#include "common.glsl"
-#include "splat_common.glsl"
-#include "model_inputs.glsl"  // bindings 0-7
+#include "project_common.glsl"  // bindings 0-7, push block
 
 layout(constant_id = 0) const uint WG = 128;
 layout(local_size_x_id = 0) in;
@@ -13,22 +11,6 @@ layout(std430, binding = 9) writeonly buffer Tiles { uint tiles_touched[]; };
 // 1 where 3DGS's own rectangle is not empty (its radii > 0): the densification statistics
 // count the view then, even where the cut below leaves no tile.
 layout(std430, binding = 10) writeonly buffer Visible { uint visible[]; };
-
-layout(push_constant) uniform Push {
-  vec4 r0;              // rows of R (world -> camera) with t in w
-  vec4 r1;
-  vec4 r2;
-  vec4 center_near;     // camera centre, near plane
-  vec4 focal;           // fx, fy, cx, cy (principal point, pixel centres at +0.5)
-  uvec4 sizes;          // n, sh_degree, width, height
-};
-
-const float C0 = 0.28209479177387814;
-const float C1 = 0.4886025119029199;
-const float C2[5] = float[](1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792,
-                            0.5462742152960396);
-const float C3[7] = float[](-0.5900435899266435, 2.890611442640554, -0.4570457994644658, 0.3731763325901154,
-                            -0.4570457994644658, 1.445305721320277, -0.5900435899266435);
 
 vec3 sh_color(uint g, vec3 dir, uint degree) {
   vec3 result = C0 * sh_dc_color(g);
@@ -73,12 +55,8 @@ void main() {
   }
 
   // World covariance Sigma = M M^T with M = R(q) S.
-  vec4 q = rotation(g);
-  q /= length(q);
-  const float w = q.x, x = q.y, y = q.z, z = q.w;
-  const mat3 Rq = transpose(mat3(1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-                                 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-                                 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)));
+  const vec4 q = rotation(g);
+  const mat3 Rq = rotation_matrix(q / length(q));
   const vec3 s = exp(log_scale(g));
   const mat3 M = Rq * mat3(s.x, 0, 0, 0, s.y, 0, 0, 0, s.z);
   const mat3 sigma = M * transpose(M);

@@ -5,9 +5,7 @@
 // 0.3 px low-pass (a constant), the colour clamp at 0 (no gradient where clamped).
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_control_flow_attributes : require
-#include "common.glsl"
-#include "splat_common.glsl"
-#include "model_inputs.glsl"  // bindings 0-7
+#include "project_common.glsl"  // bindings 0-7, push block
 
 layout(constant_id = 0) const uint WG = 128;
 layout(local_size_x_id = 0) in;
@@ -38,22 +36,6 @@ layout(std430, binding = 15) writeonly buffer GShRestR { float g_sh_rest_r[]; };
 layout(std430, binding = 16) writeonly buffer GShRestG { float g_sh_rest_g[]; };
 layout(std430, binding = 17) writeonly buffer GShRestB { float g_sh_rest_b[]; };
 layout(std430, binding = 18) writeonly buffer GMean2d { vec2 g_mean2d[]; };  // NDC units
-
-layout(push_constant) uniform Push {
-  vec4 r0;              // rows of R (world -> camera) with t in w
-  vec4 r1;
-  vec4 r2;
-  vec4 center_near;     // camera centre, near plane
-  vec4 focal;           // fx, fy, cx, cy
-  uvec4 sizes;          // n, sh_degree, width, height
-};
-
-const float C0 = 0.28209479177387814;
-const float C1 = 0.4886025119029199;
-const float C2[5] = float[](1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792,
-                            0.5462742152960396);
-const float C3[7] = float[](-0.5900435899266435, 2.890611442640554, -0.4570457994644658, 0.3731763325901154,
-                            -0.4570457994644658, 1.445305721320277, -0.5900435899266435);
 
 void write_rest(uint g, uint c, uint k, float v) {
   uint i = g * 15u + (k - 1u);
@@ -116,10 +98,8 @@ void main() {
     const vec4 q_raw = rotation(g);
     const float q_len = length(q_raw);
     const vec4 q = q_raw / q_len;
-    const float w = q.x, x = q.y, y = q.z, z = q.w;
-    const mat3 Rq = transpose(mat3(1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-                                   2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-                                   2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)));
+    const float w = q.x, x = q.y, y = q.z, z = q.w;  // for dq below
+    const mat3 Rq = rotation_matrix(q);
     const vec3 s = exp(log_scale(g));
     const mat3 M = Rq * mat3(s.x, 0, 0, 0, s.y, 0, 0, 0, s.z);
     const mat3 sigma = M * transpose(M);
