@@ -51,6 +51,13 @@ struct DeviceInfo {
   // True when one memory type is device-local and host-visible+coherent: buffers are then
   // mapped directly and no staging copy is needed (lavapipe, integrated GPUs, ReBAR).
   bool unified_memory = false;
+
+  // Whether kernels that have a texel-read twin take it by default: on CPU drivers a
+  // texel fetch is one gather, a storage-buffer load a loop over the SIMD lanes (lavapipe,
+  // render/README.md); GPUs keep storage buffers. Each user still checks fits_texel_view().
+  bool prefers_texel_reads() const { return type == DeviceType::cpu; }
+  // Whether a texel view of `texels` elements is within maxTexelBufferElements.
+  bool fits_texel_view(std::uint64_t texels) const { return texels <= max_texel_buffer_elements; }
 };
 
 nlohmann::json to_json(const DeviceInfo& info);

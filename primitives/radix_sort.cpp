@@ -29,7 +29,7 @@ RadixSorter::RadixSorter(const Context& ctx, std::uint32_t items_per_thread, std
       values_tmp_(ctx, "radix ping-pong B"),
       hist_(ctx, "radix histogram"),
       thread_offsets_(ctx, "radix per-thread offsets") {
-  if (texel_reads.value_or(ctx.info().type == DeviceType::cpu)) {
+  if (texel_reads.value_or(ctx.info().prefers_texel_reads())) {
     // uint texels at bindings 0 (keys) and 1 (values; the scatter only).
     histogram_texel_.emplace(ctx, KernelDesc{"radix_histogram_texel", spirv::primitives_radix_histogram_texel, 3,
                                              sizeof(RadixPush), {kThreads, items_}, 0, 0b1u, 0, 0, 0b1u});
@@ -39,7 +39,7 @@ RadixSorter::RadixSorter(const Context& ctx, std::uint32_t items_per_thread, std
 }
 
 bool RadixSorter::takes_texel_reads(std::uint32_t n, std::uint32_t stride) const {
-  return histogram_texel_ && std::uint64_t(n) * stride <= ctx_->info().max_texel_buffer_elements;
+  return histogram_texel_ && ctx_->info().fits_texel_view(std::uint64_t(n) * stride);
 }
 
 void RadixSorter::record(Commands& cmd, const Buffer& keys, const Buffer& values, std::uint32_t n,

@@ -60,7 +60,7 @@ std::uint32_t packed_tile_key(const TileKeys& layout, std::uint32_t tile, float 
 Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged, std::optional<bool> texel_reads)
     : ctx_(&ctx),
       staged_(pick_staged(ctx, staged)),
-      texel_reads_(texel_reads.value_or(ctx.info().type == gpu::DeviceType::cpu)),
+      texel_reads_(texel_reads.value_or(ctx.info().prefers_texel_reads())),
       project_(ctx, {"project", spirv::render_project, 11, sizeof(ViewPush), {kProjectWG}}),
       depth_range_(ctx, {"depth_range", spirv::render_depth_range, 2, sizeof(DepthRangePush), {kProjectWG, kDepthRangeRun}}),
       emit_(ctx, {"emit_keys", spirv::render_emit_keys, 5, sizeof(EmitPush), {kProjectWG}}),
@@ -94,7 +94,7 @@ Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged, std::opt
 
 bool Renderer::takes_texel_reads(std::size_t gaussians) const {
   // The largest view: project_backward's Projected records, 16 uint texels per Gaussian.
-  return texel_reads_ && gaussians > 0 && 16 * std::uint64_t(gaussians) <= ctx_->info().max_texel_buffer_elements;
+  return texel_reads_ && gaussians > 0 && ctx_->info().fits_texel_view(16 * std::uint64_t(gaussians));
 }
 
 const gpu::Buffer& Renderer::color_buffer() const {

@@ -90,13 +90,13 @@ bool DeviceOps::conv_takes_uniform_weights(const Layer& l) {
 bool DeviceOps::takes_depthwise_x4(const gpu::DeviceInfo& info, int in_w, int out_w, int pad_left,
                                    std::size_t in_floats, std::size_t weight_floats) {
   return in_w > 0 && out_w > 0 && in_w % 4 == 0 && out_w % 4 == 0 && pad_left >= 0 &&
-         in_floats / 4 <= info.max_texel_buffer_elements && weight_floats <= info.max_texel_buffer_elements;
+         info.fits_texel_view(in_floats / 4) && info.fits_texel_view(weight_floats);
 }
 
 bool DeviceOps::takes_pointwise_texel(const gpu::DeviceInfo& info, int m, int n, int k) {
   if (m <= 0 || n <= 0 || k <= 0 || m % 4 || n % 4 || k % 4) return false;
   const std::size_t most = std::max({std::size_t(m) * k, std::size_t(k) * n, std::size_t(m) * n}) / 4;
-  return most <= info.max_texel_buffer_elements;
+  return info.fits_texel_view(most);
 }
 
 static DeviceOps::WeightsPath default_weights_path(const gpu::DeviceInfo& info) {
@@ -109,7 +109,7 @@ DeviceOps::DeviceOps(const gpu::Context& ctx, Choice choice)
     : ctx_(&ctx),
       wg_(std::min<std::uint32_t>(256, std::max<std::uint32_t>(ctx.info().max_workgroup_invocations, 64))),
       weights_(choice.weights.value_or(default_weights_path(ctx.info()))),
-      depthwise_x4_(choice.depthwise_x4.value_or(ctx.info().type == gpu::DeviceType::cpu)) {
+      depthwise_x4_(choice.depthwise_x4.value_or(ctx.info().prefers_texel_reads())) {
   if (!supports(ctx.info(), weights_)) throw Error(ctx.info().name + ": uniform-buffer weights not supported");
 }
 

@@ -190,6 +190,9 @@ TEST_F(Engine, TexelBufferWindowBindingAndItsChecks) {
     EXPECT_THROW(cmd.dispatch(k, {Binding(bx, 4, 1024), &by}, std::uint32_t(1), {1, 1, 1}), Error);
   }
   EXPECT_GE(ctx().info().max_texel_buffer_elements, 65536u);  // the Vulkan minimum
+  // The limit every texel twin checks before it is taken.
+  EXPECT_TRUE(ctx().info().fits_texel_view(ctx().info().max_texel_buffer_elements));
+  EXPECT_FALSE(ctx().info().fits_texel_view(std::uint64_t(ctx().info().max_texel_buffer_elements) + 1));
   EXPECT_THROW(Kernel(ctx(), {"both", spirv::testing_texel_window, 2, 4, {}, 1u, 1u}), Error);
 }
 

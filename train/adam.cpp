@@ -19,13 +19,13 @@ struct AdamPush {
 
 Adam::Adam(const gpu::Context& ctx, AdamSettings settings)
     : ctx_(&ctx), settings_(settings), kernel_(ctx, {"adam", spirv::train_adam, 9, sizeof(AdamPush), {kWG}}) {
-  if (settings_.texel_reads.value_or(ctx.info().type == gpu::DeviceType::cpu))
+  if (settings_.texel_reads.value_or(ctx.info().prefers_texel_reads()))
     texel_kernel_.emplace(ctx, gpu::KernelDesc{"adam_texel", spirv::train_adam_texel, 12, sizeof(AdamPush), {kWG}, 0,
                                                /*texel_bindings=*/0xFu});
 }
 
 bool Adam::takes_texel_reads(std::size_t count) const {
-  return texel_kernel_ && count >= 4 && count / 4 <= ctx_->info().max_texel_buffer_elements;
+  return texel_kernel_ && count >= 4 && ctx_->info().fits_texel_view(count / 4);
 }
 
 void Adam::record(gpu::Commands& cmd, const gpu::Buffer& param, const gpu::Buffer& grad, const gpu::Buffer& m,

@@ -55,7 +55,7 @@ ImageLoss::ImageLoss(const gpu::Context& ctx, float lambda_dssim, std::optional<
       deriv_blurred_(ctx, "ssim derivatives (blurred)"),
       partials_(ctx, "loss partial sums"),
       values_(ctx, 8 * sizeof(float), "loss values") {
-  if (texel_reads.value_or(ctx.info().type == gpu::DeviceType::cpu))
+  if (texel_reads.value_or(ctx.info().prefers_texel_reads()))
     texel_.emplace(Passes{blur_pass(ctx, "ssim_forward_h_texel", spirv::train_ssim_forward_h_texel, 3, 0b11u),
                           blur_pass(ctx, "ssim_forward_v_texel", spirv::train_ssim_forward_v_texel, 5, 0b111u),
                           blur_pass(ctx, "ssim_blur_texel", spirv::train_ssim_blur_texel, 2, 0b1u),
@@ -64,7 +64,7 @@ ImageLoss::ImageLoss(const gpu::Context& ctx, float lambda_dssim, std::optional<
 
 bool ImageLoss::takes_texel_reads(int width, int height) const {
   // The largest view is the 15 blurred planes.
-  return texel_ && 15 * std::uint64_t(width) * std::uint64_t(height) <= ctx_->info().max_texel_buffer_elements;
+  return texel_ && ctx_->info().fits_texel_view(15 * std::uint64_t(width) * std::uint64_t(height));
 }
 
 void ImageLoss::record(gpu::Commands& cmd, const gpu::Buffer& render, const gpu::Buffer& target, int width,
