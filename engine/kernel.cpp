@@ -4,8 +4,36 @@
 
 namespace splatpose::gpu {
 
+std::string missing_capability(std::span<const std::uint32_t> spirv, const DeviceInfo& info) {
+  constexpr std::uint32_t kMagic = 0x07230203, kOpCapability = 17;
+  if (spirv.size() < 5 || spirv[0] != kMagic) throw Error("malformed SPIR-V (no header)");
+  for (std::size_t i = 5; i < spirv.size();) {
+    const std::uint32_t words = spirv[i] >> 16, opcode = spirv[i] & 0xffffu;
+    if (words == 0 || i + words > spirv.size()) throw Error("malformed SPIR-V (instruction at word " + std::to_string(i) + ")");
+    if (opcode == kOpCapability && words >= 2) {
+      switch (spirv[i + 1]) {  // spirv.hpp's Capability values
+        case 11: if (!info.int64) return "64-bit integers"; break;
+        case 12: if (!info.int64_atomics_buffer) return "64-bit integer atomics"; break;
+        case 62: if (!info.subgroup_vote) return "subgroup vote"; break;
+        case 63: if (!info.subgroup_arithmetic) return "subgroup arithmetic"; break;
+        case 64: if (!info.subgroup_ballot) return "subgroup ballot"; break;
+        case 65: if (!info.subgroup_shuffle) return "subgroup shuffle"; break;
+        case 66: case 67: case 68: return "a subgroup operation the probe does not check";
+        case 6033:
+          if (!info.float_atomic_add_buffer && !info.float_atomic_add_shared) return "float atomic add";
+          break;
+        default: break;  // core (Shader, GroupNonUniform basic, SampledBuffer, ...)
+      }
+    }
+    i += words;
+  }
+  return "";
+}
+
 Kernel::Kernel(const Context& ctx, KernelDesc desc) : desc_(std::move(desc)) {
   if (desc_.spirv.empty()) throw Error("kernel " + desc_.name + ": empty SPIR-V");
+  if (const std::string missing = missing_capability(desc_.spirv, ctx.info()); !missing.empty())
+    throw Error("kernel " + desc_.name + " needs " + missing + ", which " + ctx.info().name + " does not report");
   if (desc_.push_bytes % 4 != 0 || desc_.push_bytes > ctx.info().max_push_constant_bytes)
     throw Error("kernel " + desc_.name + ": push-constant block of " + std::to_string(desc_.push_bytes) +
                 " bytes is not a multiple of 4 or exceeds the device limit of " +

@@ -34,6 +34,13 @@ struct KernelDesc {
   std::uint32_t uint_texel_bindings = 0;
 };
 
+// The first capability `spirv` declares that `info` does not report (subgroup vote,
+// arithmetic, ballot, shuffle and the unprobed subgroup kinds; float atomic add; 64-bit
+// integers and their atomics), as a phrase for an error; empty when the device has them
+// all; Error if the words are not SPIR-V. A module that declares an unsupported capability
+// is invalid even where the code using it never runs, so Kernel() refuses it with an Error.
+std::string missing_capability(std::span<const std::uint32_t> spirv, const DeviceInfo& info);
+
 class Kernel {
  public:
   Kernel(const Context& context, KernelDesc desc);

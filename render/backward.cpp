@@ -55,20 +55,24 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
   std::optional<gpu::Kernel>& composite = composite_bw_[cas][reduce][direct];
   if (!composite) {
     const std::uint32_t rows = direct ? kDirectRows : 1;
-    // [cas][direct]; the direct kernels read the Projected records (binding 0) as a texel
-    // buffer (blend_inputs.glsl).
+    // [cas][reduce][direct]; the direct kernels read the Projected records (binding 0) as
+    // a texel buffer (blend_inputs.glsl). The reduction is compiled in (REDUCE), not
+    // specialised, so the other kernels declare no subgroup capability.
     struct Source {
       const char* name;
       std::span<const std::uint32_t> spirv;
     };
-    const Source sources[2][2] = {
-        {{"composite_backward", spirv::render_composite_backward},
-         {"composite_backward_direct", spirv::render_composite_backward_direct}},
-        {{"composite_backward_cas", spirv::render_composite_backward_cas},
-         {"composite_backward_cas_direct", spirv::render_composite_backward_cas_direct}}};
-    const Source& src = sources[cas][direct];
-    composite.emplace(*ctx_, gpu::KernelDesc{src.name, src.spirv, 7, sizeof(CompositePush),
-                                             {reduce ? 1u : 0u, rows, 16 / rows}, 0,
+    const Source sources[2][2][2] = {
+        {{{"composite_backward", spirv::render_composite_backward},
+          {"composite_backward_direct", spirv::render_composite_backward_direct}},
+         {{"composite_backward_reduce", spirv::render_composite_backward_reduce},
+          {"composite_backward_reduce_direct", spirv::render_composite_backward_reduce_direct}}},
+        {{{"composite_backward_cas", spirv::render_composite_backward_cas},
+          {"composite_backward_cas_direct", spirv::render_composite_backward_cas_direct}},
+         {{"composite_backward_cas_reduce", spirv::render_composite_backward_cas_reduce},
+          {"composite_backward_cas_reduce_direct", spirv::render_composite_backward_cas_reduce_direct}}}};
+    const Source& src = sources[cas][reduce][direct];
+    composite.emplace(*ctx_, gpu::KernelDesc{src.name, src.spirv, 7, sizeof(CompositePush), {rows, 16 / rows}, 0,
                                              /*texel_bindings=*/direct ? 0b11u : 0u, 0, 0,
                                              /*uint_texel_bindings=*/direct ? 0b10u : 0u});
   }

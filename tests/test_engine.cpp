@@ -41,6 +41,28 @@ TEST_F(Engine, ProbeReportsSaneCapabilities) {
   EXPECT_EQ(j["float_atomics"]["buffer_add_f32"], d.float_atomic_add_buffer);
 }
 
+// A kernel that declares a capability the device lacks is refused before Vulkan sees it.
+// What a device without subgroup operations, float atomics or int64 runs (the staged forward
+// compositor, the backward compositors without the subgroup reduction, the projection,
+// the sort) declares none of them.
+TEST(EngineCapabilities, KernelsDeclareOnlyWhatTheDeviceReports) {
+  const DeviceInfo bare;  // nothing optional reported
+  for (std::span<const std::uint32_t> k :
+       {spirv::render_composite, spirv::render_composite_backward_cas, spirv::render_composite_backward_cas_direct,
+        spirv::render_project, spirv::render_project_backward, spirv::render_depth_range, spirv::render_emit_keys,
+        spirv::primitives_radix_histogram, spirv::primitives_radix_scatter})
+    EXPECT_EQ(missing_capability(k, bare), "");
+  EXPECT_EQ(missing_capability(spirv::render_composite_backward_cas_reduce, bare), "subgroup vote");
+  EXPECT_EQ(missing_capability(spirv::render_composite_direct, bare), "subgroup arithmetic");
+  EXPECT_EQ(missing_capability(spirv::render_composite_backward, bare), "float atomic add");
+  DeviceInfo subgroups = bare;
+  subgroups.subgroup_vote = subgroups.subgroup_arithmetic = true;
+  EXPECT_EQ(missing_capability(spirv::render_composite_backward_cas_reduce, subgroups), "");
+  EXPECT_EQ(missing_capability(spirv::render_composite_backward_reduce, subgroups), "float atomic add");
+  const std::uint32_t not_spirv[6] = {1, 2, 3, 4, 5, 6};
+  EXPECT_THROW(missing_capability(not_spirv, bare), Error);
+}
+
 TEST_F(Engine, DeviceSelection) {
   auto devices = enumerate_devices();
   ASSERT_FALSE(devices.empty());

@@ -5,25 +5,31 @@
 // (out_last of the forward), dividing the final transmittance back through each blended
 // Gaussian as the 3DGS reference does, and adds its share of dL/d(mean2d in pixels,
 // conic, opacity, colour) to the Gaussian's 9 accumulators.
-// REDUCE = 1 (needs subgroup arithmetic): the subgroup walks in lockstep from its longest
-// walk down, sums each Gaussian's terms over the subgroup, and one invocation does the 9
-// atomics; REDUCE = 0: every pixel walks alone and does its own atomics.
+// REDUCE = 1 (the _reduce kernels; needs subgroup vote and arithmetic): the subgroup walks
+// in lockstep from its longest walk down, sums each Gaussian's terms over the subgroup,
+// and one invocation does the 9 atomics; REDUCE = 0: every pixel walks alone and does its
+// own atomics. A preprocessor switch, not a specialisation constant, so that the REDUCE =
+// 0 kernels declare no subgroup capability and load on devices without it.
 // ROWS (specialisation constant, with the workgroup height 16 / ROWS): pixels per
 // invocation, a column of the tile. CPU drivers get render::kDirectRows, so each Gaussian
 // is loaded, reduced and accumulated once for all of them (see composite_direct.comp);
 // GPUs get 1.
 #extension GL_GOOGLE_include_directive : require
-#extension GL_KHR_shader_subgroup_basic : enable
-#extension GL_KHR_shader_subgroup_vote : enable
-#extension GL_KHR_shader_subgroup_arithmetic : enable
+#ifndef REDUCE
+#define REDUCE 0
+#endif
+#if REDUCE
+#extension GL_KHR_shader_subgroup_basic : require
+#extension GL_KHR_shader_subgroup_vote : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
+#endif
 #include "common.glsl"
 #include "splat_common.glsl"
 #include "blend_common.glsl"
 #include "blend_inputs.glsl"  // bindings 0-1
 
-layout(constant_id = 0) const uint REDUCE = 1;
-layout(constant_id = 1) const uint ROWS = 1;
-layout(local_size_x = 16, local_size_y_id = 2) in;  // 16 / ROWS
+layout(constant_id = 0) const uint ROWS = 1;
+layout(local_size_x = 16, local_size_y_id = 1) in;  // 16 / ROWS
 
 layout(std430, binding = 2) readonly buffer Ranges { uvec2 ranges[]; };
 layout(std430, binding = 3) readonly buffer Last { uint walked_in[]; };
@@ -94,15 +100,19 @@ void main() {
     longest = max(longest, walked[r]);
   }
 
-  const uint top = REDUCE != 0u ? subgroupMax(longest) : longest;
+#if REDUCE
+  const uint top = subgroupMax(longest);
+#else
+  const uint top = longest;
+#endif
   // The pixels an entry is tested against before the row loop: the subgroup's box where it
   // walks together (a min and max, uniform whatever the layout of invocations into
   // subgroups, so the test needs no vote), else the invocation's column.
   vec2 lo = vec2(first), hi = vec2(first.x, first.y + ROWS - 1u);
-  if (REDUCE != 0u) {
-    lo = vec2(subgroupMin(first.x), subgroupMin(first.y));
-    hi = vec2(subgroupMax(first.x), subgroupMax(first.y) + ROWS - 1u);
-  }
+#if REDUCE
+  lo = vec2(subgroupMin(first.x), subgroupMin(first.y));
+  hi = vec2(subgroupMax(first.x), subgroupMax(first.y) + ROWS - 1u);
+#endif
   for (uint k = top;; --k) {
     // Step over the entries that reach none of the pixels (of the subgroup, where it walks
     // together) in a loop of their own: llvmpipe masks an `if` rather than branching
@@ -147,15 +157,15 @@ void main() {
       s1 += vec4(dconic.z, G * dalpha_live, dcolor.xy);
       s2 += dcolor.z;
     }
-    if (REDUCE != 0u) {
-      if (subgroupAny(contributes)) {
-        s0 = subgroupAdd(s0);
-        s1 = subgroupAdd(s1);
-        s2 = subgroupAdd(s2);
-        if (subgroupElect()) add_all(g, s0, s1, s2);
-      }
-    } else if (contributes) {
-      add_all(g, s0, s1, s2);
+#if REDUCE
+    if (subgroupAny(contributes)) {
+      s0 = subgroupAdd(s0);
+      s1 = subgroupAdd(s1);
+      s2 = subgroupAdd(s2);
+      if (subgroupElect()) add_all(g, s0, s1, s2);
     }
+#else
+    if (contributes) add_all(g, s0, s1, s2);
+#endif
   }
 }
