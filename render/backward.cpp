@@ -1,5 +1,5 @@
 // Gradients storage and Renderer::record_backward (the kernels are
-// shaders/render/composite_backward*.comp and project_backward.comp).
+// shaders/render/composite_backward*.comp and project_backward{,_texel}.comp over project_backward.glsl).
 #include "render/backward.hpp"
 
 #include <shaders/spirv.hpp>

@@ -1,6 +1,6 @@
 #pragma once
 // Push blocks the forward and backward passes share, in the shaders' layout: the view of
-// the projection passes (project.comp, project_backward.comp) and the frame of the
+// the projection passes (project.glsl, project_backward.glsl) and the frame of the
 // compositing passes (composite.comp, composite_backward.glsl).
 #include <cstdint>
 

@@ -15,7 +15,7 @@ namespace splatpose::splat {
 inline constexpr int kShRestPerChannel = 15;
 inline constexpr int kShRestPerGaussian = 3 * kShRestPerChannel;  // 45
 
-// The band-0 SH constant: a Gaussian's base colour is 0.5 + kShC0 * f_dc (project.comp has
+// The band-0 SH constant: a Gaussian's base colour is 0.5 + kShC0 * f_dc (project_common.glsl has
 // its own copy, as GLSL cannot include this header).
 inline constexpr double kShC0 = 0.28209479177387814;
 

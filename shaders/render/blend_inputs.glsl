@@ -41,7 +41,7 @@ BlendInputs no_blend_inputs() { return BlendInputs(vec2(0), 0.0, vec4(0), vec3(0
 
 // Whether a Gaussian can reach any pixel of the box [lo, hi] (pixel coordinates,
 // inclusive): false only where splat_alpha is 0 at all of them (the same box as
-// project.comp's tile cut, so no blended pixel is lost).
+// project.glsl's tile cut, so no blended pixel is lost).
 bool reaches_box(BlendInputs p, vec2 lo, vec2 hi) {
   return p.mean.x + p.reach >= lo.x && p.mean.x - p.reach <= hi.x && p.mean.y + p.reach >= lo.y &&
          p.mean.y - p.reach <= hi.y;

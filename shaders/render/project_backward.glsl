@@ -1,4 +1,4 @@
-// Backward of project.comp, one invocation per Gaussian: from the accumulated
+// Backward of project.glsl, one invocation per Gaussian: from the accumulated
 // dL/d(mean2d, conic, opacity, colour) of composite_backward to the model parameters.
 // Recomputes the forward in the same order and applies its non-smooth parts exactly:
 // the 1.3 tan(fov/2) clamp (no x, y gradient through a clamped Jacobian entry), the
@@ -44,7 +44,7 @@ void write_rest(uint g, uint c, uint k, float v) {
   else g_sh_rest_b[i] = v;
 }
 
-// The SH basis (as project.comp evaluates it, constants included) and its gradient with
+// The SH basis (as project.glsl evaluates it, constants included) and its gradient with
 // respect to the unnormalised components of dir, for k = 1..15; basis[0] is the DC.
 void sh_basis(vec3 dir, out float basis[16], out vec3 dbasis[16]) {
   const float x = dir.x, y = dir.y, z = dir.z;
@@ -91,7 +91,7 @@ void main() {
     const float d_opacity = accum_at(a9 + 5u);
     vec3 d_color = vec3(accum_at(a9 + 6u), accum_at(a9 + 7u), accum_at(a9 + 8u));
 
-    // --- the forward, as project.comp computes it ---
+    // --- the forward, as project.glsl computes it ---
     const vec3 p = position(g);
     const mat3 R = transpose(mat3(r0.xyz, r1.xyz, r2.xyz));
     const vec3 pc = R * p + vec3(r0.w, r1.w, r2.w);
