@@ -45,8 +45,9 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
   const bool cas = options.force_cas.value_or(false) || !info.float_atomic_add_buffer;
   // The reduction pays on GPUs (many pixels of a tile hit one Gaussian's accumulators at
   // once); on lavapipe's direct variant it ties with one atomic per pixel (bench_backward).
-  const bool reduce = options.subgroup_reduce.value_or(info.subgroup_arithmetic);
-  if (reduce && !info.subgroup_arithmetic) throw Error("render: the subgroup reduction needs subgroup arithmetic");
+  const bool reduce = options.subgroup_reduce.value_or(supports_subgroup_reduce(info));
+  if (reduce && !supports_subgroup_reduce(info))
+    throw Error("render: the subgroup reduction needs subgroup vote and arithmetic");
   const std::uint32_t n = std::uint32_t(model.size());
   grads.resize(n);
   if (n == 0) return;
@@ -108,7 +109,7 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
                {model.window(A::kPositions), model.window(A::kLogScales), model.window(A::kRotations),
                 model.window(A::kOpacity), model.window(A::kShDc), model.window(A::kShRestR),
                 model.window(A::kShRestG), model.window(A::kShRestB),
-                gpu::Binding(*frame_.projected, 0, std::size_t(n) * 64),
+                gpu::Binding(*frame_.projected, 0, std::size_t(n) * kProjectedBytes),
                 gpu::Binding(accum, 0, std::size_t(n) * kAccumFloats * sizeof(float)),
                 &grads.buffer(A::kPositions), &grads.buffer(A::kLogScales), &grads.buffer(A::kRotations),
                 &grads.buffer(A::kOpacity), &grads.buffer(A::kShDc), &grads.buffer(A::kShRestR),

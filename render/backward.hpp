@@ -6,6 +6,7 @@
 #include <optional>
 
 #include "engine/buffer.hpp"
+#include "engine/device_info.hpp"
 #include "render/device_model.hpp"
 
 namespace splatpose::render {
@@ -32,13 +33,19 @@ class Gradients {
   const gpu::Buffer* mean2d_ = nullptr;
 };
 
+// Whether the device can run the backward compositors' subgroup reduction (the _reduce
+// kernels use subgroup vote and arithmetic).
+inline bool supports_subgroup_reduce(const gpu::DeviceInfo& info) {
+  return info.subgroup_vote && info.subgroup_arithmetic;
+}
+
 struct BackwardOptions {
   // Per-Gaussian accumulation across pixels: float atomic add where the probe reports
   // shaderBufferFloat32AtomicAdd, else a compare-and-swap loop on the float's bits.
   // true forces the CAS path (tests run it on devices that have float atomics).
   std::optional<bool> force_cas;
   // Sum each Gaussian's per-pixel terms over the subgroup before the atomics (needs
-  // subgroup arithmetic; default: where the probe reports it). false: one atomic per pixel.
+  // supports_subgroup_reduce(); default: where it holds). false: one atomic per pixel.
   std::optional<bool> subgroup_reduce;
   // true: each invocation walks a column of kDirectRows pixels (push_blocks.hpp), so a
   // Gaussian is loaded, reduced and accumulated once for all of them; false: one pixel per

@@ -2,6 +2,7 @@
 // Push blocks the forward and backward passes share, in the shaders' layout: the view of
 // the projection passes (project.glsl, project_backward.glsl) and the frame of the
 // compositing passes (composite.comp, composite_backward.glsl).
+#include <cstddef>
 #include <cstdint>
 
 #include "dataset/camera.hpp"
@@ -14,6 +15,9 @@ struct ViewPush {
   float focal[4];             // fx, fy, cx, cy
   std::uint32_t sizes[4];     // Gaussians, SH degree, width, height
 };
+
+// Bytes of one Projected record (splat_common.glsl), per Gaussian.
+inline constexpr std::size_t kProjectedBytes = 64;
 
 // The texel twins of the projection kernels (project_texel.comp, project_backward_texel
 // .comp; project_common.glsl) read the model's bindings 0-7 as texels: float texels, except

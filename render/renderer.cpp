@@ -140,7 +140,7 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
   stats_ = {};
   stats_.gaussians = n;
 
-  const gpu::Buffer& projected = projected_.at_least(std::max<std::size_t>(n, 1) * 64);
+  const gpu::Buffer& projected = projected_.at_least(std::max<std::size_t>(n, 1) * kProjectedBytes);
   const gpu::Buffer& touched = tiles_.at_least(std::max<std::size_t>(n, 1) * 4);
   const gpu::Buffer& visible = visible_.at_least(std::max<std::size_t>(n, 1) * 4);
   const gpu::Buffer& offsets = offsets_.at_least(std::max<std::size_t>(n, 1) * 4);
@@ -155,6 +155,7 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
   const gpu::Buffer& final_T = final_T_.at_least(pixels * 4);
 
   // Phase 1: project and count; the count sizes the key buffers.
+  const TileKeys layout = tile_keys(tiles);
   gpu::Commands& cmd = cmd_;
   std::uint32_t count = 0;
   if (n > 0) {
@@ -166,10 +167,12 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
                   model.window(A::kOpacity), model.window(A::kShDc), model.window(A::kShRestR),
                   model.window(A::kShRestG), model.window(A::kShRestB), &projected, &touched, &visible},
                  p, gpu::groups_1d(gpu::ceil_div(n, kProjectWG), info));
-    cmd.stage("depth range");
-    cmd.fill(depths, 0xffffffffu);  // both bounds reduce with atomicMin
-    cmd.dispatch(depth_range_, {&projected, &depths}, DepthRangePush{n},
-                 gpu::groups_1d(gpu::ceil_div(n, kProjectWG * kDepthRangeRun), info));
+    if (layout.words == 1) {  // only the packed keys' depth code uses the range
+      cmd.stage("depth range");
+      cmd.fill(depths, 0xffffffffu);  // both bounds reduce with atomicMin
+      cmd.dispatch(depth_range_, {&projected, &depths}, DepthRangePush{n},
+                   gpu::groups_1d(gpu::ceil_div(n, kProjectWG * kDepthRangeRun), info));
+    }
     cmd.stage("scan");
     scan_.record(cmd, touched, offsets, n, &total);
     cmd.submit_and_wait();
@@ -180,7 +183,6 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
 
   // Phase 2: keys, sort, ranges, composite.
   if (count > 0) {
-    const TileKeys layout = tile_keys(tiles);
     const gpu::Buffer& keys = keys_.at_least(std::size_t(count) * 4 * layout.words);
     const gpu::Buffer& values = values_.at_least(std::size_t(count) * 4);
     cmd.stage("emit");

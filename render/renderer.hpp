@@ -123,7 +123,7 @@ class Renderer {
   FrameStats stats_;
   // Backward kernels, built on first use: composite with float atomics (only where the
   // device has them: the capability must not even appear in a module otherwise) and with
-  // compare-and-swap, each with and without the subgroup reduction (specialisation).
+  // compare-and-swap, each with and without the subgroup reduction (REDUCE, compiled in).
   std::optional<gpu::Kernel> composite_bw_[2][2][2];  // [cas][subgroup reduce][direct]
   std::optional<gpu::Kernel> project_bw_, project_bw_texel_;
   gpu::ScratchBuffer grad_projected_;  // per Gaussian: dL/d(mean2d, conic, opacity, colour)

@@ -370,7 +370,7 @@ TEST_F(RenderBackward, AtomicAndCompareAndSwapAgree) {
     for (bool reduce : {false, true})
       for (bool direct : {false, true}) {
         if (!cas && !ctx().info().float_atomic_add_buffer) continue;
-        if (reduce && !ctx().info().subgroup_arithmetic) continue;
+        if (reduce && !render::supports_subgroup_reduce(ctx().info())) continue;
         variants.push_back({cas, reduce, direct});
       }
   ASSERT_GE(variants.size(), 4u) << "needs at least the CAS path with and without the reduction, one pixel or a column per invocation";

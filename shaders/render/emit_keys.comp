@@ -20,7 +20,7 @@ layout(std430, binding = 0) readonly buffer In { Projected projected[]; };
 layout(std430, binding = 1) readonly buffer Offsets { uint offsets[]; };
 layout(std430, binding = 2) writeonly buffer Keys { uint keys[]; };  // packed: [count], wide: [count][2]
 layout(std430, binding = 3) writeonly buffer Values { uint values[]; };
-layout(std430, binding = 4) readonly buffer Range { uint range[2]; };  // depth_range.comp
+layout(std430, binding = 4) readonly buffer Range { uint range[2]; };  // depth_range.comp; packed layout only
 
 layout(push_constant) uniform Push {
   uint n;

@@ -77,7 +77,7 @@ int main(int argc, char** argv) {
     for (bool reduce : {true, false})
       for (bool direct : {true, false}) {
         if (!cas && !info.float_atomic_add_buffer) continue;
-        if (reduce && !info.subgroup_arithmetic) continue;
+        if (reduce && !render::supports_subgroup_reduce(info)) continue;
         variants.push_back({{cas, reduce, direct},
                             std::string(cas ? "compare-and-swap" : "float atomics") +
                                 (reduce ? " + subgroup reduction" : ", one atomic per pixel") +
