@@ -26,6 +26,9 @@ int main(int argc, char** argv) {
   app.add_option("--log-level", global.log_level, "trace, debug, info, warn, error, off")
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
   app.add_flag("--quiet", global.quiet, "only errors");
+  app.add_flag("--core-features", global.core_features,
+               "use no optional Vulkan feature (subgroup operations, float atomics, 64-bit integers): every "
+               "kernel takes its fallback, as on a minimal device; to rule out a driver's optional path");
 
   Action action;
   add_registered_verbs(app, global, action);

@@ -56,7 +56,7 @@ static void add_bench_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->callback([o, &global, &action] {
     action = [o, &global] {
       o->detector.weights = o->weights;
-      gpu::Context ctx(gpu::ContextOptions{global.device});
+      gpu::Context ctx(global.context_options());
       pipeline::Detector detector(ctx, o->model, o->detector);
       LoadOptions load;
       load.size = std::max(detector.model().camera.width, detector.model().camera.height);

@@ -39,7 +39,7 @@ static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& 
       std::vector<std::string> names;
       collect_images(o->images, files, names);
       o->detector.weights = o->weights;
-      gpu::Context ctx(gpu::ContextOptions{global.device});
+      gpu::Context ctx(global.context_options());
       pipeline::Detector detector(ctx, o->model, o->detector);
       const std::optional<double> threshold = detector.threshold();
       if (!threshold) spdlog::warn("no threshold (model has none and --threshold not given): no labels or masks");

@@ -13,6 +13,8 @@ static void add_devices_verb(CLI::App& app, const GlobalOptions& global, Action&
   cmd->callback([&global, &action, json] {
     action = [&global, json] {
       auto devices = gpu::enumerate_devices();
+      if (global.core_features)
+        for (gpu::DeviceInfo& d : devices) d = gpu::without_optional_features(d);
       const gpu::DeviceInfo& chosen = gpu::select_device(devices, global.device);
       if (*json) {
         nlohmann::json out = {{"selected", chosen.index}, {"devices", nlohmann::json::array()}};

@@ -37,7 +37,7 @@ static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& ac
           throw splatpose::Error(o->eval.data.string() + ": --poses takes one object, not a folder of objects");
         o->eval.detector.given_poses = pipeline::load_given_poses(o->poses);
       }
-      gpu::Context ctx(gpu::ContextOptions{global.device});
+      gpu::Context ctx(global.context_options());
       std::vector<pipeline::EvalSummary> all;
       if (pipeline::is_single_object(o->eval.data))
         all.push_back(pipeline::evaluate_object(ctx, o->eval));

@@ -30,7 +30,7 @@ static void add_features_verb(CLI::App& app, const GlobalOptions& global, Action
   cmd->callback([o, &global, &action] {
     action = [o, &global] {
       const Image rgb = to_rgb_over(read_image(o->image));
-      gpu::Context ctx(gpu::ContextOptions{global.device});
+      gpu::Context ctx(global.context_options());
       scoring::Scorer scorer(ctx, scoring::ScorerOptions{o->weights, o->backbone});
       const scoring::DeviceFeatures f = scorer.features(rgb);
       scoring::SafetensorsFile file;

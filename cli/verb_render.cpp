@@ -47,7 +47,7 @@ static void add_render_verb(CLI::App& app, const GlobalOptions& global, Action& 
         fail_file(o->transforms, "has no 'w'/'h'; give the image size with --size");
       const splat::GaussianModel scene = splat::read_ply(model_ply_path(o->model));
 
-      gpu::Context ctx(gpu::ContextOptions{global.device});
+      gpu::Context ctx(global.context_options());
       render::DeviceModel model(ctx);
       model.upload(scene);
       render::Renderer renderer(ctx);

@@ -63,7 +63,7 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
         };
       std::signal(SIGINT, on_interrupt);
       std::signal(SIGTERM, on_interrupt);
-      gpu::Context ctx(gpu::ContextOptions{global.device});
+      gpu::Context ctx(global.context_options());
       const pipeline::TrainModelResult r = pipeline::train_model(ctx, *o);
       std::signal(SIGINT, SIG_DFL);
       std::signal(SIGTERM, SIG_DFL);

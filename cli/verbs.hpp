@@ -4,12 +4,22 @@
 #include <functional>
 #include <string>
 
+#include "engine/context.hpp"
+
 namespace splatpose::cli {
 
 struct GlobalOptions {
   std::string device;  // --device N|NAME
   std::string log_level = "info";
   bool quiet = false;
+  bool core_features = false;  // --core-features
+
+  gpu::ContextOptions context_options() const {
+    gpu::ContextOptions o;
+    o.device = device;
+    o.core_features_only = core_features;
+    return o;
+  }
 };
 
 using Action = std::function<int()>;  // exit code

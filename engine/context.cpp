@@ -40,6 +40,7 @@ Context::Context(const ContextOptions& options) : validation_(options.validation
   if (infos.empty())
     throw Error("no Vulkan device found (install a Vulkan driver; for the CPU driver lavapipe: apt-get install mesa-vulkan-drivers)");
   info_ = select_device(infos, options.device);
+  if (options.core_features_only) info_ = without_optional_features(info_);
   physical_device_ = std::move(devices[info_.index]);
   if (VK_API_VERSION_MINOR(physical_device_.getProperties().apiVersion) < 1 &&
       VK_API_VERSION_MAJOR(physical_device_.getProperties().apiVersion) == 1)

@@ -15,6 +15,12 @@ namespace splatpose::gpu {
 struct ContextOptions {
   std::string device;       // see select_device()
   bool validation = false;  // VK_LAYER_KHRONOS_validation; messages are collected, not printed
+  // Report and enable none of the optional features the kernels probe for (subgroup vote,
+  // arithmetic, ballot and shuffle; float atomics; 64-bit integers and their atomics), as
+  // on a minimal Vulkan 1.1 device. Every choice then takes its fallback: tests run the
+  // fallbacks on a device that has everything, and a user can rule out a driver's
+  // optional path (`splatpose --core-features`).
+  bool core_features_only = false;
 };
 
 class Context {

@@ -20,6 +20,14 @@ const char* to_string(DeviceType type) {
   }
 }
 
+DeviceInfo without_optional_features(DeviceInfo info) {
+  info.subgroup_vote = info.subgroup_arithmetic = info.subgroup_ballot = info.subgroup_shuffle = false;
+  info.float_atomic_add_buffer = info.float_atomic_add_shared = false;
+  info.int64 = info.int64_atomics_buffer = false;
+  info.core_features_only = true;
+  return info;
+}
+
 nlohmann::json to_json(const DeviceInfo& d) {
   nlohmann::json memory = nlohmann::json::array();
   for (const MemoryTypeInfo& m : d.memory_types)
@@ -40,6 +48,7 @@ nlohmann::json to_json(const DeviceInfo& d) {
       {"float_atomics", {{"buffer_add_f32", d.float_atomic_add_buffer}, {"shared_add_f32", d.float_atomic_add_shared}}},
       {"int64", d.int64},
       {"int64_atomics_buffer", d.int64_atomics_buffer},
+      {"core_features_only", d.core_features_only},
       {"max_storage_buffer_range", d.max_storage_buffer_range},
       {"max_memory_allocation_size", d.max_memory_allocation_size},
       {"max_shared_memory_bytes", d.max_shared_memory_bytes},
@@ -62,7 +71,8 @@ std::string describe(const DeviceInfo& d) {
     << yes(d.subgroup_ballot) << ", shuffle " << yes(d.subgroup_shuffle) << ")\n"
     << "    float32 atomic add: buffer " << yes(d.float_atomic_add_buffer) << ", shared "
     << yes(d.float_atomic_add_shared) << "; int64 " << yes(d.int64) << ", int64 buffer atomics "
-    << yes(d.int64_atomics_buffer) << "\n"
+    << yes(d.int64_atomics_buffer) << (d.core_features_only ? " (optional features masked: --core-features)" : "")
+    << "\n"
     << "    max storage buffer range " << (d.max_storage_buffer_range >> 20) << " MiB, max allocation "
     << (d.max_memory_allocation_size >> 20) << " MiB, shared memory " << (d.max_shared_memory_bytes >> 10)
     << " KiB, workgroup invocations " << d.max_workgroup_invocations << "\n"

@@ -32,6 +32,7 @@ struct DeviceInfo {
   bool float_atomic_add_shared = false;  // shaderSharedFloat32AtomicAdd
   bool int64 = false;                    // shaderInt64
   bool int64_atomics_buffer = false;     // shaderBufferInt64Atomics (Vulkan 1.2)
+  bool core_features_only = false;       // the probe's optional features masked (ContextOptions)
 
   std::uint64_t max_storage_buffer_range = 0;
   std::uint32_t max_uniform_buffer_range = 0;        // 64 KiB on most devices
@@ -59,6 +60,10 @@ struct DeviceInfo {
   // Whether a texel view of `texels` elements is within maxTexelBufferElements.
   bool fits_texel_view(std::uint64_t texels) const { return texels <= max_texel_buffer_elements; }
 };
+
+// `info` as a device without any optional feature the kernels probe for would report it
+// (limits, memory types and the subgroup size stay: they are not optional).
+DeviceInfo without_optional_features(DeviceInfo info);
 
 nlohmann::json to_json(const DeviceInfo& info);
 std::string describe(const DeviceInfo& info);  // multi-line, human readable

@@ -33,7 +33,8 @@ std::string missing_capability(std::span<const std::uint32_t> spirv, const Devic
 Kernel::Kernel(const Context& ctx, KernelDesc desc) : desc_(std::move(desc)) {
   if (desc_.spirv.empty()) throw Error("kernel " + desc_.name + ": empty SPIR-V");
   if (const std::string missing = missing_capability(desc_.spirv, ctx.info()); !missing.empty())
-    throw Error("kernel " + desc_.name + " needs " + missing + ", which " + ctx.info().name + " does not report");
+    throw Error("kernel " + desc_.name + " needs " + missing + ", which " + ctx.info().name + " does not report" +
+                (ctx.info().core_features_only ? " (optional features masked: --core-features)" : ""));
   if (desc_.push_bytes % 4 != 0 || desc_.push_bytes > ctx.info().max_push_constant_bytes)
     throw Error("kernel " + desc_.name + ": push-constant block of " + std::to_string(desc_.push_bytes) +
                 " bytes is not a multiple of 4 or exceeds the device limit of " +
