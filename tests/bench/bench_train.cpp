@@ -12,6 +12,10 @@
 //                                     no training: the same report for a model `splatpose
 //                                     train` wrote (issue #5's quality benchmark), or a
 //                                     checkpoint's model-NNNNNNN.ply
+//   --per-view                        with --quality: also one line per good query (PSNR,
+//                                     SSIM, angle to the nearest reference camera, polar
+//                                     angle, camera distance), worst first
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -104,6 +108,8 @@ int speed(const gpu::Context& ctx) {
   return 0;
 }
 
+bool g_per_view = false;
+
 void evaluate(const gpu::Context& ctx, const MadSimObject& obj, const std::string& root, const splat::GaussianModel& model);
 
 int quality(const gpu::Context& ctx, const std::string& root, int iterations, int size, std::size_t init_count,
@@ -151,6 +157,11 @@ void evaluate(const gpu::Context& ctx, const MadSimObject& obj, const std::strin
   gpu::Buffer a(ctx, px * 12, "render"), b(ctx, px * 12, "query"), gr(ctx, px * 12, "unused gradient");
   double psnr = 0, ssim = 0, host_psnr = 0, min_psnr = 1e9, min_ssim = 1e9;
   int count = 0;
+  struct PerView {
+    std::string name;
+    double psnr, ssim, nearest_deg, polar_deg, distance;
+  };
+  std::vector<PerView> per_view;
   for (const TransformsFrame& f : q.frames) {
     if (f.file_path.find("/good/") == std::string::npos) continue;
     const Image img = load_rgb(obj, std::filesystem::path(root) / f.file_path);
@@ -169,7 +180,21 @@ void evaluate(const gpu::Context& ctx, const MadSimObject& obj, const std::strin
     min_psnr = std::min(min_psnr, v.psnr);
     min_ssim = std::min(min_ssim, v.ssim);
     ++count;
+    if (g_per_view) {
+      const Eigen::Vector3d c = f.pose().center();
+      double nearest = 180;
+      for (const ReferenceView& r : obj.references) {
+        const double cosine = std::clamp(c.normalized().dot(r.cam_from_world.center().normalized()), -1.0, 1.0);
+        nearest = std::min(nearest, std::acos(cosine) * 180 / M_PI);
+      }
+      per_view.push_back({f.file_path, v.psnr, v.ssim, nearest, std::acos(std::clamp(c.normalized().z(), -1.0, 1.0)) * 180 / M_PI,
+                          c.norm()});
+    }
   }
+  std::sort(per_view.begin(), per_view.end(), [](const PerView& x, const PerView& y) { return x.psnr < y.psnr; });
+  for (const PerView& p : per_view)
+    std::printf("  view %-24s PSNR %6.2f  SSIM %.4f  nearest reference %5.1f deg  polar %5.1f deg  distance %.2f\n",
+                p.name.c_str(), p.psnr, p.ssim, p.nearest_deg, p.polar_deg, p.distance);
   if (count == 0) throw Error(root + ": no good queries in ground_truth/query_poses.json");
   std::printf("  %zu Gaussians; good queries at true poses: %d, mean PSNR %.2f dB (host: %.2f dB, min %.2f), "
               "mean SSIM %.4f (min %.4f)\n",
@@ -212,6 +237,7 @@ int main(int argc, char** argv) {
       else if (a == "--init-radius") init_radius = std::stof(next());
       else if (a == "--ref-fraction") ref_fraction = std::stod(next());
       else if (a == "--seed") seed = std::stoull(next());
+      else if (a == "--per-view") g_per_view = true;
       else throw Error("bench_train: unknown argument " + a);
     }
     gpu::Context ctx;

@@ -12,6 +12,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <numeric>
 #include <sstream>
 #include <string>
@@ -42,12 +43,55 @@ struct Query {
   std::vector<std::uint8_t> mask;
 };
 
+// How a query's map becomes its image score. The reference takes the maximum; the others
+// discount what the whole image shares (a render that is off everywhere), computed on the
+// raw blurred map, before the object-wide min-max normalisation.
+enum class Pooling { kMax, kMaxMinusMean, kMaxOverMean, kMaxMinusP90, kTop64Mean, kMaxOfHighPass };
+const char* pooling_name(Pooling p) {
+  switch (p) {
+    case Pooling::kMax: return "max";
+    case Pooling::kMaxMinusMean: return "max - mean";
+    case Pooling::kMaxOverMean: return "max / mean";
+    case Pooling::kMaxMinusP90: return "max - p90";
+    case Pooling::kTop64Mean: return "mean of top 64 px";
+    case Pooling::kMaxOfHighPass: return "max of map - blur32(map)";
+  }
+  return "?";
+}
+
 struct Variant {
   std::string name;
   std::array<double, kTerms> weight;
   float sigma = scoring::kBlurSigma;
   int taps = scoring::kBlurTaps;
+  Pooling pooling = Pooling::kMax;
 };
+
+double image_score(const std::vector<float>& map, Pooling p) {
+  const double max = *std::max_element(map.begin(), map.end());
+  const double mean = std::accumulate(map.begin(), map.end(), 0.0) / map.size();
+  std::vector<float> sorted = map;
+  switch (p) {
+    case Pooling::kMax: return max;
+    case Pooling::kMaxMinusMean: return max - mean;
+    case Pooling::kMaxOverMean: return max / std::max(mean, 1e-12);
+    case Pooling::kMaxMinusP90: {
+      std::nth_element(sorted.begin(), sorted.begin() + sorted.size() * 9 / 10, sorted.end());
+      return max - sorted[sorted.size() * 9 / 10];
+    }
+    case Pooling::kTop64Mean: {
+      std::partial_sort(sorted.begin(), sorted.begin() + 64, sorted.end(), std::greater<float>());
+      return std::accumulate(sorted.begin(), sorted.begin() + 64, 0.0) / 64;
+    }
+    case Pooling::kMaxOfHighPass: {
+      const std::vector<float> low = scoring::gaussian_blur(map, kSize, kSize, 129, 32.0f);
+      double m = -1e30;
+      for (std::size_t i = 0; i < map.size(); ++i) m = std::max(m, double(map[i]) - low[i]);
+      return m;
+    }
+  }
+  return max;
+}
 
 void evaluate(const std::vector<Query>& queries, const Variant& v) {
   metrics::MapSet set;
@@ -62,9 +106,9 @@ void evaluate(const std::vector<Query>& queries, const Variant& v) {
     set.maps.push_back(scoring::gaussian_blur(sum, kSize, kSize, v.taps, v.sigma));
     set.masks.push_back(q.mask);
     labels.push_back(q.type == "good" ? 0 : 1);
+    scores.push_back(image_score(set.maps.back(), v.pooling));
   }
   metrics::normalize_min_max(set.maps);
-  for (const auto& m : set.maps) scores.push_back(*std::max_element(m.begin(), m.end()));
   const double image = metrics::roc_auc(scores, labels);
   const metrics::PixelMetrics px = metrics::pixel_metrics(set);
   // Per type, image AUROC against the good queries.
@@ -146,6 +190,12 @@ int main(int argc, char** argv) {
     for (float sigma : {2.0f, 8.0f}) {
       Variant v{"reference, blur sigma " + std::to_string(int(sigma)) + " (" + std::to_string(4 * int(sigma) + 1) + " taps)",
                 {1, 1, 1, 1, 1}, sigma, 4 * int(sigma) + 1};
+      variants.push_back(v);
+    }
+    for (Pooling p : {Pooling::kMaxMinusMean, Pooling::kMaxOverMean, Pooling::kMaxMinusP90, Pooling::kTop64Mean,
+                      Pooling::kMaxOfHighPass}) {
+      Variant v{std::string("reference, image score ") + pooling_name(p), {1, 1, 1, 1, 1}};
+      v.pooling = p;
       variants.push_back(v);
     }
     for (const Variant& v : variants) evaluate(queries, v);
