@@ -12,6 +12,9 @@
 //                                     no training: the same report for a model `splatpose
 //                                     train` wrote (issue #5's quality benchmark), or a
 //                                     checkpoint's model-NNNNNNN.ply
+//   --core-features                   any mode: a context without the optional features
+//                                     (ContextOptions::core_features_only), so every
+//                                     kernel takes its fallback
 //   --per-view                        with --quality: also one line per good query (PSNR,
 //                                     SSIM, angle to the nearest reference camera, polar
 //                                     angle, camera distance), worst first
@@ -82,7 +85,8 @@ int speed(const gpu::Context& ctx) {
   double tail = 0;
   for (std::size_t i = 4; i < wall.size(); ++i) tail += wall[i];
   tail /= double(wall.size() - 4);
-  std::printf("train iteration, 400x400, 100k Gaussians, SH degree 3 (device: %s)\n", ctx.info().name.c_str());
+  std::printf("train iteration, 400x400, 100k Gaussians, SH degree 3 (device: %s%s)\n", ctx.info().name.c_str(),
+              ctx.info().core_features_only ? ", core features only" : "");
   std::printf("  wall %.1f ms/iteration (mean of iterations 5-12)\n", tail);
   std::printf("  GPU ms/iteration (mean of all 12, SH degree 0-3, after a 4-iteration warm-up run):\n");
   for (const gpu::StageTime& s : r.stage_ms_per_iteration) std::printf("    %-28s %8.2f\n", s.name.c_str(), s.ms);
@@ -223,6 +227,7 @@ int main(int argc, char** argv) {
     float init_radius = 0;
     double ref_fraction = 1.0;
     std::uint64_t seed = 0;
+    bool core_features = false;
     for (int i = 1; i < argc; ++i) {
       const std::string a = argv[i];
       auto next = [&]() -> std::string {
@@ -238,9 +243,12 @@ int main(int argc, char** argv) {
       else if (a == "--ref-fraction") ref_fraction = std::stod(next());
       else if (a == "--seed") seed = std::stoull(next());
       else if (a == "--per-view") g_per_view = true;
+      else if (a == "--core-features") core_features = true;
       else throw Error("bench_train: unknown argument " + a);
     }
-    gpu::Context ctx;
+    gpu::ContextOptions context_options;
+    context_options.core_features_only = core_features;
+    gpu::Context ctx(context_options);
     if (root.empty()) return speed(ctx);
     if (!model.empty()) return evaluate_model(ctx, root, model, size);
     return quality(ctx, root, iterations, size, init_count, init_radius, ref_fraction, seed);
