@@ -2,22 +2,23 @@
 # The main job on the built-in default: install everything, build, make a synthetic
 # object (MAD-Sim layout, 400 px, 210 references, 300 queries), train on it, evaluate,
 # and print the metrics and where the results are.
-# Sized for ~20 minutes on 2 CPU cores (lavapipe): 3DGS trains at 200 px for 3600
-# iterations instead of the reference 15 000 at full size (see README, Status), and
+# Sized for ~20 minutes on 2 CPU cores (lavapipe): 3DGS trains at 200 px for 5400
+# iterations instead of the reference 15 000 at full size (see README, Status; 5400
+# instead of session 11's 3600 raised the image AUROC on all three seeds), and
 # densifies every 200 iterations from 200 to 3000: the reference interval of 1000 would
 # densify three times in so short a run (README, Status, has the results). The SH degree
 # steps up every 250 iterations for the same reason: at the reference 1000 it would reach
-# degree 3 in the last sixth of the run instead of the last four fifths.
+# degree 3 only after 3000 of the 5400 iterations instead of after 750.
 #   SPLATPOSE_DEMO_OUT         output folder (default out/demo)
 #   SPLATPOSE_DEMO_SEED        object seed (default 1)
-#   SPLATPOSE_DEMO_ITERATIONS  3DGS iterations (default 3600)
+#   SPLATPOSE_DEMO_ITERATIONS  3DGS iterations (default 5400)
 #   SPLATPOSE_DEMO_TRAIN_SIZE  3DGS image size (default 200)
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$repo"
 out=${SPLATPOSE_DEMO_OUT:-out/demo}
 seed=${SPLATPOSE_DEMO_SEED:-1}
-iterations=${SPLATPOSE_DEMO_ITERATIONS:-3600}
+iterations=${SPLATPOSE_DEMO_ITERATIONS:-5400}
 train_size=${SPLATPOSE_DEMO_TRAIN_SIZE:-200}
 
 bash ci/install-deps.sh
