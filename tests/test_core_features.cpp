@@ -14,6 +14,7 @@
 #include "core/error.hpp"
 #include "render/renderer.hpp"
 #include "splat/reference_rasterizer.hpp"
+#include "synth/plan.hpp"
 #include "testing/testing.hpp"
 #include "train/trainer.hpp"
 
@@ -165,13 +166,8 @@ std::vector<train::TrainingView> views_of(gpu::Context& c, const splat::Gaussian
   for (int i = 0; i < count; ++i) {
     const double az = 2 * M_PI * i / count, el = i % 2 ? 0.4 : -0.2;
     const Eigen::Vector3d eye = 3.0 * Eigen::Vector3d(std::cos(az) * std::cos(el), std::sin(az) * std::cos(el), std::sin(el));
-    const Eigen::Vector3d f = (-eye).normalized(), r = f.cross(Eigen::Vector3d::UnitZ()).normalized(), d = f.cross(r);
-    Pose p;
-    p.R.row(0) = r;
-    p.R.row(1) = d;
-    p.R.row(2) = f;
-    p.t = -p.R * eye;
-    train::TrainingView v{"view" + std::to_string(i), {}, Intrinsics{size, size, 1.3 * size, 1.3 * size, size / 2.0, size / 2.0}, p};
+    train::TrainingView v{"view" + std::to_string(i), {}, Intrinsics{size, size, 1.3 * size, 1.3 * size, size / 2.0, size / 2.0},
+                          synth::look_at(eye, Eigen::Vector3d::Zero())};
     v.rgb = renderer.render(dm, v.camera, v.cam_from_world).rgb;
     views.push_back(std::move(v));
   }

@@ -112,9 +112,8 @@ int speed(const gpu::Context& ctx) {
   return 0;
 }
 
-bool g_per_view = false;
-
-void evaluate(const gpu::Context& ctx, const MadSimObject& obj, const std::string& root, const splat::GaussianModel& model);
+void evaluate(const gpu::Context& ctx, const MadSimObject& obj, const std::string& root, const splat::GaussianModel& model,
+              bool per_view = false);
 
 int quality(const gpu::Context& ctx, const std::string& root, int iterations, int size, std::size_t init_count,
             float init_radius, double ref_fraction, std::uint64_t seed) {
@@ -151,7 +150,8 @@ int quality(const gpu::Context& ctx, const std::string& root, int iterations, in
 }
 
 // The good queries of `root` rendered at their true poses, against the query files.
-void evaluate(const gpu::Context& ctx, const MadSimObject& obj, const std::string& root, const splat::GaussianModel& model) {
+void evaluate(const gpu::Context& ctx, const MadSimObject& obj, const std::string& root, const splat::GaussianModel& model,
+              bool per_view) {
   const Transforms q = read_transforms(std::filesystem::path(root) / "ground_truth" / "query_poses.json");
   render::DeviceModel dm(ctx);
   dm.upload(model);
@@ -165,7 +165,7 @@ void evaluate(const gpu::Context& ctx, const MadSimObject& obj, const std::strin
     std::string name;
     double psnr, ssim, nearest_deg, polar_deg, distance;
   };
-  std::vector<PerView> per_view;
+  std::vector<PerView> views;
   for (const TransformsFrame& f : q.frames) {
     if (f.file_path.find("/good/") == std::string::npos) continue;
     const Image img = load_rgb(obj, std::filesystem::path(root) / f.file_path);
@@ -184,19 +184,19 @@ void evaluate(const gpu::Context& ctx, const MadSimObject& obj, const std::strin
     min_psnr = std::min(min_psnr, v.psnr);
     min_ssim = std::min(min_ssim, v.ssim);
     ++count;
-    if (g_per_view) {
+    if (per_view) {
       const Eigen::Vector3d c = f.pose().center();
       double nearest = 180;
       for (const ReferenceView& r : obj.references) {
         const double cosine = std::clamp(c.normalized().dot(r.cam_from_world.center().normalized()), -1.0, 1.0);
         nearest = std::min(nearest, std::acos(cosine) * 180 / M_PI);
       }
-      per_view.push_back({f.file_path, v.psnr, v.ssim, nearest, std::acos(std::clamp(c.normalized().z(), -1.0, 1.0)) * 180 / M_PI,
+      views.push_back({f.file_path, v.psnr, v.ssim, nearest, std::acos(std::clamp(c.normalized().z(), -1.0, 1.0)) * 180 / M_PI,
                           c.norm()});
     }
   }
-  std::sort(per_view.begin(), per_view.end(), [](const PerView& x, const PerView& y) { return x.psnr < y.psnr; });
-  for (const PerView& p : per_view)
+  std::sort(views.begin(), views.end(), [](const PerView& x, const PerView& y) { return x.psnr < y.psnr; });
+  for (const PerView& p : views)
     std::printf("  view %-24s PSNR %6.2f  SSIM %.4f  nearest reference %5.1f deg  polar %5.1f deg  distance %.2f\n",
                 p.name.c_str(), p.psnr, p.ssim, p.nearest_deg, p.polar_deg, p.distance);
   if (count == 0) throw Error(root + ": no good queries in ground_truth/query_poses.json");
@@ -205,7 +205,7 @@ void evaluate(const gpu::Context& ctx, const MadSimObject& obj, const std::strin
               model.size(), count, psnr / count, host_psnr / count, min_psnr, ssim / count, min_ssim);
 }
 
-int evaluate_model(const gpu::Context& ctx, const std::string& root, const std::string& model, int size) {
+int evaluate_model(const gpu::Context& ctx, const std::string& root, const std::string& model, int size, bool per_view) {
   LoadOptions lo;
   if (size > 0) lo.size = size;
   const MadSimObject obj = open_madsim(root, lo);
@@ -213,7 +213,7 @@ int evaluate_model(const gpu::Context& ctx, const std::string& root, const std::
       std::filesystem::is_directory(model) ? std::filesystem::path(model) / "point_cloud.ply" : std::filesystem::path(model);
   std::printf("quality: %s at %dx%d, model %s (device: %s)\n", root.c_str(), obj.intrinsics.width,
               obj.intrinsics.height, ply.c_str(), ctx.info().name.c_str());
-  evaluate(ctx, obj, root, splat::read_ply(ply));
+  evaluate(ctx, obj, root, splat::read_ply(ply), per_view);
   return 0;
 }
 
@@ -227,7 +227,7 @@ int main(int argc, char** argv) {
     float init_radius = 0;
     double ref_fraction = 1.0;
     std::uint64_t seed = 0;
-    bool core_features = false;
+    bool core_features = false, per_view = false;
     for (int i = 1; i < argc; ++i) {
       const std::string a = argv[i];
       auto next = [&]() -> std::string {
@@ -242,7 +242,7 @@ int main(int argc, char** argv) {
       else if (a == "--init-radius") init_radius = std::stof(next());
       else if (a == "--ref-fraction") ref_fraction = std::stod(next());
       else if (a == "--seed") seed = std::stoull(next());
-      else if (a == "--per-view") g_per_view = true;
+      else if (a == "--per-view") per_view = true;
       else if (a == "--core-features") core_features = true;
       else throw Error("bench_train: unknown argument " + a);
     }
@@ -250,7 +250,7 @@ int main(int argc, char** argv) {
     context_options.core_features_only = core_features;
     gpu::Context ctx(context_options);
     if (root.empty()) return speed(ctx);
-    if (!model.empty()) return evaluate_model(ctx, root, model, size);
+    if (!model.empty()) return evaluate_model(ctx, root, model, size, per_view);
     return quality(ctx, root, iterations, size, init_count, init_radius, ref_fraction, seed);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "bench_train: %s\n", e.what());

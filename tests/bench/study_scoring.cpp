@@ -70,7 +70,8 @@ struct Variant {
 double image_score(const std::vector<float>& map, Pooling p) {
   const double max = *std::max_element(map.begin(), map.end());
   const double mean = std::accumulate(map.begin(), map.end(), 0.0) / map.size();
-  std::vector<float> sorted = map;
+  std::vector<float> sorted;
+  if (p == Pooling::kMaxMinusP90 || p == Pooling::kTop64Mean) sorted = map;
   switch (p) {
     case Pooling::kMax: return max;
     case Pooling::kMaxMinusMean: return max - mean;
