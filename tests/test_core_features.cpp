@@ -23,6 +23,9 @@ using A = render::DeviceModel;
 
 namespace {
 
+using testkit::camera_for;
+using testkit::psnr;
+
 class CoreFeatures : public testkit::DeviceTest {
  protected:
   static gpu::Context& core() {
@@ -45,16 +48,6 @@ class CoreFeatures : public testkit::DeviceTest {
     EXPECT_TRUE(all.empty()) << "Vulkan validation layer (core-features context) reported:\n" << all;
   }
 };
-
-double psnr(const std::vector<float>& a, const std::vector<float>& b) {
-  double se = 0;
-  for (std::size_t i = 0; i < a.size(); ++i) se += std::pow(double(a[i]) - double(b[i]), 2);
-  return se == 0 ? 200.0 : -10 * std::log10(se / double(a.size()));
-}
-
-Intrinsics camera_for(int w, int h) {
-  return Intrinsics{w, h, 0.5 * w / 0.55, 0.5 * w / 0.55, 0.5 * w, 0.5 * h};
-}
 
 splat::RandomSceneOptions scene_options(int w, int h) {
   splat::RandomSceneOptions o;

@@ -16,32 +16,16 @@ using namespace splatpose;
 
 namespace {
 
-class Render : public testkit::DeviceTest {};
+using testkit::camera_for;
 
-double psnr(const Image& a, const Image& b) {
-  double se = 0;
-  for (std::size_t i = 0; i < a.pixels.size(); ++i) {
-    double d = double(a.pixels[i]) - double(b.pixels[i]);
-    se += d * d;
-  }
-  double mse = se / double(a.pixels.size());
-  return mse == 0 ? 200.0 : 10 * std::log10(1.0 / mse);
-}
+double psnr(const Image& a, const Image& b) { return testkit::psnr(a.pixels, b.pixels); }
+
+class Render : public testkit::DeviceTest {};
 
 struct Case {
   std::size_t n;
   int width, height, sh_degree;
 };
-
-Intrinsics camera_for(int w, int h) {
-  Intrinsics k;
-  k.width = w;
-  k.height = h;
-  k.fx = k.fy = 0.5 * w / 0.55;  // populated cone slightly wider than the image
-  k.cx = 0.5 * w;
-  k.cy = 0.5 * h;
-  return k;
-}
 
 TEST_F(Render, MatchesReferenceOnRandomScenes) {
   const Case cases[] = {{1, 40, 30, 0}, {12, 67, 45, 1}, {300, 100, 75, 2}, {5000, 129, 97, 3}, {50000, 96, 80, 3}};

@@ -43,19 +43,11 @@ using A = render::DeviceModel;
 
 namespace {
 
+using testkit::camera_for;
+
 class RenderBackward : public testkit::DeviceTest {};
 
 const Eigen::Vector3d kBackground(0.2, 0.5, 0.9);
-
-Intrinsics camera_for(int w, int h) {
-  Intrinsics k;
-  k.width = w;
-  k.height = h;
-  k.fx = k.fy = 0.5 * w / 0.55;
-  k.cx = 0.5 * w;
-  k.cy = 0.5 * h;
-  return k;
-}
 
 Pose tilted_camera() {
   Pose p;

@@ -7,6 +7,7 @@
 
 #include "core/error.hpp"
 #include "render/renderer.hpp"
+#include "synth/plan.hpp"
 #include "testing/testing.hpp"
 #include "train/checkpoint.hpp"
 #include "train/trainer.hpp"
@@ -17,19 +18,6 @@ using namespace splatpose::train;
 namespace {
 
 class TrainTrainer : public testkit::DeviceTest {};
-
-// OpenCV world-to-camera looking from `eye` at the origin, world z up.
-Pose look_at_origin(const Eigen::Vector3d& eye) {
-  const Eigen::Vector3d f = (-eye).normalized();
-  const Eigen::Vector3d r = f.cross(Eigen::Vector3d::UnitZ()).normalized();
-  const Eigen::Vector3d d = f.cross(r);
-  Pose p;
-  p.R.row(0) = r;
-  p.R.row(1) = d;
-  p.R.row(2) = f;
-  p.t = -p.R * eye;
-  return p;
-}
 
 // 40 opaque-ish coloured Gaussians in a ball of radius 0.6.
 splat::GaussianModel known_scene() {
@@ -62,7 +50,8 @@ std::vector<TrainingView> render_views(gpu::Context& ctx, const splat::GaussianM
     TrainingView v;
     v.name = "view" + std::to_string(i);
     v.camera = Intrinsics{size, size, 1.3 * size, 1.3 * size, size / 2.0, size / 2.0};
-    v.cam_from_world = look_at_origin(3.0 * Eigen::Vector3d(std::cos(az) * std::cos(el), std::sin(az) * std::cos(el), std::sin(el)));
+    v.cam_from_world = synth::look_at(3.0 * Eigen::Vector3d(std::cos(az) * std::cos(el), std::sin(az) * std::cos(el), std::sin(el)),
+                                      Eigen::Vector3d::Zero());
     v.rgb = renderer.render(dm, v.camera, v.cam_from_world).rgb;
     views.push_back(std::move(v));
   }
@@ -75,10 +64,7 @@ double mean_psnr(gpu::Context& ctx, const splat::GaussianModel& m, const std::ve
   render::Renderer renderer(ctx);
   double sum = 0;
   for (const TrainingView& v : views) {
-    const Image im = renderer.render(dm, v.camera, v.cam_from_world).rgb;
-    double se = 0;
-    for (std::size_t i = 0; i < im.pixels.size(); ++i) se += std::pow(double(im.pixels[i]) - v.rgb.pixels[i], 2);
-    sum += -10 * std::log10(se / double(im.pixels.size()));
+    sum += testkit::psnr(renderer.render(dm, v.camera, v.cam_from_world).rgb.pixels, v.rgb.pixels);
   }
   return sum / double(views.size());
 }

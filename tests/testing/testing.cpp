@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <stdexcept>
@@ -91,6 +92,17 @@ std::vector<std::string> list_files(const fs::path& dir) {
     if (e.is_regular_file()) out.push_back(fs::relative(e.path(), dir).generic_string());
   std::sort(out.begin(), out.end());
   return out;
+}
+
+double psnr(const std::vector<float>& a, const std::vector<float>& b) {
+  if (a.size() != b.size() || a.empty()) throw std::invalid_argument("testkit::psnr: sizes differ or empty");
+  double se = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) se += (double(a[i]) - double(b[i])) * (double(a[i]) - double(b[i]));
+  return se == 0 ? 200.0 : -10 * std::log10(se / double(a.size()));
+}
+
+Intrinsics camera_for(int width, int height) {
+  return Intrinsics{width, height, 0.5 * width / 0.55, 0.5 * width / 0.55, 0.5 * width, 0.5 * height};
 }
 
 }  // namespace splatpose::testkit

@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "dataset/camera.hpp"
 #include "engine/context.hpp"
 
 namespace splatpose::testkit {
@@ -43,5 +44,12 @@ std::filesystem::path shared_once(const std::string& name, const std::filesystem
 
 // Files below `dir`, relative, sorted (to check that a failed run left nothing behind).
 std::vector<std::string> list_files(const std::filesystem::path& dir);
+
+// PSNR of a against b for values in [0, 1] (mean over every element); 200 dB when equal.
+double psnr(const std::vector<float>& a, const std::vector<float>& b);
+
+// The render tests' pinhole: principal point centred, half width at tan 0.55 (their random
+// scenes fill tan 0.5-0.6, so some Gaussians sit at and beyond the border).
+Intrinsics camera_for(int width, int height);
 
 }  // namespace splatpose::testkit
