@@ -14,7 +14,6 @@
 #include "core/error.hpp"
 #include "render/renderer.hpp"
 #include "splat/reference_rasterizer.hpp"
-#include "synth/plan.hpp"
 #include "testing/testing.hpp"
 #include "train/trainer.hpp"
 
@@ -150,23 +149,6 @@ TEST_F(CoreFeatures, BackwardFallbackMatchesTheFullFeaturedDevice) {
   }
 }
 
-// 30 coloured Gaussians in a ball; views rendered from the truth on the full context.
-std::vector<train::TrainingView> views_of(gpu::Context& c, const splat::GaussianModel& truth, int count, int size) {
-  render::DeviceModel dm(c);
-  dm.upload(truth);
-  render::Renderer renderer(c);
-  std::vector<train::TrainingView> views;
-  for (int i = 0; i < count; ++i) {
-    const double az = 2 * M_PI * i / count, el = i % 2 ? 0.4 : -0.2;
-    const Eigen::Vector3d eye = 3.0 * Eigen::Vector3d(std::cos(az) * std::cos(el), std::sin(az) * std::cos(el), std::sin(el));
-    train::TrainingView v{"view" + std::to_string(i), {}, Intrinsics{size, size, 1.3 * size, 1.3 * size, size / 2.0, size / 2.0},
-                          synth::look_at(eye, Eigen::Vector3d::Zero())};
-    v.rgb = renderer.render(dm, v.camera, v.cam_from_world).rgb;
-    views.push_back(std::move(v));
-  }
-  return views;
-}
-
 // Training end to end (forward, loss, backward, Adam, densification, opacity reset) on the
 // fallbacks ends where the full-featured device does.
 TEST_F(CoreFeatures, TrainingOnTheFallbacksMatchesTheFullFeaturedDevice) {
@@ -183,7 +165,8 @@ TEST_F(CoreFeatures, TrainingOnTheFallbacksMatchesTheFullFeaturedDevice) {
     truth.opacity_logits[g] = 2.0f;
     truth.rotations[4 * g] = 1;
   }
-  const std::vector<train::TrainingView> views = views_of(ctx(), truth, 4, 40);
+  // The targets come from the full-featured context.
+  const std::vector<train::TrainingView> views = testkit::orbit_views(ctx(), truth, 4, 40);
   splat::GaussianModel start = truth;
   for (float& x : start.positions) x += 0.05f * u(rng);
   for (float& x : start.sh_dc) x += 0.4f * u(rng);

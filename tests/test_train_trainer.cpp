@@ -7,7 +7,6 @@
 
 #include "core/error.hpp"
 #include "render/renderer.hpp"
-#include "synth/plan.hpp"
 #include "testing/testing.hpp"
 #include "train/checkpoint.hpp"
 #include "train/trainer.hpp"
@@ -38,24 +37,6 @@ splat::GaussianModel known_scene() {
     m.rotations[4 * g + 1] = 0.3f * u(rng);
   }
   return m;
-}
-
-std::vector<TrainingView> render_views(gpu::Context& ctx, const splat::GaussianModel& m, int count, int size) {
-  render::DeviceModel dm(ctx);
-  dm.upload(m);
-  render::Renderer renderer(ctx);
-  std::vector<TrainingView> views;
-  for (int i = 0; i < count; ++i) {
-    const double az = 2 * M_PI * i / count, el = (i % 2 ? 0.4 : -0.2);
-    TrainingView v;
-    v.name = "view" + std::to_string(i);
-    v.camera = Intrinsics{size, size, 1.3 * size, 1.3 * size, size / 2.0, size / 2.0};
-    v.cam_from_world = synth::look_at(3.0 * Eigen::Vector3d(std::cos(az) * std::cos(el), std::sin(az) * std::cos(el), std::sin(el)),
-                                      Eigen::Vector3d::Zero());
-    v.rgb = renderer.render(dm, v.camera, v.cam_from_world).rgb;
-    views.push_back(std::move(v));
-  }
-  return views;
 }
 
 double mean_psnr(gpu::Context& ctx, const splat::GaussianModel& m, const std::vector<TrainingView>& views) {
@@ -91,7 +72,7 @@ TrainOptions fixed_topology(int iterations) {
 
 TEST_F(TrainTrainer, RecoversAKnownSceneFromAPerturbedStart) {
   const splat::GaussianModel truth = known_scene();
-  const std::vector<TrainingView> views = render_views(ctx(), truth, 6, 48);
+  const std::vector<TrainingView> views = testkit::orbit_views(ctx(), truth, 6, 48);
   const splat::GaussianModel start = perturbed(truth, 5);
   const double before = mean_psnr(ctx(), start, views);
   TrainOptions o = fixed_topology(500);
@@ -129,7 +110,7 @@ TEST_F(TrainTrainer, RecoversAKnownSceneFromAPerturbedStart) {
 
 TEST_F(TrainTrainer, StopCheckpointAndResumeContinueTheRun) {
   const splat::GaussianModel truth = known_scene();
-  const std::vector<TrainingView> views = render_views(ctx(), truth, 4, 32);
+  const std::vector<TrainingView> views = testkit::orbit_views(ctx(), truth, 4, 32);
   const splat::GaussianModel start = perturbed(truth, 6);
   TrainOptions o;
   o.iterations = 60;
@@ -181,7 +162,7 @@ TEST_F(TrainTrainer, StopCheckpointAndResumeContinueTheRun) {
 // window, must not end with the reset applied (nor densify on its last iteration).
 TEST_F(TrainTrainer, LastIterationNeitherResetsOpacityNorDensifies) {
   const splat::GaussianModel truth = known_scene();
-  const std::vector<TrainingView> views = render_views(ctx(), truth, 4, 32);
+  const std::vector<TrainingView> views = testkit::orbit_views(ctx(), truth, 4, 32);
   TrainOptions o;
   o.iterations = 30;
   o.densify_from = 0;  // no white-background reset at densify_from (iterations count from 1)
@@ -203,7 +184,7 @@ TEST_F(TrainTrainer, LastIterationNeitherResetsOpacityNorDensifies) {
 
 TEST_F(TrainTrainer, NonFiniteLossOrParametersNameTheIteration) {
   const splat::GaussianModel truth = known_scene();
-  std::vector<TrainingView> views = render_views(ctx(), truth, 2, 24);
+  std::vector<TrainingView> views = testkit::orbit_views(ctx(), truth, 2, 24);
   {
     std::vector<TrainingView> bad = views;
     for (TrainingView& v : bad) v.rgb.pixels[100] = NAN;
@@ -229,7 +210,7 @@ TEST_F(TrainTrainer, NonFiniteLossOrParametersNameTheIteration) {
 
 TEST_F(TrainTrainer, RejectsBadInput) {
   const splat::GaussianModel truth = known_scene();
-  std::vector<TrainingView> views = render_views(ctx(), truth, 1, 16);
+  std::vector<TrainingView> views = testkit::orbit_views(ctx(), truth, 1, 16);
   EXPECT_THROW(train_gaussians(ctx(), {}, truth, fixed_topology(5)), Error);
   EXPECT_THROW(train_gaussians(ctx(), views, truth, fixed_topology(0)), Error);
   EXPECT_THROW(train_gaussians(ctx(), views, splat::GaussianModel{}, fixed_topology(5)), Error);
