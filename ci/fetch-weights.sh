@@ -20,7 +20,7 @@ repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cache=${SPLATPOSE_CACHE_DIR:-${XDG_CACHE_HOME:-$HOME/.cache}/splatpose}
 weights_dir=${SPLATPOSE_WEIGHTS_DIR:-$repo/assets/weights}
 out=$weights_dir/mobilenet_v2.safetensors
-converter=$repo/scoring/tools/tfjs_to_safetensors.js
+converter=$repo/assets/convert/tfjs_to_safetensors.js
 tarball=$cache/$PACKAGE-$VERSION.tgz
 force=0
 

@@ -1,3 +1,5 @@
+add_subdirectory(pipeline)
+
 # One file per verb (verb_<name>.cpp registers itself, see verbs.hpp).
 file(GLOB verb_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/verb_*.cpp)
 add_executable(splatpose main.cpp registry.cpp ${verb_sources})

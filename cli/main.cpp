@@ -8,7 +8,7 @@
 #include <iostream>
 
 #include "cli/verbs.hpp"
-#include "core/error.hpp"
+#include "engine/core/error.hpp"
 
 int main(int argc, char** argv) {
   // glibc: keep freed memory in the heap rather than returning it to the kernel. The

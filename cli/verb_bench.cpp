@@ -8,11 +8,11 @@
 #include <nlohmann/json.hpp>
 
 #include "cli/verbs.hpp"
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "dataset/madsim.hpp"
-#include "engine/device_info.hpp"
-#include "pipeline/detector.hpp"
+#include "engine/core/atomic_file.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/madsim.hpp"
+#include "engine/vk/device_info.hpp"
+#include "cli/pipeline/detector.hpp"
 
 namespace splatpose::cli {
 

@@ -7,8 +7,8 @@
 #include <nlohmann/json.hpp>
 
 #include "cli/verbs.hpp"
-#include "core/atomic_file.hpp"
-#include "pipeline/detector.hpp"
+#include "engine/core/atomic_file.hpp"
+#include "cli/pipeline/detector.hpp"
 
 namespace splatpose::cli {
 

@@ -2,7 +2,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli/verbs.hpp"
-#include "engine/device_info.hpp"
+#include "engine/vk/device_info.hpp"
 
 namespace splatpose::cli {
 

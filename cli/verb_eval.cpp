@@ -4,8 +4,8 @@
 #include <memory>
 
 #include "cli/verbs.hpp"
-#include "core/error.hpp"
-#include "pipeline/evaluate.hpp"
+#include "engine/core/error.hpp"
+#include "cli/pipeline/evaluate.hpp"
 
 namespace splatpose::cli {
 

@@ -3,9 +3,9 @@
 #include <memory>
 
 #include "cli/verbs.hpp"
-#include "core/error.hpp"
-#include "dataset/image.hpp"
-#include "scoring/safetensors.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/image.hpp"
+#include "scoring/cnn/safetensors.hpp"
 #include "scoring/scorer.hpp"
 
 namespace splatpose::cli {

@@ -5,7 +5,7 @@
 #include <memory>
 
 #include "cli/verbs.hpp"
-#include "dataset/madsim.hpp"
+#include "engine/dataset/madsim.hpp"
 
 namespace splatpose::cli {
 

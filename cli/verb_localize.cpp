@@ -6,8 +6,8 @@
 #include <memory>
 
 #include "cli/verbs.hpp"
-#include "core/error.hpp"
-#include "dataset/image.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/image.hpp"
 #include "sfm/localizer.hpp"
 
 namespace splatpose::cli {

@@ -5,10 +5,10 @@
 #include <memory>
 
 #include "cli/verbs.hpp"
-#include "core/error.hpp"
-#include "dataset/transforms.hpp"
-#include "render/renderer.hpp"
-#include "splat/ply.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/transforms.hpp"
+#include "engine/render/renderer.hpp"
+#include "engine/splat/ply.hpp"
 
 namespace splatpose::cli {
 

@@ -6,7 +6,7 @@
 #include <memory>
 
 #include "cli/verbs.hpp"
-#include "synth/synth.hpp"
+#include "assets/synth/synth.hpp"
 
 namespace splatpose::cli {
 

@@ -8,7 +8,7 @@
 #include <memory>
 
 #include "cli/verbs.hpp"
-#include "pipeline/train_model.hpp"
+#include "cli/pipeline/train_model.hpp"
 
 namespace splatpose::cli {
 

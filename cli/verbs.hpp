@@ -4,7 +4,7 @@
 #include <functional>
 #include <string>
 
-#include "engine/context.hpp"
+#include "engine/vk/context.hpp"
 
 namespace splatpose::cli {
 

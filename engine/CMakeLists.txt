@@ -1,6 +1,9 @@
-add_library(splatpose_engine STATIC probe.cpp device_info.cpp context.cpp buffer.cpp kernel.cpp commands.cpp)
-target_link_libraries(splatpose_engine PUBLIC splatpose_core Vulkan::Vulkan nlohmann_json::nlohmann_json
-                      PRIVATE spdlog::spdlog)
-# vulkan.hpp's dispatch loader is the raii one; keep exceptions on (the engine turns them into Error).
-target_compile_definitions(splatpose_engine PUBLIC VULKAN_HPP_NO_SPACESHIP_OPERATOR)
-target_link_libraries(splatpose_libs INTERFACE splatpose_engine)
+# The device engine and the types below it: foundation types (core, dataset: no Vulkan,
+# so sfm needs none), the Vulkan runtime (vk), and the splatting stack built on it.
+add_subdirectory(core)
+add_subdirectory(dataset)
+add_subdirectory(vk)
+add_subdirectory(primitives)
+add_subdirectory(splat)
+add_subdirectory(render)
+add_subdirectory(train)

@@ -1,6 +1,8 @@
-add_library(splatpose_scoring STATIC safetensors.cpp network.cpp reference_cnn.cpp anomaly_map.cpp resize.cpp
-            device_ops.cpp scorer.cpp)
-target_link_libraries(splatpose_scoring PUBLIC splatpose_dataset splatpose_engine nlohmann_json::nlohmann_json
+add_subdirectory(cnn)
+add_subdirectory(metrics)
+
+add_library(splatpose_scoring STATIC anomaly_map.cpp device_ops.cpp scorer.cpp)
+target_link_libraries(splatpose_scoring PUBLIC splatpose_cnn splatpose_dataset splatpose_engine
                       PRIVATE splatpose_shaders)
 # Default weights folder for binaries run from the build tree (SPLATPOSE_WEIGHTS_DIR overrides).
 target_compile_definitions(splatpose_scoring PRIVATE SPLATPOSE_SCORING_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

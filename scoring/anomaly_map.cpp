@@ -4,8 +4,8 @@
 #include <cmath>
 #include <string>
 
-#include "core/error.hpp"
-#include "scoring/reference_cnn.hpp"
+#include "engine/core/error.hpp"
+#include "scoring/cnn/reference_cnn.hpp"
 
 namespace splatpose::scoring {
 

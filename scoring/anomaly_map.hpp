@@ -7,9 +7,9 @@
 // Min-max normalisation over a test set is eval's job; one pair is scored alone.
 #include <vector>
 
-#include "dataset/image.hpp"
-#include "scoring/network.hpp"
-#include "scoring/tensor.hpp"
+#include "engine/dataset/image.hpp"
+#include "scoring/cnn/network.hpp"
+#include "scoring/cnn/tensor.hpp"
 
 namespace splatpose::scoring {
 

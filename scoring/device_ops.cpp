@@ -4,7 +4,7 @@
 
 #include <algorithm>
 
-#include "core/error.hpp"
+#include "engine/core/error.hpp"
 #include "scoring/anomaly_map.hpp"
 
 namespace splatpose::scoring {

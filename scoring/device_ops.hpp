@@ -11,8 +11,8 @@
 #include <string>
 #include <vector>
 
-#include "engine/commands.hpp"
-#include "scoring/network.hpp"
+#include "engine/vk/commands.hpp"
+#include "scoring/cnn/network.hpp"
 
 namespace splatpose::scoring {
 

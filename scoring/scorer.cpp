@@ -4,7 +4,7 @@
 #include <cstdlib>
 #include <optional>
 
-#include "core/error.hpp"
+#include "engine/core/error.hpp"
 #include "scoring/device_ops.hpp"
 
 namespace splatpose::scoring {

@@ -10,12 +10,12 @@
 #include <string>
 #include <vector>
 
-#include "dataset/image.hpp"
-#include "engine/commands.hpp"
+#include "engine/dataset/image.hpp"
+#include "engine/vk/commands.hpp"
 #include "scoring/anomaly_map.hpp"
 #include "scoring/device_ops.hpp"
-#include "scoring/network.hpp"
-#include "scoring/tensor.hpp"
+#include "scoring/cnn/network.hpp"
+#include "scoring/cnn/tensor.hpp"
 
 namespace splatpose::scoring {
 

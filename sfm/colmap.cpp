@@ -15,8 +15,8 @@
 #include <sstream>
 #include <thread>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
+#include "engine/core/atomic_file.hpp"
+#include "engine/core/error.hpp"
 
 extern char** environ;
 

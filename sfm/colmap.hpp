@@ -11,7 +11,7 @@
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
 
-#include "dataset/camera.hpp"
+#include "engine/dataset/camera.hpp"
 
 struct sqlite3;
 

@@ -8,8 +8,8 @@
 #include <memory>
 #include <vector>
 
-#include "dataset/camera.hpp"
-#include "dataset/image.hpp"
+#include "engine/dataset/camera.hpp"
+#include "engine/dataset/image.hpp"
 
 namespace splatpose::sfm {
 

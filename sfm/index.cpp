@@ -4,8 +4,8 @@
 #include <fstream>
 #include <iterator>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
+#include "engine/core/atomic_file.hpp"
+#include "engine/core/error.hpp"
 #include "sfm/features.hpp"
 
 namespace splatpose::sfm {

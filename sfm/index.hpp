@@ -10,7 +10,7 @@
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
 
-#include "dataset/camera.hpp"
+#include "engine/dataset/camera.hpp"
 
 namespace splatpose::sfm {
 

@@ -12,9 +12,9 @@
 #include <set>
 #include <sstream>
 
-#include "core/stopwatch.hpp"
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
+#include "engine/core/stopwatch.hpp"
+#include "engine/core/atomic_file.hpp"
+#include "engine/core/error.hpp"
 #include "sfm/colmap.hpp"
 #include "sfm/features.hpp"
 #include "sfm/index.hpp"

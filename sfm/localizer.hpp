@@ -13,8 +13,8 @@
 #include <string>
 #include <vector>
 
-#include "dataset/camera.hpp"
-#include "dataset/image.hpp"
+#include "engine/dataset/camera.hpp"
+#include "engine/dataset/image.hpp"
 
 namespace splatpose::sfm {
 

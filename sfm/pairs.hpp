@@ -3,7 +3,7 @@
 #include <utility>
 #include <vector>
 
-#include "dataset/camera.hpp"
+#include "engine/dataset/camera.hpp"
 
 namespace splatpose::sfm {
 

@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "dataset/madsim.hpp"
+#include "engine/dataset/madsim.hpp"
 
 namespace splatpose::sfm {
 

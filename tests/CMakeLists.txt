@@ -2,11 +2,15 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 # Shared test helpers (Vulkan context with the validation layer as a failure source, temp dirs).
-add_library(splatpose_testing STATIC testing/testing.cpp)
+add_library(splatpose_testing STATIC testkit/testkit.cpp)
 target_include_directories(splatpose_testing PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(splatpose_testing PUBLIC splatpose_libs GTest::gtest)
 target_compile_definitions(splatpose_testing PRIVATE SPLATPOSE_BINARY_DIR="${PROJECT_BINARY_DIR}"
                           SPLATPOSE_CLI="$<TARGET_FILE:splatpose>")
+
+# Kernels only the engine's own tests and benchmarks dispatch; kept out of the product binary.
+add_subdirectory(shaders)
+target_link_libraries(splatpose_testing PUBLIC splatpose_test_shaders)
 
 # One executable per tests/test_*.cpp, so modules add tests without editing this file.
 file(GLOB test_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)

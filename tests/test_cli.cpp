@@ -2,9 +2,9 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
-#include "dataset/image.hpp"
-#include "dataset/transforms.hpp"
-#include "testing/testing.hpp"
+#include "engine/dataset/image.hpp"
+#include "engine/dataset/transforms.hpp"
+#include "testkit/testkit.hpp"
 
 using namespace splatpose;
 using testkit::run_cli;

@@ -11,11 +11,11 @@
 #include <nlohmann/json.hpp>
 #include <random>
 
-#include "core/error.hpp"
-#include "render/renderer.hpp"
-#include "splat/reference_rasterizer.hpp"
-#include "testing/testing.hpp"
-#include "train/trainer.hpp"
+#include "engine/core/error.hpp"
+#include "engine/render/renderer.hpp"
+#include "engine/splat/reference_rasterizer.hpp"
+#include "testkit/testkit.hpp"
+#include "engine/train/trainer.hpp"
 
 using namespace splatpose;
 using A = render::DeviceModel;

@@ -2,11 +2,11 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "dataset/madsim.hpp"
-#include "dataset/transforms.hpp"
-#include "testing/testing.hpp"
+#include "engine/core/atomic_file.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/madsim.hpp"
+#include "engine/dataset/transforms.hpp"
+#include "testkit/testkit.hpp"
 
 using namespace splatpose;
 namespace fs = std::filesystem;

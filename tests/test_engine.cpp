@@ -1,14 +1,15 @@
 // The Vulkan engine: probe, buffers (mapped and staged), kernels with push and
 // specialisation constants, large split dispatches, timestamps, errors, validation capture.
 #include <shaders/spirv.hpp>
+#include <tests/shaders/spirv.hpp>
 
 #include <cstring>
 #include <nlohmann/json.hpp>
 
-#include "core/error.hpp"
-#include "engine/commands.hpp"
-#include "engine/device_info.hpp"
-#include "testing/testing.hpp"
+#include "engine/core/error.hpp"
+#include "engine/vk/commands.hpp"
+#include "engine/vk/device_info.hpp"
+#include "testkit/testkit.hpp"
 
 using namespace splatpose;
 using namespace splatpose::gpu;

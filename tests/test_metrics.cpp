@@ -9,8 +9,8 @@
 #include <random>
 #include <set>
 
-#include "core/error.hpp"
-#include "metrics/metrics.hpp"
+#include "engine/core/error.hpp"
+#include "scoring/metrics/metrics.hpp"
 
 using namespace splatpose;
 using namespace splatpose::metrics;

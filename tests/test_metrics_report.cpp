@@ -6,10 +6,10 @@
 #include <fstream>
 #include <sstream>
 
-#include "core/error.hpp"
-#include "dataset/image.hpp"
-#include "metrics/report.hpp"
-#include "testing/testing.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/image.hpp"
+#include "scoring/metrics/report.hpp"
+#include "testkit/testkit.hpp"
 
 using namespace splatpose;
 using namespace splatpose::metrics;

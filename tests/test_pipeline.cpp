@@ -6,11 +6,11 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "dataset/image.hpp"
-#include "pipeline/model_dir.hpp"
-#include "testing/testing.hpp"
+#include "engine/core/atomic_file.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/image.hpp"
+#include "cli/pipeline/model_dir.hpp"
+#include "testkit/testkit.hpp"
 
 using namespace splatpose;
 using testkit::run_cli;

@@ -4,10 +4,10 @@
 #include <numeric>
 #include <random>
 
-#include "core/error.hpp"
-#include "primitives/radix_sort.hpp"
-#include "primitives/scan.hpp"
-#include "testing/testing.hpp"
+#include "engine/core/error.hpp"
+#include "engine/primitives/radix_sort.hpp"
+#include "engine/primitives/scan.hpp"
+#include "testkit/testkit.hpp"
 
 using namespace splatpose;
 using namespace splatpose::gpu;

@@ -4,13 +4,13 @@
 
 #include <fstream>
 
-#include "dataset/transforms.hpp"
-#include "render/renderer.hpp"
-#include "splat/ply.hpp"
-#include "splat/reference_rasterizer.hpp"
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "testing/testing.hpp"
+#include "engine/dataset/transforms.hpp"
+#include "engine/render/renderer.hpp"
+#include "engine/splat/ply.hpp"
+#include "engine/splat/reference_rasterizer.hpp"
+#include "engine/core/atomic_file.hpp"
+#include "engine/core/error.hpp"
+#include "testkit/testkit.hpp"
 
 using namespace splatpose;
 

@@ -32,11 +32,11 @@
 
 #include <Eigen/Geometry>
 
-#include "core/error.hpp"
-#include "render/backward.hpp"
-#include "render/renderer.hpp"
-#include "splat/reference_rasterizer.hpp"
-#include "testing/testing.hpp"
+#include "engine/core/error.hpp"
+#include "engine/render/backward.hpp"
+#include "engine/render/renderer.hpp"
+#include "engine/splat/reference_rasterizer.hpp"
+#include "testkit/testkit.hpp"
 
 using namespace splatpose;
 using A = render::DeviceModel;

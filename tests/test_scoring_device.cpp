@@ -9,13 +9,13 @@
 #include <iostream>
 #include <random>
 
-#include "core/error.hpp"
+#include "engine/core/error.hpp"
 #include "scoring/anomaly_map.hpp"
 #include "scoring/device_ops.hpp"
-#include "scoring/reference_cnn.hpp"
-#include "scoring/resize.hpp"
+#include "scoring/cnn/reference_cnn.hpp"
+#include "scoring/cnn/resize.hpp"
 #include "scoring/scorer.hpp"
-#include "testing/testing.hpp"
+#include "testkit/testkit.hpp"
 
 namespace fs = std::filesystem;
 using namespace splatpose;

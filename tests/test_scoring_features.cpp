@@ -7,10 +7,10 @@
 #include <filesystem>
 #include <fstream>
 
-#include "dataset/image.hpp"
-#include "scoring/safetensors.hpp"
+#include "engine/dataset/image.hpp"
+#include "scoring/cnn/safetensors.hpp"
 #include "scoring/scorer.hpp"
-#include "testing/testing.hpp"
+#include "testkit/testkit.hpp"
 
 namespace fs = std::filesystem;
 using namespace splatpose;

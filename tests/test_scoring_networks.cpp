@@ -11,12 +11,12 @@
 #include <string>
 #include <vector>
 
-#include "core/error.hpp"
+#include "engine/core/error.hpp"
 #include "scoring/anomaly_map.hpp"
-#include "scoring/network.hpp"
-#include "scoring/reference_cnn.hpp"
-#include "scoring/safetensors.hpp"
-#include "testing/testing.hpp"
+#include "scoring/cnn/network.hpp"
+#include "scoring/cnn/reference_cnn.hpp"
+#include "scoring/cnn/safetensors.hpp"
+#include "testkit/testkit.hpp"
 
 namespace fs = std::filesystem;
 using namespace splatpose;

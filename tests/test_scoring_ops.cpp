@@ -8,10 +8,10 @@
 #include <string>
 #include <vector>
 
-#include "core/error.hpp"
+#include "engine/core/error.hpp"
 #include "scoring/anomaly_map.hpp"
-#include "scoring/network.hpp"
-#include "scoring/reference_cnn.hpp"
+#include "scoring/cnn/network.hpp"
+#include "scoring/cnn/reference_cnn.hpp"
 
 using namespace splatpose;
 using namespace splatpose::scoring;

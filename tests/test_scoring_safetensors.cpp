@@ -9,9 +9,9 @@
 #include <string>
 #include <vector>
 
-#include "core/error.hpp"
-#include "scoring/safetensors.hpp"
-#include "testing/testing.hpp"
+#include "engine/core/error.hpp"
+#include "scoring/cnn/safetensors.hpp"
+#include "testkit/testkit.hpp"
 
 namespace fs = std::filesystem;
 using namespace splatpose;

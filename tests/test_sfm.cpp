@@ -12,19 +12,19 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/features2d.hpp>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "dataset/madsim.hpp"
-#include "dataset/transforms.hpp"
+#include "engine/core/atomic_file.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/madsim.hpp"
+#include "engine/dataset/transforms.hpp"
 #include "sfm/colmap.hpp"
 #include "sfm/features.hpp"
 #include "sfm/localizer.hpp"
 #include "sfm/pairs.hpp"
 #include "sfm/reference_model.hpp"
-#include "synth/object.hpp"
-#include "synth/render.hpp"
-#include "synth/plan.hpp"
-#include "testing/testing.hpp"
+#include "assets/synth/object.hpp"
+#include "assets/synth/render.hpp"
+#include "assets/synth/plan.hpp"
+#include "testkit/testkit.hpp"
 
 namespace fs = std::filesystem;
 using namespace splatpose;

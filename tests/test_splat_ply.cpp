@@ -13,9 +13,9 @@
 #include <string>
 #include <vector>
 
-#include "core/error.hpp"
-#include "splat/ply.hpp"
-#include "testing/testing.hpp"
+#include "engine/core/error.hpp"
+#include "engine/splat/ply.hpp"
+#include "testkit/testkit.hpp"
 
 namespace fs = std::filesystem;
 using namespace splatpose;

@@ -14,8 +14,8 @@
 #include <Eigen/Eigenvalues>
 #include <unsupported/Eigen/AutoDiff>
 
-#include "core/error.hpp"
-#include "splat/reference_rasterizer.hpp"
+#include "engine/core/error.hpp"
+#include "engine/splat/reference_rasterizer.hpp"
 
 using namespace splatpose;
 using namespace splatpose::splat;

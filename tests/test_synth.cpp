@@ -10,15 +10,15 @@
 #include <set>
 #include <sstream>
 
-#include "core/atomic_file.hpp"
-#include "core/error.hpp"
-#include "dataset/madsim.hpp"
-#include "dataset/transforms.hpp"
-#include "synth/object.hpp"
-#include "synth/plan.hpp"
-#include "synth/render.hpp"
-#include "synth/synth.hpp"
-#include "testing/testing.hpp"
+#include "engine/core/atomic_file.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/madsim.hpp"
+#include "engine/dataset/transforms.hpp"
+#include "assets/synth/object.hpp"
+#include "assets/synth/plan.hpp"
+#include "assets/synth/render.hpp"
+#include "assets/synth/synth.hpp"
+#include "testkit/testkit.hpp"
 
 namespace fs = std::filesystem;
 using namespace splatpose;

@@ -5,9 +5,9 @@
 #include <opencv2/features2d.hpp>
 #include <opencv2/core.hpp>
 
-#include "dataset/madsim.hpp"
-#include "synth/synth.hpp"
-#include "testing/testing.hpp"
+#include "engine/dataset/madsim.hpp"
+#include "assets/synth/synth.hpp"
+#include "testkit/testkit.hpp"
 
 namespace fs = std::filesystem;
 using namespace splatpose;

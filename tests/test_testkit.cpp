@@ -6,7 +6,7 @@
 #include <stdexcept>
 #include <vector>
 
-#include "testing/testing.hpp"
+#include "testkit/testkit.hpp"
 
 using namespace splatpose;
 

@@ -4,9 +4,9 @@
 #include <limits>
 #include <random>
 
-#include "core/error.hpp"
-#include "testing/testing.hpp"
-#include "train/adam.hpp"
+#include "engine/core/error.hpp"
+#include "testkit/testkit.hpp"
+#include "engine/train/adam.hpp"
 
 using namespace splatpose;
 using namespace splatpose::train;

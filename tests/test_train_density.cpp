@@ -4,9 +4,9 @@
 #include <cmath>
 #include <random>
 
-#include "render/renderer.hpp"
-#include "testing/testing.hpp"
-#include "train/density.hpp"
+#include "engine/render/renderer.hpp"
+#include "testkit/testkit.hpp"
+#include "engine/train/density.hpp"
 
 using namespace splatpose;
 using namespace splatpose::train;

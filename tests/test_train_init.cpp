@@ -3,9 +3,9 @@
 #include <random>
 #include <set>
 
-#include "core/error.hpp"
-#include "testing/testing.hpp"
-#include "train/trainer.hpp"
+#include "engine/core/error.hpp"
+#include "testkit/testkit.hpp"
+#include "engine/train/trainer.hpp"
 
 using namespace splatpose;
 using namespace splatpose::train;

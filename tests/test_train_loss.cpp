@@ -4,9 +4,9 @@
 #include <optional>
 #include <random>
 
-#include "core/error.hpp"
-#include "testing/testing.hpp"
-#include "train/loss.hpp"
+#include "engine/core/error.hpp"
+#include "testkit/testkit.hpp"
+#include "engine/train/loss.hpp"
 
 using namespace splatpose;
 using namespace splatpose::train;

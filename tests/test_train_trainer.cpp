@@ -5,11 +5,11 @@
 #include <cmath>
 #include <random>
 
-#include "core/error.hpp"
-#include "render/renderer.hpp"
-#include "testing/testing.hpp"
-#include "train/checkpoint.hpp"
-#include "train/trainer.hpp"
+#include "engine/core/error.hpp"
+#include "engine/render/renderer.hpp"
+#include "testkit/testkit.hpp"
+#include "engine/train/checkpoint.hpp"
+#include "engine/train/trainer.hpp"
 
 using namespace splatpose;
 using namespace splatpose::train;

@@ -11,9 +11,9 @@
 #include <random>
 #include <string>
 
-#include "core/stopwatch.hpp"
-#include "render/push_blocks.hpp"
-#include "render/renderer.hpp"
+#include "engine/core/stopwatch.hpp"
+#include "engine/render/push_blocks.hpp"
+#include "engine/render/renderer.hpp"
 
 using namespace splatpose;
 

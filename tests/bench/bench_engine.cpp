@@ -10,9 +10,9 @@
 #include <string>
 #include <vector>
 
-#include <shaders/spirv.hpp>
+#include <tests/shaders/spirv.hpp>
 
-#include "engine/commands.hpp"
+#include "engine/vk/commands.hpp"
 
 using namespace splatpose;
 using namespace splatpose::gpu;

@@ -6,9 +6,9 @@
 #include <algorithm>
 #include <random>
 
-#include "engine/commands.hpp"
-#include "primitives/radix_sort.hpp"
-#include "primitives/scan.hpp"
+#include "engine/vk/commands.hpp"
+#include "engine/primitives/radix_sort.hpp"
+#include "engine/primitives/scan.hpp"
 
 using namespace splatpose::gpu;
 

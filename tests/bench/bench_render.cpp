@@ -13,11 +13,11 @@
 #include <string>
 #include <vector>
 
-#include "core/error.hpp"
-#include "dataset/transforms.hpp"
-#include "render/renderer.hpp"
-#include "splat/ply.hpp"
-#include "splat/reference_rasterizer.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/transforms.hpp"
+#include "engine/render/renderer.hpp"
+#include "engine/splat/ply.hpp"
+#include "engine/splat/reference_rasterizer.hpp"
 
 using namespace splatpose;
 using Clock = std::chrono::steady_clock;

@@ -22,9 +22,9 @@
 #include <thread>
 #include <vector>
 
-#include "core/stopwatch.hpp"
+#include "engine/core/stopwatch.hpp"
 #include "scoring/device_ops.hpp"
-#include "scoring/reference_cnn.hpp"
+#include "scoring/cnn/reference_cnn.hpp"
 #include "scoring/scorer.hpp"
 
 using namespace splatpose;

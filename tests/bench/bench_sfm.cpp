@@ -13,12 +13,12 @@
 #include <string>
 #include <vector>
 
-#include "core/error.hpp"
-#include "dataset/madsim.hpp"
-#include "dataset/transforms.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/madsim.hpp"
+#include "engine/dataset/transforms.hpp"
 #include "sfm/localizer.hpp"
 #include "sfm/reference_model.hpp"
-#include "synth/synth.hpp"
+#include "assets/synth/synth.hpp"
 
 namespace fs = std::filesystem;
 using namespace splatpose;

@@ -26,15 +26,15 @@
 #include <map>
 #include <string>
 
-#include "core/error.hpp"
-#include "dataset/madsim.hpp"
-#include "dataset/transforms.hpp"
-#include "render/renderer.hpp"
-#include "splat/model.hpp"
-#include "splat/ply.hpp"
-#include "train/density.hpp"
-#include "train/loss.hpp"
-#include "train/trainer.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/madsim.hpp"
+#include "engine/dataset/transforms.hpp"
+#include "engine/render/renderer.hpp"
+#include "engine/splat/model.hpp"
+#include "engine/splat/ply.hpp"
+#include "engine/train/density.hpp"
+#include "engine/train/loss.hpp"
+#include "engine/train/trainer.hpp"
 
 using namespace splatpose;
 

@@ -18,14 +18,14 @@
 #include <string>
 #include <vector>
 
-#include "core/error.hpp"
-#include "dataset/image.hpp"
-#include "dataset/madsim.hpp"
-#include "engine/context.hpp"
-#include "metrics/metrics.hpp"
-#include "pipeline/evaluate.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/image.hpp"
+#include "engine/dataset/madsim.hpp"
+#include "engine/vk/context.hpp"
+#include "scoring/metrics/metrics.hpp"
+#include "cli/pipeline/evaluate.hpp"
 #include "scoring/anomaly_map.hpp"
-#include "scoring/reference_cnn.hpp"
+#include "scoring/cnn/reference_cnn.hpp"
 #include "scoring/scorer.hpp"
 
 using namespace splatpose;

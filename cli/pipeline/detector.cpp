@@ -1,0 +1,214 @@
+#include "cli/pipeline/detector.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+
+#include "engine/core/stopwatch.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/transforms.hpp"
+#include "engine/render/renderer.hpp"
+#include "scoring/scorer.hpp"
+#include "engine/splat/ply.hpp"
+
+namespace splatpose::pipeline {
+
+namespace fs = std::filesystem;
+
+
+struct Detector::Stages {
+  Stages(const gpu::Context& ctx, const fs::path& model_dir, const DetectorOptions& options)
+      : localizer(sparse_dir(model_dir), options.localizer), model(ctx), renderer(ctx),
+        scorer(ctx, scoring::ScorerOptions{options.weights}) {}
+  sfm::Localizer localizer;
+  render::DeviceModel model;
+  render::Renderer renderer;
+  scoring::Scorer scorer;
+};
+
+std::map<std::string, Pose> load_given_poses(const fs::path& transforms_json) {
+  std::map<std::string, Pose> poses;
+  for (const TransformsFrame& f : read_transforms(transforms_json).frames) poses[f.file_path] = f.pose();
+  if (poses.empty()) fail_file(transforms_json, "has no frames");
+  return poses;
+}
+
+// The given pose of `name`, or a failed localisation saying it has none.
+static sfm::Localization given_pose(const std::map<std::string, Pose>& poses, const std::string& name) {
+  sfm::Localization l;
+  const auto it = poses.find(name);
+  if (it == poses.end()) {
+    l.status = "failed";
+    l.message = "no given pose for " + name;
+  } else {
+    l.status = "given";
+    l.cam_from_world = it->second;
+  }
+  return l;
+}
+
+Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const DetectorOptions& options)
+    : Detector(ctx, model_dir, read_model_info(model_dir), options) {}
+
+Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const ModelInfo& info, const DetectorOptions& options)
+    : info_(info), options_(options), model_dir_(model_dir) {
+  threshold_ = options.threshold ? options.threshold : info_.threshold;
+  stages_ = std::make_unique<Stages>(ctx, model_dir, options);
+  stages_->model.upload(splat::read_ply(point_cloud_path(model_dir)));
+}
+
+Detector::~Detector() = default;
+
+// RGB over white at the file's size (localisation works at the SfM model's resolution);
+// a different aspect ratio cannot be the same camera.
+static Image load_query(const fs::path& path, const Intrinsics& camera) {
+  Image rgb = to_rgb_over(read_image(path));
+  const double aspect = double(rgb.width) / rgb.height, model_aspect = double(camera.width) / camera.height;
+  if (std::abs(aspect - model_aspect) > 0.01 * model_aspect)
+    fail_file(path, "is " + std::to_string(rgb.width) + "x" + std::to_string(rgb.height) +
+                        ", not the model's aspect ratio (" + std::to_string(camera.width) + "x" +
+                        std::to_string(camera.height) + ")");
+  return rgb;
+}
+
+static Image at_size(const Image& rgb, const Intrinsics& camera) {
+  return rgb.width == camera.width && rgb.height == camera.height ? rgb : resize_image(rgb, camera.width, camera.height);
+}
+
+void Detector::render_and_score(Detection& d) {
+  if (d.pose.status == "failed") {
+    d.error = d.pose.message.empty() ? "localisation failed" : d.pose.message;
+    return;
+  }
+  auto t0 = Clock::now();
+  d.render = stages_->renderer.render(stages_->model, info_.camera, d.pose.cam_from_world).rgb;
+  d.render_ms = ms_since(t0);
+  d.render_gpu = stages_->renderer.last_stats().stages;
+  t0 = Clock::now();
+  d.map = stages_->scorer.anomaly_map(d.query, d.render);
+  d.score_ms = ms_since(t0);
+  d.score_gpu = stages_->scorer.last_stage_times();
+  d.scored = true;
+}
+
+Detection Detector::detect_one(const fs::path& image, const std::string& name) {
+  return std::move(detect({image}, {name}).front());
+}
+
+std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, const std::vector<std::string>& names) {
+  std::vector<Detection> out(images.size());
+  std::vector<std::size_t> readable;
+  for (std::size_t i = 0; i < images.size(); ++i) {
+    Detection& d = out[i];
+    d.name = names.at(i);
+    d.image_path = images[i];
+    const auto t0 = Clock::now();
+    try {
+      d.query = load_query(images[i], info_.camera);
+      readable.push_back(i);
+    } catch (const Error& e) {
+      d.pose.status = "failed";
+      d.pose.message = e.what();
+      d.error = e.what();
+    }
+    d.total_ms = ms_since(t0);
+  }
+  const bool given = !options_.given_poses.empty();
+  if (!given && options_.localizer.method == "colmap") {
+    std::vector<fs::path> paths;
+    for (std::size_t i : readable) paths.push_back(images[i]);
+    const auto t0 = Clock::now();
+    std::vector<sfm::Localization> poses =
+        paths.empty() ? std::vector<sfm::Localization>{} : sfm::localize_with_colmap(sparse_dir(model_dir_), paths, options_.localizer);
+    const double share = readable.empty() ? 0 : ms_since(t0) / double(readable.size());
+    for (std::size_t k = 0; k < readable.size(); ++k) {
+      Detection& d = out[readable[k]];
+      d.pose = poses.at(k);
+      d.localize_ms = share;
+    }
+  }
+  for (std::size_t i : readable) {
+    Detection& d = out[i];
+    const auto t0 = Clock::now();
+    if (given) {
+      d.pose = given_pose(options_.given_poses, d.name);
+    } else if (options_.localizer.method != "colmap") {
+      d.pose = stages_->localizer.localize(d.query);
+      d.localize_ms = ms_since(t0);
+    }
+    const auto t1 = Clock::now();
+    d.query = at_size(d.query, info_.camera);  // render and score at the 3DGS model's size
+    render_and_score(d);
+    d.total_ms += d.localize_ms + ms_since(t1);
+    spdlog::debug("{}: {} ({} inliers), score {:.4g}, {:.0f} ms", d.name, d.pose.status, d.pose.inliers,
+                  d.scored ? d.map.score : NAN, d.total_ms);
+  }
+  return out;
+}
+
+// --- output images ---
+
+static cv::Mat to_cv_rgb8(const Image& rgb) {
+  cv::Mat m(rgb.height, rgb.width, CV_8UC3);
+  for (int y = 0; y < rgb.height; ++y)
+    for (int x = 0; x < rgb.width; ++x)
+      for (int c = 0; c < 3; ++c)
+        m.at<cv::Vec3b>(y, x)[c] = cv::saturate_cast<uchar>(std::lround(255.0f * std::clamp(rgb.at(x, y, c), 0.0f, 1.0f)));
+  return m;
+}
+
+static Image from_cv_rgb8(const cv::Mat& m) {
+  Image img(m.cols, m.rows, 3);
+  for (int y = 0; y < m.rows; ++y)
+    for (int x = 0; x < m.cols; ++x)
+      for (int c = 0; c < 3; ++c) img.at(x, y, c) = m.at<cv::Vec3b>(y, x)[c] / 255.0f;
+  return img;
+}
+
+// The 224 map at the query's size, bilinear (align_corners = false, as the map's own upsampling).
+static cv::Mat map_at(const scoring::AnomalyMap& map, int width, int height) {
+  cv::Mat small(map.height, map.width, CV_32F, const_cast<float*>(map.values.data()));
+  cv::Mat big;
+  cv::resize(small, big, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
+  return big;
+}
+
+DetectionFiles write_detection_images(const fs::path& out_dir, const Detection& d, std::optional<double> threshold) {
+  DetectionFiles files;
+  fs::path rel = fs::path(d.name);
+  rel.replace_extension(".png");
+  if (!d.render.empty()) {
+    files.render = out_dir / "renders" / rel;
+    write_png(files.render, d.render);
+  }
+  if (!d.scored) return files;
+  const int w = d.query.width, h = d.query.height;
+  const cv::Mat values = map_at(d.map, w, h);
+  // Threshold at mid-scale so colours mean the same across images; without a threshold
+  // the image's own maximum is the top of the scale.
+  const double top = threshold ? 2.0 * *threshold : std::max(1e-12, double(d.map.score));
+  cv::Mat grey;
+  values.convertTo(grey, CV_8U, 255.0 / top);
+  cv::Mat bgr, rgb;
+  cv::applyColorMap(grey, bgr, cv::COLORMAP_JET);
+  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  files.heatmap = out_dir / "heatmaps" / rel;
+  write_png(files.heatmap, from_cv_rgb8(rgb));
+  cv::Mat overlay;
+  cv::addWeighted(to_cv_rgb8(d.query), 0.5, rgb, 0.5, 0.0, overlay);
+  files.overlay = out_dir / "overlays" / rel;
+  write_png(files.overlay, from_cv_rgb8(overlay));
+  if (threshold) {
+    Image mask(w, h, 1);
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) mask.at(x, y, 0) = values.at<float>(y, x) > *threshold ? 1.0f : 0.0f;
+    files.mask = out_dir / "masks" / rel;
+    write_png(files.mask, mask);
+  }
+  return files;
+}
+
+}  // namespace splatpose::pipeline

@@ -1,0 +1,79 @@
+#pragma once
+// detect: per query image, localise against the SfM model, render the pseudo-reference
+// with the 3DGS model at that pose, and score query vs render through the CNN.
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "engine/dataset/image.hpp"
+#include "engine/vk/commands.hpp"
+#include "engine/vk/context.hpp"
+#include "cli/pipeline/model_dir.hpp"
+#include "scoring/anomaly_map.hpp"
+#include "sfm/localizer.hpp"
+
+namespace splatpose::pipeline {
+
+struct DetectorOptions {
+  sfm::LocalizerOptions localizer;     // method "inprocess" (default) or "colmap"
+  std::filesystem::path weights;       // CNN weights (empty: the default file)
+  std::optional<double> threshold;     // overrides model.json's
+  // Score at these poses instead of localising (status "given"), by query name; a name
+  // missing here fails. For ablations that take localisation error out (load_given_poses).
+  std::map<std::string, Pose> given_poses;
+};
+
+// The frames of a transforms.json (e.g. OBJ/ground_truth/query_poses.json) by file_path,
+// as cam_from_world. Throws Error naming the file on a bad file or an empty frame list.
+std::map<std::string, Pose> load_given_poses(const std::filesystem::path& transforms_json);
+
+struct Detection {
+  std::string name;
+  std::filesystem::path image_path;
+  Image query;                         // RGB at the model's size (empty if unreadable)
+  sfm::Localization pose;
+  Image render;                        // empty when localisation failed
+  scoring::AnomalyMap map;             // 224 x 224, raw values; empty when not scored
+  bool scored = false;
+  std::string error;                   // why it was not scored
+  double localize_ms = 0, render_ms = 0, score_ms = 0, total_ms = 0;
+  std::vector<gpu::StageTime> render_gpu, score_gpu;  // device time per pass of the render and the scorer
+};
+
+class Detector {
+ public:
+  Detector(const gpu::Context& ctx, const std::filesystem::path& model_dir, const DetectorOptions& options = {});
+  // For train's threshold calibration, before model.json exists.
+  Detector(const gpu::Context& ctx, const std::filesystem::path& model_dir, const ModelInfo& info,
+           const DetectorOptions& options = {});
+  ~Detector();
+  const ModelInfo& model() const { return info_; }
+  std::optional<double> threshold() const { return threshold_; }
+
+  // Images are decoded here; a bad file gives a Detection with `error` set, never a throw.
+  // The COLMAP localiser registers the whole batch at once (its time is shared out evenly).
+  std::vector<Detection> detect(const std::vector<std::filesystem::path>& images,
+                                const std::vector<std::string>& names);
+  Detection detect_one(const std::filesystem::path& image, const std::string& name);
+
+ private:
+  struct Stages;
+  void render_and_score(Detection& d);
+  ModelInfo info_;
+  DetectorOptions options_;
+  std::optional<double> threshold_;
+  std::filesystem::path model_dir_;
+  std::unique_ptr<Stages> stages_;
+};
+
+// The PNGs a detection produces, each written atomically under out_dir/<kind>/<name>.png:
+// heatmaps (colour-mapped, threshold at mid-scale), overlays (heat map over the query),
+// masks (map > threshold, at the query's size), renders (the pseudo-reference).
+struct DetectionFiles { std::filesystem::path heatmap, overlay, mask, render; };
+DetectionFiles write_detection_images(const std::filesystem::path& out_dir, const Detection& d,
+                                      std::optional<double> threshold);
+
+}  // namespace splatpose::pipeline

@@ -1,0 +1,76 @@
+#include "cli/pipeline/model_dir.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include "engine/core/error.hpp"
+#include "engine/core/atomic_file.hpp"
+
+namespace splatpose::pipeline {
+
+namespace fs = std::filesystem;
+
+fs::path point_cloud_path(const fs::path& model_dir) { return model_dir / "point_cloud.ply"; }
+fs::path sparse_dir(const fs::path& model_dir) { return model_dir / "sparse"; }
+fs::path model_json_path(const fs::path& model_dir) { return model_dir / "model.json"; }
+
+void write_model_info(const fs::path& model_dir, const ModelInfo& info) {
+  nlohmann::ordered_json j;
+  j["format"] = "splatpose-model-1";
+  j["object"] = info.object;
+  j["data"] = info.data.string();
+  j["camera"] = {{"width", info.camera.width}, {"height", info.camera.height}, {"fx", info.camera.fx},
+                 {"fy", info.camera.fy},       {"cx", info.camera.cx},         {"cy", info.camera.cy}};
+  j["iterations"] = info.iterations;
+  j["ref_fraction"] = info.ref_fraction;
+  j["seed"] = info.seed;
+  j["sfm_references"] = info.sfm_references;
+  j["holdout_references"] = info.holdout_references;
+  j["threshold"] = info.threshold ? nlohmann::ordered_json(*info.threshold) : nlohmann::ordered_json(nullptr);
+  j["threshold_rule"] = info.threshold_rule;
+  j["holdout_scores"] = info.holdout_scores;
+  if (!info.json_extra.empty()) j["reports"] = nlohmann::ordered_json::parse(info.json_extra);
+  write_text_atomically(model_json_path(model_dir), j.dump(2) + "\n");
+}
+
+ModelInfo read_model_info(const fs::path& model_dir) {
+  const fs::path path = model_json_path(model_dir);
+  std::error_code ec;
+  if (!fs::is_directory(model_dir, ec)) fail_file(model_dir, "is not a model directory (run splatpose train)");
+  if (!fs::exists(path, ec))
+    fail_file(path, "missing: the model is incomplete (train did not finish; rerun it, or add --resume)");
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(read_text_file(path));
+  } catch (const nlohmann::json::exception& e) {
+    fail_file(path, std::string("is not valid JSON (") + e.what() + ")");
+  }
+  ModelInfo info;
+  try {
+    if (j.value("format", "") != "splatpose-model-1") fail_file(path, "is not a splatpose model.json (format)");
+    info.object = j.at("object").get<std::string>();
+    info.data = j.at("data").get<std::string>();
+    const auto& c = j.at("camera");
+    info.camera.width = c.at("width").get<int>();
+    info.camera.height = c.at("height").get<int>();
+    info.camera.fx = c.at("fx").get<double>();
+    info.camera.fy = c.at("fy").get<double>();
+    info.camera.cx = c.at("cx").get<double>();
+    info.camera.cy = c.at("cy").get<double>();
+    info.iterations = j.at("iterations").get<int>();
+    info.ref_fraction = j.at("ref_fraction").get<double>();
+    info.seed = j.at("seed").get<std::uint64_t>();
+    info.sfm_references = j.at("sfm_references").get<std::vector<std::string>>();
+    info.holdout_references = j.at("holdout_references").get<std::vector<std::string>>();
+    if (!j.at("threshold").is_null()) info.threshold = j.at("threshold").get<double>();
+    info.threshold_rule = j.at("threshold_rule").get<std::string>();
+    info.holdout_scores = j.at("holdout_scores").get<std::vector<double>>();
+    if (j.contains("reports")) info.json_extra = j["reports"].dump();
+  } catch (const nlohmann::json::exception& e) {
+    fail_file(path, std::string("missing or ill-typed field (") + e.what() + ")");
+  }
+  if (info.camera.width <= 0 || info.camera.height <= 0 || !(info.camera.fx > 0) || !(info.camera.fy > 0))
+    fail_file(path, "camera has a non-positive size or focal length");
+  return info;
+}
+
+}  // namespace splatpose::pipeline

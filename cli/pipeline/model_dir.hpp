@@ -1,0 +1,40 @@
+#pragma once
+// A trained model directory (cli.md): MODEL/point_cloud.ply (standard 3DGS layout),
+// MODEL/sparse/ (the SfM model and everything localisation needs, see sfm/), and
+// MODEL/model.json with the settings it was trained with and the detection threshold.
+// model.json is written last: its presence marks a complete model.
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "engine/dataset/camera.hpp"
+
+namespace splatpose::pipeline {
+
+struct ModelInfo {
+  std::string object;                  // object folder name
+  std::filesystem::path data;          // where it was trained from (absolute)
+  Intrinsics camera;                   // the image size the model works at
+  int iterations = 0;                  // 3DGS iterations run
+  double ref_fraction = 1.0;
+  std::uint64_t seed = 0;
+  std::vector<std::string> sfm_references;    // reference views in the SfM model and 3DGS training
+  std::vector<std::string> holdout_references;  // good views kept out of both, for the threshold
+  // Detection threshold on the raw (un-normalised) anomaly map: image score and pixels above
+  // it are anomalous. Absent when there were no held-out views.
+  std::optional<double> threshold;
+  std::string threshold_rule;          // how it was chosen, in words
+  std::vector<double> holdout_scores;
+  std::string json_extra;              // training/SfM reports, free-form JSON object text
+};
+
+std::filesystem::path point_cloud_path(const std::filesystem::path& model_dir);
+std::filesystem::path sparse_dir(const std::filesystem::path& model_dir);
+std::filesystem::path model_json_path(const std::filesystem::path& model_dir);
+
+void write_model_info(const std::filesystem::path& model_dir, const ModelInfo& info);
+// Throws Error("<MODEL>/model.json: ...") when the model is incomplete or the file is corrupt.
+ModelInfo read_model_info(const std::filesystem::path& model_dir);
+
+}  // namespace splatpose::pipeline

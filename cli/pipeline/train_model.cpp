@@ -1,0 +1,236 @@
+#include "cli/pipeline/train_model.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <cmath>
+#include <nlohmann/json.hpp>
+
+#include "engine/core/atomic_file.hpp"
+#include "engine/core/error.hpp"
+#include "engine/dataset/madsim.hpp"
+#include "cli/pipeline/detector.hpp"
+#include "engine/splat/ply.hpp"
+
+namespace splatpose::pipeline {
+
+namespace fs = std::filesystem;
+using json = nlohmann::ordered_json;
+
+namespace {
+
+struct Split {
+  std::vector<int> sfm, holdout;
+};
+
+// Held-out good views calibrate the threshold; they stay out of SfM and 3DGS so their
+// scores are those of unseen views. With a reference fraction below 1 the unused views
+// are the natural hold-out; otherwise 1 in 20 views (2..10) is kept back.
+Split split_references(int count, double fraction, std::uint64_t seed) {
+  Split s;
+  s.sfm = train::choose_reference_subset(count, fraction, seed);
+  std::vector<int> pool;
+  if (int(s.sfm.size()) < count) {
+    std::vector<bool> used(count, false);
+    for (int i : s.sfm) used[i] = true;
+    for (int i = 0; i < count; ++i)
+      if (!used[i]) pool.push_back(i);
+  } else {
+    pool = s.sfm;
+  }
+  const int wanted = int(s.sfm.size()) < count ? std::min<int>(10, pool.size())
+                                                : (count >= 20 ? std::clamp(count / 20, 2, 10) : 0);
+  for (int k = 0; k < wanted; ++k) s.holdout.push_back(pool[std::size_t((k + 0.5) * pool.size() / wanted)]);
+  if (int(s.sfm.size()) == count) {
+    std::vector<int> kept;
+    std::set_difference(s.sfm.begin(), s.sfm.end(), s.holdout.begin(), s.holdout.end(), std::back_inserter(kept));
+    s.sfm = kept;
+  }
+  return s;
+}
+
+json sfm_report_json(const sfm::SfmReport& r) {
+  return {{"points", r.points},          {"mean_reprojection_px", r.mean_reprojection_px},
+          {"mean_track_length", r.mean_track_length}, {"extract_ms", r.extract_ms},
+          {"match_ms", r.match_ms},      {"triangulate_ms", r.triangulate_ms}, {"total_ms", r.total_ms}};
+}
+
+sfm::SfmReport sfm_report_from_json(const json& j) {
+  sfm::SfmReport r;
+  r.points = j.at("points").get<std::size_t>();
+  r.mean_reprojection_px = j.at("mean_reprojection_px").get<double>();
+  r.mean_track_length = j.at("mean_track_length").get<double>();
+  r.extract_ms = j.at("extract_ms").get<double>();
+  r.match_ms = j.at("match_ms").get<double>();
+  r.triangulate_ms = j.at("triangulate_ms").get<double>();
+  r.total_ms = j.at("total_ms").get<double>();
+  return r;
+}
+
+// The camera rig: the cameras look at the object from outside, so the object lies inside
+// the sphere around their mean centre that reaches the nearest camera.
+struct Rig {
+  Eigen::Vector3d center = Eigen::Vector3d::Zero();
+  double nearest = 1e300;  // distance of the nearest camera from `center`
+};
+Rig rig_of(const std::vector<train::TrainingView>& views) {
+  Rig rig;
+  for (const auto& v : views) rig.center += v.cam_from_world.center();
+  rig.center /= double(views.size());
+  for (const auto& v : views) rig.nearest = std::min(rig.nearest, (v.cam_from_world.center() - rig.center).norm());
+  return rig;
+}
+
+// Random Gaussians in the references' bounding sphere: half the rig's inner radius.
+splat::GaussianModel random_init(const std::vector<train::TrainingView>& views, std::uint64_t seed) {
+  const Rig rig = rig_of(views);
+  return train::init_random(rig.center.cast<float>(), float(0.5 * rig.nearest), 100000, seed);
+}
+
+// 3DGS from the SfM points, with two guards the reference's COLMAP input did not need:
+// points outside the camera rig (mis-triangulated, far behind the object) are dropped, and
+// initial scales are capped at 3x the median 3-NN distance, so a few isolated points do not
+// start as Gaussians wider than the object that fog every view.
+splat::GaussianModel initial_model_from_sfm(const sfm::SparsePoints& points, const std::vector<train::TrainingView>& views) {
+  const Rig rig = rig_of(views);
+  sfm::SparsePoints kept;
+  for (std::size_t i = 0; i < points.xyz.size(); ++i)
+    if ((points.xyz[i].cast<double>() - rig.center).norm() < 0.9 * rig.nearest) {
+      kept.xyz.push_back(points.xyz[i]);
+      kept.rgb.push_back(points.rgb[i]);
+    }
+  if (kept.xyz.size() < points.xyz.size())
+    spdlog::info("3DGS init: {} of {} SfM points lie outside the camera rig, dropped", points.xyz.size() - kept.xyz.size(),
+                 points.xyz.size());
+  if (kept.xyz.size() < 100) throw Error("only " + std::to_string(kept.xyz.size()) + " SfM points inside the camera rig (too few to initialise 3DGS; try --init random)");
+  splat::GaussianModel model = train::init_from_points(kept.xyz, kept.rgb);
+  std::vector<float> s = model.log_scales;
+  std::nth_element(s.begin(), s.begin() + s.size() / 2, s.end());
+  const float cap = s[s.size() / 2] + std::log(3.0f);
+  for (float& v : model.log_scales) v = std::min(v, cap);
+  return model;
+}
+
+}  // namespace
+
+TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& options) {
+  // SfM and localisation work at the files' resolution (features need the detail); 3DGS
+  // trains and renders at --size (the scorer sees 224 px anyway).
+  const MadSimObject full = open_madsim(options.data);
+  const MadSimObject object = at_load_size(full, options.size);
+  if (object.references.empty()) fail_file(options.data, "has no reference views");
+  const Split split = split_references(int(object.references.size()), options.ref_fraction, options.train.seed);
+
+  std::error_code ec;
+  fs::create_directories(options.out, ec);
+  if (ec) fail_file(options.out, "cannot be created (" + ec.message() + ")");
+  // A new run must not leave an older model.json claiming the new files.
+  fs::remove(model_json_path(options.out), ec);
+
+  std::vector<std::string> sfm_names;
+  for (int i : split.sfm) sfm_names.push_back(object.references[i].name);
+
+  TrainModelResult result;
+  const fs::path sfm_marker = options.out / "sfm_done.json";
+  bool have_sfm = false;
+  if (options.resume && fs::exists(sfm_marker, ec)) {
+    const json j = json::parse(read_text_file(sfm_marker), nullptr, false);
+    if (!j.is_discarded() && j.value("references", std::vector<std::string>{}) == sfm_names && j.contains("report")) {
+      result.sfm = sfm_report_from_json(j["report"]);
+      have_sfm = true;
+      spdlog::info("resume: reusing the SfM model in {}", sparse_dir(options.out).string());
+    }
+  }
+  if (!have_sfm) {
+    spdlog::info("SfM: {} reference views (known poses), {} held out", split.sfm.size(), split.holdout.size());
+    result.sfm = sfm::build_reference_model(full, split.sfm, sparse_dir(options.out), options.sfm);
+    write_text_atomically(sfm_marker, json{{"references", sfm_names}, {"report", sfm_report_json(result.sfm)}}.dump(2));
+  }
+  spdlog::info("SfM: {} points, {:.2f} px mean reprojection error, {:.1f} s", result.sfm.points,
+               result.sfm.mean_reprojection_px, result.sfm.total_ms / 1000);
+
+  std::vector<train::TrainingView> views;
+  views.reserve(split.sfm.size());
+  for (int i : split.sfm) {
+    const ReferenceView& r = object.references[i];
+    views.push_back({r.name, load_rgb(object, r.image_path), object.intrinsics, r.cam_from_world});
+  }
+
+  splat::GaussianModel init;
+  if (options.init == "sfm") {
+    const sfm::SparsePoints points = sfm::read_sparse_points(sparse_dir(options.out));
+    if (points.xyz.size() < 100)
+      fail_file(sparse_dir(options.out), "has only " + std::to_string(points.xyz.size()) +
+                                             " SfM points (too few to initialise 3DGS; try --init random)");
+    init = initial_model_from_sfm(points, views);
+  } else if (options.init == "random") {
+    init = random_init(views, options.train.seed);
+  } else {
+    throw Error("--init must be 'sfm' or 'random', not '" + options.init + "'");
+  }
+  spdlog::info("3DGS: {} initial Gaussians ({}), {} iterations", init.size(), options.init, options.train.iterations);
+
+  train::TrainOptions topt = options.train;
+  topt.checkpoint_dir = options.out / "checkpoint";
+  topt.resume = options.resume && fs::exists(topt.checkpoint_dir, ec);
+  result.train = train::train_gaussians(ctx, views, init, topt);
+  splat::write_ply(point_cloud_path(options.out), result.train.model);
+  if (result.train.interrupted) {
+    result.interrupted = true;
+    spdlog::warn("interrupted at iteration {}: checkpoint in {} (continue with --resume)", result.train.iterations_done,
+                 topt.checkpoint_dir.string());
+    return result;
+  }
+
+  ModelInfo& info = result.info;
+  info.object = object.object_name;
+  info.data = fs::absolute(options.data);
+  info.camera = object.intrinsics;
+  info.iterations = result.train.iterations_done;
+  info.ref_fraction = options.ref_fraction;
+  info.seed = options.train.seed;
+  info.sfm_references = sfm_names;
+  for (int i : split.holdout) info.holdout_references.push_back(object.references[i].name);
+
+  if (!split.holdout.empty()) {
+    DetectorOptions dopt;
+    dopt.weights = options.weights;
+    Detector detector(ctx, options.out, info, dopt);
+    std::vector<fs::path> paths;
+    for (int i : split.holdout) paths.push_back(object.references[i].image_path);
+    double highest = 0;
+    for (const Detection& d : detector.detect(paths, info.holdout_references)) {
+      if (!d.scored) {
+        spdlog::warn("threshold: held-out view {} not scored ({})", d.name, d.error);
+        continue;
+      }
+      info.holdout_scores.push_back(d.map.score);
+      highest = std::max(highest, double(d.map.score));
+    }
+    if (!info.holdout_scores.empty()) {
+      info.threshold = options.threshold_margin * highest;
+      info.threshold_rule = std::to_string(options.threshold_margin) + " x the highest raw score of " +
+                            std::to_string(info.holdout_scores.size()) +
+                            " held-out good reference views (kept out of SfM and 3DGS)";
+    }
+  }
+  if (!info.threshold) info.threshold_rule = "none: no held-out views; give detect --threshold";
+
+  json reports;
+  reports["sfm"] = sfm_report_json(result.sfm);
+  json t;
+  t["iterations"] = result.train.iterations_done;
+  t["seconds"] = result.train.seconds;
+  t["final_loss"] = result.train.final_loss;
+  t["final_psnr"] = result.train.final_psnr;
+  t["gaussians"] = result.train.model.size();
+  json stages = json::object();
+  for (const auto& s : result.train.stage_ms_per_iteration) stages[s.name] = s.ms;
+  t["stage_ms_per_iteration"] = stages;
+  reports["train"] = t;
+  info.json_extra = reports.dump();
+  write_model_info(options.out, info);
+  return result;
+}
+
+}  // namespace splatpose::pipeline

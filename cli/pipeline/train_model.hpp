@@ -1,0 +1,38 @@
+#pragma once
+// train: SfM from the known reference poses (sfm/), then 3DGS initialised from its points
+// (train/), then the detection threshold from held-out good views. Writes MODEL/ (see
+// model_dir.hpp); model.json last.
+#include <atomic>
+#include <filesystem>
+#include <functional>
+#include <optional>
+
+#include "engine/vk/context.hpp"
+#include "cli/pipeline/model_dir.hpp"
+#include "sfm/reference_model.hpp"
+#include "engine/train/trainer.hpp"
+
+namespace splatpose::pipeline {
+
+struct TrainModelOptions {
+  std::filesystem::path data, out;
+  std::optional<int> size;             // 3DGS image size, longer side in px (default: the files'); SfM uses the files
+  double ref_fraction = 1.0;           // seeded random subset of the references (sparse-view study)
+  std::string init = "sfm";            // "sfm" points, or "random" in the references' bounding sphere
+  bool resume = false;                 // reuse OUT/sparse and continue from OUT/checkpoint
+  double threshold_margin = 1.25;      // threshold = margin x highest held-out good score
+  sfm::SfmOptions sfm;
+  train::TrainOptions train;           // iterations, seed, checkpoints, stop flag, progress
+  std::filesystem::path weights;       // CNN weights for the threshold calibration
+};
+
+struct TrainModelResult {
+  ModelInfo info;
+  sfm::SfmReport sfm;
+  train::TrainResult train;
+  bool interrupted = false;
+};
+
+TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& options);
+
+}  // namespace splatpose::pipeline

@@ -1,0 +1,75 @@
+#include "engine/dataset/transforms.hpp"
+
+#include <cmath>
+#include <nlohmann/json.hpp>
+
+#include "engine/core/atomic_file.hpp"
+#include "engine/core/error.hpp"
+
+namespace splatpose {
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+Transforms read_transforms(const fs::path& path) {
+  std::string text = read_text_file(path);
+  json doc;
+  try {
+    doc = json::parse(text);
+  } catch (const json::parse_error& e) {
+    fail_file(path, std::string("invalid JSON (") + e.what() + ")");
+  }
+  if (!doc.is_object()) fail_file(path, "expected a JSON object at the top level");
+  Transforms t;
+  if (!doc.contains("camera_angle_x") || !doc["camera_angle_x"].is_number())
+    fail_file(path, "missing number 'camera_angle_x'");
+  t.camera_angle_x = doc["camera_angle_x"].get<double>();
+  if (!(t.camera_angle_x > 0 && t.camera_angle_x < M_PI))
+    fail_file(path, "'camera_angle_x' must lie in (0, pi)");
+  for (const char* key : {"w", "h"}) {
+    if (!doc.contains(key)) continue;
+    if (!doc[key].is_number() || doc[key].get<double>() < 1) fail_file(path, std::string("'") + key + "' must be a positive number");
+    (key[0] == 'w' ? t.width : t.height) = static_cast<int>(doc[key].get<double>());
+  }
+  if (!doc.contains("frames") || !doc["frames"].is_array()) fail_file(path, "missing array 'frames'");
+  size_t index = 0;
+  for (const json& f : doc["frames"]) {
+    std::string where = "frames[" + std::to_string(index++) + "]";
+    if (!f.is_object() || !f.contains("file_path") || !f["file_path"].is_string())
+      fail_file(path, where + ": missing string 'file_path'");
+    if (!f.contains("transform_matrix") || !f["transform_matrix"].is_array() || f["transform_matrix"].size() != 4)
+      fail_file(path, where + ": 'transform_matrix' must be a 4x4 array");
+    TransformsFrame frame;
+    frame.file_path = f["file_path"].get<std::string>();
+    for (int r = 0; r < 4; ++r) {
+      const json& row = f["transform_matrix"][r];
+      if (!row.is_array() || row.size() != 4) fail_file(path, where + ": 'transform_matrix' must be a 4x4 array");
+      for (int c = 0; c < 4; ++c) {
+        if (!row[c].is_number()) fail_file(path, where + ": 'transform_matrix' holds a non-number");
+        frame.c2w_blender(r, c) = row[c].get<double>();
+      }
+    }
+    if (!frame.c2w_blender.allFinite()) fail_file(path, where + ": 'transform_matrix' is not finite");
+    Eigen::Matrix3d r = frame.c2w_blender.topLeftCorner<3, 3>();
+    if ((r.transpose() * r - Eigen::Matrix3d::Identity()).norm() > 1e-3)
+      fail_file(path, where + ": 'transform_matrix' rotation is not orthonormal");
+    t.frames.push_back(std::move(frame));
+  }
+  if (t.frames.empty()) fail_file(path, "'frames' is empty");
+  return t;
+}
+
+void write_transforms(const fs::path& path, const Transforms& t) {
+  json doc;
+  doc["camera_angle_x"] = t.camera_angle_x;
+  if (t.width) doc["w"] = *t.width;
+  if (t.height) doc["h"] = *t.height;
+  doc["frames"] = json::array();
+  for (const TransformsFrame& f : t.frames) {
+    json m = json::array();
+    for (int r = 0; r < 4; ++r) m.push_back({f.c2w_blender(r, 0), f.c2w_blender(r, 1), f.c2w_blender(r, 2), f.c2w_blender(r, 3)});
+    doc["frames"].push_back({{"file_path", f.file_path}, {"transform_matrix", m}});
+  }
+  write_text_atomically(path, doc.dump(2) + "\n");
+}
+
+}  // namespace splatpose

@@ -1,0 +1,235 @@
+#include "scoring/metrics/report.hpp"
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+
+#include "engine/core/atomic_file.hpp"
+#include "engine/core/error.hpp"
+
+namespace splatpose::metrics {
+namespace {
+
+std::string escape(const std::string& s) {
+  std::string out;
+  out.reserve(s.size());
+  for (const char c : s) {
+    switch (c) {
+      case '&': out += "&amp;"; break;
+      case '<': out += "&lt;"; break;
+      case '>': out += "&gt;"; break;
+      case '"': out += "&quot;"; break;
+      case '\'': out += "&#39;"; break;
+      default: out += c;
+    }
+  }
+  return out;
+}
+
+// A relative path as a URL: '/' separators, everything but unreserved characters percent-encoded
+// (so the result is also safe inside an HTML attribute).
+std::string url_of(const std::filesystem::path& p) {
+  std::string out;
+  for (const unsigned char c : p.generic_string()) {
+    if (std::isalnum(c) || c == '-' || c == '.' || c == '_' || c == '~' || c == '/') {
+      out += char(c);
+    } else {
+      char buf[4];
+      std::snprintf(buf, sizeof buf, "%%%02X", c);
+      out += buf;
+    }
+  }
+  return out;
+}
+
+std::string fmt(const char* format, double v) {
+  if (std::isnan(v)) return "n/a";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, format, v);
+  return buf;
+}
+std::string metric(double v) { return fmt("%.4f", v); }
+std::string score(double v) { return fmt("%.5g", v); }
+
+bool anomalous(const ReportImage& im, double threshold) { return !std::isnan(threshold) && im.score >= threshold; }
+
+// One plot: the curve in a square-ish frame with ticks; x from 0 to x_max, y from 0 to 1.
+// Vertices closer than a quarter pixel to the last drawn one are skipped (a pixel PRO curve
+// has millions), so the SVG stays small whatever the input.
+std::string svg_plot(const std::string& title, const Curve& c, double x_max, const std::string& x_label,
+                     const std::string& y_label, bool diagonal) {
+  constexpr double W = 360, H = 320, L = 48, R = 12, T = 28, B = 40;
+  const double pw = W - L - R, ph = H - T - B;
+  const auto sx = [&](double x) { return L + pw * x / x_max; };
+  const auto sy = [&](double y) { return T + ph * (1.0 - y); };
+  std::ostringstream s;
+  s.setf(std::ios::fixed);
+  s.precision(2);
+  s << "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"" << W << "\" height=\"" << H << "\" viewBox=\"0 0 "
+    << W << ' ' << H << "\" role=\"img\" aria-label=\"" << escape(title) << "\">\n";
+  s << "<text x=\"" << W / 2 << "\" y=\"18\" text-anchor=\"middle\" font-weight=\"bold\">" << escape(title)
+    << "</text>\n";
+  for (int i = 0; i <= 5; ++i) {
+    const double fx = x_max * i / 5.0, fy = i / 5.0;
+    s << "<line x1=\"" << sx(fx) << "\" y1=\"" << T << "\" x2=\"" << sx(fx) << "\" y2=\"" << T + ph
+      << "\" stroke=\"#ddd\"/>"
+      << "<text x=\"" << sx(fx) << "\" y=\"" << T + ph + 14 << "\" text-anchor=\"middle\" font-size=\"11\">"
+      << fmt("%.2f", fx) << "</text>\n";
+    s << "<line x1=\"" << L << "\" y1=\"" << sy(fy) << "\" x2=\"" << L + pw << "\" y2=\"" << sy(fy)
+      << "\" stroke=\"#ddd\"/>"
+      << "<text x=\"" << L - 4 << "\" y=\"" << sy(fy) + 4 << "\" text-anchor=\"end\" font-size=\"11\">"
+      << fmt("%.1f", fy) << "</text>\n";
+  }
+  s << "<rect x=\"" << L << "\" y=\"" << T << "\" width=\"" << pw << "\" height=\"" << ph
+    << "\" fill=\"none\" stroke=\"#444\"/>\n";
+  s << "<text x=\"" << L + pw / 2 << "\" y=\"" << H - 6 << "\" text-anchor=\"middle\" font-size=\"12\">"
+    << escape(x_label) << "</text>\n";
+  s << "<text x=\"12\" y=\"" << T + ph / 2 << "\" text-anchor=\"middle\" font-size=\"12\" transform=\"rotate(-90 12 "
+    << T + ph / 2 << ")\">" << escape(y_label) << "</text>\n";
+  if (diagonal)
+    s << "<line x1=\"" << sx(0) << "\" y1=\"" << sy(0) << "\" x2=\"" << sx(x_max) << "\" y2=\"" << sy(x_max)
+      << "\" stroke=\"#999\" stroke-dasharray=\"4 3\"/>\n";
+  if (!c.x.empty()) {
+    s << "<polyline class=\"curve\" fill=\"none\" stroke=\"#c0392b\" stroke-width=\"2\" points=\"";
+    double lx = -1e9, ly = -1e9;
+    for (std::size_t i = 0; i < c.x.size(); ++i) {
+      const double px = sx(std::min(c.x[i], x_max)), py = sy(std::clamp(c.y[i], 0.0, 1.0));
+      const bool last = i + 1 == c.x.size();
+      if (!last && std::abs(px - lx) < 0.25 && std::abs(py - ly) < 0.25) continue;
+      s << px << ',' << py << ' ';
+      lx = px;
+      ly = py;
+    }
+    s << "\"/>\n";
+  }
+  s << "</svg>\n";
+  return s.str();
+}
+
+void check_curve(const std::filesystem::path& path, const char* name, const Curve& c) {
+  if (c.x.size() != c.y.size())
+    fail_file(path, std::string(name) + " curve has " + std::to_string(c.x.size()) + " x but " +
+                        std::to_string(c.y.size()) + " y values");
+  for (std::size_t i = 0; i < c.x.size(); ++i)
+    if (!std::isfinite(c.x[i]) || !std::isfinite(c.y[i]))
+      fail_file(path, std::string(name) + " curve vertex " + std::to_string(i) + " is not finite");
+}
+
+std::string image_cell(const std::filesystem::path& p, const std::string& alt) {
+  if (p.empty()) return "<td class=\"none\">-</td>";
+  return "<td><a href=\"" + url_of(p) + "\"><img src=\"" + url_of(p) + "\" alt=\"" + escape(alt) +
+         "\" width=\"160\"></a></td>";
+}
+
+std::string worst_table(const std::vector<const ReportImage*>& rows, double threshold) {
+  if (rows.empty()) return "<p>none</p>\n";
+  std::ostringstream s;
+  s << "<table class=\"worst\"><tr><th>image</th><th>score</th><th>query</th><th>render</th><th>heat map</th>"
+       "<th>overlay</th></tr>\n";
+  for (const ReportImage* im : rows) {
+    const bool wrong = std::isnan(threshold) ? false : (anomalous(*im, threshold) != (im->label != 0));
+    s << "<tr><td>" << escape(im->name) << "<br><small>" << escape(im->type) << "</small></td><td"
+      << (wrong ? " class=\"wrong\"" : "") << '>' << score(im->score)
+      << (std::isnan(threshold) ? "" : wrong ? "<br><small>misclassified</small>" : "<br><small>correct</small>")
+      << "</td>" << image_cell(im->query_png, "query") << image_cell(im->render_png, "render")
+      << image_cell(im->heatmap_png, "heat map") << image_cell(im->overlay_png, "overlay") << "</tr>\n";
+  }
+  s << "</table>\n";
+  return s.str();
+}
+
+}  // namespace
+
+void write_report_html(const std::filesystem::path& path, const ReportData& data) {
+  check_curve(path, "ROC", data.roc);
+  check_curve(path, "PRO", data.pro);
+  const auto folder = path.parent_path();
+  for (const ReportImage& im : data.images)
+    for (const auto* p : {&im.query_png, &im.render_png, &im.heatmap_png, &im.overlay_png}) {
+      if (p->empty()) continue;
+      if (p->is_absolute())
+        fail_file(path, "image path " + p->string() + " is absolute; the report needs paths relative to its folder");
+      if (!std::filesystem::is_regular_file(folder / *p))
+        fail_file(path, "image " + p->string() + " (of " + im.name + ") does not exist beside the report");
+    }
+
+  std::vector<const ReportImage*> good, defective;
+  for (const ReportImage& im : data.images) (im.label != 0 ? defective : good).push_back(&im);
+  const auto by_score = [](const ReportImage* a, const ReportImage* b) { return a->score < b->score; };
+  std::stable_sort(good.begin(), good.end(), [&](auto* a, auto* b) { return by_score(b, a); });
+  std::stable_sort(defective.begin(), defective.end(), by_score);
+  const std::size_t k = std::size_t(std::max(0, data.worst_count));
+  const std::vector<const ReportImage*> worst_fp(good.begin(), good.begin() + std::min(k, good.size()));
+  const std::vector<const ReportImage*> worst_fn(defective.begin(), defective.begin() + std::min(k, defective.size()));
+  std::size_t fp = 0, fn = 0;
+  for (auto* im : good) fp += anomalous(*im, data.threshold);
+  for (auto* im : defective) fn += !anomalous(*im, data.threshold);
+
+  std::map<std::string, std::size_t> type_count;
+  for (const ReportImage& im : data.images) ++type_count[im.type];
+
+  std::ostringstream h;
+  const std::string title = "splatpose report: " + data.object;
+  h << "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>" << escape(title)
+    << "</title>\n<style>\n"
+       "body{font-family:sans-serif;margin:1.5em;color:#222}table{border-collapse:collapse;margin:.5em 0}"
+       "td,th{border:1px solid #ccc;padding:4px 8px;text-align:left;vertical-align:top}"
+       "th{background:#f3f3f3}td.num{text-align:right;font-variant-numeric:tabular-nums}"
+       "td.wrong{color:#c0392b;font-weight:bold}td.none{color:#999;text-align:center}"
+       ".plots svg{margin-right:1.5em;font-family:sans-serif}\n"
+       "</style>\n</head>\n<body>\n";
+  h << "<h1>" << escape(title) << "</h1>\n";
+  h << "<p>" << data.images.size() << " test images: " << good.size() << " good, " << defective.size()
+    << " defective.";
+  if (std::isnan(data.threshold)) {
+    h << " No threshold.";
+  } else {
+    h << " Threshold " << score(data.threshold) << " (score &ge; threshold = anomalous): " << fp << " of "
+      << good.size() << " good images flagged (false positives), " << fn << " of " << defective.size()
+      << " defective images missed (false negatives).";
+  }
+  h << "</p>\n";
+
+  h << "<h2>Metrics</h2>\n<table class=\"metrics\"><tr><th>set</th><th>images</th><th>image AUROC</th>"
+       "<th>pixel AUROC</th><th>AUPRO</th></tr>\n";
+  h << "<tr><td>all</td><td class=\"num\">" << data.images.size() << "</td><td class=\"num\">"
+    << metric(data.image_auroc) << "</td><td class=\"num\">" << metric(data.pixel_auroc)
+    << "</td><td class=\"num\">" << metric(data.aupro) << "</td></tr>\n";
+  for (const auto& [type, m] : data.per_type) {
+    const auto n = type_count.find(type);
+    h << "<tr><td>" << escape(type) << " + good</td><td class=\"num\">" << (n == type_count.end() ? 0 : n->second)
+      << " + " << good.size() << "</td><td class=\"num\">" << metric(m[0]) << "</td><td class=\"num\">" << metric(m[1])
+      << "</td><td class=\"num\">" << metric(m[2]) << "</td></tr>\n";
+  }
+  h << "</table>\n<p><small>Each defect type is scored together with all good images. AUPRO integrates "
+       "per-region overlap up to FPR "
+    << fmt("%.2f", data.pro.x.empty() ? 0.3 : data.pro.x.back()) << ", divided by that limit.</small></p>\n";
+
+  const double pro_limit = data.pro.x.empty() ? 0.3 : std::max(data.pro.x.back(), 1e-9);
+  h << "<h2>Curves</h2>\n<div class=\"plots\">\n"
+    << svg_plot("ROC (image AUROC " + metric(data.image_auroc) + ")", data.roc, 1.0, "false-positive rate",
+                "true-positive rate", true)
+    << svg_plot("PRO (AUPRO " + metric(data.aupro) + ")", data.pro, pro_limit, "false-positive rate (pixels)",
+                "per-region overlap", false)
+    << "</div>\n";
+
+  h << "<h2>Worst false positives</h2>\n<p>The highest-scored good images.</p>\n"
+    << worst_table(worst_fp, data.threshold);
+  h << "<h2>Worst false negatives</h2>\n<p>The lowest-scored defective images.</p>\n"
+    << worst_table(worst_fn, data.threshold);
+
+  h << "<h2>All images</h2>\n<details><summary>" << data.images.size()
+    << " images</summary>\n<table class=\"all\"><tr><th>image</th><th>type</th><th>score</th><th>label</th>"
+       "<th>predicted</th></tr>\n";
+  for (const ReportImage& im : data.images) {
+    h << "<tr><td>" << escape(im.name) << "</td><td>" << escape(im.type) << "</td><td class=\"num\">"
+      << score(im.score) << "</td><td>" << (im.label ? "defective" : "good") << "</td><td>"
+      << (std::isnan(data.threshold) ? "-" : anomalous(im, data.threshold) ? "defective" : "good") << "</td></tr>\n";
+  }
+  h << "</table>\n</details>\n</body>\n</html>\n";
+  write_text_atomically(path, h.str());
+}
+
+}  // namespace splatpose::metrics

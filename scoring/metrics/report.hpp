@@ -1,0 +1,39 @@
+#pragma once
+// The report of eval a person opens: one HTML file (no scripts, no external styles; curves as
+// inline SVG) that refers to the per-image PNGs by paths relative to its own folder.
+#include <array>
+#include <filesystem>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "scoring/metrics/metrics.hpp"
+
+namespace splatpose::metrics {
+
+struct ReportImage {
+  std::string name, type;  // e.g. "test/Burrs/3.png", "Burrs" ("good" for good images)
+  double score = 0;        // image score; score >= threshold means "anomalous"
+  int label = 0;           // 0 = good, 1 = defective
+  // Relative to the report's folder; empty = no such image (shown as "-").
+  std::filesystem::path query_png, render_png, heatmap_png, overlay_png;
+};
+
+struct ReportData {
+  std::string object;
+  double image_auroc = 0, pixel_auroc = 0, aupro = 0;  // NaN is shown as "n/a"
+  Curve roc, pro;                                      // roc_curve(...), pro_curve(...)
+  std::map<std::string, std::array<double, 3>> per_type;  // type -> {image AUROC, pixel AUROC, AUPRO}
+  std::vector<ReportImage> images;                        // every test image
+  double threshold = 0;                                   // NaN: no threshold known
+  int worst_count = 6;  // how many false positives / false negatives to show
+};
+
+// Writes the report atomically: the metrics table (overall and per type), the ROC and PRO
+// curves (inline SVG), the worst false positives (highest-scored good images) and false
+// negatives (lowest-scored defective images) with their query/render/heatmap/overlay images,
+// and a table of all images. Error naming `path` if an image path is absolute or names a file
+// that does not exist beside the report (write the images first), or a curve is malformed.
+void write_report_html(const std::filesystem::path& path, const ReportData& data);
+
+}  // namespace splatpose::metrics

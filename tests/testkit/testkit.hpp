@@ -1,0 +1,63 @@
+#pragma once
+// Test helpers: the shared Vulkan context (validation layer on; any message fails the
+// test), per-test temporary directories, and running the CLI binary.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <functional>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "engine/dataset/camera.hpp"
+#include "engine/vk/context.hpp"
+#include "engine/splat/model.hpp"
+#include "engine/train/trainer.hpp"
+
+namespace splatpose::testkit {
+
+// One validated context per test process (device creation is slow on lavapipe).
+gpu::Context& context();
+
+// Fixture for device tests: fails the test if the validation layer said anything.
+class DeviceTest : public ::testing::Test {
+ protected:
+  void SetUp() override;
+  void TearDown() override;
+  gpu::Context& ctx() { return context(); }
+};
+
+// Fresh empty directory under the build tree's test scratch area, removed at exit of the test.
+std::filesystem::path temp_dir(const std::string& name);
+
+struct CliResult {
+  int exit_code = -1;
+  std::string output;  // stdout and stderr together
+};
+// Runs the splatpose binary with `args` (shell-quoted here) and a time limit in seconds.
+CliResult run_cli(const std::vector<std::string>& args, int timeout_s = 120);
+
+// A fixture directory made once per build of `binary` and shared by every test process
+// (ctest runs each test in its own): under a file lock, the first caller removes older
+// "<name>-*" directories and runs make(dir); later callers get the finished directory.
+// A make() that throws leaves no finished directory, so the next caller tries again.
+std::filesystem::path shared_once(const std::string& name, const std::filesystem::path& binary,
+                                  const std::function<void(const std::filesystem::path&)>& make);
+
+// Files below `dir`, relative, sorted (to check that a failed run left nothing behind).
+std::vector<std::string> list_files(const std::filesystem::path& dir);
+
+// PSNR of a against b for values in [0, 1] (mean over every element); 200 dB when equal.
+double psnr(const std::vector<float>& a, const std::vector<float>& b);
+
+// The render tests' pinhole: principal point centred, half width at tan 0.55 (their random
+// scenes fill tan 0.5-0.6, so some Gaussians sit at and beyond the border).
+Intrinsics camera_for(int width, int height);
+
+// `count` square views of `model`, rendered on `ctx`: cameras 3 units from the origin and
+// looking at it, spread in azimuth, alternately 0.4 rad above and 0.2 below the equator,
+// focal length 1.3 x size. The training tests' target images.
+std::vector<train::TrainingView> orbit_views(const gpu::Context& ctx, const splat::GaussianModel& model, int count,
+                                             int size);
+
+}  // namespace splatpose::testkit
