@@ -11,7 +11,7 @@ namespace splatpose::cli {
 
 static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
-    std::string data, model, out, weights, poses;
+    std::string data, model, out, weights, poses, against;
     pipeline::EvalOptions eval;
   };
   auto o = std::make_shared<Opts>();
@@ -25,6 +25,10 @@ static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& ac
   cmd->add_option("--threshold", o->eval.detector.threshold, "raw threshold for the masks (default: the model's)");
   cmd->add_option("--poses", o->poses,
                   "score at these poses instead of localising (a transforms.json, e.g. OBJ/ground_truth/query_poses.json)");
+  cmd->add_option("--against", o->against,
+                  "score each query against DIR/<name> instead of a render (e.g. OBJ/ground_truth/clean from "
+                  "synth --clean-twins): the oracle without the model's error")
+      ->check(CLI::ExistingDirectory);
   cmd->add_option("--weights", o->weights, "CNN weights (default: assets/weights/mobilenet_v2.safetensors)");
   cmd->callback([o, &global, &action] {
     action = [o, &global] {
@@ -32,6 +36,12 @@ static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& ac
       o->eval.model = o->model;
       o->eval.out = o->out;
       o->eval.detector.weights = o->weights;
+      if (!o->against.empty()) {
+        if (!o->poses.empty()) throw splatpose::Error("--against and --poses exclude each other");
+        if (!pipeline::is_single_object(o->eval.data))
+          throw splatpose::Error(o->eval.data.string() + ": --against takes one object, not a folder of objects");
+        o->eval.detector.against = o->against;
+      }
       if (!o->poses.empty()) {
         if (!pipeline::is_single_object(o->eval.data))
           throw splatpose::Error(o->eval.data.string() + ": --poses takes one object, not a folder of objects");

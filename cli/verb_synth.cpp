@@ -22,6 +22,8 @@ static void add_synth_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_option("--queries", o->queries, "queries per type")->check(CLI::NonNegativeNumber);
   cmd->add_option("--shape", o->shape, "named shape; default: chosen by the seed")
       ->check(CLI::IsMember(synth::synth_shapes()));
+  cmd->add_flag("--clean-twins", o->clean_twins,
+                "also write ground_truth/clean/<type>/<n>.png: each query without its defect (for eval --against)");
   cmd->add_option("--specular", o->specular, "scale of every highlight (default 1; 0 = matte), for studies")
       ->check(CLI::Range(0.0, 4.0));
   cmd->add_option("--threads", o->threads, "worker threads (0 = all cores)")->check(CLI::NonNegativeNumber);

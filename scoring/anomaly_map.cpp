@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <string>
 
 #include "engine/core/error.hpp"
@@ -21,6 +22,32 @@ std::vector<float> squared_difference(const Tensor& a, const Tensor& b) {
     }
   }
   return {acc.begin(), acc.end()};
+}
+
+std::vector<float> squared_difference_min_shift(const Tensor& query, const Tensor& render, int radius) {
+  if (radius < 0) throw Error("anomaly map: negative shift radius");
+  if (radius == 0) return squared_difference(query, render);
+  if (!query.same_shape(render)) throw Error("anomaly map: query and render features differ in shape");
+  const int h = query.height, w = query.width;
+  std::vector<float> best(query.plane_size(), std::numeric_limits<float>::max());
+  std::vector<double> acc(query.plane_size());
+  for (int dy = -radius; dy <= radius; ++dy)
+    for (int dx = -radius; dx <= radius; ++dx) {
+      std::fill(acc.begin(), acc.end(), 0.0);
+      for (int c = 0; c < query.channels; ++c) {
+        const float* q = query.plane(c);
+        const float* r = render.plane(c);
+        for (int y = 0; y < h; ++y) {
+          const int ry = std::clamp(y + dy, 0, h - 1);
+          for (int x = 0; x < w; ++x) {
+            const double d = static_cast<double>(q[y * w + x]) - r[ry * w + std::clamp(x + dx, 0, w - 1)];
+            acc[static_cast<size_t>(y) * w + x] += d * d;
+          }
+        }
+      }
+      for (size_t p = 0; p < acc.size(); ++p) best[p] = std::min(best[p], static_cast<float>(acc[p]));
+    }
+  return best;
 }
 
 namespace {

@@ -28,6 +28,11 @@ inline constexpr float kBlurSigma = 4.0f;
 // sum over channels of (a - b)^2 -> one plane (a.height x a.width). Shapes must match.
 std::vector<float> squared_difference(const Tensor& a, const Tensor& b);
 
+// Tolerance to small misregistration: at each position p of `query`, the minimum over
+// shifts d in [-radius, radius]^2 of sum_c (query_c(p) - render_c(p + d))^2, the render
+// read clamped at the border. radius 0 is squared_difference.
+std::vector<float> squared_difference_min_shift(const Tensor& query, const Tensor& render, int radius);
+
 // Bilinear resize of one plane, PyTorch interpolate(mode="bilinear", align_corners=False):
 // source = (dst + 0.5) * in / out - 0.5, clamped at 0 (no antialiasing: used to grow).
 std::vector<float> resize_bilinear(const std::vector<float>& plane, int in_h, int in_w, int out_h, int out_w);

@@ -102,16 +102,18 @@ TEST_F(Pipeline, EvalMetricsAgreeWithScoresCsv) {
   std::ifstream csv(out / "scores.csv");
   std::string line;
   std::getline(csv, line);
-  EXPECT_EQ(line, "name,type,score");
-  std::vector<double> scores;
+  EXPECT_EQ(line, "name,type,score,raw_score");
+  std::vector<double> scores, raws;
   std::vector<int> labels;
   while (std::getline(csv, line)) {
     std::stringstream ss(line);
-    std::string name, type, score;
+    std::string name, type, score, raw;
     std::getline(ss, name, ',');
     std::getline(ss, type, ',');
     std::getline(ss, score, ',');
+    std::getline(ss, raw, ',');
     scores.push_back(std::stod(score));
+    raws.push_back(std::stod(raw));
     labels.push_back(type == "good" ? 0 : 1);
     fs::path map = out / "maps" / name;
     map.replace_extension(".exr");
@@ -122,6 +124,18 @@ TEST_F(Pipeline, EvalMetricsAgreeWithScoresCsv) {
   }
   ASSERT_EQ(scores.size(), 16u);
   EXPECT_NEAR(m["image_auroc"].get<double>(), brute_auroc(scores, labels), 1e-12);
+  // The normalised score is one increasing affine function of the raw one: the highest raw
+  // score maps to 1 and every other lies on the same line through it.
+  const std::size_t top = std::size_t(std::max_element(raws.begin(), raws.end()) - raws.begin());
+  EXPECT_NEAR(scores[top], 1.0, 1e-6);
+  double slope = -1;
+  for (std::size_t i = 0; i < raws.size(); ++i) {
+    if (raws[top] - raws[i] < 1e-6 * raws[top]) continue;
+    const double s_i = (1.0 - scores[i]) / (raws[top] - raws[i]);
+    if (slope < 0) slope = s_i;
+    EXPECT_NEAR(s_i, slope, 1e-4 * slope) << i;
+  }
+  EXPECT_GT(slope, 0.0);
   EXPECT_TRUE(fs::exists(out / "report.html"));
   EXPECT_TRUE(fs::exists(out / "heatmaps" / "test" / "Burrs" / "0.png"));
 }
@@ -179,6 +193,43 @@ TEST_F(Pipeline, EvalAtGivenPosesSkipsLocalisation) {
   EXPECT_NE(r.exit_code, 0);
   EXPECT_EQ(count_lines(r.output), 1) << r.output;
   EXPECT_NE(r.output.find(missing.string()), std::string::npos) << r.output;
+}
+
+// The oracle: every query scored against DIR/<type>/<n>.png instead of a render. Against
+// the object's own test/ folder each query meets itself: every raw score is exactly 0 and
+// the pseudo-reference eval writes is that image; a missing twin fails naming the file.
+TEST_F(Pipeline, EvalAgainstAFolderScoresEachQueryAgainstItsTwin) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  const fs::path out = *root_ / "eval_against";
+  fs::remove_all(out);
+  auto r = run_cli({"eval", "--data", obj().string(), "--model", model().string(), "--out", out.string(), "--against",
+                    (obj() / "test").string()}, 600);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto m = read_json(out / "metrics.json");
+  EXPECT_EQ(m["localization"]["given"].get<int>(), 16);
+  EXPECT_EQ(m["num_images"].get<int>(), 16);
+  std::ifstream csv(out / "scores.csv");
+  std::string line;
+  std::getline(csv, line);
+  int rows = 0;
+  while (std::getline(csv, line)) {
+    ++rows;
+    EXPECT_EQ(line.substr(line.rfind(',') + 1), "0") << line;
+  }
+  EXPECT_EQ(rows, 16);
+  const Image query = read_image(obj() / "test" / "Burrs" / "1.png");
+  const Image pseudo = read_image(out / "renders" / "test" / "Burrs" / "1.png");
+  EXPECT_EQ(pseudo.width, query.width);
+  EXPECT_TRUE(query.pixels == pseudo.pixels) << "the pseudo-reference is not the twin";
+
+  const fs::path partial = *root_ / "against_partial";
+  fs::remove_all(partial);
+  fs::copy(obj() / "test", partial, fs::copy_options::recursive);
+  fs::remove(partial / "Stains" / "2.png");
+  r = run_cli({"eval", "--data", obj().string(), "--model", model().string(), "--out", (*root_ / "eval_bad2").string(),
+               "--against", partial.string()}, 600);
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find((partial / "Stains" / "2.png").string()), std::string::npos) << r.output;
 }
 
 // A test folder of good images only (a production line's day): no AUROC is defined, yet

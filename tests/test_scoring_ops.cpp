@@ -345,6 +345,24 @@ TEST(ScoringOps, SquaredDifference) {
   EXPECT_THROW(squared_difference(a, Tensor(1, 1, 2)), Error);
 }
 
+TEST(ScoringOps, SquaredDifferenceMinOverShiftsOfTheRender) {
+  // One channel, 1 x 4: the render is the query shifted right by one position.
+  Tensor q(1, 1, 4), r(1, 1, 4);
+  q.data = {1, 5, 2, 8};
+  r.data = {0, 1, 5, 2};
+  EXPECT_EQ(squared_difference_min_shift(q, r, 0), squared_difference(q, r));
+  // Shifts -1, 0, +1 read r at x-1, x, x+1 (clamped): x = 0, 1, 2 find their match at +1;
+  // x = 3 reads 5, 2, 2: min(9, 36, 36) = 9.
+  EXPECT_EQ(squared_difference_min_shift(q, r, 1), (std::vector<float>{0, 0, 0, 9}));
+  // Channels are summed before the minimum: one shift for all of them.
+  Tensor q2(2, 1, 2), r2(2, 1, 2);
+  q2.data = {0, 0, 0, 0};
+  r2.data = {1, 0, 0, 1};  // channel 0 matches at x=1, channel 1 at x=0
+  EXPECT_EQ(squared_difference_min_shift(q2, r2, 1), (std::vector<float>{1, 1}));
+  EXPECT_THROW(squared_difference_min_shift(q, r, -1), Error);
+  EXPECT_THROW(squared_difference_min_shift(q, Tensor(1, 1, 3), 1), Error);
+}
+
 TEST(ScoringMap, FromFeaturesSumsUpsampledTapsThenBlurs) {
   const int s = 16;
   Tensor qi(3, s, s, 0.25f), ri(3, s, s, 0.25f);

@@ -18,6 +18,7 @@
 #include "assets/synth/plan.hpp"
 #include "assets/synth/render.hpp"
 #include "assets/synth/synth.hpp"
+#include "assets/synth/visibility.hpp"
 #include "testkit/testkit.hpp"
 
 namespace fs = std::filesystem;
@@ -449,4 +450,84 @@ TEST(SynthPresets, TinyIsTheDefault) {
   EXPECT_EQ(s.size, 96);
   EXPECT_LT(s.seconds, 60.0);
   EXPECT_EQ(synth_presets(), (std::vector<std::string>{"tiny", "madsim"}));
+}
+
+// Pairs and values from Sharma, Wu and Dalal (2005), "The CIEDE2000 color-difference
+// formula: implementation notes, supplementary test data", Table 1: hue wrap-around,
+// the neutral axis and the blue region's rotation term among them.
+TEST(SynthVisibility, Ciede2000MatchesThePublishedTestPairs) {
+  struct Pair {
+    Lab x, y;
+    double de;
+  };
+  const Pair pairs[] = {
+      {{50.0, 2.6772, -79.7751}, {50.0, 0.0, -82.7485}, 2.0425},
+      {{50.0, 3.1571, -77.2803}, {50.0, 0.0, -82.7485}, 2.8615},
+      {{50.0, 2.8361, -74.0200}, {50.0, 0.0, -82.7485}, 3.4412},
+      {{50.0, 0.0, 0.0}, {50.0, -1.0, 2.0}, 2.3669},
+      {{50.0, -1.0, 2.0}, {50.0, 0.0, 0.0}, 2.3669},
+      {{50.0, 2.5, 0.0}, {73.0, 25.0, -18.0}, 27.1492},
+      {{50.0, 2.5, 0.0}, {61.0, -5.0, 29.0}, 22.8977},
+      {{50.0, 2.5, 0.0}, {56.0, -27.0, -3.0}, 31.9030},
+      {{50.0, 2.5, 0.0}, {58.0, 24.0, 15.0}, 19.4535},
+      {{60.2574, -34.0099, 36.2677}, {60.4626, -34.1751, 39.4387}, 1.2644},
+  };
+  for (const Pair& p : pairs) {
+    EXPECT_NEAR(ciede2000(p.x, p.y), p.de, 1e-4) << p.x.L << " " << p.x.a << " " << p.x.b;
+    EXPECT_NEAR(ciede2000(p.y, p.x), p.de, 1e-4) << "symmetric";
+  }
+  EXPECT_EQ(ciede2000({40, 10, -5}, {40, 10, -5}), 0.0);
+}
+
+TEST(SynthVisibility, SrgbToLabKnownColours) {
+  const Lab white = srgb_to_lab(1, 1, 1), black = srgb_to_lab(0, 0, 0), red = srgb_to_lab(1, 0, 0);
+  EXPECT_NEAR(white.L, 100.0, 1e-3);
+  EXPECT_NEAR(white.a, 0.0, 1e-3);
+  EXPECT_NEAR(white.b, 0.0, 1e-3);
+  EXPECT_NEAR(black.L, 0.0, 1e-9);
+  // sRGB red, D65: L 53.24, a 80.09, b 67.20 (CIE 15 with the IEC 61966-2-1 matrix).
+  EXPECT_NEAR(red.L, 53.24, 0.02);
+  EXPECT_NEAR(red.a, 80.09, 0.05);
+  EXPECT_NEAR(red.b, 67.20, 0.05);
+  // Mean over a mask: only the masked pixels count.
+  Image a(2, 1, 3, 0.5f), b(2, 1, 3, 0.5f), mask(2, 1, 1, 0.0f);
+  b.at(0, 0, 0) = 0.6f;
+  b.at(1, 0, 2) = 0.9f;
+  mask.at(0, 0, 0) = 1;
+  EXPECT_NEAR(mean_ciede2000(a, b, mask), ciede2000(srgb_to_lab(0.5, 0.5, 0.5), srgb_to_lab(double(0.6f), 0.5, 0.5)), 1e-12);
+  EXPECT_EQ(mean_ciede2000(a, b, Image(2, 1, 1, 0.0f)), 0.0);
+  EXPECT_THROW(mean_ciede2000(a, Image(1, 1, 3), mask), Error);
+}
+
+// --clean-twins: each query without its defect, at its pose; the defect's pixels (and only
+// those) differ, and every defect is visible against its twin.
+TEST(SynthVisibility, CleanTwinsDifferOnlyUnderTheMask) {
+  const fs::path dir = testkit::temp_dir("twins");
+  SynthOptions o = small_options(dir, 5);
+  o.size = 64;
+  o.clean_twins = true;
+  const SynthSummary summary = generate_object(o);
+  const MadSimObject obj = open_madsim(dir);
+  for (const QueryImage& q : obj.queries) {
+    const fs::path twin = dir / "ground_truth/clean" / fs::path(q.name).lexically_relative("test");
+    ASSERT_TRUE(fs::exists(twin)) << twin;
+    const Image image = read_image(q.image_path), clean = read_image(twin);
+    ASSERT_EQ(image.pixels.size(), clean.pixels.size());
+    const Image mask = q.mask_path ? read_image(*q.mask_path) : Image(image.width, image.height, 1, 0.0f);
+    int outside = 0, inside = 0;
+    for (int y = 0; y < image.height; ++y)
+      for (int x = 0; x < image.width; ++x) {
+        bool differs = false;
+        for (int c = 0; c < image.channels; ++c) differs |= image.at(x, y, c) != clean.at(x, y, c);
+        (mask.at(x, y, 0) > 0 ? inside : outside) += differs;
+      }
+    EXPECT_EQ(outside, 0) << q.name;
+    if (q.type == "good") EXPECT_EQ(inside, 0) << q.name;
+    else EXPECT_GT(inside, 0) << q.name;
+  }
+  for (const DefectRecord& d : summary.defects) EXPECT_GE(d.visibility, kMinDefectVisibility) << d.name;
+  // Without the flag, no clean folder.
+  const fs::path plain = testkit::temp_dir("no_twins");
+  generate_object(small_options(plain, 5));
+  EXPECT_FALSE(fs::exists(plain / "ground_truth/clean"));
 }

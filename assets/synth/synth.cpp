@@ -17,6 +17,7 @@
 #include "engine/dataset/transforms.hpp"
 #include "assets/synth/object.hpp"
 #include "assets/synth/plan.hpp"
+#include "assets/synth/visibility.hpp"
 #include "assets/synth/render.hpp"
 
 namespace splatpose::synth {
@@ -209,21 +210,34 @@ SynthSummary generate_object(const SynthOptions& options) {
             const bool good = type == "good";
             QueryPlan plan;
             RenderOutput ro;
+            Image clean;
+            double visibility = 0;
             bool accepted = false;
+            // A defect must show in its image: of acceptable size, and different enough
+            // from the same view without it (defect_visibility), whatever it sits on.
             for (int attempt = 0; attempt < kMaxAttempts && !accepted; ++attempt) {
               plan = draw_query(object, options.seed, type, job.index, attempt, size);
               ro = render_view(object, plan.view, good ? nullptr : &plan.defect);
-              accepted = good || defect_size_ok(ro.mask_pixels, size);
+              if (good) {
+                accepted = true;
+              } else if (defect_size_ok(ro.mask_pixels, size)) {
+                clean = render_view(object, plan.view).rgb;
+                visibility = mean_ciede2000(ro.rgb, clean, ro.mask);
+                accepted = visibility >= kMinDefectVisibility;
+              }
             }
             const std::string name = std::to_string(job.index);
             if (!accepted)
               fail_file(tmp / "test" / type / (name + ".png"),
                         "no visible defect of acceptable size after " + std::to_string(kMaxAttempts) + " draws");
             write_png(tmp / "test" / type / (name + ".png"), ro.rgb);
+            if (options.clean_twins)
+              write_png(tmp / "ground_truth" / "clean" / type / (name + ".png"), good ? ro.rgb : clean);
             if (!good) write_png(tmp / "ground_truth" / type / (name + "_mask.png"), ro.mask);
             query_poses[job.type][job.index] = plan.view.pose;
             records[job.type][job.index] = {"test/" + type + "/" + name + ".png", type,
-                                            double(ro.mask_pixels) / (double(size) * size), plan.attempt + 1};
+                                            double(ro.mask_pixels) / (double(size) * size), plan.attempt + 1,
+                                            visibility};
             if (good && job.index < kCols) query_thumbs[job.type][job.index] = thumbnail(ro.rgb, side);
             if (!good && job.index < kCols / 2) {
               query_thumbs[job.type][2 * job.index] = thumbnail(ro.rgb, side);
@@ -297,7 +311,10 @@ SynthSummary generate_object(const SynthOptions& options) {
       for (int n = 0; n < nq; ++n) {
         if (kQueryTypes[t] == "good") continue;
         const DefectRecord& d = records[t][n];
-        meta["defects"].push_back({{"name", d.name}, {"fraction", d.fraction}, {"attempts", d.attempts}});
+        meta["defects"].push_back({{"name", d.name},
+                                   {"fraction", d.fraction},
+                                   {"attempts", d.attempts},
+                                   {"ciede2000", d.visibility}});
         summary.defects.push_back(d);
       }
     write_text_atomically(tmp / kMarker, meta.dump(2) + "\n");

@@ -8,6 +8,9 @@
 //   ground_truth/{Burrs,Missing,Stains}/{n}_mask.png   0/255, the pixels the defect changes
 //   ground_truth/query_poses.json   true query poses (transforms.json schema); for scoring
 //                                   localisation only, never an input of train/localize/detect
+//   ground_truth/clean/{good,Burrs,Missing,Stains}/{n}.png   with clean_twins: each query
+//                                   rendered at its pose without its defect; a study output
+//                                   (eval --against), never an input of train/localize/detect
 //   contact_sheet.png               references, queries and masks at a glance
 //   synth.json                      what was made (seed, shape, parts, defect sizes)
 // The object is made in a sibling temporary folder and renamed to `out` when complete.
@@ -31,6 +34,7 @@ struct SynthOptions {
   std::optional<int> views;     // reference views (1..210), evenly spread over the rig
   std::optional<int> queries;   // queries per type (>= 0)
   std::string shape;            // "animal", "vehicle", "robot", "building", "sculpture"; empty: from the seed
+  bool clean_twins = false;     // also write ground_truth/clean/ (see above)
   float specular = 1.0f;        // scales every material's highlight (0: matte Lambertian plastic), for studies
   int threads = 0;              // 0 = hardware concurrency
   std::function<void(int done, int total)> progress;  // called from worker threads, serialised
@@ -41,7 +45,12 @@ struct DefectRecord {
   std::string type;
   double fraction = 0;    // mask pixels / image pixels
   int attempts = 1;       // draws until the defect was visible and small enough
+  double visibility = 0;  // mean CIEDE2000 against its clean twin over the mask
 };
+
+// A defect whose mean CIEDE2000 against the same view without it, over its mask, is
+// below this is redrawn (assets/synth/visibility.hpp).
+inline constexpr double kMinDefectVisibility = 2.0;
 
 struct SynthSummary {
   std::filesystem::path out;

@@ -84,9 +84,16 @@ void Detector::render_and_score(Detection& d) {
     return;
   }
   auto t0 = Clock::now();
-  d.render = stages_->renderer.render(stages_->model, info_.camera, d.pose.cam_from_world).rgb;
+  if (!options_.against.empty()) {
+    // eval names queries test/<type>/<n>.png; the twin is DIR/<type>/<n>.png.
+    fs::path rel(d.name);
+    if (!rel.empty() && *rel.begin() == "test") rel = rel.lexically_relative("test");
+    d.render = at_size(to_rgb_over(read_image(options_.against / rel)), info_.camera);
+  } else {
+    d.render = stages_->renderer.render(stages_->model, info_.camera, d.pose.cam_from_world).rgb;
+    d.render_gpu = stages_->renderer.last_stats().stages;
+  }
   d.render_ms = ms_since(t0);
-  d.render_gpu = stages_->renderer.last_stats().stages;
   t0 = Clock::now();
   d.map = stages_->scorer.anomaly_map(d.query, d.render);
   d.score_ms = ms_since(t0);
@@ -116,7 +123,8 @@ std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, con
     }
     d.total_ms = ms_since(t0);
   }
-  const bool given = !options_.given_poses.empty();
+  const bool against = !options_.against.empty();
+  const bool given = !options_.given_poses.empty() || against;
   if (!given && options_.localizer.method == "colmap") {
     std::vector<fs::path> paths;
     for (std::size_t i : readable) paths.push_back(images[i]);
@@ -133,7 +141,9 @@ std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, con
   for (std::size_t i : readable) {
     Detection& d = out[i];
     const auto t0 = Clock::now();
-    if (given) {
+    if (against) {
+      d.pose.status = "given";
+    } else if (given) {
       d.pose = given_pose(options_.given_poses, d.name);
     } else if (options_.localizer.method != "colmap") {
       d.pose = stages_->localizer.localize(d.query);

@@ -24,6 +24,11 @@ struct DetectorOptions {
   // Score at these poses instead of localising (status "given"), by query name; a name
   // missing here fails. For ablations that take localisation error out (load_given_poses).
   std::map<std::string, Pose> given_poses;
+  // Score each query against DIR/<query name> instead of a render (status "given", no
+  // localisation; a leading test/ is dropped from the name, so eval's test/Burrs/3.png is
+  // scored against DIR/Burrs/3.png): the oracle that isolates the defect's own signal, e.g. against the
+  // clean twins `synth --clean-twins` writes. Empty: render as usual.
+  std::filesystem::path against;
 };
 
 // The frames of a transforms.json (e.g. OBJ/ground_truth/query_poses.json) by file_path,

@@ -51,6 +51,7 @@ struct Scored {
   std::string name, type;
   int label = 0;
   double score = 0;  // normalised
+  double raw = 0;    // before the object-wide normalisation (detect's score)
   std::size_t slot = 0;  // index into the map set
   DetectionFiles files;
 };
@@ -146,7 +147,7 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     t_render.push_back(d.render_ms);
     t_score.push_back(d.score_ms);
     t_total.push_back(d.total_ms);
-    Scored s{d.name, queries[i].type, queries[i].type == "good" ? 0 : 1, 0, set.maps.size(), {}};
+    Scored s{d.name, queries[i].type, queries[i].type == "good" ? 0 : 1, 0, d.map.score, set.maps.size(), {}};
     s.files = write_detection_images(options.out, d, detector.threshold());
     set.maps.push_back(d.map.values);
     set.masks.push_back(mask_224(queries[i]));
@@ -197,9 +198,9 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     write_float_image(options.out / "maps" / rel, m);
   }
   std::ostringstream csv;
-  csv << "name,type,score\n";
+  csv << "name,type,score,raw_score\n";
   csv.precision(9);
-  for (const Scored& s : scored) csv << s.name << "," << s.type << "," << s.score << "\n";
+  for (const Scored& s : scored) csv << s.name << "," << s.type << "," << s.score << "," << s.raw << "\n";
   write_text_atomically(options.out / "scores.csv", csv.str());
 
   json j;

@@ -7,12 +7,22 @@
 // AUROC and AUPRO for variants of the map: the reference sum, each term alone, each term
 // left out, and terms scaled to an equal mean over all test maps (label-free). A study,
 // not a test: the renders are 8-bit PNGs, so the reference row only approximates eval's.
+//
+// --inputs also compares ways of building the terms themselves: the query low-passed
+// (Gaussian, sigma in pixels of the model's size) before the CNN, so detail the model
+// cannot reproduce is not scored, and each term's squared difference taken as the minimum
+// over small shifts of the render (tolerance to misregistration; radius in positions of
+// that term's own grid).
 #include <algorithm>
 #include <array>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <limits>
+#include <map>
+#include <Eigen/Core>
 #include <numeric>
 #include <sstream>
 #include <string>
@@ -26,7 +36,12 @@
 #include "cli/pipeline/evaluate.hpp"
 #include "scoring/anomaly_map.hpp"
 #include "scoring/cnn/reference_cnn.hpp"
+#include "expected_error.hpp"
 #include "scoring/scorer.hpp"
+#include "cli/pipeline/model_dir.hpp"
+#include "cli/pipeline/detector.hpp"
+#include "engine/splat/ply.hpp"
+#include "engine/render/renderer.hpp"
 
 using namespace splatpose;
 namespace fs = std::filesystem;
@@ -41,7 +56,29 @@ struct Query {
   std::string name, type;
   std::array<std::vector<float>, kTerms> terms;  // 224 x 224 each
   std::vector<std::uint8_t> mask;
+  std::vector<float> expected;  // 224 x 224 expected map value at the query's pose (--model)
+  std::vector<float> memory;    // 224 x 224 nearest-normal distance (--memory), unblurred
 };
+
+// How the terms are built from a query and its render.
+struct Inputs {
+  std::string name;
+  float query_sigma = 0.0f;         // Gaussian low-pass of the query at the model's size, pixels
+  std::array<int, kTerms> shift{};  // min-over-shift radius per term, in that term's positions
+};
+
+Image blur_image(const Image& img, float sigma) {
+  if (sigma <= 0.0f) return img;
+  const int taps = 2 * int(std::ceil(3.0f * sigma)) + 1;
+  Image out = img;
+  std::vector<float> plane(std::size_t(img.width) * img.height);
+  for (int c = 0; c < img.channels; ++c) {
+    for (std::size_t p = 0; p < plane.size(); ++p) plane[p] = img.pixels[p * img.channels + c];
+    const auto b = scoring::gaussian_blur(plane, img.height, img.width, taps, sigma);
+    for (std::size_t p = 0; p < plane.size(); ++p) out.pixels[p * img.channels + c] = b[p];
+  }
+  return out;
+}
 
 // How a query's map becomes its image score. The reference takes the maximum; the others
 // discount what the whole image shares (a render that is off everywhere), computed on the
@@ -59,12 +96,18 @@ const char* pooling_name(Pooling p) {
   return "?";
 }
 
+// How the blurred map is standardised by the model's expected error X at that pose
+// (scoring/expected_error.hpp): none, map / (X + tau), or map - kappa X.
+enum class Standardise { kNone, kDivide, kSubtract, kMemorySum, kMemoryProduct, kMemoryMin, kMemoryAlone };
+
 struct Variant {
   std::string name;
   std::array<double, kTerms> weight;
   float sigma = scoring::kBlurSigma;
   int taps = scoring::kBlurTaps;
   Pooling pooling = Pooling::kMax;
+  Standardise standardise = Standardise::kNone;
+  double param = 0;  // tau or kappa
 };
 
 double image_score(const std::vector<float>& map, Pooling p) {
@@ -105,6 +148,24 @@ void evaluate(const std::vector<Query>& queries, const Variant& v) {
       if (v.weight[t] != 0)
         for (std::size_t p = 0; p < sum.size(); ++p) sum[p] += float(v.weight[t]) * q.terms[t][p];
     set.maps.push_back(scoring::gaussian_blur(sum, kSize, kSize, v.taps, v.sigma));
+    if (v.standardise >= Standardise::kMemorySum) {
+      std::vector<float>& m = set.maps.back();
+      const std::vector<float> mem = scoring::gaussian_blur(q.memory, kSize, kSize, v.taps, v.sigma);
+      for (std::size_t p = 0; p < m.size(); ++p) {
+        const double k = v.param * mem[p];
+        switch (v.standardise) {
+          case Standardise::kMemorySum: m[p] = float(m[p] + k); break;
+          case Standardise::kMemoryProduct: m[p] = float(std::sqrt(std::max(0.0, double(m[p]) * k))); break;
+          case Standardise::kMemoryMin: m[p] = float(std::min(double(m[p]), k)); break;
+          default: m[p] = float(k); break;
+        }
+      }
+    } else if (v.standardise != Standardise::kNone) {
+      std::vector<float>& m = set.maps.back();
+      for (std::size_t p = 0; p < m.size(); ++p)
+        m[p] = v.standardise == Standardise::kDivide ? float(m[p] / (q.expected[p] + v.param))
+                                                     : float(m[p] - v.param * q.expected[p]);
+    }
     set.masks.push_back(q.mask);
     labels.push_back(q.type == "good" ? 0 : 1);
     scores.push_back(image_score(set.maps.back(), v.pooling));
@@ -131,40 +192,263 @@ void evaluate(const std::vector<Query>& queries, const Variant& v) {
   std::fflush(stdout);
 }
 
+// A query (at the render's size) and its pseudo-reference from eval.
+struct Pair {
+  std::string name, type;
+  Image query, render;
+  scoring::DeviceFeatures render_features;
+  std::vector<std::uint8_t> mask;
+};
+
+// Squared distance of every column of `q` (C x P) to its nearest column of `bank` (C x M).
+std::vector<float> nearest_distance(const Eigen::MatrixXf& q, const Eigen::MatrixXf& bank,
+                                    const Eigen::VectorXf& bank_norms) {
+  std::vector<float> out(q.cols(), std::numeric_limits<float>::max());
+  constexpr int kBlock = 4096;
+  for (Eigen::Index b = 0; b < bank.cols(); b += kBlock) {
+    const Eigen::Index n = std::min<Eigen::Index>(kBlock, bank.cols() - b);
+    const Eigen::MatrixXf dots = bank.middleCols(b, n).transpose() * q;  // n x P
+    for (Eigen::Index p = 0; p < q.cols(); ++p) {
+      const float qn = q.col(p).squaredNorm();
+      float best = out[p];
+      for (Eigen::Index j = 0; j < n; ++j) best = std::min(best, qn + bank_norms[b + j] - 2 * dots(j, p));
+      out[p] = std::max(best, 0.0f);
+    }
+  }
+  return out;
+}
+
+Eigen::MatrixXf columns(const scoring::Tensor& t) {
+  Eigen::MatrixXf m(t.channels, Eigen::Index(t.plane_size()));
+  for (int c = 0; c < t.channels; ++c)
+    for (std::size_t p = 0; p < t.plane_size(); ++p) m(c, Eigen::Index(p)) = t.plane(c)[p];
+  return m;
+}
+
+// PatchCore-style memory of normal appearance: every tap feature of the reference views
+// the model was trained on (every `stride`-th position), and each query position's
+// distance to its nearest normal feature, upsampled and summed over the taps like the map.
+void memory_study(scoring::Scorer& scorer, const MadSimObject& object, const fs::path& model_dir,
+                  const std::vector<Pair>& pairs, std::vector<Query>& queries) {
+  const pipeline::ModelInfo info = pipeline::read_model_info(model_dir);
+  const MadSimObject at_model = at_load_size(object, std::max(info.camera.width, info.camera.height));
+  std::map<std::string, const ReferenceView*> by_name;
+  for (const ReferenceView& r : at_model.references) by_name[r.name] = &r;
+  std::array<std::vector<Eigen::VectorXf>, 4> cols;
+  for (std::size_t i = 0; i < info.sfm_references.size(); ++i) {
+    const scoring::DeviceFeatures f = scorer.features(load_rgb(at_model, by_name.at(info.sfm_references[i])->image_path));
+    for (int t = 0; t < 4; ++t) {
+      const Eigen::MatrixXf m = columns(f.taps[t]);
+      // Finer taps have more positions: keep about the same number from each tap.
+      const Eigen::Index step = std::max<Eigen::Index>(1, m.cols() / 196);
+      for (Eigen::Index p = Eigen::Index(i) % step; p < m.cols(); p += step) cols[t].push_back(m.col(p));
+    }
+  }
+  std::array<Eigen::MatrixXf, 4> bank;
+  std::array<Eigen::VectorXf, 4> norms;
+  for (int t = 0; t < 4; ++t) {
+    bank[t].resize(cols[t].front().size(), Eigen::Index(cols[t].size()));
+    for (std::size_t j = 0; j < cols[t].size(); ++j) bank[t].col(Eigen::Index(j)) = cols[t][j];
+    norms[t] = bank[t].colwise().squaredNorm().transpose();
+    std::printf("memory bank tap %d: %ld features of %ld channels\n", t, long(bank[t].cols()), long(bank[t].rows()));
+  }
+  std::array<double, 4> tap_mean{};
+  std::vector<std::array<std::vector<float>, 4>> per_tap(queries.size());
+  for (std::size_t i = 0; i < queries.size(); ++i) {
+    const scoring::DeviceFeatures fq = scorer.features(pairs[i].query);
+    for (int t = 0; t < 4; ++t) {
+      const scoring::Tensor& a = fq.taps[t];
+      per_tap[i][t] = scoring::resize_bilinear(nearest_distance(columns(a), bank[t], norms[t]), a.height, a.width,
+                                               kSize, kSize);
+      tap_mean[t] += std::accumulate(per_tap[i][t].begin(), per_tap[i][t].end(), 0.0) / per_tap[i][t].size();
+    }
+  }
+  for (int t = 0; t < 4; ++t) std::printf("  memory tap %d mean %.4g\n", t, tap_mean[t] / queries.size());
+  double map_mean = 0, mem_mean = 0;
+  for (std::size_t i = 0; i < queries.size(); ++i) {
+    Query& q = queries[i];
+    q.memory.assign(std::size_t(kSize) * kSize, 0.0f);
+    for (int t = 0; t < 4; ++t)
+      for (std::size_t p = 0; p < q.memory.size(); ++p) q.memory[p] += per_tap[i][t][p];
+    mem_mean += std::accumulate(q.memory.begin(), q.memory.end(), 0.0) / q.memory.size() / queries.size();
+    for (int t = 0; t < kTerms; ++t)
+      map_mean += std::accumulate(q.terms[t].begin(), q.terms[t].end(), 0.0) / q.terms[t].size() / queries.size();
+  }
+  std::printf("mean map %.4g, mean memory distance %.4g\n", map_mean, mem_mean);
+  const double ratio = map_mean / std::max(mem_mean, 1e-12);
+  evaluate(queries, {"reference (all weights 1)", {1, 1, 1, 1, 1}});
+  auto run = [&](const std::string& name, Standardise st, double param) {
+    Variant v{name, {1, 1, 1, 1, 1}};
+    v.standardise = st;
+    v.param = param;
+    evaluate(queries, v);
+    v.pooling = Pooling::kMaxMinusP90;
+    v.name += ", max - p90";
+    evaluate(queries, v);
+  };
+  run("memory alone", Standardise::kMemoryAlone, 1);
+  for (double f : {0.5, 1.0, 2.0}) {
+    const std::string k = std::to_string(f).substr(0, 3);
+    run("map + " + k + " memory (equal means)", Standardise::kMemorySum, f * ratio);
+    run("sqrt(map x " + k + " memory)", Standardise::kMemoryProduct, f * ratio);
+    run("min(map, " + k + " memory)", Standardise::kMemoryMin, f * ratio);
+  }
+}
+
+// Calibrates the expected error on the model's reference views (training and held out, as
+// `train` would), renders it at each query's true pose, and compares standardisations.
+void expected_error_study(const gpu::Context& ctx, scoring::Scorer& scorer, const MadSimObject& object,
+                          const fs::path& model_dir, std::vector<Query>& queries) {
+  const pipeline::ModelInfo info = pipeline::read_model_info(model_dir);
+  const splat::GaussianModel model = splat::read_ply(pipeline::point_cloud_path(model_dir));
+  render::DeviceModel device_model(ctx);
+  device_model.upload(model);
+  render::Renderer renderer(ctx);
+  const MadSimObject at_model = at_load_size(object, std::max(info.camera.width, info.camera.height));
+  std::map<std::string, const ReferenceView*> by_name;
+  for (const ReferenceView& r : at_model.references) by_name[r.name] = &r;
+  auto calibrate = [&](const std::vector<std::string>& names) {
+    scoring::ExpectedErrorAccumulator acc(ctx, model);
+    for (const std::string& n : names) {
+      const ReferenceView& r = *by_name.at(n);
+      const Image image = load_rgb(at_model, r.image_path);
+      const Image render = renderer.render(device_model, info.camera, r.cam_from_world).rgb;
+      acc.add_view(info.camera, r.cam_from_world, scorer.anomaly_map(image, render));
+    }
+    return acc.result();
+  };
+  std::vector<std::string> all = info.sfm_references;
+  all.insert(all.end(), info.holdout_references.begin(), info.holdout_references.end());
+  const std::map<std::string, Pose> poses =
+      pipeline::load_given_poses(object.root / "ground_truth" / "query_poses.json");
+  for (const auto& [label, names] : std::vector<std::pair<std::string, std::vector<std::string>>>{
+           {"held-out views", info.holdout_references}, {"all reference views", all}}) {
+    if (names.empty()) continue;
+    const scoring::ExpectedError e = calibrate(names);
+    double mean = 0;
+    for (float v : e.per_gaussian) mean += v / e.per_gaussian.size();
+    const float scale = std::max(1e-6f, *std::max_element(e.per_gaussian.begin(), e.per_gaussian.end()));
+    render::DeviceModel error_model(ctx);
+    error_model.upload(scoring::expected_error_model(model, e, scale));
+    render::RenderOptions ro;
+    ro.background = Eigen::Vector3f::Constant(e.background / scale);
+    double x_mean = 0;
+    for (Query& q : queries) {
+      const Image x = renderer.render(error_model, info.camera, poses.at(q.name), ro).rgb;
+      std::vector<float> plane(std::size_t(x.width) * x.height);
+      for (std::size_t p = 0; p < plane.size(); ++p) plane[p] = x.pixels[3 * p] * scale;
+      q.expected = scoring::resize_bilinear(plane, x.height, x.width, kSize, kSize);
+      x_mean += std::accumulate(q.expected.begin(), q.expected.end(), 0.0) / q.expected.size() / queries.size();
+    }
+    std::printf("expected error from %s (%d views): mean E_g %.4g, background %.4g, mean X %.4g\n", label.c_str(),
+                e.views, mean, e.background, x_mean);
+    evaluate(queries, {"reference (all weights 1)", {1, 1, 1, 1, 1}});
+    for (double f : {0.25, 0.5, 1.0, 2.0, 4.0}) {
+      Variant v{"map / (X + " + std::to_string(f).substr(0, 4) + " mean X)", {1, 1, 1, 1, 1}};
+      v.standardise = Standardise::kDivide;
+      v.param = f * x_mean;
+      evaluate(queries, v);
+      v.pooling = Pooling::kMaxMinusP90;
+      v.name += ", max - p90";
+      evaluate(queries, v);
+    }
+    for (double k : {0.5, 1.0, 2.0}) {
+      Variant v{"map - " + std::to_string(k).substr(0, 3) + " X", {1, 1, 1, 1, 1}};
+      v.standardise = Standardise::kSubtract;
+      v.param = k;
+      evaluate(queries, v);
+    }
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   try {
-    fs::path object_dir, eval_dir, weights;
-    for (int i = 1; i + 1 < argc; i += 2) {
+    fs::path object_dir, eval_dir, weights, model_dir;
+    bool inputs_study = false, memory = false;
+    for (int i = 1; i < argc; ++i) {
       const std::string a = argv[i];
-      if (a == "--object") object_dir = argv[i + 1];
-      else if (a == "--eval") eval_dir = argv[i + 1];
-      else if (a == "--weights") weights = argv[i + 1];
+      if (a == "--inputs" || a == "--memory") {
+        (a == "--inputs" ? inputs_study : memory) = true;
+        continue;
+      }
+      if (i + 1 >= argc) throw Error("option " + a + " needs a value");
+      if (a == "--object") object_dir = argv[++i];
+      else if (a == "--eval") eval_dir = argv[++i];
+      else if (a == "--weights") weights = argv[++i];
+      else if (a == "--model") model_dir = argv[++i];
       else throw Error("unknown option " + a);
     }
-    if (object_dir.empty() || eval_dir.empty()) throw Error("usage: study_scoring --object OBJ --eval EVAL_OUT");
+    if (object_dir.empty() || eval_dir.empty()) throw Error("usage: study_scoring --object OBJ --eval EVAL_OUT [--inputs] [--model MODEL]");
     const MadSimObject object = open_madsim(object_dir);
     gpu::Context ctx;
     scoring::Scorer scorer(ctx, scoring::ScorerOptions{weights});
     const scoring::InputSpec rgb_spec = scoring::imagenet_input(kSize);
 
-    std::vector<Query> queries;
+    // The renders' features do not depend on the inputs variant: computed once.
+    std::vector<Pair> pairs;
     for (const QueryImage& qi : object.queries) {
       fs::path render_path = eval_dir / "renders" / qi.name;
       if (!fs::exists(render_path)) throw Error(render_path.string() + ": no render (run eval first)");
-      const Image render = to_rgb_over(read_image(render_path));
-      const Image query = resize_image(load_rgb(object, qi.image_path), render.width, render.height);
-      const scoring::DeviceFeatures fq = scorer.features(query), fr = scorer.features(render);
-      Query q{qi.name, qi.type, {}, pipeline::mask_224(qi)};
-      q.terms[0] = scoring::squared_difference(scoring::prepare_input(query, rgb_spec), scoring::prepare_input(render, rgb_spec));
-      for (int t = 0; t < 4; ++t) {
-        const scoring::Tensor& a = fq.taps[t];
-        q.terms[t + 1] = scoring::resize_bilinear(scoring::squared_difference(a, fr.taps[t]), a.height, a.width, kSize, kSize);
-      }
-      queries.push_back(std::move(q));
+      Pair p{qi.name, qi.type, {}, to_rgb_over(read_image(render_path)), {}, pipeline::mask_224(qi)};
+      p.query = resize_image(load_rgb(object, qi.image_path), p.render.width, p.render.height);
+      p.render_features = scorer.features(p.render);
+      pairs.push_back(std::move(p));
     }
+    auto build = [&](const Inputs& in) {
+      std::vector<Query> out;
+      for (const Pair& p : pairs) {
+        const Image query = blur_image(p.query, in.query_sigma);
+        const scoring::DeviceFeatures fq = scorer.features(query);
+        Query q{p.name, p.type, {}, p.mask};
+        q.terms[0] = scoring::squared_difference_min_shift(scoring::prepare_input(query, rgb_spec),
+                                                           scoring::prepare_input(p.render, rgb_spec), in.shift[0]);
+        for (int t = 0; t < 4; ++t) {
+          const scoring::Tensor& a = fq.taps[t];
+          q.terms[t + 1] = scoring::resize_bilinear(
+              scoring::squared_difference_min_shift(a, p.render_features.taps[t], in.shift[t + 1]), a.height, a.width,
+              kSize, kSize);
+        }
+        out.push_back(std::move(q));
+      }
+      return out;
+    };
+    if (inputs_study) {
+      const std::vector<Inputs> inputs{
+          {"reference"},
+          {"query sigma 0.5", 0.5f},
+          {"query sigma 0.8", 0.8f},
+          {"query sigma 1.2", 1.2f},
+          {"shift rgb 1", 0, {1, 0, 0, 0, 0}},
+          {"shift rgb 2", 0, {2, 0, 0, 0, 0}},
+          {"shift rgb 2, s2 1", 0, {2, 1, 0, 0, 0}},
+          {"shift rgb 2, s2 1, s4 1", 0, {2, 1, 1, 0, 0}},
+          {"shift all 1", 0, {1, 1, 1, 1, 1}},
+          {"shift rgb 2, s2 1, s4 1, s8 1", 0, {2, 1, 1, 1, 0}},
+          {"sigma 0.8 + shift rgb 2, s2 1, s4 1", 0.8f, {2, 1, 1, 0, 0}},
+      };
+      std::printf("%zu queries of %s, renders from %s\n", pairs.size(), object_dir.c_str(), eval_dir.c_str());
+      for (const Inputs& in : inputs) {
+        const std::vector<Query> queries = build(in);
+        evaluate(queries, {in.name + ", max", {1, 1, 1, 1, 1}});
+        Variant p90{in.name + ", max - p90", {1, 1, 1, 1, 1}};
+        p90.pooling = Pooling::kMaxMinusP90;
+        evaluate(queries, p90);
+      }
+      return 0;
+    }
+    std::vector<Query> queries = build(Inputs{"reference"});
     std::printf("%zu queries of %s, renders from %s\n", queries.size(), object_dir.c_str(), eval_dir.c_str());
+    if (memory) {
+      if (model_dir.empty()) throw Error("--memory needs --model (its reference views form the memory)");
+      memory_study(scorer, object, model_dir, pairs, queries);
+      return 0;
+    }
+    if (!model_dir.empty()) {
+      expected_error_study(ctx, scorer, object, model_dir, queries);
+      return 0;
+    }
 
     // Each term's mean over every test map, and its share of the reference sum.
     std::array<double, kTerms> mean{};
