@@ -9,6 +9,7 @@
 #include <functional>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <thread>
@@ -167,7 +168,10 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
   // 2. Database with camera, images (ids 1..n in reference order), keypoints, descriptors.
   t0 = Clock::now();
   run_colmap(colmap, {"database_creator", "--database_path", db_path.string()}, log, options.colmap_timeout_s, options.stop);
-  ColmapDatabase db(db_path);
+  // Closed before triangulation: the model folder is renamed into place at the end, and
+  // a connection still open then leaves the database's contents in its -wal file.
+  std::optional<ColmapDatabase> database(std::in_place, db_path);
+  ColmapDatabase& db = *database;
   db.begin();
   db.add_pinhole_camera(1, K);
   for (int i = 0; i < n; ++i) {
@@ -209,6 +213,7 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
               std::to_string(threads)},
              log, options.colmap_timeout_s, options.stop);
   std::tie(report.verified_pairs, report.verified_matches) = db.verified_pairs();
+  database.reset();
   report.verify_ms = ms_since(t_verify);
   report.match_ms = ms_since(t0);
 

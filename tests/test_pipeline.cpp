@@ -195,6 +195,36 @@ TEST_F(Pipeline, EvalAtGivenPosesSkipsLocalisation) {
   EXPECT_NE(r.output.find(missing.string()), std::string::npos) << r.output;
 }
 
+// COLMAP's registration reads the SfM database train left in MODEL/sparse: the
+// localize, detect and eval verbs with --localizer colmap on a model made by train.
+TEST_F(Pipeline, ColmapLocalizerWorksOnATrainedModel) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  // Every connection to the database was closed before the model moved into place: its
+  // contents are in database.db itself, not in a write-ahead log beside it.
+  EXPECT_TRUE(fs::exists(model() / "sparse" / "database.db"));
+  EXPECT_FALSE(fs::exists(model() / "sparse" / "database.db-wal"));
+  const fs::path out = *root_ / "colmap_loc";
+  fs::remove_all(out);
+  fs::create_directories(out);
+  const std::string q0 = (obj() / "test" / "good" / "0.png").string(), q1 = (obj() / "test" / "Burrs" / "1.png").string();
+  auto r = run_cli({"localize", "--model", model().string(), "--images", q0, q1, "--out", (out / "poses.json").string(),
+                    "--localizer", "colmap"}, 300);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  // COLMAP may leave one of two tiny queries unregistered (status fallback); eval's
+  // count below shows that it registers at all.
+  const auto poses = read_json(out / "poses.json");
+  ASSERT_EQ(poses["images"].size(), 2u);
+  for (const auto& im : poses["images"]) EXPECT_NE(im["status"].get<std::string>(), "failed") << im.dump();
+  r = run_cli({"detect", "--model", model().string(), "--images", q0, q1, "--out", (out / "detect").string(),
+               "--localizer", "colmap"}, 300);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  r = run_cli({"eval", "--data", obj().string(), "--model", model().string(), "--out", (out / "eval").string(),
+               "--localizer", "colmap", "--limit-per-type", "1"}, 600);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto m = read_json(out / "eval" / "metrics.json");
+  EXPECT_GT(m["localization"]["pnp"].get<int>(), 0) << m.dump();
+}
+
 // The oracle: every query scored against DIR/<type>/<n>.png instead of a render. Against
 // the object's own test/ folder each query meets itself: every raw score is exactly 0 and
 // the pseudo-reference eval writes is that image; a missing twin fails naming the file.
