@@ -32,6 +32,11 @@ if [ "${SPLATPOSE_SKIP_SANITIZE:-0}" != 1 ]; then
   export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:strict_string_checks=1
   export LSAN_OPTIONS=suppressions=$repo/ci/lsan.supp:print_suppressions=0
   export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+  # Keep lavapipe mapped until exit so LeakSanitizer can name its frames and the
+  # suppressions apply (engine/vk/context.cpp, sanitizer builds only).
+  if [ -f "$lvp" ]; then
+    export SPLATPOSE_PIN_LIBRARIES=$(sed -n 's/.*"library_path": *"\([^"]*\)".*/\1/p' "$lvp")
+  fi
   ctest --test-dir build-ci/sanitize -j2 --output-on-failure --timeout 1800
 fi
 echo "== all tests passed"

@@ -5,7 +5,30 @@
 #include "engine/core/error.hpp"
 #include "engine/vk/probe.hpp"
 
+#if defined(__SANITIZE_ADDRESS__)
+#include <dlfcn.h>
+
+#include <cstdlib>
+#include <sstream>
+#include <string>
+#endif
+
 namespace splatpose::gpu {
+
+#if defined(__SANITIZE_ADDRESS__)
+// AddressSanitizer builds only. LeakSanitizer reports at exit, after the Vulkan loader
+// has unloaded the driver, and cannot name the frames of an unloaded library, so the
+// driver's own lifetime allocations would escape the suppressions (ci/lsan.supp). The
+// libraries in SPLATPOSE_PIN_LIBRARIES (':'-separated paths) are opened once with
+// RTLD_NODELETE, which keeps them mapped until the process ends.
+static const bool pinned_libraries = [] {
+  const char* list = std::getenv("SPLATPOSE_PIN_LIBRARIES");
+  std::stringstream paths(list ? list : "");
+  for (std::string path; std::getline(paths, path, ':');)
+    if (!path.empty()) dlopen(path.c_str(), RTLD_NOW | RTLD_NODELETE);
+  return true;
+}();
+#endif
 
 VKAPI_ATTR VkBool32 VKAPI_CALL Context::on_message(VkDebugUtilsMessageSeverityFlagBitsEXT severity,
                                                    VkDebugUtilsMessageTypeFlagsEXT,
