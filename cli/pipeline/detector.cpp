@@ -88,7 +88,7 @@ void Detector::render_and_score(Detection& d) {
     // eval names queries test/<type>/<n>.png; the twin is DIR/<type>/<n>.png.
     fs::path rel(d.name);
     if (!rel.empty() && *rel.begin() == "test") rel = rel.lexically_relative("test");
-    d.render = at_size(to_rgb_over(read_image(options_.against / rel)), info_.camera);
+    d.render = at_size(load_query(options_.against / rel, info_.camera), info_.camera);
   } else {
     d.render = stages_->renderer.render(stages_->model, info_.camera, d.pose.cam_from_world).rgb;
     d.render_gpu = stages_->renderer.last_stats().stages;

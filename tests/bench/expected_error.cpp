@@ -22,7 +22,13 @@ splat::GaussianModel grey_copy(const splat::GaussianModel& model) {
 }  // namespace
 
 ExpectedErrorAccumulator::ExpectedErrorAccumulator(const gpu::Context& ctx, const splat::GaussianModel& model)
-    : ctx_(&ctx), grey_(ctx), renderer_(ctx), grads_(ctx), numerator_(model.size(), 0.0), weight_(model.size(), 0.0) {
+    : grey_(ctx),
+      renderer_(ctx),
+      grads_(ctx),
+      grad_color_(ctx, "expected error dL/dC"),
+      cmd_(ctx, 8),
+      numerator_(model.size(), 0.0),
+      weight_(model.size(), 0.0) {
   if (model.size() == 0) throw Error("expected error: the model has no Gaussians");
   grey_.upload(grey_copy(model));
 }
@@ -44,11 +50,10 @@ void ExpectedErrorAccumulator::add_view(const Intrinsics& camera, const Pose& ca
     background_sum_ += empty * m[p];
     background_weight_ += empty;
   }
-  gpu::Buffer grad_buffer(*ctx_, grad.size() * sizeof(float), "expected error dL/dC");
+  const gpu::Buffer& grad_buffer = grad_color_.at_least(grad.size() * sizeof(float));
   grad_buffer.upload(grad);
-  gpu::Commands cmd(*ctx_, 8);
-  renderer_.record_backward(cmd, grey_, grad_buffer, grads_);
-  cmd.submit_and_wait();
+  renderer_.record_backward(cmd_, grey_, grad_buffer, grads_);
+  cmd_.submit_and_wait();
   const std::vector<float> dc = grads_.buffer(render::DeviceModel::kShDc).download<float>(3 * numerator_.size());
   for (std::size_t g = 0; g < numerator_.size(); ++g) {
     numerator_[g] += dc[3 * g] / splat::kShC0;

@@ -38,10 +38,11 @@ class ExpectedErrorAccumulator {
   ExpectedError result() const;
 
  private:
-  const gpu::Context* ctx_;
   render::DeviceModel grey_;
   render::Renderer renderer_;
   render::Gradients grads_;
+  gpu::ScratchBuffer grad_color_;  // dL/dC of the current view, reused across views
+  gpu::Commands cmd_;
   std::vector<double> numerator_, weight_;
   double background_sum_ = 0, background_weight_ = 0;
   int views_ = 0;
