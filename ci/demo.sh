@@ -3,10 +3,10 @@
 # object (MAD-Sim layout, 400 px, 210 references, 300 queries), train on it, evaluate,
 # and print the metrics and where the results are.
 # Sized for ~20 minutes on 2 CPU cores (lavapipe): 3DGS trains at 200 px for 5400
-# iterations instead of the reference 15 000 at full size (see README, Status; 5400
-# instead of session 11's 3600 raised the image AUROC on all three seeds), and
+# iterations instead of the reference 15 000 at full size (see tests/bench/RESULTS.md; 5400
+# instead of 3600 raised the image AUROC on all three seeds), and
 # densifies every 200 iterations from 200 to 3000: the reference interval of 1000 would
-# densify three times in so short a run (README, Status, has the results). The SH degree
+# densify three times in so short a run (tests/bench/RESULTS.md has the results). The SH degree
 # steps up every 250 iterations for the same reason: at the reference 1000 it would reach
 # degree 3 only after 3000 of the 5400 iterations instead of after 750.
 #   SPLATPOSE_DEMO_OUT         output folder (default out/demo)
