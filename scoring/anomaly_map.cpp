@@ -1,11 +1,13 @@
 #include "scoring/anomaly_map.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <string>
 
 #include "engine/core/error.hpp"
+#include "engine/dataset/colour.hpp"
 #include "scoring/cnn/reference_cnn.hpp"
 
 namespace splatpose::scoring {
@@ -133,11 +135,61 @@ std::vector<float> gaussian_blur(const std::vector<float>& plane, int h, int w, 
   return out;
 }
 
+int colour_blur_taps(float sigma) { return 2 * int(std::ceil(3.0f * sigma)) + 1; }
+
+void validate(const MapOptions& o) {
+  if (!(o.colour_weight >= 0.0f) || !std::isfinite(o.colour_weight))
+    throw Error("anomaly map: colour weight must be finite and >= 0, got " + std::to_string(o.colour_weight));
+  if (!(o.colour_sigma > 0.0f) || o.colour_sigma > kMaxColourSigma)
+    throw Error("anomaly map: colour sigma must be in (0, " + std::to_string(kMaxColourSigma) + "], got " +
+                std::to_string(o.colour_sigma));
+}
+
+std::vector<float> colour_difference(const Tensor& query_rgb, const Tensor& render_rgb, float sigma) {
+  if (query_rgb.channels != 3 || !query_rgb.same_shape(render_rgb))
+    throw Error("colour difference: need two RGB tensors of the same size");
+  const int h = query_rgb.height, w = query_rgb.width, taps = colour_blur_taps(sigma);
+  std::array<std::vector<float>, 3> q, r;
+  for (int c = 0; c < 3; ++c) {
+    const std::size_t n = query_rgb.plane_size();
+    q[c] = gaussian_blur(std::vector<float>(query_rgb.plane(c), query_rgb.plane(c) + n), h, w, taps, sigma);
+    r[c] = gaussian_blur(std::vector<float>(render_rgb.plane(c), render_rgb.plane(c) + n), h, w, taps, sigma);
+  }
+  auto clamp01 = [](float v) { return std::clamp(double(v), 0.0, 1.0); };
+  std::vector<float> out(query_rgb.plane_size());
+  for (std::size_t p = 0; p < out.size(); ++p) {
+    const Lab a = srgb_to_lab(clamp01(q[0][p]), clamp01(q[1][p]), clamp01(q[2][p]));
+    const Lab b = srgb_to_lab(clamp01(r[0][p]), clamp01(r[1][p]), clamp01(r[2][p]));
+    out[p] = float((a.L - b.L) * (a.L - b.L) + (a.a - b.a) * (a.a - b.a) + (a.b - b.b) * (a.b - b.b));
+  }
+  return out;
+}
+
+namespace {
+
+// ImageNet-normalised 3 x H x W back to RGB in [0, 1].
+Tensor imagenet_to_rgb(const Tensor& input) {
+  const InputSpec spec = imagenet_input(input.height);
+  Tensor out = input;
+  for (int c = 0; c < 3; ++c)
+    for (std::size_t p = 0; p < out.plane_size(); ++p) out.plane(c)[p] = input.plane(c)[p] * spec.std[c] + spec.mean[c];
+  return out;
+}
+
+}  // namespace
+
 AnomalyMap anomaly_map_from_features(const Tensor& query_input, const Tensor& render_input,
-                                     const std::vector<Tensor>& query_taps, const std::vector<Tensor>& render_taps) {
+                                     const std::vector<Tensor>& query_taps, const std::vector<Tensor>& render_taps,
+                                     const MapOptions& options) {
   if (query_taps.size() != render_taps.size()) throw Error("anomaly map: query and render have different tap counts");
+  validate(options);
   const int h = query_input.height, w = query_input.width;
   std::vector<float> sum = squared_difference(query_input, render_input);
+  if (options.colour_weight > 0.0f) {
+    const std::vector<float> colour =
+        colour_difference(imagenet_to_rgb(query_input), imagenet_to_rgb(render_input), options.colour_sigma);
+    for (size_t p = 0; p < sum.size(); ++p) sum[p] += options.colour_weight * colour[p];
+  }
   for (size_t t = 0; t < query_taps.size(); ++t) {
     const Tensor& q = query_taps[t];
     const auto up = resize_bilinear(squared_difference(q, render_taps[t]), q.height, q.width, h, w);
@@ -151,14 +203,15 @@ AnomalyMap anomaly_map_from_features(const Tensor& query_input, const Tensor& re
   return map;
 }
 
-AnomalyMap anomaly_map_reference(const Network& net, const Image& query, const Image& render) {
+AnomalyMap anomaly_map_reference(const Network& net, const Image& query, const Image& render,
+                                 const MapOptions& options) {
   if (query.width != render.width || query.height != render.height)
     throw Error("anomaly map: query and render differ in size");
   const auto qf = forward_reference(net, prepare_input(query, net.input));
   const auto rf = forward_reference(net, prepare_input(render, net.input));
   // The RGB term is ImageNet-normalised (pipeline.md) whatever the backbone's own input is.
   const InputSpec rgb = imagenet_input(net.input.size);
-  return anomaly_map_from_features(prepare_input(query, rgb), prepare_input(render, rgb), qf.taps, rf.taps);
+  return anomaly_map_from_features(prepare_input(query, rgb), prepare_input(render, rgb), qf.taps, rf.taps, options);
 }
 
 }  // namespace splatpose::scoring

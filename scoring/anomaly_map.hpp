@@ -1,9 +1,13 @@
 #pragma once
-// The anomaly map of ../shared/reference/pipeline.md, on the CPU: the reference the
-// device version is tested against.
-//   map = sum_c (q_c - r_c)^2 over the normalised 224 px inputs
+// The anomaly map, on the CPU: the reference the device version is tested against.
+//   map = sum_c (q_c - r_c)^2 over the ImageNet-normalised 224 px inputs
 //       + for each tap: upsample_224(sum_c (qtap_c - rtap_c)^2)   (bilinear, align_corners=false)
+//       + colour_weight * |Lab(blur(q)) - Lab(blur(r))|^2         (the colour term, below)
 //   map = gaussian_blur(map, 9 taps, sigma 4, reflect padding); score = max(map)
+// Without the colour term this is SplatPose's map. The CNN taps barely respond to a change
+// of colour on an unchanged texture (a stain), while the model's own error at unseen views
+// is mostly structure (edges, fine print, sheen): the colour term is what lets a stain
+// stand above it. Measured in scoring/README.md.
 // Min-max normalisation over a test set is eval's job; one pair is scored alone.
 #include <vector>
 
@@ -25,6 +29,21 @@ struct AnomalyMap {
 inline constexpr int kBlurTaps = 9;
 inline constexpr float kBlurSigma = 4.0f;
 
+// The colour term: both 224 px RGB inputs blurred (sigma in pixels, reflect padding), then
+// the squared CIELAB difference (Delta E 1976 squared) per pixel, times the weight.
+struct MapOptions {
+  float colour_weight = 5.0f;  // 0: no colour term (models trained before it, and the paper's map)
+  float colour_sigma = 1.0f;   // at most kMaxColourSigma
+  bool operator==(const MapOptions&) const = default;
+};
+inline constexpr float kMaxColourSigma = 2.3f;  // keeps the blur within the device kernel's 15 taps
+int colour_blur_taps(float sigma);              // 2 ceil(3 sigma) + 1
+// Throws Error naming the bad value.
+void validate(const MapOptions& options);
+
+// |Lab(blur(q)) - Lab(blur(r))|^2 per pixel of two 3 x H x W sRGB tensors in [0, 1].
+std::vector<float> colour_difference(const Tensor& query_rgb, const Tensor& render_rgb, float sigma);
+
 // sum over channels of (a - b)^2 -> one plane (a.height x a.width). Shapes must match.
 std::vector<float> squared_difference(const Tensor& a, const Tensor& b);
 
@@ -45,14 +64,17 @@ std::vector<float> gaussian_kernel(int taps, float sigma);
 std::vector<float> gaussian_blur(const std::vector<float>& plane, int h, int w, int taps = kBlurTaps,
                                  float sigma = kBlurSigma);
 
-// The map from already-computed features: normalised RGB images (3 x S x S) and taps of the
-// same network for query and render. Output is S x S.
+// The map from already-computed features: ImageNet-normalised RGB images (3 x S x S) and
+// taps of the same network for query and render. Output is S x S. The colour term
+// un-normalises the inputs back to RGB.
 AnomalyMap anomaly_map_from_features(const Tensor& query_input, const Tensor& render_input,
-                                     const std::vector<Tensor>& query_taps, const std::vector<Tensor>& render_taps);
+                                     const std::vector<Tensor>& query_taps, const std::vector<Tensor>& render_taps,
+                                     const MapOptions& options = {});
 
 // Full reference: both images (equal size) through prepare_input(net.input) and the
 // reference forward for the taps; the RGB term uses ImageNet-normalised 224 px inputs
 // (imagenet_input), as pipeline.md specifies, even where the backbone expects [-1, 1].
-AnomalyMap anomaly_map_reference(const Network& net, const Image& query, const Image& render);
+AnomalyMap anomaly_map_reference(const Network& net, const Image& query, const Image& render,
+                                 const MapOptions& options = {});
 
 }  // namespace splatpose::scoring

@@ -45,8 +45,12 @@ struct ResizePush {
 };
 constexpr int kMaxBlurTaps = 15;
 struct BlurPush {
-  std::uint32_t w, h, axis, radius;
+  std::uint32_t w, h, axis, radius, planes;
   float k[kMaxBlurTaps];
+};
+struct LabSqdiffPush {
+  float weight;
+  std::uint32_t plane_size, accumulate;
 };
 
 constexpr std::uint32_t kPointwiseTm = 16, kPointwiseTn = 64 * 4;  // pointwise{,_texel}.comp: TM channels x 256 pixels
@@ -267,14 +271,21 @@ void DeviceOps::squared_difference(gpu::Commands& cmd, const gpu::Buffer& pair, 
                groups(plane_size, wg_));
 }
 
+void DeviceOps::lab_squared_difference(gpu::Commands& cmd, const gpu::Buffer& pair, int plane_size,
+                                       const gpu::Buffer& out, bool accumulate, float weight) {
+  LabSqdiffPush p{weight, u32(plane_size), accumulate ? 1u : 0u};
+  cmd.dispatch(kernel("lab_sqdiff", spirv::scoring_lab_sqdiff, 2, sizeof(LabSqdiffPush), {wg_}), {&pair, &out}, p,
+               groups(plane_size, wg_));
+}
+
 void DeviceOps::blur(gpu::Commands& cmd, const gpu::Buffer& in, int h, int w, int taps, float sigma,
-                     const gpu::Buffer& tmp, const gpu::Buffer& out) {
+                     const gpu::Buffer& tmp, const gpu::Buffer& out, int planes) {
   if (taps > kMaxBlurTaps) throw Error("blur: at most " + std::to_string(kMaxBlurTaps) + " taps");
   const std::vector<float> kern = gaussian_kernel(taps, sigma);
-  BlurPush p{u32(w), u32(h), 0, u32(taps / 2), {}};
+  BlurPush p{u32(w), u32(h), 0, u32(taps / 2), u32(planes), {}};
   std::copy(kern.begin(), kern.end(), p.k);
   const gpu::Kernel& k = kernel("blur_axis", spirv::scoring_blur_axis, 2, sizeof(BlurPush), {wg_});
-  const std::size_t n = std::size_t(w) * h;
+  const std::size_t n = std::size_t(w) * h * planes;
   cmd.dispatch(k, {&in, &tmp}, p, groups(n, wg_));
   p.axis = 1;
   cmd.dispatch(k, {&tmp, &out}, p, groups(n, wg_));

@@ -85,9 +85,14 @@ class DeviceOps {
   // weight_c = rgb_weight[c] for c < 3 when given, else 1.
   void squared_difference(gpu::Commands& cmd, const gpu::Buffer& pair, int channels, int plane_size,
                           const gpu::Buffer& out, bool accumulate, const float* rgb_weight = nullptr);
-  // Separable Gaussian (gaussian_kernel(taps, sigma)), reflect padding: x into tmp, y into out.
+  // out (one plane) = / += weight * |Lab(q) - Lab(r)|^2 over a [3][2][plane] pair of sRGB
+  // planes in [0, 1] (CIELAB as srgb_to_lab).
+  void lab_squared_difference(gpu::Commands& cmd, const gpu::Buffer& pair, int plane_size, const gpu::Buffer& out,
+                              bool accumulate, float weight);
+  // Separable Gaussian (gaussian_kernel(taps, sigma)), reflect padding, over `planes`
+  // consecutive h x w planes: x into tmp, y into out (tmp and out hold all planes).
   void blur(gpu::Commands& cmd, const gpu::Buffer& in, int h, int w, int taps, float sigma, const gpu::Buffer& tmp,
-            const gpu::Buffer& out);
+            const gpu::Buffer& out, int planes = 1);
 
  private:
   // The cached kernel `name` with these specialisation constants; also sets last_kernel_.

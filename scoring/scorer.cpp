@@ -47,7 +47,8 @@ struct Scorer::Impl {
   gpu::ScratchBuffer image{*ctx, "scorer image"}, rgb_tmp{*ctx, "scorer resize tmp"}, rgb{*ctx, "scorer rgb 224"},
       input{*ctx, "scorer input"}, means{*ctx, "scorer se means"}, gates{*ctx, "scorer se gates"},
       map_sum{*ctx, "anomaly sum"}, map_tmp{*ctx, "anomaly tmp"}, map{*ctx, "anomaly map"},
-      tap_diff{*ctx, "tap difference"}, tap_tmp{*ctx, "tap upsample tmp"};
+      tap_diff{*ctx, "tap difference"}, tap_tmp{*ctx, "tap upsample tmp"}, colour{*ctx, "colour blurred"},
+      colour_tmp{*ctx, "colour blur tmp"};
   std::vector<gpu::StageTime> times;
 
   Impl(const gpu::Context& c, const Network& net, DeviceOps::Choice kernels)
@@ -193,10 +194,12 @@ static Network checked(Network net) {
 }
 
 Scorer::Scorer(const gpu::Context& ctx, const ScorerOptions& options)
-    : Scorer(ctx, load_backbone(options), options.kernels) {}
+    : Scorer(ctx, load_backbone(options), options.kernels, options.map) {}
 
-Scorer::Scorer(const gpu::Context& ctx, Network network, DeviceOps::Choice kernels)
-    : net_(checked(std::move(network))), impl_(std::make_unique<Impl>(ctx, net_, kernels)) {}
+Scorer::Scorer(const gpu::Context& ctx, Network network, DeviceOps::Choice kernels, MapOptions map)
+    : net_(checked(std::move(network))), map_(map), impl_(std::make_unique<Impl>(ctx, net_, kernels)) {
+  validate(map_);
+}
 
 Scorer::~Scorer() = default;
 
@@ -244,7 +247,17 @@ AnomalyMap Scorer::anomaly_map(const Image& query, const Image& render) {
   const InputSpec imagenet = imagenet_input(s);
   float w[3];
   for (int c = 0; c < 3; ++c) w[c] = 1.0f / (imagenet.std[c] * imagenet.std[c]);
-  m.ops.squared_difference(m.cmd, m.rgb.at_least(4), 3, int(plane), sum, false, w);
+  const gpu::Buffer& rgb = m.rgb.at_least(4);
+  m.ops.squared_difference(m.cmd, rgb, 3, int(plane), sum, false, w);
+  if (map_.colour_weight > 0.0f) {
+    m.cmd.stage("colour");
+    // [3][2][S*S] query/render RGB, blurred plane by plane, into the colour term.
+    const gpu::Buffer& blurred = m.colour.at_least(6 * plane * sizeof(float));
+    m.ops.blur(m.cmd, rgb, s, s, colour_blur_taps(map_.colour_sigma), map_.colour_sigma,
+               m.colour_tmp.at_least(6 * plane * sizeof(float)), blurred, 6);
+    m.ops.lab_squared_difference(m.cmd, blurred, int(plane), sum, true, map_.colour_weight);
+    m.cmd.stage("map");
+  }
   const std::vector<Shape> shapes = net_.layer_shapes(s, s);
   for (const Tap& t : net_.taps) {
     const Shape ts = shapes[t.layer];

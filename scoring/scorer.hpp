@@ -1,6 +1,6 @@
 #pragma once
 // The device scorer: the backbone (a Network, see network.hpp) and the anomaly map of
-// ../shared/reference/pipeline.md run by our compute shaders. Each call records the whole
+// anomaly_map.hpp run by our compute shaders. Each call records the whole
 // job (resize, normalise, every layer, the map) into one command buffer and submits once;
 // device buffers are kept and reused, so after the first image of a size nothing is
 // allocated but the engine's per-submission descriptor sets.
@@ -25,6 +25,7 @@ struct ScorerOptions {
   std::filesystem::path weights;
   std::string backbone = "mobilenet_v2";  // or "efficientnet_b4" (user-supplied weights)
   DeviceOps::Choice kernels;              // default: by device type (benchmarks compare variants)
+  MapOptions map;                         // the anomaly map's colour term
 };
 
 // Where the weights of `backbone` are looked for when ScorerOptions::weights is empty.
@@ -41,7 +42,7 @@ class Scorer {
  public:
   Scorer(const gpu::Context& ctx, const ScorerOptions& options = {});
   // Any network with up to four taps (tests: single layers, random EfficientNet-B4).
-  Scorer(const gpu::Context& ctx, Network network, DeviceOps::Choice kernels = {});
+  Scorer(const gpu::Context& ctx, Network network, DeviceOps::Choice kernels = {}, MapOptions map = {});
   ~Scorer();
   Scorer(const Scorer&) = delete;
   Scorer& operator=(const Scorer&) = delete;
@@ -51,17 +52,19 @@ class Scorer {
   // An already prepared input (channels x H x W, any H, W the network accepts).
   DeviceFeatures features(const Tensor& input);
   // S x S map (S = network input size, 224); score = max. Both RGB [0, 1] of equal size.
-  // Map = ImageNet-normalised RGB squared difference + upsampled tap squared differences,
-  // blurred; the same definition as anomaly_map_reference.
+  // Map = ImageNet-normalised RGB squared difference + upsampled tap squared differences
+  // + the colour term, blurred; the same definition as anomaly_map_reference.
   AnomalyMap anomaly_map(const Image& query, const Image& render);
 
   // GPU time per op kind of the last call (conv2d, depthwise, pointwise, ..., map).
   std::vector<gpu::StageTime> last_stage_times() const;
   const Network& network() const { return net_; }
+  const MapOptions& map_options() const { return map_; }
 
  private:
   struct Impl;
   Network net_;
+  MapOptions map_;
   std::unique_ptr<Impl> impl_;
 };
 

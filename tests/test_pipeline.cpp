@@ -387,6 +387,25 @@ TEST(PipelineErrors, ModelJsonRoundTripAndCorruption) {
   EXPECT_DOUBLE_EQ(back.camera.fx, info.camera.fx);
   EXPECT_EQ(back.holdout_references, info.holdout_references);
   EXPECT_DOUBLE_EQ(*back.threshold, 0.25);
+  EXPECT_EQ(back.map, scoring::MapOptions{}) << "a new model records the current map";
+
+  // A model.json from before the colour term reads with the map it was calibrated with.
+  std::string text = read_text_file(dir / "model.json");
+  const std::size_t at = text.find("  \"scorer\"");
+  ASSERT_NE(at, std::string::npos) << text;
+  std::string old = text;
+  old.erase(at, old.find('\n', old.find('}', at)) - at + 1);
+  { std::ofstream(dir / "model.json") << old; }
+  EXPECT_EQ(pipeline::read_model_info(dir).map.colour_weight, 0.0f) << old;
+  std::string bad = text;
+  bad.insert(bad.find("\"colour_weight\": ") + 17, "-");
+  { std::ofstream(dir / "model.json") << bad; }
+  try {
+    pipeline::read_model_info(dir);
+    FAIL() << "negative colour weight accepted: " << bad;
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("colour weight"), std::string::npos) << e.what();
+  }
   { std::ofstream(dir / "model.json") << "[1, 2"; }
   try {
     pipeline::read_model_info(dir);

@@ -10,6 +10,7 @@
 #include <random>
 
 #include "engine/core/error.hpp"
+#include "engine/dataset/colour.hpp"
 #include "scoring/anomaly_map.hpp"
 #include "scoring/device_ops.hpp"
 #include "scoring/cnn/reference_cnn.hpp"
@@ -436,6 +437,49 @@ TEST_F(ScoringDevice, GaussianBlurReflectAndSquaredDifference) {
   EXPECT_LE(max_abs_diff(out.download<float>(plane), squared_difference(a, b)), 1e-5);
 }
 
+TEST_F(ScoringDevice, ColourTermKernelsMatchTheReference) {
+  gpu::Context& ctx = testkit::context();
+  DeviceOps ops(ctx);
+  gpu::Commands cmd(ctx);
+  // Six planes blurred at once, each as gaussian_blur alone (no bleeding across planes).
+  const int h = 11, w = 9, planes = 6, n = h * w;
+  const std::vector<float> src = random_values(size_t(planes) * n, 810);
+  gpu::Buffer in(ctx, src.size() * 4, "in"), tmp(ctx, src.size() * 4, "tmp"), out(ctx, src.size() * 4, "out");
+  in.upload(src);
+  ops.blur(cmd, in, h, w, colour_blur_taps(1.0f), 1.0f, tmp, out, planes);
+  cmd.submit_and_wait();
+  const std::vector<float> got = out.download<float>(src.size());
+  for (int p = 0; p < planes; ++p) {
+    const std::vector<float> plane(src.begin() + p * n, src.begin() + (p + 1) * n);
+    const std::vector<float> want = gaussian_blur(plane, h, w, colour_blur_taps(1.0f), 1.0f);
+    EXPECT_LE(max_abs_diff(std::vector<float>(got.begin() + p * n, got.begin() + (p + 1) * n), want), 1e-6) << p;
+  }
+  // Lab difference of a [3][2][plane] sRGB pair, weighted, added to what is there.
+  Tensor a(3, 1, n), b(3, 1, n);
+  std::vector<float> pair;
+  for (int c = 0; c < 3; ++c) {
+    const std::vector<float> qa = random_values(n, 820 + c), qb = random_values(n, 830 + c);
+    for (int p = 0; p < n; ++p) {
+      a.plane(c)[p] = 0.5f + 0.5f * qa[p];  // random_values is in [-1, 1]: spread over [0, 1]
+      b.plane(c)[p] = 0.5f + 0.5f * qb[p];
+    }
+    pair.insert(pair.end(), a.plane(c), a.plane(c) + n);
+    pair.insert(pair.end(), b.plane(c), b.plane(c) + n);
+  }
+  gpu::Buffer lab_in(ctx, pair.size() * 4, "pair"), lab_out(ctx, n * 4, "lab out");
+  lab_in.upload(pair);
+  lab_out.upload(std::vector<float>(n, 3.0f));
+  ops.lab_squared_difference(cmd, lab_in, n, lab_out, true, 2.0f);
+  cmd.submit_and_wait();
+  const std::vector<float> lab = lab_out.download<float>(n);
+  for (int p = 0; p < n; ++p) {
+    const Lab x = srgb_to_lab(a.plane(0)[p], a.plane(1)[p], a.plane(2)[p]);
+    const Lab y = srgb_to_lab(b.plane(0)[p], b.plane(1)[p], b.plane(2)[p]);
+    const double want = 3.0 + 2.0 * ((x.L - y.L) * (x.L - y.L) + (x.a - y.a) * (x.a - y.a) + (x.b - y.b) * (x.b - y.b));
+    EXPECT_NEAR(lab[p], want, 1e-4 * want) << p;
+  }
+}
+
 TEST_F(ScoringDevice, MobileNetV2BackboneMatchesReferenceOnRealWeights) {
   SKIP_WITHOUT_WEIGHTS();
   Scorer scorer(ctx(), ScorerOptions{kMobileNetWeights});
@@ -525,6 +569,15 @@ TEST_F(ScoringDevice, AnomalyMapMatchesReferenceOnTinyNetwork) {
   EXPECT_NEAR(got.score, want.score, 1e-5 * want.score);
   EXPECT_THROW(scorer.anomaly_map(query, smooth_image(44, 41)), Error);
   EXPECT_THROW(scorer.anomaly_map(Image(45, 41, 4), render), Error);
+
+  // Without the colour term (models trained before it) the map is the same definition.
+  const MapOptions plain{.colour_weight = 0.0f};
+  Scorer without(ctx(), tiny_map_network(), {}, plain);
+  const AnomalyMap got0 = without.anomaly_map(query, render);
+  const AnomalyMap want0 = anomaly_map_reference(without.network(), query, render, plain);
+  EXPECT_LE(relative_l2(got0.values, want0.values), 1e-5);
+  EXPECT_LT(got0.score, got.score) << "the colour term adds to the planted patch";
+  EXPECT_THROW(Scorer(ctx(), tiny_map_network(), {}, MapOptions{.colour_weight = -1.0f}), Error);
 }
 
 TEST_F(ScoringDevice, AnomalyMapOnMobileNetV2) {

@@ -369,7 +369,7 @@ TEST(ScoringMap, FromFeaturesSumsUpsampledTapsThenBlurs) {
   ri.at(1, 3, 5) = 1.25f;  // RGB difference 1 at (x 5, y 3)
   Tensor qt(2, 4, 4, 0.0f), rt(2, 4, 4, 0.0f);
   rt.at(0, 1, 2) = 2.0f;  // tap difference 4 at tap pixel (x 2, y 1)
-  const AnomalyMap m = anomaly_map_from_features(qi, ri, {qt}, {rt});
+  const AnomalyMap m = anomaly_map_from_features(qi, ri, {qt}, {rt}, MapOptions{.colour_weight = 0.0f});
   ASSERT_EQ(m.width, s);
   ASSERT_EQ(m.height, s);
 
@@ -387,6 +387,61 @@ TEST(ScoringMap, FromFeaturesSumsUpsampledTapsThenBlurs) {
   }
   EXPECT_FLOAT_EQ(m.score, mx);
   EXPECT_THROW(anomaly_map_from_features(qi, ri, {qt}, {}), Error);
+}
+
+// ImageNet-normalised 3 x s x s tensor of one RGB colour.
+Tensor imagenet_colour(int s, float r, float g, float b) {
+  const InputSpec spec = imagenet_input(s);
+  Tensor t(3, s, s);
+  const float rgb[3] = {r, g, b};
+  for (int c = 0; c < 3; ++c)
+    for (std::size_t p = 0; p < t.plane_size(); ++p) t.plane(c)[p] = (rgb[c] - spec.mean[c]) / spec.std[c];
+  return t;
+}
+
+TEST(ScoringMap, ColourTermIsTheSquaredLabDifferenceOfTheBlurredInputs) {
+  // Uniform planes: the blur changes nothing, so every pixel is the hand-computed Delta E^2.
+  // White is L 100, a b 0; black is all 0: Delta E 100.
+  const int s = 8;
+  for (float v : colour_difference(Tensor(3, s, s, 1.0f), Tensor(3, s, s, 0.0f), 1.0f)) EXPECT_NEAR(v, 1e4f, 0.5f);
+  for (float v : colour_difference(Tensor(3, s, s, 0.4f), Tensor(3, s, s, 0.4f), 1.0f)) EXPECT_EQ(v, 0.0f);
+  // Mid grey (0.5) is L 53.39 (CIE 1976 of sRGB 0.5: Y = 0.21404).
+  for (float v : colour_difference(Tensor(3, s, s, 0.5f), Tensor(3, s, s, 0.0f), 1.0f))
+    EXPECT_NEAR(std::sqrt(v), 53.39f, 0.01f);
+
+  // A colour change the features do not see (identical taps) raises the map by
+  // weight x Delta E^2, blurred; the RGB term adds its own part, computed as before.
+  Tensor q = imagenet_colour(s, 0.5f, 0.5f, 0.5f), r = q;
+  const Tensor stained = imagenet_colour(s, 0.6f, 0.5f, 0.5f);
+  for (int c = 0; c < 3; ++c) q.plane(c)[3 * s + 4] = stained.plane(c)[3 * s + 4];
+  const Tensor tap(2, 2, 2, 0.5f);
+  const AnomalyMap without = anomaly_map_from_features(q, r, {tap}, {tap}, MapOptions{.colour_weight = 0.0f});
+  const MapOptions with{.colour_weight = 5.0f, .colour_sigma = 1.0f};
+  const AnomalyMap m = anomaly_map_from_features(q, r, {tap}, {tap}, with);
+  Tensor q_rgb(3, s, s), r_rgb(3, s, s);
+  const InputSpec spec = imagenet_input(s);
+  for (int c = 0; c < 3; ++c)
+    for (std::size_t p = 0; p < q_rgb.plane_size(); ++p) {
+      q_rgb.plane(c)[p] = q.plane(c)[p] * spec.std[c] + spec.mean[c];
+      r_rgb.plane(c)[p] = r.plane(c)[p] * spec.std[c] + spec.mean[c];
+    }
+  std::vector<float> colour = colour_difference(q_rgb, r_rgb, 1.0f);
+  for (float& v : colour) v *= 5.0f;
+  const std::vector<float> colour_blurred = gaussian_blur(colour, s, s);
+  EXPECT_GT(*std::max_element(colour_blurred.begin(), colour_blurred.end()), 1.0f);
+  for (int i = 0; i < s * s; ++i) EXPECT_NEAR(m.values[i], without.values[i] + colour_blurred[i], 1e-3f) << i;
+  EXPECT_GT(m.score, without.score);
+}
+
+TEST(ScoringMap, MapOptionsAreValidated) {
+  EXPECT_NO_THROW(validate(MapOptions{}));
+  EXPECT_NO_THROW(validate(MapOptions{.colour_weight = 0.0f}));
+  EXPECT_THROW(validate(MapOptions{.colour_weight = -1.0f}), Error);
+  EXPECT_THROW(validate(MapOptions{.colour_weight = std::nanf("")}), Error);
+  EXPECT_THROW(validate(MapOptions{.colour_weight = 1.0f, .colour_sigma = 0.0f}), Error);
+  EXPECT_THROW(validate(MapOptions{.colour_weight = 1.0f, .colour_sigma = 3.0f}), Error);
+  EXPECT_EQ(colour_blur_taps(1.0f), 7);
+  EXPECT_LE(colour_blur_taps(kMaxColourSigma), 15);
 }
 
 namespace {

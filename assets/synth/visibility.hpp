@@ -2,16 +2,10 @@
 // How visible a defect is: the colour difference between the defective image and its
 // clean twin (the same pose without the defect) over the defect's mask, in CIEDE2000,
 // the CIE's perceptual colour difference (about 1 at a just-noticeable difference).
+#include "engine/dataset/colour.hpp"
 #include "engine/dataset/image.hpp"
 
 namespace splatpose::synth {
-
-struct Lab {
-  double L = 0, a = 0, b = 0;
-};
-
-// sRGB-encoded RGB in [0, 1] -> CIELAB under D65 (IEC 61966-2-1 transfer curve).
-Lab srgb_to_lab(double r, double g, double b);
 
 // CIEDE2000 with kL = kC = kH = 1 (Sharma, Wu and Dalal 2005).
 double ciede2000(const Lab& x, const Lab& y);

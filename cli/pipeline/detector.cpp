@@ -20,9 +20,9 @@ namespace fs = std::filesystem;
 
 
 struct Detector::Stages {
-  Stages(const gpu::Context& ctx, const fs::path& model_dir, const DetectorOptions& options)
+  Stages(const gpu::Context& ctx, const fs::path& model_dir, const ModelInfo& info, const DetectorOptions& options)
       : localizer(sparse_dir(model_dir), options.localizer), model(ctx), renderer(ctx),
-        scorer(ctx, scoring::ScorerOptions{options.weights}) {}
+        scorer(ctx, scoring::ScorerOptions{.weights = options.weights, .map = info.map}) {}
   sfm::Localizer localizer;
   render::DeviceModel model;
   render::Renderer renderer;
@@ -56,7 +56,11 @@ Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const Det
 Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const ModelInfo& info, const DetectorOptions& options)
     : info_(info), options_(options), model_dir_(model_dir) {
   threshold_ = options.threshold ? options.threshold : info_.threshold;
-  stages_ = std::make_unique<Stages>(ctx, model_dir, options);
+  if (info_.map.colour_weight == 0.0f)
+    spdlog::warn("{}: the model predates the anomaly map's colour term; it is scored with the map it was "
+                 "calibrated with (retrain it for the current scorer)",
+                 model_json_path(model_dir).string());
+  stages_ = std::make_unique<Stages>(ctx, model_dir, info_, options);
   stages_->model.upload(splat::read_ply(point_cloud_path(model_dir)));
 }
 

@@ -27,6 +27,7 @@ void write_model_info(const fs::path& model_dir, const ModelInfo& info) {
   j["holdout_references"] = info.holdout_references;
   j["threshold"] = info.threshold ? nlohmann::ordered_json(*info.threshold) : nlohmann::ordered_json(nullptr);
   j["threshold_rule"] = info.threshold_rule;
+  j["scorer"] = {{"colour_weight", info.map.colour_weight}, {"colour_sigma", info.map.colour_sigma}};
   j["holdout_scores"] = info.holdout_scores;
   if (!info.json_extra.empty()) j["reports"] = nlohmann::ordered_json::parse(info.json_extra);
   write_text_atomically(model_json_path(model_dir), j.dump(2) + "\n");
@@ -64,12 +65,23 @@ ModelInfo read_model_info(const fs::path& model_dir) {
     if (!j.at("threshold").is_null()) info.threshold = j.at("threshold").get<double>();
     info.threshold_rule = j.at("threshold_rule").get<std::string>();
     info.holdout_scores = j.at("holdout_scores").get<std::vector<double>>();
+    if (j.contains("scorer")) {
+      info.map.colour_weight = j["scorer"].at("colour_weight").get<float>();
+      info.map.colour_sigma = j["scorer"].at("colour_sigma").get<float>();
+    } else {
+      info.map.colour_weight = 0.0f;  // the map before the colour term
+    }
     if (j.contains("reports")) info.json_extra = j["reports"].dump();
   } catch (const nlohmann::json::exception& e) {
     fail_file(path, std::string("missing or ill-typed field (") + e.what() + ")");
   }
   if (info.camera.width <= 0 || info.camera.height <= 0 || !(info.camera.fx > 0) || !(info.camera.fy > 0))
     fail_file(path, "camera has a non-positive size or focal length");
+  try {
+    scoring::validate(info.map);
+  } catch (const Error& e) {
+    fail_file(path, std::string("scorer: ") + e.what());
+  }
   return info;
 }
 

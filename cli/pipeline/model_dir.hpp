@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "engine/dataset/camera.hpp"
+#include "scoring/anomaly_map.hpp"
 
 namespace splatpose::pipeline {
 
@@ -24,6 +25,9 @@ struct ModelInfo {
   // Detection threshold on the raw (un-normalised) anomaly map: image score and pixels above
   // it are anomalous. Absent when there were no held-out views.
   std::optional<double> threshold;
+  // The anomaly map the threshold was calibrated with; detect scores with the same. A
+  // model.json without it predates the colour term and reads as colour_weight 0.
+  scoring::MapOptions map;
   std::string threshold_rule;          // how it was chosen, in words
   std::vector<double> holdout_scores;
   std::string json_extra;              // training/SfM reports, free-form JSON object text

@@ -1,5 +1,6 @@
 #version 450
-// One pass of the separable Gaussian blur (x = 0, y = 1) over one plane, with reflect
+// One pass of the separable Gaussian blur (x = 0, y = 1) over `planes` planes of w x h
+// each, with reflect
 // padding (mirror without repeating the edge: index -1 reads 1, index n reads n - 2).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
@@ -11,7 +12,7 @@ const int MAX_TAPS = 15;
 layout(std430, binding = 0) readonly buffer In { float src[]; };
 layout(std430, binding = 1) writeonly buffer Out { float dst[]; };
 layout(push_constant) uniform Push {
-  uint w, h, axis, radius;
+  uint w, h, axis, radius, planes;
   float k[MAX_TAPS];
 };
 
@@ -28,15 +29,18 @@ int reflect_index(int i, int n) {
 
 void main() {
   const uint i = linear_group() * WG + gl_LocalInvocationID.x;
-  if (i >= w * h) return;
-  const uint row = div_small(i, w);
-  const int x = int(i - row * w), y = int(row);
+  const uint n = w * h;
+  if (i >= n * planes) return;
+  const uint plane = div_small(i, n);
+  const uint base = plane * n;
+  const uint row = div_small(i - base, w);
+  const int x = int(i - base - row * w), y = int(row);
   const int r = int(radius);
   float acc = 0.0;
   for (int o = -r; o <= r; ++o) {
     const int sx = axis == 0u ? reflect_index(x + o, int(w)) : x;
     const int sy = axis == 0u ? y : reflect_index(y + o, int(h));
-    acc += k[o + r] * src[uint(sy) * w + uint(sx)];
+    acc += k[o + r] * src[base + uint(sy) * w + uint(sx)];
   }
   dst[i] = acc;
 }

@@ -178,6 +178,28 @@ int main(int argc, char** argv) {
       print_stages(stages_generic);
     }
 
+    // --- the map's colour term: the same pair without it, runs interleaved ---
+    {
+      ScorerOptions plain_options = options;
+      plain_options.map.colour_weight = 0.0f;
+      Scorer plain(ctx, plain_options);
+      plain.anomaly_map(query, render);
+      std::vector<double> wall_with, wall_without, colour_gpu;
+      for (int r = 0; r < runs; ++r) {
+        auto t0 = Clock::now();
+        scorer.anomaly_map(query, render);
+        wall_with.push_back(ms_since(t0));
+        for (const gpu::StageTime& st : scorer.last_stage_times())
+          if (st.name == "colour") colour_gpu.push_back(st.ms);
+        t0 = Clock::now();
+        plain.anomaly_map(query, render);
+        wall_without.push_back(ms_since(t0));
+      }
+      std::printf("  interleaved with and without the colour term: wall %.2f / %.2f ms, colour stage GPU %.2f ms "
+                  "(medians of %d)\n",
+                  median(wall_with), median(wall_without), colour_gpu.empty() ? 0.0 : median(colour_gpu), runs);
+    }
+
     // --- pointwise kernel alone on MobileNetV2's 1x1 layers ---
     const double peak1 = fma_gflops(1, 0.5);
     const unsigned nthreads = std::max(1u, std::thread::hardware_concurrency());

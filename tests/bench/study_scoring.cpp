@@ -1,18 +1,23 @@
 // Which terms of the anomaly map separate the defects from the render's own error?
-// study_scoring --object OBJ --eval EVAL_OUT [--weights FILE]
+// study_scoring --object OBJ --eval EVAL_OUT [--weights FILE] [--inputs | --terms | --model MODEL [--memory]]
 //
 // Reads the pseudo-references an `eval` run wrote (EVAL_OUT/renders/<name>.png, at the
-// model's size), recomputes for every query the map's five terms (ImageNet-normalised RGB
-// and the four taps, each upsampled to 224, unblurred), and prints image AUROC, pixel
-// AUROC and AUPRO for variants of the map: the reference sum, each term alone, each term
-// left out, and terms scaled to an equal mean over all test maps (label-free). A study,
-// not a test: the renders are 8-bit PNGs, so the reference row only approximates eval's.
+// model's size), recomputes for every query the five terms of SplatPose's map (the
+// "reference" rows: ImageNet-normalised RGB and the four taps, each upsampled to 224,
+// unblurred; no colour term), and prints image AUROC, pixel AUROC and AUPRO for variants:
+// the reference sum, each term alone, each term left out, and terms scaled to an equal
+// mean over all test maps (label-free). A study, not a test: the renders are 8-bit PNGs,
+// so the reference row only approximates eval's.
 //
 // --inputs also compares ways of building the terms themselves: the query low-passed
 // (Gaussian, sigma in pixels of the model's size) before the CNN, so detail the model
 // cannot reproduce is not scored, and each term's squared difference taken as the minimum
 // over small shifts of the render (tolerance to misregistration; radius in positions of
 // that term's own grid).
+//
+// --terms adds candidate terms (the squared CIELAB difference of the blurred 224 px images
+// at three blurs, each tap's cosine distance) alone, summed, and added to the reference
+// terms, at weights relative to the reference map's mean and at fixed weights.
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -37,6 +42,7 @@
 #include "scoring/anomaly_map.hpp"
 #include "scoring/cnn/reference_cnn.hpp"
 #include "expected_error.hpp"
+#include "engine/dataset/colour.hpp"
 #include "scoring/scorer.hpp"
 #include "cli/pipeline/model_dir.hpp"
 #include "cli/pipeline/detector.hpp"
@@ -49,8 +55,9 @@ namespace fs = std::filesystem;
 namespace {
 
 constexpr int kSize = pipeline::kMapSize;
-constexpr int kTerms = 5;  // RGB, tap0 .. tap3
-const char* const kTermNames[kTerms] = {"rgb", "tap0 (s2)", "tap1 (s4)", "tap2 (s8)", "tap3 (s16)"};
+constexpr int kTerms = 12;  // RGB, tap0 .. tap3; --terms: Lab, chroma, cosine tap0 .. tap3, mean-abs Lab
+const char* const kTermNames[kTerms] = {"rgb",      "tap0 (s2)", "tap1 (s4)", "tap2 (s8)", "tap3 (s16)", "lab",
+                                        "lab s0.5",   "cos tap0",  "cos tap1",  "cos tap2",  "cos tap3",   "lab s2"};
 
 struct Query {
   std::string name, type;
@@ -76,6 +83,37 @@ Image blur_image(const Image& img, float sigma) {
     for (std::size_t p = 0; p < plane.size(); ++p) plane[p] = img.pixels[p * img.channels + c];
     const auto b = scoring::gaussian_blur(plane, img.height, img.width, taps, sigma);
     for (std::size_t p = 0; p < plane.size(); ++p) out.pixels[p * img.channels + c] = b[p];
+  }
+  return out;
+}
+
+// Both images at 224 px (antialiased resize), blurred by sigma px, then per pixel the squared
+// CIELAB difference: L, a and b (chroma_only: a and b).
+std::vector<float> lab_difference(const Image& q, const Image& r, float sigma, bool chroma_only) {
+  const Image qs = blur_image(resize_image(q, kSize, kSize), sigma);
+  const Image rs = blur_image(resize_image(r, kSize, kSize), sigma);
+  std::vector<float> out(std::size_t(kSize) * kSize);
+  for (std::size_t p = 0; p < out.size(); ++p) {
+    const Lab a = srgb_to_lab(qs.pixels[3 * p], qs.pixels[3 * p + 1], qs.pixels[3 * p + 2]);
+    const Lab b = srgb_to_lab(rs.pixels[3 * p], rs.pixels[3 * p + 1], rs.pixels[3 * p + 2]);
+    const double dl = chroma_only ? 0.0 : a.L - b.L;
+    out[p] = float(dl * dl + (a.a - b.a) * (a.a - b.a) + (a.b - b.b) * (a.b - b.b));
+  }
+  return out;
+}
+
+// 1 - cos(q, r) of the feature vectors at each position (channel-normalised features).
+std::vector<float> cosine_distance(const scoring::Tensor& q, const scoring::Tensor& r) {
+  std::vector<float> out(q.plane_size());
+  for (std::size_t p = 0; p < out.size(); ++p) {
+    double qq = 0, rr = 0, qr = 0;
+    for (int c = 0; c < q.channels; ++c) {
+      const double a = q.plane(c)[p], b = r.plane(c)[p];
+      qq += a * a;
+      rr += b * b;
+      qr += a * b;
+    }
+    out[p] = float(1.0 - qr / std::sqrt(std::max(qq * rr, 1e-20)));
   }
   return out;
 }
@@ -366,11 +404,11 @@ void expected_error_study(const gpu::Context& ctx, scoring::Scorer& scorer, cons
 int main(int argc, char** argv) {
   try {
     fs::path object_dir, eval_dir, weights, model_dir;
-    bool inputs_study = false, memory = false;
+    bool inputs_study = false, memory = false, terms_study = false;
     for (int i = 1; i < argc; ++i) {
       const std::string a = argv[i];
-      if (a == "--inputs" || a == "--memory") {
-        (a == "--inputs" ? inputs_study : memory) = true;
+      if (a == "--inputs" || a == "--memory" || a == "--terms") {
+        (a == "--inputs" ? inputs_study : a == "--memory" ? memory : terms_study) = true;
         continue;
       }
       if (i + 1 >= argc) throw Error("option " + a + " needs a value");
@@ -396,7 +434,7 @@ int main(int argc, char** argv) {
       p.render_features = scorer.features(p.render);
       pairs.push_back(std::move(p));
     }
-    auto build = [&](const Inputs& in) {
+    auto build = [&](const Inputs& in, bool extra = false) {
       std::vector<Query> out;
       for (const Pair& p : pairs) {
         const Image query = blur_image(p.query, in.query_sigma);
@@ -409,6 +447,16 @@ int main(int argc, char** argv) {
           q.terms[t + 1] = scoring::resize_bilinear(
               scoring::squared_difference_min_shift(a, p.render_features.taps[t], in.shift[t + 1]), a.height, a.width,
               kSize, kSize);
+          if (extra)
+            q.terms[t + 7] = scoring::resize_bilinear(cosine_distance(a, p.render_features.taps[t]), a.height, a.width,
+                                                      kSize, kSize);
+        }
+        if (extra) {
+          q.terms[5] = lab_difference(query, p.render, 1.0f, false);
+          q.terms[6] = lab_difference(query, p.render, 0.5f, false);
+          q.terms[11] = lab_difference(query, p.render, 2.0f, false);
+        } else {
+          for (int t = 5; t < kTerms; ++t) q.terms[t].assign(std::size_t(kSize) * kSize, 0.0f);
         }
         out.push_back(std::move(q));
       }
@@ -438,7 +486,7 @@ int main(int argc, char** argv) {
       }
       return 0;
     }
-    std::vector<Query> queries = build(Inputs{"reference"});
+    std::vector<Query> queries = build(Inputs{"reference"}, terms_study);
     std::printf("%zu queries of %s, renders from %s\n", queries.size(), object_dir.c_str(), eval_dir.c_str());
     if (memory) {
       if (model_dir.empty()) throw Error("--memory needs --model (its reference views form the memory)");
@@ -455,22 +503,49 @@ int main(int argc, char** argv) {
     for (const Query& q : queries)
       for (int t = 0; t < kTerms; ++t)
         mean[t] += std::accumulate(q.terms[t].begin(), q.terms[t].end(), 0.0) / q.terms[t].size() / queries.size();
-    const double total = std::accumulate(mean.begin(), mean.end(), 0.0);
+    const double total = std::accumulate(mean.begin(), mean.begin() + 5, 0.0);  // the reference map's terms
     for (int t = 0; t < kTerms; ++t) std::printf("  %-11s mean %.4g (%.1f %% of the sum)\n", kTermNames[t], mean[t], 100 * mean[t] / total);
 
+    if (terms_study) {
+      auto scaled = [&](const std::string& name, std::array<double, kTerms> w, Pooling pool = Pooling::kMax) {
+        // w in units of "equal mean to the reference map's mean".
+        Variant v{name, {}};
+        for (int t = 0; t < kTerms; ++t) v.weight[t] = w[t] == 0 ? 0 : w[t] * total / mean[t];
+        v.pooling = pool;
+        evaluate(queries, v);
+      };
+      evaluate(queries, {"reference (all weights 1)", {1, 1, 1, 1, 1}});
+      for (int t = 5; t < kTerms; ++t) {
+        std::array<double, kTerms> w{};
+        w[t] = 1;
+        scaled(std::string(kTermNames[t]) + " alone", w);
+      }
+      scaled("cos taps, equal", {0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1});
+      // Fixed weights on the Lab term (what a product default can use), at three blurs.
+      for (int t : {5, 6, 11})
+        for (double w : {3.5, 5.0, 7.0, 10.0}) {
+          Variant v{"reference + " + std::to_string(w).substr(0, 4) + " " + kTermNames[t], {1, 1, 1, 1, 1}};
+          v.weight[t] = w;
+          evaluate(queries, v);
+          v.pooling = Pooling::kMaxMinusP90;
+          v.name += ", max - p90";
+          evaluate(queries, v);
+        }
+      return 0;
+    }
     std::vector<Variant> variants{{"reference (all weights 1)", {1, 1, 1, 1, 1}}};
-    for (int t = 0; t < kTerms; ++t) {
+    for (int t = 0; t < 5; ++t) {
       Variant v{std::string(kTermNames[t]) + " alone", {0, 0, 0, 0, 0}};
       v.weight[t] = 1;
       variants.push_back(v);
     }
-    for (int t = 0; t < kTerms; ++t) {
+    for (int t = 0; t < 5; ++t) {
       Variant v{std::string("without ") + kTermNames[t], {1, 1, 1, 1, 1}};
       v.weight[t] = 0;
       variants.push_back(v);
     }
     Variant equal{"equal means", {}};
-    for (int t = 0; t < kTerms; ++t) equal.weight[t] = 1.0 / mean[t];
+    for (int t = 0; t < 5; ++t) equal.weight[t] = 1.0 / mean[t];
     variants.push_back(equal);
     for (float sigma : {2.0f, 8.0f}) {
       Variant v{"reference, blur sigma " + std::to_string(int(sigma)) + " (" + std::to_string(4 * int(sigma) + 1) + " taps)",
