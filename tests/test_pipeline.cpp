@@ -8,6 +8,7 @@
 
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
+#include "engine/core/folder_lock.hpp"
 #include "engine/dataset/image.hpp"
 #include "cli/pipeline/model_dir.hpp"
 #include "testkit/testkit.hpp"
@@ -81,6 +82,41 @@ TEST_F(Pipeline, TrainWritesACompleteModel) {
   ASSERT_TRUE(info.threshold.has_value());
   EXPECT_GT(*info.threshold, 0.0);
   EXPECT_EQ(info.holdout_scores.size(), info.holdout_references.size());
+  EXPECT_EQ(info.map, scoring::MapOptions{}) << "the threshold is calibrated with the default map";
+}
+
+TEST_F(Pipeline, RetrainKeepsTheOldModelUntilTheNewOneIsComplete) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  const fs::path dir = testkit::temp_dir("retrain");
+  fs::copy(model(), dir / "model", fs::copy_options::recursive);
+  const std::string before = read_text_file(dir / "model" / "model.json");
+  // A run that fails (no COLMAP) leaves the finished model as it was.
+  auto r = run_cli({"--quiet", "train", "--data", obj().string(), "--out", (dir / "model").string(), "--colmap",
+                    "/nonexistent/colmap", "--iterations", "5"});
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_EQ(read_text_file(dir / "model" / "model.json"), before);
+  EXPECT_NO_THROW(pipeline::read_model_info(dir / "model"));
+  EXPECT_EQ(fs::file_size(dir / "model" / "point_cloud.ply"), fs::file_size(model() / "point_cloud.ply"));
+  EXPECT_TRUE(fs::is_directory(dir / "model" / "sparse"));
+  // One that completes replaces it and leaves no staging folder behind.
+  r = run_cli({"--quiet", "train", "--data", obj().string(), "--out", (dir / "model").string(), "--iterations", "20",
+               "--seed", "2"}, 600);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(pipeline::read_model_info(dir / "model").iterations, 20);
+  EXPECT_FALSE(fs::exists(dir / "model" / ".new"));
+  EXPECT_TRUE(fs::exists(dir / "model" / "point_cloud.ply"));
+}
+
+TEST_F(Pipeline, TwoTrainingsIntoOneFolderCannotMix) {
+  const fs::path dir = testkit::temp_dir("locked") / "model";
+  const FolderLock held(dir);  // what a running `train` holds
+  auto r = run_cli({"--quiet", "train", "--data", obj().string(), "--out", dir.string(), "--iterations", "5"});
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_NE(r.output.find("in use by another splatpose run"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find(dir.string()), std::string::npos) << r.output;
+  EXPECT_EQ(count_lines(r.output), 1) << r.output;
+  EXPECT_FALSE(fs::exists(dir / "model.json"));
+  EXPECT_FALSE(fs::exists(dir / "sparse"));
 }
 
 TEST_F(Pipeline, EvalMetricsAgreeWithScoresCsv) {
@@ -413,6 +449,19 @@ TEST(PipelineErrors, ModelJsonRoundTripAndCorruption) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("model.json"), std::string::npos) << e.what();
   }
+}
+
+TEST(PipelineErrors, TrainRefusesAFolderThatIsNotAModel) {
+  const fs::path dir = testkit::temp_dir("not_a_model");
+  fs::create_directories(dir / "photos");
+  { std::ofstream(dir / "photos" / "notes.txt") << "keep me"; }
+  auto r = run_cli({"--quiet", "train", "--data", (dir / "no-such-object").string(), "--out", (dir / "photos").string(),
+                    "--iterations", "5"});
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_NE(r.output.find("is not empty and holds no splatpose model"), std::string::npos) << r.output;
+  EXPECT_EQ(count_lines(r.output), 1) << r.output;
+  EXPECT_EQ(read_text_file(dir / "photos" / "notes.txt"), "keep me");
+  EXPECT_FALSE(fs::exists(dir / "photos" / "sparse"));
 }
 
 TEST(PipelineErrors, MissingColmapStopsTrainWithItsName) {

@@ -8,6 +8,7 @@
 
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
+#include "engine/core/folder_lock.hpp"
 #include "engine/dataset/madsim.hpp"
 #include "cli/pipeline/detector.hpp"
 #include "engine/splat/ply.hpp"
@@ -18,6 +19,8 @@ namespace fs = std::filesystem;
 using json = nlohmann::ordered_json;
 
 namespace {
+
+constexpr const char* kStagingName = ".new";  // OUT/.new: a model being trained to replace OUT's
 
 struct Split {
   std::vector<int> sfm, holdout;
@@ -111,39 +114,97 @@ splat::GaussianModel initial_model_from_sfm(const sfm::SparsePoints& points, con
   return model;
 }
 
+// What train may write into: a new or empty folder, a model it made, or an interrupted run
+// of it. Anything else is refused before a file is touched.
+void check_output_folder(const fs::path& out) {
+  std::error_code ec;
+  if (!fs::exists(out, ec)) return;
+  if (!fs::is_directory(out, ec)) fail_file(out, "exists and is not a folder");
+  bool empty = true, ours = false;
+  for (const fs::directory_entry& e : fs::directory_iterator(out, ec)) {
+    const std::string name = e.path().filename().string();
+    if (name == FolderLock::lock_path(out).filename().string()) continue;
+    empty = false;
+    if (name == "model.json" || name == "sfm_done.json" || name == "checkpoint" || name == kStagingName) ours = true;
+  }
+  if (ec) fail_file(out, "cannot be listed (" + ec.message() + ")");
+  if (!empty && !ours)
+    fail_file(out, "is not empty and holds no splatpose model; train writes only into a new or empty folder "
+                   "or over a model it made");
+}
+
+// A finished model in OUT stays usable until its replacement is complete: the new one is
+// trained in OUT/.new (kept by --resume if interrupted) and moved in at the end.
+fs::path working_folder(const fs::path& out, bool resume) {
+  std::error_code ec;
+  const fs::path staging = out / kStagingName;
+  if (resume && fs::is_directory(staging, ec)) return staging;
+  if (!fs::exists(model_json_path(out), ec) || resume) return out;
+  fs::remove_all(staging, ec);  // a replacement that was interrupted and not resumed
+  if (ec) fail_file(staging, "cannot be removed (" + ec.message() + ")");
+  fs::create_directories(staging, ec);
+  if (ec) fail_file(staging, "cannot be created (" + ec.message() + ")");
+  return staging;
+}
+
+// Moves the complete model in `staging` over the one in `out`: the old model.json goes
+// first (from then on OUT reads as incomplete, never as a mix), the new one last.
+void replace_model(const fs::path& staging, const fs::path& out) {
+  auto move = [&](const fs::path& name) {
+    std::error_code ec;
+    fs::remove_all(out / name, ec);
+    if (ec) fail_file(out / name, "cannot be removed to make way for the new model (" + ec.message() + ")");
+    fs::rename(staging / name, out / name, ec);
+    if (ec) fail_file(staging / name, "cannot be moved into " + out.string() + " (" + ec.message() + ")");
+  };
+  std::error_code ec;
+  fs::remove(model_json_path(out), ec);
+  if (ec) fail_file(model_json_path(out), "cannot be removed (" + ec.message() + ")");
+  const fs::path model_json = model_json_path(staging).filename();
+  std::vector<fs::path> names;
+  for (const fs::directory_entry& e : fs::directory_iterator(staging))
+    if (e.path().filename() != model_json) names.push_back(e.path().filename());
+  for (const fs::path& name : names) move(name);
+  move(model_json);
+  fs::remove_all(staging, ec);
+}
+
 }  // namespace
 
 TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& options) {
   // SfM and localisation work at the files' resolution (features need the detail); 3DGS
   // trains and renders at --size (the scorer sees 224 px anyway).
+  check_output_folder(options.out);
+  const FolderLock lock(options.out);  // a second run on OUT fails here, before touching anything
   const MadSimObject full = open_madsim(options.data);
   const MadSimObject object = at_load_size(full, options.size);
   if (object.references.empty()) fail_file(options.data, "has no reference views");
   const Split split = split_references(int(object.references.size()), options.ref_fraction, options.train.seed);
 
   std::error_code ec;
-  fs::create_directories(options.out, ec);
-  if (ec) fail_file(options.out, "cannot be created (" + ec.message() + ")");
+  const fs::path work = working_folder(options.out, options.resume);
+  if (work != options.out)
+    spdlog::info("{} holds a model: training in {}, which replaces it once complete", options.out.string(), work.string());
   // A new run must not leave an older model.json claiming the new files.
-  fs::remove(model_json_path(options.out), ec);
+  fs::remove(model_json_path(work), ec);
 
   std::vector<std::string> sfm_names;
   for (int i : split.sfm) sfm_names.push_back(object.references[i].name);
 
   TrainModelResult result;
-  const fs::path sfm_marker = options.out / "sfm_done.json";
+  const fs::path sfm_marker = work / "sfm_done.json";
   bool have_sfm = false;
   if (options.resume && fs::exists(sfm_marker, ec)) {
     const json j = json::parse(read_text_file(sfm_marker), nullptr, false);
     if (!j.is_discarded() && j.value("references", std::vector<std::string>{}) == sfm_names && j.contains("report")) {
       result.sfm = sfm_report_from_json(j["report"]);
       have_sfm = true;
-      spdlog::info("resume: reusing the SfM model in {}", sparse_dir(options.out).string());
+      spdlog::info("resume: reusing the SfM model in {}", sparse_dir(work).string());
     }
   }
   if (!have_sfm) {
     spdlog::info("SfM: {} reference views (known poses), {} held out", split.sfm.size(), split.holdout.size());
-    result.sfm = sfm::build_reference_model(full, split.sfm, sparse_dir(options.out), options.sfm);
+    result.sfm = sfm::build_reference_model(full, split.sfm, sparse_dir(work), options.sfm);
     write_text_atomically(sfm_marker, json{{"references", sfm_names}, {"report", sfm_report_json(result.sfm)}}.dump(2));
   }
   spdlog::info("SfM: {} points, {:.2f} px mean reprojection error, {:.1f} s", result.sfm.points,
@@ -158,9 +219,9 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
 
   splat::GaussianModel init;
   if (options.init == "sfm") {
-    const sfm::SparsePoints points = sfm::read_sparse_points(sparse_dir(options.out));
+    const sfm::SparsePoints points = sfm::read_sparse_points(sparse_dir(work));
     if (points.xyz.size() < 100)
-      fail_file(sparse_dir(options.out), "has only " + std::to_string(points.xyz.size()) +
+      fail_file(sparse_dir(work), "has only " + std::to_string(points.xyz.size()) +
                                              " SfM points (too few to initialise 3DGS; try --init random)");
     init = initial_model_from_sfm(points, views);
   } else if (options.init == "random") {
@@ -171,10 +232,10 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   spdlog::info("3DGS: {} initial Gaussians ({}), {} iterations", init.size(), options.init, options.train.iterations);
 
   train::TrainOptions topt = options.train;
-  topt.checkpoint_dir = options.out / "checkpoint";
+  topt.checkpoint_dir = work / "checkpoint";
   topt.resume = options.resume && fs::exists(topt.checkpoint_dir, ec);
   result.train = train::train_gaussians(ctx, views, init, topt);
-  splat::write_ply(point_cloud_path(options.out), result.train.model);
+  splat::write_ply(point_cloud_path(work), result.train.model);
   if (result.train.interrupted) {
     result.interrupted = true;
     spdlog::warn("interrupted at iteration {}: checkpoint in {} (continue with --resume)", result.train.iterations_done,
@@ -195,7 +256,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   if (!split.holdout.empty()) {
     DetectorOptions dopt;
     dopt.weights = options.weights;
-    Detector detector(ctx, options.out, info, dopt);
+    Detector detector(ctx, work, info, dopt);
     std::vector<fs::path> paths;
     for (int i : split.holdout) paths.push_back(object.references[i].image_path);
     double highest = 0;
@@ -229,7 +290,8 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   t["stage_ms_per_iteration"] = stages;
   reports["train"] = t;
   info.json_extra = reports.dump();
-  write_model_info(options.out, info);
+  write_model_info(work, info);
+  if (work != options.out) replace_model(work, options.out);
   return result;
 }
 

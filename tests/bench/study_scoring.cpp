@@ -57,7 +57,7 @@ namespace {
 constexpr int kSize = pipeline::kMapSize;
 constexpr int kTerms = 12;  // RGB, tap0 .. tap3; --terms: Lab, chroma, cosine tap0 .. tap3, mean-abs Lab
 const char* const kTermNames[kTerms] = {"rgb",      "tap0 (s2)", "tap1 (s4)", "tap2 (s8)", "tap3 (s16)", "lab",
-                                        "lab s0.5",   "cos tap0",  "cos tap1",  "cos tap2",  "cos tap3",   "lab s2"};
+                                        "lab shift1",   "cos tap0",  "cos tap1",  "cos tap2",  "cos tap3",   "lab shift2"};
 
 struct Query {
   std::string name, type;
@@ -102,6 +102,17 @@ std::vector<float> lab_difference(const Image& q, const Image& r, float sigma, b
   return out;
 }
 
+// Both images at 224 px, blurred by sigma px, as a 3 x 224 x 224 CIELAB tensor.
+scoring::Tensor lab_tensor(const Image& img, float sigma) {
+  const Image b = blur_image(resize_image(img, kSize, kSize), sigma);
+  scoring::Tensor t(3, kSize, kSize);
+  for (std::size_t p = 0; p < t.plane_size(); ++p) {
+    const Lab l = srgb_to_lab(b.pixels[3 * p], b.pixels[3 * p + 1], b.pixels[3 * p + 2]);
+    t.plane(0)[p] = float(l.L), t.plane(1)[p] = float(l.a), t.plane(2)[p] = float(l.b);
+  }
+  return t;
+}
+
 // 1 - cos(q, r) of the feature vectors at each position (channel-normalised features).
 std::vector<float> cosine_distance(const scoring::Tensor& q, const scoring::Tensor& r) {
   std::vector<float> out(q.plane_size());
@@ -136,7 +147,7 @@ const char* pooling_name(Pooling p) {
 
 // How the blurred map is standardised by the model's expected error X at that pose
 // (scoring/expected_error.hpp): none, map / (X + tau), or map - kappa X.
-enum class Standardise { kNone, kDivide, kSubtract, kMemorySum, kMemoryProduct, kMemoryMin, kMemoryAlone };
+enum class Standardise { kNone, kDivide, kSubtract, kMinusP90, kMemorySum, kMemoryProduct, kMemoryMin, kMemoryAlone };
 
 struct Variant {
   std::string name;
@@ -198,6 +209,14 @@ void evaluate(const std::vector<Query>& queries, const Variant& v) {
           default: m[p] = float(k); break;
         }
       }
+    } else if (v.standardise == Standardise::kMinusP90) {
+      // The whole map less its own 90th percentile: score (max) and pixels stay comparable
+      // with one threshold.
+      std::vector<float>& m = set.maps.back();
+      std::vector<float> sorted = m;
+      std::nth_element(sorted.begin(), sorted.begin() + sorted.size() * 9 / 10, sorted.end());
+      const float p90 = sorted[sorted.size() * 9 / 10];
+      for (float& x : m) x -= p90;
     } else if (v.standardise != Standardise::kNone) {
       std::vector<float>& m = set.maps.back();
       for (std::size_t p = 0; p < m.size(); ++p)
@@ -453,8 +472,9 @@ int main(int argc, char** argv) {
         }
         if (extra) {
           q.terms[5] = lab_difference(query, p.render, 1.0f, false);
-          q.terms[6] = lab_difference(query, p.render, 0.5f, false);
-          q.terms[11] = lab_difference(query, p.render, 2.0f, false);
+          const scoring::Tensor ql = lab_tensor(query, 1.0f), rl = lab_tensor(p.render, 1.0f);
+          q.terms[6] = scoring::squared_difference_min_shift(ql, rl, 1);
+          q.terms[11] = scoring::squared_difference_min_shift(ql, rl, 2);
         } else {
           for (int t = 5; t < kTerms; ++t) q.terms[t].assign(std::size_t(kSize) * kSize, 0.0f);
         }
@@ -521,15 +541,20 @@ int main(int argc, char** argv) {
         scaled(std::string(kTermNames[t]) + " alone", w);
       }
       scaled("cos taps, equal", {0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1});
-      // Fixed weights on the Lab term (what a product default can use), at three blurs.
+      // Fixed weights on the Lab term (what a product default can use), with shift tolerance.
       for (int t : {5, 6, 11})
-        for (double w : {3.5, 5.0, 7.0, 10.0}) {
+        for (double w : {5.0, 7.0}) {
           Variant v{"reference + " + std::to_string(w).substr(0, 4) + " " + kTermNames[t], {1, 1, 1, 1, 1}};
           v.weight[t] = w;
           evaluate(queries, v);
-          v.pooling = Pooling::kMaxMinusP90;
-          v.name += ", max - p90";
-          evaluate(queries, v);
+          Variant p = v;
+          p.pooling = Pooling::kMaxMinusP90;
+          p.name += ", max - p90";
+          evaluate(queries, p);
+          Variant m = v;
+          m.standardise = Standardise::kMinusP90;
+          m.name += ", map - p90";
+          evaluate(queries, m);
         }
       return 0;
     }
