@@ -135,6 +135,14 @@ std::vector<float> gaussian_blur(const std::vector<float>& plane, int h, int w, 
   return out;
 }
 
+float percentile_90(const std::vector<float>& values) {
+  if (values.empty()) throw Error("percentile of an empty map");
+  std::vector<float> sorted = values;
+  const auto at = sorted.begin() + std::ptrdiff_t(sorted.size() * 9 / 10);
+  std::nth_element(sorted.begin(), at, sorted.end());
+  return *at;
+}
+
 int colour_blur_taps(float sigma) { return 2 * int(std::ceil(3.0f * sigma)) + 1; }
 
 void validate(const MapOptions& o) {
@@ -199,6 +207,10 @@ AnomalyMap anomaly_map_from_features(const Tensor& query_input, const Tensor& re
   map.width = w;
   map.height = h;
   map.values = gaussian_blur(sum, h, w);
+  if (options.subtract_p90) {
+    const float p90 = percentile_90(map.values);
+    for (float& v : map.values) v -= p90;
+  }
   map.score = *std::max_element(map.values.begin(), map.values.end());
   return map;
 }

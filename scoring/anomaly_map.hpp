@@ -3,8 +3,10 @@
 //   map = sum_c (q_c - r_c)^2 over the ImageNet-normalised 224 px inputs
 //       + for each tap: upsample_224(sum_c (qtap_c - rtap_c)^2)   (bilinear, align_corners=false)
 //       + colour_weight * |Lab(blur(q)) - Lab(blur(r))|^2         (the colour term, below)
-//   map = gaussian_blur(map, 9 taps, sigma 4, reflect padding); score = max(map)
-// Without the colour term this is SplatPose's map. The CNN taps barely respond to a change
+//   map = gaussian_blur(map, 9 taps, sigma 4, reflect padding)
+//   map = map - p90(map)                                           (subtract_p90)
+//   score = max(map)
+// Without the colour term and the p90 this is SplatPose's map. The CNN taps barely respond to a change
 // of colour on an unchanged texture (a stain), while the model's own error at unseen views
 // is mostly structure (edges, fine print, sheen): the colour term is what lets a stain
 // stand above it. Measured in scoring/README.md.
@@ -34,12 +36,19 @@ inline constexpr float kBlurSigma = 4.0f;
 struct MapOptions {
   float colour_weight = 5.0f;  // 0: no colour term (models trained before it, and the paper's map)
   float colour_sigma = 1.0f;   // at most kMaxColourSigma
+  // Subtract the map's own 90th percentile (a per-image offset: whatever the whole image
+  // shares, e.g. a render that is off everywhere, is not a defect). Image score and pixel
+  // threshold stay on the same scale. false: models trained before it.
+  bool subtract_p90 = true;
   bool operator==(const MapOptions&) const = default;
 };
 inline constexpr float kMaxColourSigma = 2.3f;  // keeps the blur within the device kernel's 15 taps
 int colour_blur_taps(float sigma);              // 2 ceil(3 sigma) + 1
 // Throws Error naming the bad value.
 void validate(const MapOptions& options);
+
+// The value below which 90 % of the map lies (element size * 9 / 10 of the sorted values).
+float percentile_90(const std::vector<float>& values);
 
 // |Lab(blur(q)) - Lab(blur(r))|^2 per pixel of two 3 x H x W sRGB tensors in [0, 1].
 std::vector<float> colour_difference(const Tensor& query_rgb, const Tensor& render_rgb, float sigma);

@@ -432,7 +432,8 @@ TEST(PipelineErrors, ModelJsonRoundTripAndCorruption) {
   std::string old = text;
   old.erase(at, old.find('\n', old.find('}', at)) - at + 1);
   { std::ofstream(dir / "model.json") << old; }
-  EXPECT_EQ(pipeline::read_model_info(dir).map.colour_weight, 0.0f) << old;
+  EXPECT_EQ(pipeline::read_model_info(dir).map, (scoring::MapOptions{.colour_weight = 0.0f, .subtract_p90 = false}))
+      << old;
   std::string bad = text;
   bad.insert(bad.find("\"colour_weight\": ") + 17, "-");
   { std::ofstream(dir / "model.json") << bad; }

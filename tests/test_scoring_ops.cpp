@@ -369,7 +369,8 @@ TEST(ScoringMap, FromFeaturesSumsUpsampledTapsThenBlurs) {
   ri.at(1, 3, 5) = 1.25f;  // RGB difference 1 at (x 5, y 3)
   Tensor qt(2, 4, 4, 0.0f), rt(2, 4, 4, 0.0f);
   rt.at(0, 1, 2) = 2.0f;  // tap difference 4 at tap pixel (x 2, y 1)
-  const AnomalyMap m = anomaly_map_from_features(qi, ri, {qt}, {rt}, MapOptions{.colour_weight = 0.0f});
+  const MapOptions splatpose_map{.colour_weight = 0.0f, .subtract_p90 = false};
+  const AnomalyMap m = anomaly_map_from_features(qi, ri, {qt}, {rt}, splatpose_map);
   ASSERT_EQ(m.width, s);
   ASSERT_EQ(m.height, s);
 
@@ -415,8 +416,9 @@ TEST(ScoringMap, ColourTermIsTheSquaredLabDifferenceOfTheBlurredInputs) {
   const Tensor stained = imagenet_colour(s, 0.6f, 0.5f, 0.5f);
   for (int c = 0; c < 3; ++c) q.plane(c)[3 * s + 4] = stained.plane(c)[3 * s + 4];
   const Tensor tap(2, 2, 2, 0.5f);
-  const AnomalyMap without = anomaly_map_from_features(q, r, {tap}, {tap}, MapOptions{.colour_weight = 0.0f});
-  const MapOptions with{.colour_weight = 5.0f, .colour_sigma = 1.0f};
+  const AnomalyMap without =
+      anomaly_map_from_features(q, r, {tap}, {tap}, MapOptions{.colour_weight = 0.0f, .subtract_p90 = false});
+  const MapOptions with{.colour_weight = 5.0f, .colour_sigma = 1.0f, .subtract_p90 = false};
   const AnomalyMap m = anomaly_map_from_features(q, r, {tap}, {tap}, with);
   Tensor q_rgb(3, s, s), r_rgb(3, s, s);
   const InputSpec spec = imagenet_input(s);
@@ -431,6 +433,26 @@ TEST(ScoringMap, ColourTermIsTheSquaredLabDifferenceOfTheBlurredInputs) {
   EXPECT_GT(*std::max_element(colour_blurred.begin(), colour_blurred.end()), 1.0f);
   for (int i = 0; i < s * s; ++i) EXPECT_NEAR(m.values[i], without.values[i] + colour_blurred[i], 1e-3f) << i;
   EXPECT_GT(m.score, without.score);
+}
+
+TEST(ScoringMap, SubtractP90ShiftsTheMapByItsOwnPercentile) {
+  const int s = 20;
+  Tensor q(3, s, s, 0.1f), r(3, s, s, 0.1f);
+  for (int y = 0; y < s; ++y)
+    for (int x = 0; x < s; ++x) r.at(0, y, x) = 0.1f + 0.01f * float(x + y);  // a ramp: distinct values
+  r.at(2, 5, 5) = 2.0f;
+  const Tensor tap(1, 5, 5, 0.0f);
+  const AnomalyMap plain = anomaly_map_from_features(q, r, {tap}, {tap}, MapOptions{.subtract_p90 = false});
+  const AnomalyMap m = anomaly_map_from_features(q, r, {tap}, {tap}, MapOptions{});
+  // The 90th percentile by hand: the value at index 360 of the 400 sorted values.
+  std::vector<float> sorted = plain.values;
+  std::sort(sorted.begin(), sorted.end());
+  const float p90 = sorted[360];
+  EXPECT_EQ(percentile_90(plain.values), p90);
+  for (int i = 0; i < s * s; ++i) EXPECT_FLOAT_EQ(m.values[i], plain.values[i] - p90) << i;
+  EXPECT_FLOAT_EQ(m.score, plain.score - p90);
+  EXPECT_GT(m.score, 0.0f);
+  EXPECT_THROW(percentile_90({}), Error);
 }
 
 TEST(ScoringMap, MapOptionsAreValidated) {

@@ -56,7 +56,7 @@ Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const Det
 Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const ModelInfo& info, const DetectorOptions& options)
     : info_(info), options_(options), model_dir_(model_dir) {
   threshold_ = options.threshold ? options.threshold : info_.threshold;
-  if (info_.map.colour_weight == 0.0f)
+  if (info_.map.colour_weight == 0.0f && !info_.map.subtract_p90)
     spdlog::warn("{}: the model predates the anomaly map's colour term; it is scored with the map it was "
                  "calibrated with (retrain it for the current scorer)",
                  model_json_path(model_dir).string());

@@ -27,7 +27,9 @@ void write_model_info(const fs::path& model_dir, const ModelInfo& info) {
   j["holdout_references"] = info.holdout_references;
   j["threshold"] = info.threshold ? nlohmann::ordered_json(*info.threshold) : nlohmann::ordered_json(nullptr);
   j["threshold_rule"] = info.threshold_rule;
-  j["scorer"] = {{"colour_weight", info.map.colour_weight}, {"colour_sigma", info.map.colour_sigma}};
+  j["scorer"] = {{"colour_weight", info.map.colour_weight},
+                 {"colour_sigma", info.map.colour_sigma},
+                 {"subtract_p90", info.map.subtract_p90}};
   j["holdout_scores"] = info.holdout_scores;
   if (!info.json_extra.empty()) j["reports"] = nlohmann::ordered_json::parse(info.json_extra);
   write_text_atomically(model_json_path(model_dir), j.dump(2) + "\n");
@@ -68,8 +70,10 @@ ModelInfo read_model_info(const fs::path& model_dir) {
     if (j.contains("scorer")) {
       info.map.colour_weight = j["scorer"].at("colour_weight").get<float>();
       info.map.colour_sigma = j["scorer"].at("colour_sigma").get<float>();
-    } else {
-      info.map.colour_weight = 0.0f;  // the map before the colour term
+      info.map.subtract_p90 = j["scorer"].at("subtract_p90").get<bool>();
+    } else {  // the map before the colour term and the p90
+      info.map.colour_weight = 0.0f;
+      info.map.subtract_p90 = false;
     }
     if (j.contains("reports")) info.json_extra = j["reports"].dump();
   } catch (const nlohmann::json::exception& e) {

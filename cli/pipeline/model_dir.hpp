@@ -26,7 +26,8 @@ struct ModelInfo {
   // it are anomalous. Absent when there were no held-out views.
   std::optional<double> threshold;
   // The anomaly map the threshold was calibrated with; detect scores with the same. A
-  // model.json without it predates the colour term and reads as colour_weight 0.
+  // model.json without it predates the colour term and the p90 and reads as
+  // colour_weight 0, subtract_p90 false.
   scoring::MapOptions map;
   std::string threshold_rule;          // how it was chosen, in words
   std::vector<double> holdout_scores;
