@@ -1,6 +1,7 @@
 // splatpose render: a Gaussian-splatting model at every camera of a transforms.json.
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <iostream>
 #include <memory>
 
@@ -54,10 +55,22 @@ static void add_render_verb(CLI::App& app, const GlobalOptions& global, Action& 
       render::RenderOptions options;
       options.background = {o->background[0], o->background[1], o->background[2]};
       const Intrinsics k = Intrinsics::from_fov_x(tf.camera_angle_x, width, height);
+      // Each frame is written under its file_path (folders kept, so test/Burrs/0 and
+      // test/good/0 stay apart); a path that would leave --out keeps its file name only.
+      std::vector<fs::path> names;
       for (const TransformsFrame& f : tf.frames) {
-        render::RenderedImage img = renderer.render(model, k, f.pose(), options);
-        fs::path name = fs::path(f.file_path).filename();
+        fs::path name = fs::path(f.file_path).lexically_normal();
+        if (name.is_absolute() || name.empty() || *name.begin() == "..") name = name.filename();
         name.replace_extension(".png");
+        if (std::find(names.begin(), names.end(), name) != names.end())
+          fail_file(o->transforms, "has two frames written as " + name.generic_string() + " (file_path \"" +
+                                       f.file_path + "\"); every frame needs its own file_path");
+        names.push_back(name);
+      }
+      for (std::size_t i = 0; i < tf.frames.size(); ++i) {
+        const TransformsFrame& f = tf.frames[i];
+        render::RenderedImage img = renderer.render(model, k, f.pose(), options);
+        const fs::path& name = names[i];
         write_png(fs::path(o->out) / name, img.rgb);
         spdlog::debug("render: {} ({} intersections)", name.string(), renderer.last_stats().intersections);
       }

@@ -227,3 +227,23 @@ TEST(ResizeImage, ShrinksTheWholeImageAndKeepsTheMean) {
   EXPECT_NEAR(mean_out, mean_in, 0.02);
   EXPECT_GT(small.at(9, 2, 2), 0.85f);
 }
+
+TEST(Dataset, CollectedImageNamesAreUniqueOutputPaths) {
+  const std::filesystem::path root = testkit::temp_dir("collect_names");
+  for (const char* d : {"a/x", "b/x", "c"}) std::filesystem::create_directories(root / d);
+  for (const char* f : {"a/x/0.png", "b/x/0.png", "c/0.png", "c/1.png"}) write_png(root / f, Image(4, 4, 3, 0.5f));
+  std::vector<std::filesystem::path> files;
+  std::vector<std::string> names;
+  // Same file name in three folders, one of them also inside a folder given whole, and one
+  // file given twice (once through a "./" path).
+  collect_images({(root / "a/x/0.png").string(), (root / "b/x/0.png").string(), (root / "c").string(),
+                  (root / "c/./1.png").string()},
+                 files, names);
+  ASSERT_EQ(files.size(), 4u);
+  EXPECT_EQ(names, (std::vector<std::string>{"a/x/0.png", "b/x/0.png", "c/0.png", "1.png"}));
+  // Unique names stay as they were.
+  files.clear();
+  names.clear();
+  collect_images({(root / "c").string()}, files, names);
+  EXPECT_EQ(names, (std::vector<std::string>{"0.png", "1.png"}));
+}

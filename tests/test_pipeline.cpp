@@ -321,6 +321,41 @@ TEST_F(Pipeline, EvalOnGoodQueriesOnlyWritesScoresAndNullMetrics) {
   EXPECT_TRUE(fs::exists(out / "report.html"));
 }
 
+TEST_F(Pipeline, SameFileNamesFromDifferentFoldersKeepTheirOwnOutputs) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  const fs::path out = testkit::temp_dir("collide");
+  const fs::path burr = obj() / "test" / "Burrs" / "0.png", good = obj() / "test" / "good" / "0.png";
+  auto r = run_cli({"--quiet", "detect", "--model", model().string(), "--images", burr.string(), good.string(),
+                    good.string(), "--out", (out / "detect").string()}, 300);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto res = read_json(out / "detect" / "results.json");
+  ASSERT_EQ(res["images"].size(), 2u) << "the file given twice is scored once";
+  EXPECT_EQ(res["images"][0]["name"], "Burrs/0.png");
+  EXPECT_EQ(res["images"][1]["name"], "good/0.png");
+  EXPECT_TRUE(fs::exists(out / "detect" / "heatmaps" / "Burrs" / "0.png"));
+  EXPECT_TRUE(fs::exists(out / "detect" / "heatmaps" / "good" / "0.png"));
+
+  // render keeps each frame's folders: every query pose gets its own file.
+  const auto poses = read_json(obj() / "ground_truth" / "query_poses.json");
+  r = run_cli({"--quiet", "render", "--model", model().string(), "--transforms",
+               (obj() / "ground_truth" / "query_poses.json").string(), "--size", "32", "--out", (out / "render").string()});
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  std::size_t written = 0;
+  for (const auto& e : fs::recursive_directory_iterator(out / "render")) written += e.is_regular_file();
+  EXPECT_EQ(written, poses["frames"].size());
+  EXPECT_GT(written, 4u) << "the object has queries of several types with the same numbers";
+  // Two frames with one file_path cannot both be written: refused, nothing rendered.
+  nlohmann::json twice = poses;
+  twice["frames"].push_back(poses["frames"][0]);
+  { std::ofstream(out / "twice.json") << twice.dump(); }
+  r = run_cli({"--quiet", "render", "--model", model().string(), "--transforms", (out / "twice.json").string(), "--size",
+               "32", "--out", (out / "render_twice").string()});
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_NE(r.output.find("twice.json"), std::string::npos) << r.output;
+  EXPECT_EQ(count_lines(r.output), 1) << r.output;
+  EXPECT_FALSE(fs::exists(out / "render_twice"));
+}
+
 TEST_F(Pipeline, DetectWritesResultsAndSurvivesBadImages) {
   ASSERT_EQ(train_->exit_code, 0) << train_->output;
   const fs::path in = *root_ / "detect_in";

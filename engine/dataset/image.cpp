@@ -5,6 +5,7 @@
 #include <OpenImageIO/imageio.h>
 
 #include <algorithm>
+#include <map>
 #include <cctype>
 #include <cmath>
 #include <fstream>
@@ -170,6 +171,49 @@ void write_float_image(const fs::path& path, const Image& image) {
   write_with_oiio(path, image, OIIO::TypeDesc::FLOAT, image.pixels.data(), OIIO::TypeDesc::FLOAT);
 }
 
+namespace {
+
+// Names are output paths (heatmaps/<name>), so two inputs must not share one. The same file
+// given twice is kept once; a name shared by different files takes folders from the
+// file's own path, one at a time, until it is unique ("0.png" -> "Burrs/0.png").
+void make_names_unique(std::vector<fs::path>& files, std::vector<std::string>& names) {
+  std::vector<fs::path> canonical;
+  std::vector<fs::path> kept_files;
+  std::vector<std::string> kept_names;
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    std::error_code ec;
+    fs::path c = fs::weakly_canonical(files[i], ec);
+    if (ec) c = fs::absolute(files[i]).lexically_normal();
+    if (std::find(canonical.begin(), canonical.end(), c) != canonical.end()) continue;
+    canonical.push_back(c);
+    kept_files.push_back(files[i]);
+    kept_names.push_back(names[i]);
+  }
+  files = std::move(kept_files);
+  names = std::move(kept_names);
+  for (bool changed = true; changed;) {
+    changed = false;
+    std::map<std::string, std::vector<std::size_t>> by_name;
+    for (std::size_t i = 0; i < names.size(); ++i) by_name[names[i]].push_back(i);
+    for (const auto& [name, group] : by_name) {
+      if (group.size() < 2) continue;
+      for (std::size_t i : group) {
+        // The last k + 1 components of the canonical path, k = components in the name now.
+        const std::vector<fs::path> parts(canonical[i].begin(), canonical[i].end());
+        const fs::path now(names[i]);
+        const std::size_t k = std::size_t(std::distance(now.begin(), now.end()));
+        if (k + 1 > parts.size() - 1) continue;  // nothing left above (the root itself is not a name)
+        fs::path longer;
+        for (std::size_t j = parts.size() - k - 1; j < parts.size(); ++j) longer /= parts[j];
+        names[i] = longer.generic_string();
+        changed = true;
+      }
+    }
+  }
+}
+
+}  // namespace
+
 void collect_images(const std::vector<std::string>& paths, std::vector<fs::path>& files, std::vector<std::string>& names) {
   for (const std::string& p : paths) {
     std::error_code ec;
@@ -196,6 +240,7 @@ void collect_images(const std::vector<std::string>& paths, std::vector<fs::path>
       fail_file(path, "no such file or directory");
     }
   }
+  make_names_unique(files, names);
 }
 
 

@@ -47,7 +47,9 @@ void write_png(const std::filesystem::path& path, const Image& image);
 void write_float_image(const std::filesystem::path& path, const Image& image);
 
 // Every PNG below each path (directories recursively, sorted), with display names: the
-// path relative to the directory given, or the file name for a file given directly.
+// path relative to the directory given, or the file name for a file given directly. Names
+// are unique: a file given twice is listed once, and names that would collide take
+// folders from their own paths until they differ ("Burrs/0.png", "good/0.png").
 // Error("<path>: ...") for a path that does not exist or a directory without PNGs.
 void collect_images(const std::vector<std::string>& paths, std::vector<std::filesystem::path>& files,
                     std::vector<std::string>& names);
