@@ -201,6 +201,17 @@ TEST(AtomicWrite, FailureLeavesNothingBehind) {
   EXPECT_TRUE(testkit::list_files(dir).empty());
   write_text_atomically(dir / "out.txt", "done");
   EXPECT_EQ(testkit::list_files(dir), std::vector<std::string>{"out.txt"});
+  // A rename that fails (the target is a folder with files in it) says why, not "Success".
+  fs::create_directories(dir / "taken" / "inside");
+  try {
+    write_text_atomically(dir / "taken", "x");
+    ADD_FAILURE() << "rename over a non-empty folder succeeded";
+  } catch (const Error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("cannot rename temporary file into place"), std::string::npos) << what;
+    EXPECT_EQ(what.find("Success"), std::string::npos) << what;
+  }
+  EXPECT_EQ(testkit::list_files(dir), (std::vector<std::string>{"out.txt"})) << "no temporary file left";
 }
 
 }  // namespace
@@ -246,4 +257,44 @@ TEST(Dataset, CollectedImageNamesAreUniqueOutputPaths) {
   names.clear();
   collect_images({(root / "c").string()}, files, names);
   EXPECT_EQ(names, (std::vector<std::string>{"0.png", "1.png"}));
+}
+
+namespace {
+
+std::uint32_t crc32(const std::string& bytes) {
+  std::uint32_t c = 0xFFFFFFFFu;
+  for (unsigned char b : bytes) {
+    c ^= b;
+    for (int k = 0; k < 8; ++k) c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
+  }
+  return ~c;
+}
+
+std::string be32(std::uint32_t v) {
+  return {char(v >> 24), char(v >> 16), char(v >> 8), char(v)};
+}
+
+std::string png_chunk(const std::string& type, const std::string& data) {
+  return be32(std::uint32_t(data.size())) + type + data + be32(crc32(type + data));
+}
+
+}  // namespace
+
+TEST(DatasetBadInput, HugeImageHeaderIsRefusedBeforeAllocating) {
+  const fs::path dir = testkit::temp_dir("huge_png");
+  // A 60-byte file whose well-formed header claims 100000 x 100000 RGB pixels.
+  const std::string ihdr = be32(100000) + be32(100000) + std::string{8, 2, 0, 0, 0};
+  std::ofstream(dir / "huge.png", std::ios::binary)
+      << std::string("\x89PNG\r\n\x1a\n", 8) + png_chunk("IHDR", ihdr) + png_chunk("IDAT", std::string(4, '\0')) +
+             png_chunk("IEND", "");
+  expect_error_naming([&] { read_image(dir / "huge.png"); }, "huge.png", "above the limit of 100000000");
+  // The limit is the user's to raise or lower.
+  write_png(dir / "small.png", Image(200, 100, 3, 0.5f));
+  EXPECT_EQ(read_image(dir / "small.png").width, 200);
+  ::setenv("SPLATPOSE_MAX_IMAGE_PIXELS", "10000", 1);
+  expect_error_naming([&] { read_image(dir / "small.png"); }, "small.png", "20000 pixels), above the limit of 10000");
+  ::setenv("SPLATPOSE_MAX_IMAGE_PIXELS", "lots", 1);
+  EXPECT_THROW(read_image(dir / "small.png"), Error);
+  ::unsetenv("SPLATPOSE_MAX_IMAGE_PIXELS");
+  EXPECT_EQ(read_image(dir / "small.png").height, 100);
 }

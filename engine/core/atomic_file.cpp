@@ -28,8 +28,9 @@ void write_atomically(const fs::path& path, const std::function<void(const fs::p
   }
   fs::rename(tmp, path, ec);
   if (ec) {
+    const std::string why = ec.message();  // before remove() reuses ec
     fs::remove(tmp, ec);
-    fail_file(path, "cannot rename temporary file into place: " + ec.message());
+    fail_file(path, "cannot rename temporary file into place: " + why);
   }
 }
 

@@ -8,6 +8,7 @@
 #include <map>
 #include <cctype>
 #include <cmath>
+#include <cstdlib>
 #include <fstream>
 #include <iterator>
 
@@ -81,6 +82,15 @@ ImageShape read_image_shape(const fs::path& path) {
   return shape;
 }
 
+std::int64_t max_image_pixels() {
+  const char* env = std::getenv("SPLATPOSE_MAX_IMAGE_PIXELS");
+  if (!env || !*env) return kDefaultMaxImagePixels;
+  char* end = nullptr;
+  const long long v = std::strtoll(env, &end, 10);
+  if (*end != '\0' || v <= 0) throw Error(std::string("SPLATPOSE_MAX_IMAGE_PIXELS must be a positive integer, not '") + env + "'");
+  return v;
+}
+
 Image read_image(const fs::path& path) {
   std::error_code ec;
   if (!fs::exists(path, ec)) fail_file(path, "file not found");
@@ -94,6 +104,12 @@ Image read_image(const fs::path& path) {
   if (spec.width <= 0 || spec.height <= 0 || spec.nchannels <= 0 || spec.nchannels > 4)
     fail_file(path, "unsupported image shape " + std::to_string(spec.width) + "x" +
                         std::to_string(spec.height) + "x" + std::to_string(spec.nchannels));
+  // The header is read before a pixel is allocated: a tiny file may claim 100000 x 100000.
+  const std::int64_t pixels = std::int64_t(spec.width) * spec.height, cap = max_image_pixels();
+  if (pixels > cap)
+    fail_file(path, "is " + std::to_string(spec.width) + "x" + std::to_string(spec.height) + " (" +
+                        std::to_string(pixels) + " pixels), above the limit of " + std::to_string(cap) +
+                        " (raise it with SPLATPOSE_MAX_IMAGE_PIXELS)");
   Image image(spec.width, spec.height, spec.nchannels);
   if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, image.pixels.data())) {
     std::string why = one_line(in->geterror());

@@ -29,9 +29,15 @@ struct ImageShape {
 };
 ImageShape read_image_shape(const std::filesystem::path& path);
 
-// Reads PNG/JPEG/EXR/... through OpenImageIO (PNG chunk structure and CRCs are checked first). Throws Error("<path>: <problem>") for a
-// missing, unreadable or corrupt file.
+// Reads PNG/JPEG/EXR/... through OpenImageIO (PNG chunk structure and CRCs are checked
+// first). Throws Error("<path>: <problem>") for a missing, unreadable or corrupt file, and
+// for one whose header claims more than max_image_pixels() pixels (checked before any
+// pixel memory is allocated).
 Image read_image(const std::filesystem::path& path);
+
+// 100 megapixels (1.6 GB as RGBA float) unless SPLATPOSE_MAX_IMAGE_PIXELS says otherwise.
+inline constexpr std::int64_t kDefaultMaxImagePixels = 100'000'000;
+std::int64_t max_image_pixels();
 
 // RGBA -> RGB composited over `background` (straight alpha); RGB and grey pass through
 // (grey is expanded to RGB).
