@@ -5,6 +5,9 @@
 #include <opencv2/calib3d.hpp>
 
 #include <algorithm>
+#include <cstdlib>
+#include <cstring>
+#include <cerrno>
 #include <atomic>
 #include <chrono>
 #include <map>
@@ -308,12 +311,13 @@ std::vector<Localization> localize_with_colmap(const fs::path& sparse_dir, const
   for (const char* f : {"database.db", "model/cameras.txt", "model/images.txt", "model/points3D.txt"})
     if (!fs::is_regular_file(sparse_dir / f)) fail_file(sparse_dir / f, "missing (not a splatpose sparse model?)");
 
-  // Work in a private copy of the database; the model directory stays read-only.
-  static std::atomic<int> counter{0};
-  const fs::path work = fs::temp_directory_path() /
-                        ("splatpose-localize-" + std::to_string(::getpid()) + "-" + std::to_string(counter++));
+  // Work in a private copy of the database; the model directory stays read-only. mkdtemp:
+  // a fresh folder only this process can know of (no guessable name, never one reused).
   std::error_code ec;
-  fs::remove_all(work, ec);
+  std::string pattern = (fs::temp_directory_path(ec) / "splatpose-localize-XXXXXX").string();
+  if (!::mkdtemp(pattern.data()))
+    fail_file(pattern, std::string("cannot create a work directory: ") + std::strerror(errno));
+  const fs::path work = pattern;
   fs::create_directories(work / "registered", ec);
   if (ec) fail_file(work, "cannot create a work directory: " + ec.message());
   struct Cleanup {

@@ -154,6 +154,12 @@ TEST(DatasetBadInput, TruncatedAndIllFormedJson) {
   expect_error_naming([&] { open_madsim(root); }, "transforms.json", "4x4");
   std::ofstream(root / "transforms.json") << R"({"frames": []})";
   expect_error_naming([&] { open_madsim(root); }, "transforms.json", "camera_angle_x");
+  // An image side no int holds (the cast was undefined and read as -2147483648), and NaN-like.
+  std::ofstream(root / "transforms.json") << R"({"camera_angle_x": 0.7, "w": 1e12, "frames": []})";
+  expect_error_naming([&] { read_transforms(root / "transforms.json"); }, "transforms.json",
+                      "'w' is 1000000000000.0, above the largest image side");
+  std::ofstream(root / "transforms.json") << R"({"camera_angle_x": 0.7, "h": -3, "frames": []})";
+  expect_error_naming([&] { read_transforms(root / "transforms.json"); }, "transforms.json", "'h' must be a positive");
 }
 
 TEST(DatasetBadInput, CorruptPng) {

@@ -7,6 +7,10 @@
 #include "engine/core/error.hpp"
 
 namespace splatpose {
+
+namespace {
+constexpr int kMaxTransformsImageSide = 1 << 20;
+}  // namespace
 namespace fs = std::filesystem;
 using nlohmann::json;
 
@@ -27,7 +31,11 @@ Transforms read_transforms(const fs::path& path) {
     fail_file(path, "'camera_angle_x' must lie in (0, pi)");
   for (const char* key : {"w", "h"}) {
     if (!doc.contains(key)) continue;
-    if (!doc[key].is_number() || doc[key].get<double>() < 1) fail_file(path, std::string("'") + key + "' must be a positive number");
+    if (!doc[key].is_number() || !(doc[key].get<double>() >= 1))
+      fail_file(path, std::string("'") + key + "' must be a positive number");
+    if (doc[key].get<double>() > kMaxTransformsImageSide)  // also keeps the cast to int defined
+      fail_file(path, std::string("'") + key + "' is " + doc[key].dump() + ", above the largest image side of " +
+                          std::to_string(kMaxTransformsImageSide) + " px");
     (key[0] == 'w' ? t.width : t.height) = static_cast<int>(doc[key].get<double>());
   }
   if (!doc.contains("frames") || !doc["frames"].is_array()) fail_file(path, "missing array 'frames'");
