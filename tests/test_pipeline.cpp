@@ -209,7 +209,7 @@ TEST_F(Pipeline, EvalAtGivenPosesSkipsLocalisation) {
     const auto rr = run_cli({"render", "--model", model().string(), "--transforms", tf.string(), "--out", dir.string(),
                              "--size", std::to_string(size)}, 120);
     EXPECT_EQ(rr.exit_code, 0) << rr.output;
-    const std::string bytes = read_text_file(dir / fs::path(frame["file_path"].get<std::string>()).filename());
+    const std::string bytes = read_text_file(dir / frame["file_path"].get<std::string>());  // folders kept
     EXPECT_FALSE(bytes.empty()) << "render verb wrote no " << frame["file_path"];
     return bytes;
   };

@@ -250,10 +250,11 @@ TEST(RenderCli, RendersEveryFrameOfTransforms) {
   auto r = testkit::run_cli({"render", "--model", (dir / "scene.ply").string(), "--transforms",
                              (dir / "transforms.json").string(), "--out", (dir / "out").string()});
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  EXPECT_EQ(testkit::list_files(dir / "out"), (std::vector<std::string>{"a.png", "b.png"}));
+  // Each frame under its file_path, folders kept ("./test/a" -> test/a.png).
+  EXPECT_EQ(testkit::list_files(dir / "out"), (std::vector<std::string>{"b.png", "test/a.png"}));
   const Intrinsics k = Intrinsics::from_fov_x(1.0, 48, 36);
   int i = 0;
-  for (const char* name : {"a.png", "b.png"}) {
+  for (const char* name : {"test/a.png", "b.png"}) {
     Image got = read_image(dir / "out" / name);
     Image ref = splat::render_reference(scene, k, tf.frames[i++].pose()).rgb;
     float worst = 0;

@@ -574,14 +574,16 @@ TEST_F(Sfm, PairsComeFromTheKnownPoses) {
 TEST_F(Sfm, LocalizeVerb) {
   const fs::path out = testkit::temp_dir("cli") / "poses.json";
   const fs::path good = *root_ / "obj" / "test" / "good";
+  // A folder and a file given directly (a copy elsewhere: the same file twice is listed once).
+  const fs::path single = testkit::temp_dir("cli_single") / "1.png";
+  fs::copy_file(good / "1.png", single, fs::copy_options::overwrite_existing);
   const testkit::CliResult r = testkit::run_cli({"localize", "--model", (*root_ / "model").string(), "--images",
-                                                 good.string(), (*root_ / "obj" / "test" / "good" / "1.png").string(),
-                                                 "--out", out.string()});
+                                                 good.string(), single.string(), "--out", out.string()});
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const auto j = nlohmann::json::parse(read_text_file(out));
   ASSERT_EQ(j["images"].size(), size_t(kQueries + 1));
   EXPECT_EQ(j["images"][0]["name"], (good / "0.png").string());
-  EXPECT_EQ(j["images"][kQueries]["name"], (*root_ / "obj" / "test" / "good" / "1.png").string());
+  EXPECT_EQ(j["images"][kQueries]["name"], single.string());
   for (const auto& e : j["images"]) {
     EXPECT_EQ(e["status"], "pnp");
     EXPECT_EQ(e["transform_matrix"].size(), 4u);
