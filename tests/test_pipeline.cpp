@@ -98,12 +98,16 @@ TEST_F(Pipeline, RetrainKeepsTheOldModelUntilTheNewOneIsComplete) {
   EXPECT_NO_THROW(pipeline::read_model_info(dir / "model"));
   EXPECT_EQ(fs::file_size(dir / "model" / "point_cloud.ply"), fs::file_size(model() / "point_cloud.ply"));
   EXPECT_TRUE(fs::is_directory(dir / "model" / "sparse"));
-  // One that completes replaces it and leaves no staging folder behind.
+  // One that completes replaces it whole: nothing of the old model stays (a stale
+  // checkpoint would be resumed later) and no staging folder is left behind.
+  fs::create_directories(dir / "model" / "checkpoint");
+  { std::ofstream(dir / "model" / "checkpoint" / "old-run") << "stale"; }
   r = run_cli({"--quiet", "train", "--data", obj().string(), "--out", (dir / "model").string(), "--iterations", "20",
                "--seed", "2"}, 600);
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_EQ(pipeline::read_model_info(dir / "model").iterations, 20);
   EXPECT_FALSE(fs::exists(dir / "model" / ".new"));
+  EXPECT_FALSE(fs::exists(dir / "model" / "checkpoint" / "old-run"));
   EXPECT_TRUE(fs::exists(dir / "model" / "point_cloud.ply"));
 }
 

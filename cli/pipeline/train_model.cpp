@@ -21,6 +21,8 @@ using json = nlohmann::ordered_json;
 namespace {
 
 constexpr const char* kStagingName = ".new";  // OUT/.new: a model being trained to replace OUT's
+constexpr const char* kSfmMarkerName = "sfm_done.json";
+constexpr const char* kCheckpointName = "checkpoint";
 
 struct Split {
   std::vector<int> sfm, holdout;
@@ -125,7 +127,9 @@ void check_output_folder(const fs::path& out) {
     const std::string name = e.path().filename().string();
     if (name == FolderLock::lock_path(out).filename().string()) continue;
     empty = false;
-    if (name == "model.json" || name == "sfm_done.json" || name == "checkpoint" || name == kStagingName) ours = true;
+    if (name == model_json_path(out).filename().string() || name == kSfmMarkerName || name == kCheckpointName ||
+        name == kStagingName)
+      ours = true;
   }
   if (ec) fail_file(out, "cannot be listed (" + ec.message() + ")");
   if (!empty && !ours)
@@ -160,6 +164,11 @@ void replace_model(const fs::path& staging, const fs::path& out) {
   std::error_code ec;
   fs::remove(model_json_path(out), ec);
   if (ec) fail_file(model_json_path(out), "cannot be removed (" + ec.message() + ")");
+  // Nothing of the old model may outlive it: a stale checkpoint would be resumed later.
+  for (const fs::path& old : {sparse_dir(out), point_cloud_path(out), out / kSfmMarkerName, out / kCheckpointName}) {
+    fs::remove_all(old, ec);
+    if (ec) fail_file(old, "cannot be removed to make way for the new model (" + ec.message() + ")");
+  }
   const fs::path model_json = model_json_path(staging).filename();
   std::vector<fs::path> names;
   for (const fs::directory_entry& e : fs::directory_iterator(staging))
@@ -192,7 +201,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   for (int i : split.sfm) sfm_names.push_back(object.references[i].name);
 
   TrainModelResult result;
-  const fs::path sfm_marker = work / "sfm_done.json";
+  const fs::path sfm_marker = work / kSfmMarkerName;
   bool have_sfm = false;
   if (options.resume && fs::exists(sfm_marker, ec)) {
     const json j = json::parse(read_text_file(sfm_marker), nullptr, false);
@@ -232,7 +241,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   spdlog::info("3DGS: {} initial Gaussians ({}), {} iterations", init.size(), options.init, options.train.iterations);
 
   train::TrainOptions topt = options.train;
-  topt.checkpoint_dir = work / "checkpoint";
+  topt.checkpoint_dir = work / kCheckpointName;
   topt.resume = options.resume && fs::exists(topt.checkpoint_dir, ec);
   result.train = train::train_gaussians(ctx, views, init, topt);
   splat::write_ply(point_cloud_path(work), result.train.model);
