@@ -1,4 +1,4 @@
-# SfM from known poses and query localisation (issue 6): OpenCV SIFT in-process, COLMAP CLI
+# SfM from known poses and query localisation: OpenCV SIFT in-process, COLMAP CLI
 # for geometric verification, triangulation and the batch registration path.
 find_package(SQLite3 REQUIRED)
 add_library(splatpose_sfm STATIC features.cpp colmap.cpp index.cpp reference_model.cpp localizer.cpp)

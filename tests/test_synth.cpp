@@ -1,4 +1,4 @@
-// Synthetic MAD-Sim-style objects (issue 3): determinism, layout, masks, defect sizes.
+// Synthetic MAD-Sim-style objects: determinism, layout, masks, defect sizes.
 #include <gtest/gtest.h>
 
 #include <algorithm>

@@ -1,4 +1,4 @@
-# Synthetic MAD-Sim-style objects (issue 3): CPU ray caster, LEGO-like assemblies, defects.
+# Synthetic MAD-Sim-style objects: CPU ray caster, LEGO-like assemblies, defects.
 add_library(splatpose_synth STATIC geometry.cpp object.cpp render.cpp plan.cpp synth.cpp visibility.cpp)
 target_link_libraries(splatpose_synth PUBLIC splatpose_dataset Eigen3::Eigen Threads::Threads
                       PRIVATE nlohmann_json::nlohmann_json)

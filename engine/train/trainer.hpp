@@ -1,7 +1,7 @@
 #pragma once
-// 3DGS training on the device (issue 5): render -> loss -> backward -> Adam, with adaptive
+// 3DGS training on the device: render -> loss -> backward -> Adam, with adaptive
 // density control, the SH degree schedule, checkpoints, a stop flag and NaN detection.
-// Hyper-parameters default to ../shared/reference/pipeline.md ("3DGS hyper-parameters")
+// Hyper-parameters default to the 3DGS paper's (Kerbl et al. 2023)
 // with the SplatPose+ schedule (15 000 iterations, densify every 1000).
 //
 // Repeatability: the view order and the split samples are functions of `seed` and the

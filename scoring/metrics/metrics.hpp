@@ -1,5 +1,5 @@
 #pragma once
-// Anomaly-detection metrics with the reference semantics of ../shared/reference/pipeline.md:
+// Anomaly-detection metrics with the reference semantics SplatPose+ uses (MVTec AD):
 // image AUROC, pixel AUROC and AUPRO (MVTec AD), all exact — every distinct score is a curve
 // vertex, no threshold grid.
 //

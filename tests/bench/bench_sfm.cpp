@@ -1,4 +1,4 @@
-// SfM and localisation benchmark (issue 6): numbers, never pass/fail.
+// SfM and localisation benchmark: numbers, never pass/fail.
 //   bench_sfm [OBJ=/work/data/madsim400] [SPARSE=OBJ-sparse] [--no-colmap] [--reuse] [--threads N]
 // OBJ is made with `synth --preset madsim --size 400` when absent. Prints the SfM stage split
 // (features, matching + verification, triangulation), the point count, and for every query of
