@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The main job over several seeds (issue #8's acceptance asks for three): runs ci/demo.sh
+# The main job over several seeds (detection quality is judged on three): runs ci/demo.sh
 # once per seed (object and training seed alike) and writes OUT/table.md with each seed's
 # metrics, per-query time and their mean.
 #   bash ci/seeds.sh [OUT] [SEEDS...]      default: out/seeds, seeds 1 2 3

@@ -1,5 +1,5 @@
 // SfM and localisation benchmark: numbers, never pass/fail.
-//   bench_sfm [OBJ=/work/data/madsim400] [SPARSE=OBJ-sparse] [--no-colmap] [--reuse] [--threads N]
+//   bench_sfm [OBJ=out/madsim400] [SPARSE=OBJ-sparse] [--no-colmap] [--reuse] [--threads N]
 // OBJ is made with `synth --preset madsim --size 400` when absent. Prints the SfM stage split
 // (features, matching + verification, triangulation), the point count, and for every query of
 // OBJ/test against ground_truth/query_poses.json: % localised by PnP, median rotation error,
@@ -68,7 +68,7 @@ static void print_accuracy(const char* label, const Accuracy& a) {
 
 int main(int argc, char** argv) {
   std::setvbuf(stdout, nullptr, _IOLBF, 0);  // progress lines as they come, also into a file
-  fs::path obj_dir = "/work/data/madsim400", sparse;
+  fs::path obj_dir = "out/madsim400", sparse;
   bool colmap_path = true, reuse = false;
   int threads = 2, max_queries = 1 << 30;
   std::vector<std::string> pos;

@@ -10,7 +10,7 @@
 //                                     reports PSNR / SSIM (3DGS SSIM), time and Gaussians
 //   bench_train --quality OBJ --model MODEL_DIR_or_PLY [--size PX]
 //                                     no training: the same report for a model `splatpose
-//                                     train` wrote (issue #5's quality benchmark), or a
+//                                     train` wrote (the quality benchmark), or a
 //                                     checkpoint's model-NNNNNNN.ply
 //   --core-features                   any mode: a context without the optional features
 //                                     (ContextOptions::core_features_only), so every
