@@ -143,6 +143,11 @@ float percentile_90(const std::vector<float>& values) {
   return *at;
 }
 
+void subtract_percentile_90(AnomalyMap& map) {
+  const float p90 = percentile_90(map.values);
+  for (float& v : map.values) v -= p90;
+}
+
 int colour_blur_taps(float sigma) { return 2 * int(std::ceil(3.0f * sigma)) + 1; }
 
 void validate(const MapOptions& o) {
@@ -207,10 +212,7 @@ AnomalyMap anomaly_map_from_features(const Tensor& query_input, const Tensor& re
   map.width = w;
   map.height = h;
   map.values = gaussian_blur(sum, h, w);
-  if (options.subtract_p90) {
-    const float p90 = percentile_90(map.values);
-    for (float& v : map.values) v -= p90;
-  }
+  if (options.subtract_p90) subtract_percentile_90(map);
   map.score = *std::max_element(map.values.begin(), map.values.end());
   return map;
 }

@@ -49,6 +49,9 @@ void validate(const MapOptions& options);
 
 // The value below which 90 % of the map lies (element size * 9 / 10 of the sorted values).
 float percentile_90(const std::vector<float>& values);
+// map.values -= percentile_90(map.values): the subtract_p90 step, shared by the reference
+// and the device scorer (which runs it on the host after the download).
+void subtract_percentile_90(AnomalyMap& map);
 
 // |Lab(blur(q)) - Lab(blur(r))|^2 per pixel of two 3 x H x W sRGB tensors in [0, 1].
 std::vector<float> colour_difference(const Tensor& query_rgb, const Tensor& render_rgb, float sigma);

@@ -275,10 +275,7 @@ AnomalyMap Scorer::anomaly_map(const Image& query, const Image& render) {
   AnomalyMap map;
   map.width = map.height = s;
   map.values = out.download<float>(plane);
-  if (map_.subtract_p90) {  // one selection over 50 k values: cheaper on the host than a device pass
-    const float p90 = percentile_90(map.values);
-    for (float& v : map.values) v -= p90;
-  }
+  if (map_.subtract_p90) subtract_percentile_90(map);  // one selection over 50 k values: cheaper on the host
   map.score = *std::max_element(map.values.begin(), map.values.end());
   return map;
 }

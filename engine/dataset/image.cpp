@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <map>
+#include <set>
 #include <cctype>
 #include <cmath>
 #include <cstdlib>
@@ -194,13 +195,14 @@ namespace {
 // file's own path, one at a time, until it is unique ("0.png" -> "Burrs/0.png").
 void make_names_unique(std::vector<fs::path>& files, std::vector<std::string>& names) {
   std::vector<fs::path> canonical;
+  std::set<fs::path> seen;
   std::vector<fs::path> kept_files;
   std::vector<std::string> kept_names;
   for (std::size_t i = 0; i < files.size(); ++i) {
     std::error_code ec;
     fs::path c = fs::weakly_canonical(files[i], ec);
     if (ec) c = fs::absolute(files[i]).lexically_normal();
-    if (std::find(canonical.begin(), canonical.end(), c) != canonical.end()) continue;
+    if (!seen.insert(c).second) continue;
     canonical.push_back(c);
     kept_files.push_back(files[i]);
     kept_names.push_back(names[i]);

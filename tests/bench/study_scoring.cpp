@@ -87,19 +87,13 @@ Image blur_image(const Image& img, float sigma) {
   return out;
 }
 
-// Both images at 224 px (antialiased resize), blurred by sigma px, then per pixel the squared
-// CIELAB difference: L, a and b (chroma_only: a and b).
-std::vector<float> lab_difference(const Image& q, const Image& r, float sigma, bool chroma_only) {
-  const Image qs = blur_image(resize_image(q, kSize, kSize), sigma);
-  const Image rs = blur_image(resize_image(r, kSize, kSize), sigma);
-  std::vector<float> out(std::size_t(kSize) * kSize);
-  for (std::size_t p = 0; p < out.size(); ++p) {
-    const Lab a = srgb_to_lab(qs.pixels[3 * p], qs.pixels[3 * p + 1], qs.pixels[3 * p + 2]);
-    const Lab b = srgb_to_lab(rs.pixels[3 * p], rs.pixels[3 * p + 1], rs.pixels[3 * p + 2]);
-    const double dl = chroma_only ? 0.0 : a.L - b.L;
-    out[p] = float(dl * dl + (a.a - b.a) * (a.a - b.a) + (a.b - b.b) * (a.b - b.b));
-  }
-  return out;
+// An image at 224 px (antialiased resize) as a 3 x 224 x 224 RGB tensor in [0, 1].
+scoring::Tensor rgb_tensor_224(const Image& img) {
+  const Image r = resize_image(img, kSize, kSize);
+  scoring::Tensor t(3, kSize, kSize);
+  for (std::size_t p = 0; p < t.plane_size(); ++p)
+    for (int c = 0; c < 3; ++c) t.plane(c)[p] = r.pixels[3 * p + c];
+  return t;
 }
 
 // Both images at 224 px, blurred by sigma px, as a 3 x 224 x 224 CIELAB tensor.
@@ -471,7 +465,7 @@ int main(int argc, char** argv) {
                                                       kSize, kSize);
         }
         if (extra) {
-          q.terms[5] = lab_difference(query, p.render, 1.0f, false);
+          q.terms[5] = scoring::colour_difference(rgb_tensor_224(query), rgb_tensor_224(p.render), 1.0f);
           const scoring::Tensor ql = lab_tensor(query, 1.0f), rl = lab_tensor(p.render, 1.0f);
           q.terms[6] = scoring::squared_difference_min_shift(ql, rl, 1);
           q.terms[11] = scoring::squared_difference_min_shift(ql, rl, 2);
