@@ -40,6 +40,11 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_option("--densify-until", o->train.densify_until, "last densification iteration (default 15000)");
   cmd->add_option("--densify-interval", o->train.densify_interval, "iterations between densifications (default 1000)")
       ->check(CLI::PositiveNumber);
+  cmd->add_option("--densify-grad-threshold", o->train.grad_threshold,
+                  "screen-space gradient (NDC) that selects a Gaussian for densification (default 0.0002)")
+      ->check(CLI::PositiveNumber);
+  cmd->add_flag("--densify-absgrad", o->train.absolute_gradient,
+                "select by the sum of per-pixel gradient magnitudes (AbsGS) instead of the summed gradient");
   cmd->add_option("--sh-interval", o->train.sh_interval, "iterations per SH degree step (default 1000)")->check(CLI::PositiveNumber);
   cmd->add_option("--checkpoint-every", o->train.checkpoint_every, "iterations between checkpoints (default 1000; 0: only at the end or on Ctrl-C)")
       ->check(CLI::NonNegativeNumber);

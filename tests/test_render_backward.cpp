@@ -8,7 +8,8 @@
 // quotient uses the float values actually reached, so the step is exact and the reference
 // is evaluated in float64 from there. h = 1e-3 for every parameter (world units for
 // positions, Gaussians are 0.05-1 world units wide, so the O(h^2) truncation error is
-// below 1e-5 relative) and 1e-3 px for mean2d.
+// below 1e-5 relative) and 1e-3 px for mean2d. The sum over pixels of each pixel's
+// |dL/d mean2d| (the AbsGS statistic) is checked with the same per-pixel quotients.
 // L is piecewise smooth: a Gaussian crossing the 1/255 cutoff, the 0.99 alpha clamp or the
 // T < 1e-4 stop at some pixel (the reference's blend fingerprint changes), or its colour
 // crossing the clamp at 0, or its centre crossing the 1.3 tan(fov/2) Jacobian clamp within
@@ -82,11 +83,11 @@ float& param(splat::GaussianModel& m, int a, std::size_t g, int i) {
 }
 
 const char* kNames[] = {"position", "log-scale", "rotation", "opacity logit", "SH DC", "SH rest R", "SH rest G",
-                        "SH rest B", "mean2d"};
+                        "SH rest B", "mean2d", "|mean2d|"};
 
 struct DeviceGradients {
   std::array<std::vector<float>, A::kAttributes> attr;
-  std::vector<float> mean2d;
+  std::vector<float> mean2d, mean2d_abs;
 };
 
 DeviceGradients device_backward(gpu::Context& ctx, render::Renderer& renderer, const render::DeviceModel& model,
@@ -106,6 +107,7 @@ DeviceGradients device_backward(gpu::Context& ctx, render::Renderer& renderer, c
   EXPECT_EQ(grads.size(), n);
   for (int a = 0; a < A::kAttributes; ++a) out.attr[a] = grads.buffer(A::Attribute(a)).download<float>(n * A::kFloats[a]);
   out.mean2d = grads.mean2d().download<float>(2 * n);
+  out.mean2d_abs = grads.mean2d_abs().download<float>(2 * n);
   return out;
 }
 
@@ -228,9 +230,10 @@ void check_scene(gpu::Context& ctx, const splat::GaussianModel& scene, const Int
     compare(total, fd, dev.attr[a], ok, kNames[a], &inactive);
   }
 
-  // mean2d: perturb the reference projection's pixel mean (rectangles fixed), NDC units.
+  // mean2d: perturb the reference projection's pixel mean (rectangles fixed), NDC units;
+  // |mean2d|: the same quotient per pixel, its magnitude summed over the pixels.
   auto projected = splat::project_all_reference(scene, k, pose, s);
-  std::vector<double> fd(2 * n, 0.0);
+  std::vector<double> fd(2 * n, 0.0), fd_abs(2 * n, 0.0);
   std::vector<bool> ok(2 * n, true);
   for (std::size_t g = 0; g < n; ++g) {
     if (!projected[g].visible) continue;
@@ -244,7 +247,13 @@ void check_scene(gpu::Context& ctx, const splat::GaussianModel& scene, const Int
         const auto rm = splat::composite_reference_rgb64(projected, k, s);
         projected[g].mean2d[i] = orig;
         if (rp.fingerprint == base_fp && rm.fingerprint == base_fp) {
-          fd[2 * g + i] = (loss(rp, G) - loss(rm, G)) / (2 * h) * 0.5 * (i == 0 ? k.width : k.height);
+          const double ndc = 0.5 * (i == 0 ? k.width : k.height);
+          fd[2 * g + i] = (loss(rp, G) - loss(rm, G)) / (2 * h) * ndc;
+          for (std::size_t px = 0; px < G.size() / 3; ++px) {
+            double d = 0;
+            for (std::size_t c = 3 * px; c < 3 * px + 3; ++c) d += double(G[c]) * (rp.rgb[c] - rm.rgb[c]);
+            fd_abs[2 * g + i] += std::abs(d) / (2 * h) * ndc;
+          }
           smooth = true;
           break;
         }
@@ -253,6 +262,10 @@ void check_scene(gpu::Context& ctx, const splat::GaussianModel& scene, const Int
     }
   }
   compare(total, fd, dev.mean2d, ok, kNames[8]);
+  compare(total, fd_abs, dev.mean2d_abs, ok, kNames[9]);
+  // Each sum of magnitudes bounds the magnitude of the sum.
+  for (std::size_t i = 0; i < 2 * n; ++i)
+    EXPECT_GE(dev.mean2d_abs[i], std::abs(dev.mean2d[i]) * (1 - 1e-5f)) << label << " " << kNames[9] << "[" << i << "]";
 
   std::printf("[backward %s] %zu Gaussians %dx%d degree %d: %zu gradients compared (%zu nonzero), %zu skipped at a "
               "cutoff, worst error %.2f of the tolerance\n",
@@ -371,9 +384,12 @@ TEST_F(RenderBackward, AtomicAndCompareAndSwapAgree) {
   for (float v : first.attr[A::kPositions]) nonzero += v != 0 ? 1 : 0;
   EXPECT_GT(nonzero, 0.3 * double(first.attr[A::kPositions].size()));
   auto expect_same = [&](const DeviceGradients& other, const std::string& what) {
-    for (int a = 0; a <= A::kAttributes; ++a) {
-      const std::vector<float>& x = a < A::kAttributes ? first.attr[a] : first.mean2d;
-      const std::vector<float>& y = a < A::kAttributes ? other.attr[a] : other.mean2d;
+    for (int a = 0; a <= A::kAttributes + 1; ++a) {
+      auto pick = [&](const DeviceGradients& d) -> const std::vector<float>& {
+        return a < A::kAttributes ? d.attr[a] : a == A::kAttributes ? d.mean2d : d.mean2d_abs;
+      };
+      const std::vector<float>& x = pick(first);
+      const std::vector<float>& y = pick(other);
       float scale = 0;
       for (float f : x) scale = std::max(scale, std::abs(f));
       std::size_t bad = 0;

@@ -12,7 +12,8 @@ namespace splatpose::render {
 
 namespace {
 constexpr std::uint32_t kProjectWG = 128;
-constexpr std::size_t kAccumFloats = 9;  // per Gaussian: mean2d x y, conic a b c, opacity, colour r g b
+// per Gaussian: mean2d x y, conic a b c, opacity, colour r g b, |mean2d| x y
+constexpr std::size_t kAccumFloats = 11;
 
 
 }  // namespace
@@ -20,6 +21,7 @@ constexpr std::size_t kAccumFloats = 9;  // per Gaussian: mean2d x y, conic a b 
 Gradients::Gradients(const gpu::Context& ctx) {
   for (const char* name : DeviceModel::kNames) storage_.emplace_back(ctx, std::string("gradients of the ") + name);
   storage_.emplace_back(ctx, "mean2d gradients");
+  storage_.emplace_back(ctx, "mean2d gradient magnitudes");
   resize(0);
 }
 
@@ -29,6 +31,7 @@ void Gradients::resize(std::size_t gaussians) {
   for (int a = 0; a < DeviceModel::kAttributes; ++a)
     current_[a] = &storage_[a].at_least(n * DeviceModel::kFloats[a] * sizeof(float));
   mean2d_ = &storage_[DeviceModel::kAttributes].at_least(n * 2 * sizeof(float));
+  mean2d_abs_ = &storage_[DeviceModel::kAttributes + 1].at_least(n * 2 * sizeof(float));
 }
 
 void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, const gpu::Buffer& grad_color,
@@ -82,11 +85,11 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
   const bool texels = takes_texel_reads(n);
   std::optional<gpu::Kernel>& project = texels ? project_bw_texel_ : project_bw_;
   if (!project)
-    project.emplace(*ctx_, texels ? gpu::KernelDesc{"project_backward_texel", spirv::render_project_backward_texel, 19,
+    project.emplace(*ctx_, texels ? gpu::KernelDesc{"project_backward_texel", spirv::render_project_backward_texel, 20,
                                                     sizeof(ViewPush), {kProjectWG}, 0,
                                                     kModelTexelBindings | 0x300u, 0,
                                                     kModelFloatTexelBindings | 0x200u, 0x100u}
-                                  : gpu::KernelDesc{"project_backward", spirv::render_project_backward, 19,
+                                  : gpu::KernelDesc{"project_backward", spirv::render_project_backward, 20,
                                                     sizeof(ViewPush), {kProjectWG}});
 
   const gpu::Buffer& accum = grad_projected_.at_least(std::size_t(n) * kAccumFloats * sizeof(float));
@@ -113,7 +116,7 @@ void Renderer::record_backward(gpu::Commands& cmd, const DeviceModel& model, con
                 gpu::Binding(accum, 0, std::size_t(n) * kAccumFloats * sizeof(float)),
                 &grads.buffer(A::kPositions), &grads.buffer(A::kLogScales), &grads.buffer(A::kRotations),
                 &grads.buffer(A::kOpacity), &grads.buffer(A::kShDc), &grads.buffer(A::kShRestR),
-                &grads.buffer(A::kShRestG), &grads.buffer(A::kShRestB), &grads.mean2d()},
+                &grads.buffer(A::kShRestG), &grads.buffer(A::kShRestB), &grads.mean2d(), &grads.mean2d_abs()},
                p, gpu::groups_1d(gpu::ceil_div(n, kProjectWG), info));
 }
 

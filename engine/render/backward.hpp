@@ -23,14 +23,18 @@ class Gradients {
   // times (W/2, H/2), the unit the 3DGS densification threshold (2e-4) is stated in.
   // 0 for Gaussians that were not drawn.
   const gpu::Buffer& mean2d() const { return *mean2d_; }
+  // 2 floats per Gaussian, same unit: the sum over pixels of each pixel's |dL/d mean2d|,
+  // componentwise (AbsGS). 0 for Gaussians that were not drawn.
+  const gpu::Buffer& mean2d_abs() const { return *mean2d_abs_; }
   std::size_t size() const { return count_; }
   void resize(std::size_t gaussians);  // contents undefined after a grow
 
  private:
   std::size_t count_ = 0;
-  std::vector<gpu::ScratchBuffer> storage_;  // kAttributes + 1 (mean2d)
+  std::vector<gpu::ScratchBuffer> storage_;  // kAttributes + 2 (mean2d, mean2d_abs)
   std::array<const gpu::Buffer*, DeviceModel::kAttributes> current_{};
   const gpu::Buffer* mean2d_ = nullptr;
+  const gpu::Buffer* mean2d_abs_ = nullptr;
 };
 
 // Whether the device can run the backward compositors' subgroup reduction (the _reduce

@@ -44,6 +44,9 @@ struct TrainOptions {
   int sh_interval = 1000;
   int max_sh_degree = 3;
   float grad_threshold = 2e-4f;
+  // Densify by the sum of per-pixel |dL/d mean2d| (AbsGS) rather than |sum of per-pixel
+  // dL/d mean2d| (3DGS); grad_threshold then applies to that sum.
+  bool absolute_gradient = false;
   float percent_dense = 0.01f;
   float prune_opacity = 0.005f;
   float lambda_dssim = 0.2f;

@@ -4,10 +4,12 @@
 // invocation per pixel. Each pixel replays its walk back to front from its last entry
 // (out_last of the forward), dividing the final transmittance back through each blended
 // Gaussian as the 3DGS reference does, and adds its share of dL/d(mean2d in pixels,
-// conic, opacity, colour) to the Gaussian's 9 accumulators.
+// conic, opacity, colour) to the Gaussian's 9 accumulators, and |dL/d mean2d| of the
+// pixel, componentwise, to two more (AbsGS's densification statistic: per-pixel gradients
+// of a large Gaussian over fine texture cancel in the sum, not in the sum of magnitudes).
 // REDUCE = 1 (the _reduce kernels; needs subgroup vote and arithmetic): the subgroup walks
 // in lockstep from its longest walk down, sums each Gaussian's terms over the subgroup,
-// and one invocation does the 9 atomics; REDUCE = 0: every pixel walks alone and does its
+// and one invocation does the 11 atomics; REDUCE = 0: every pixel walks alone and does its
 // own atomics. A preprocessor switch, not a specialisation constant, so that the REDUCE =
 // 0 kernels declare no subgroup capability and load on devices without it.
 // ROWS (specialisation constant, with the workgroup height 16 / ROWS): pixels per
@@ -35,7 +37,8 @@ layout(std430, binding = 2) readonly buffer Ranges { uvec2 ranges[]; };
 layout(std430, binding = 3) readonly buffer Last { uint walked_in[]; };
 layout(std430, binding = 4) readonly buffer FinalT { float final_T[]; };
 layout(std430, binding = 5) readonly buffer GradColor { float grad_color[]; };  // 3 per pixel
-// Per Gaussian 9 floats: dL/d mean2d (pixels) x y, conic a b c, opacity, colour r g b.
+// Per Gaussian 11 floats: dL/d mean2d (pixels) x y, conic a b c, opacity, colour r g b,
+// sum over pixels of |dL/d mean2d| x y.
 #if FLOAT_ATOMICS
 layout(std430, binding = 6) buffer Accum { float accum[]; };
 void accumulate(uint i, float v) { atomicAdd(accum[i], v); }
@@ -57,8 +60,8 @@ layout(push_constant) uniform Push {
   uvec4 sizes;      // width, height, grid_x, unused
 };
 
-void add_all(uint g, vec4 s0, vec4 s1, float s2) {
-  const uint base = 9u * g;
+void add_all(uint g, vec4 s0, vec4 s1, vec3 s2) {
+  const uint base = 11u * g;
   accumulate(base + 0u, s0.x);
   accumulate(base + 1u, s0.y);
   accumulate(base + 2u, s0.z);
@@ -67,7 +70,9 @@ void add_all(uint g, vec4 s0, vec4 s1, float s2) {
   accumulate(base + 5u, s1.y);
   accumulate(base + 6u, s1.z);
   accumulate(base + 7u, s1.w);
-  accumulate(base + 8u, s2);
+  accumulate(base + 8u, s2.x);
+  accumulate(base + 9u, s2.y);
+  accumulate(base + 10u, s2.z);
 }
 
 void main() {
@@ -128,7 +133,7 @@ void main() {
     }
     if (k == 0u) break;
     vec4 s0 = vec4(0), s1 = vec4(0);
-    float s2 = 0.0;
+    vec3 s2 = vec3(0);
     bool contributes = false;
     for (uint r = 0u; r < ROWS; ++r) {
       if (k > walked[r]) continue;
@@ -155,7 +160,7 @@ void main() {
       const vec3 dconic = dG * vec3(-0.5 * gdx * d.x, -gdx * d.y, -0.5 * gdy * d.y);
       s0 += vec4(dmean, dconic.xy);
       s1 += vec4(dconic.z, G * dalpha_live, dcolor.xy);
-      s2 += dcolor.z;
+      s2 += vec3(dcolor.z, abs(dmean));
     }
 #if REDUCE
     if (subgroupAny(contributes)) {

@@ -26,7 +26,7 @@ layout(std430, binding = 8) readonly buffer Proj { Projected projected[]; };
 uint projected_tiles(uint g) { return projected[g].tiles; }
 vec3 projected_color(uint g) { return projected[g].color.rgb; }
 #endif
-FLOAT_INPUT(9, accum_texels, Accum, accum, accum_at)  // 9 per Gaussian
+FLOAT_INPUT(9, accum_texels, Accum, accum, accum_at)  // 11 per Gaussian
 layout(std430, binding = 10) writeonly buffer GPositions { float g_positions[]; };
 layout(std430, binding = 11) writeonly buffer GLogScales { float g_log_scales[]; };
 layout(std430, binding = 12) writeonly buffer GRotations { vec4 g_rotations[]; };
@@ -36,6 +36,7 @@ layout(std430, binding = 15) writeonly buffer GShRestR { float g_sh_rest_r[]; };
 layout(std430, binding = 16) writeonly buffer GShRestG { float g_sh_rest_g[]; };
 layout(std430, binding = 17) writeonly buffer GShRestB { float g_sh_rest_b[]; };
 layout(std430, binding = 18) writeonly buffer GMean2d { vec2 g_mean2d[]; };  // NDC units
+layout(std430, binding = 19) writeonly buffer GMean2dAbs { vec2 g_mean2d_abs[]; };  // NDC units
 
 void write_rest(uint g, uint c, uint k, float v) {
   uint i = g * 15u + (k - 1u);
@@ -80,16 +81,16 @@ void main() {
   vec3 d_position = vec3(0), d_log_scale = vec3(0), d_dc = vec3(0);
   vec4 d_rotation = vec4(0);
   float d_logit = 0.0;
-  vec2 d_mean_ndc = vec2(0);
+  vec2 d_mean_ndc = vec2(0), d_mean_abs_ndc = vec2(0);
   vec3 d_rest[15];
   [[unroll]] for (uint k = 0u; k < 15u; ++k) d_rest[k] = vec3(0);
 
   if (projected_tiles(g) != 0u) {
-    const uint a9 = 9u * g;
-    const vec2 d_mean = vec2(accum_at(a9), accum_at(a9 + 1u));
-    const vec3 d_conic = vec3(accum_at(a9 + 2u), accum_at(a9 + 3u), accum_at(a9 + 4u));
-    const float d_opacity = accum_at(a9 + 5u);
-    vec3 d_color = vec3(accum_at(a9 + 6u), accum_at(a9 + 7u), accum_at(a9 + 8u));
+    const uint acc = 11u * g;
+    const vec2 d_mean = vec2(accum_at(acc), accum_at(acc + 1u));
+    const vec3 d_conic = vec3(accum_at(acc + 2u), accum_at(acc + 3u), accum_at(acc + 4u));
+    const float d_opacity = accum_at(acc + 5u);
+    vec3 d_color = vec3(accum_at(acc + 6u), accum_at(acc + 7u), accum_at(acc + 8u));
 
     // --- the forward, as project.glsl computes it ---
     const vec3 p = position(g);
@@ -187,6 +188,7 @@ void main() {
     d_position += (d_dir - dir * dot(dir, d_dir)) / v_len;
 
     d_mean_ndc = d_mean * (0.5 * vec2(width, height));
+    d_mean_abs_ndc = vec2(accum_at(acc + 9u), accum_at(acc + 10u)) * (0.5 * vec2(width, height));
   }
 
   for (int i = 0; i < 3; ++i) {
@@ -199,4 +201,5 @@ void main() {
   [[unroll]] for (uint k = 1u; k <= 15u; ++k)
     [[unroll]] for (uint ch = 0u; ch < 3u; ++ch) write_rest(g, ch, k, d_rest[k - 1u][ch]);
   g_mean2d[g] = d_mean_ndc;
+  g_mean2d_abs[g] = d_mean_abs_ndc;
 }
