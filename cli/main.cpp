@@ -18,6 +18,9 @@ int main(int argc, char** argv) {
   mallopt(M_MMAP_THRESHOLD, 256 << 20);
   mallopt(M_TRIM_THRESHOLD, 1 << 30);
   mallopt(M_TOP_PAD, 64 << 20);
+  // Past a file-size limit (ulimit -f) a write fails with EFBIG, reported per file like a
+  // full disk, instead of the default SIGXFSZ killing the run mid-batch.
+  std::signal(SIGXFSZ, SIG_IGN);
   using namespace splatpose::cli;
   CLI::App app{"splatpose: pose-agnostic 3D anomaly detection with Gaussian splatting on Vulkan"};
   app.require_subcommand(1);

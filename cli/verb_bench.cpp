@@ -9,6 +9,7 @@
 
 #include "cli/verbs.hpp"
 #include "engine/core/atomic_file.hpp"
+#include "engine/core/json_text.hpp"
 #include "engine/core/error.hpp"
 #include "engine/dataset/madsim.hpp"
 #include "engine/vk/device_info.hpp"
@@ -105,7 +106,7 @@ static void add_bench_verb(CLI::App& app, const GlobalOptions& global, Action& a
       j["per_query_ms"] = per_query;
       j["localization"] = status;
       if (!detector.model().json_extra.empty()) j["training"] = json::parse(detector.model().json_extra);
-      const std::string text = j.dump(2) + "\n";
+      const std::string text = json_text(j);
       if (o->out.empty())
         std::cout << text;
       else

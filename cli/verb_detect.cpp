@@ -8,6 +8,7 @@
 
 #include "cli/verbs.hpp"
 #include "engine/core/atomic_file.hpp"
+#include "engine/core/json_text.hpp"
 #include "cli/pipeline/detector.hpp"
 
 namespace splatpose::cli {
@@ -43,7 +44,18 @@ static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& 
       pipeline::Detector detector(ctx, o->model, o->detector);
       const std::optional<double> threshold = detector.threshold();
       if (!threshold) spdlog::warn("no threshold (model has none and --threshold not given): no labels or masks");
+      remove_stale_temporaries(o->out, /*recursive=*/true);
+      // results.json is rewritten after every image ("complete": false until the last), so
+      // a run that stops part way (Ctrl-C, a full disk, kill -9) keeps what it computed.
+      const fs::path results_path = fs::path(o->out) / "results.json";
       json images = json::array();
+      auto write_results = [&](bool complete) {
+        const json results = {{"model", fs::absolute(o->model).string()},
+                              {"threshold", threshold ? json(*threshold) : json(nullptr)},
+                              {"complete", complete},
+                              {"images", images}};
+        write_text_atomically(results_path, json_text(results));
+      };
       int anomalous = 0, failed = 0;
       for (std::size_t i = 0; i < files.size(); ++i) {
         pipeline::Detection d = detector.detect_one(files[i], names[i]);
@@ -75,16 +87,14 @@ static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& 
         put("render", written.render);
         j["files"] = f;
         images.push_back(j);
+        write_results(i + 1 == files.size());
         if (!global.quiet)
           spdlog::info("{}: {} score {} ({}, {:.0f} ms)", d.name, d.scored ? "" : "not scored,",
                        d.scored ? fmt::format("{:.4g}", d.map.score) : std::string("-"), d.pose.status, d.total_ms);
       }
-      json results = {{"model", fs::absolute(o->model).string()},
-                       {"threshold", threshold ? json(*threshold) : json(nullptr)},
-                       {"images", images}};
-      write_text_atomically(fs::path(o->out) / "results.json", results.dump(2) + "\n");
+      if (files.empty()) write_results(true);
       std::cout << "detect: " << files.size() << " images, " << anomalous << " anomalous, " << failed
-                << " not scored\n  results: " << (fs::path(o->out) / "results.json").string() << "\n";
+                << " not scored\n  results: " << results_path.string() << "\n";
       return 0;
     };
   });

@@ -6,6 +6,7 @@
 #include <memory>
 
 #include "cli/verbs.hpp"
+#include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
 #include "engine/dataset/transforms.hpp"
 #include "engine/render/renderer.hpp"
@@ -67,6 +68,7 @@ static void add_render_verb(CLI::App& app, const GlobalOptions& global, Action& 
                                        f.file_path + "\"); every frame needs its own file_path");
         names.push_back(name);
       }
+      remove_stale_temporaries(o->out, /*recursive=*/true);
       for (std::size_t i = 0; i < tf.frames.size(); ++i) {
         const TransformsFrame& f = tf.frames[i];
         render::RenderedImage img = renderer.render(model, k, f.pose(), options);

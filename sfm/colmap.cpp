@@ -7,6 +7,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdlib>
 #include <cstring>
@@ -214,6 +215,25 @@ void ColmapDatabase::add_matches(int a, int b, const std::vector<std::pair<std::
   sqlite3_bind_int64(st.s, 2, std::int64_t(matches.size()));
   sqlite3_bind_blob(st.s, 3, data.data(), int(data.size() * sizeof(std::uint32_t)), SQLITE_TRANSIENT);
   st.step(db_, path_);
+}
+
+std::map<int, std::string> ColmapDatabase::image_names() const {
+  Statement st(db_, path_, "SELECT image_id, name FROM images");
+  std::map<int, std::string> names;
+  int rc;
+  while ((rc = sqlite3_step(st.s)) == SQLITE_ROW) {
+    const unsigned char* text = sqlite3_column_text(st.s, 1);
+    names[sqlite3_column_int(st.s, 0)] = text ? reinterpret_cast<const char*>(text) : "";
+  }
+  if (rc != SQLITE_DONE) fail_file(path_, sqlite3_errmsg(db_));
+  return names;
+}
+
+std::string colmap_image_name(int image_id, const std::string& name) {
+  const bool safe = !name.empty() && std::none_of(name.begin(), name.end(), [](char c) {
+    return static_cast<unsigned char>(c) <= ' ' || c == 0x7f;
+  });
+  return safe ? name : "reference-" + std::to_string(image_id) + ".png";
 }
 
 std::pair<size_t, size_t> ColmapDatabase::verified_pairs() const {

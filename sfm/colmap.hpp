@@ -33,6 +33,12 @@ std::string last_lines(const std::filesystem::path& file, int n);
 
 // A COLMAP database: created with `colmap database_creator` (so the schema is COLMAP's own),
 // filled here with sqlite3 inside one transaction.
+// The name COLMAP knows reference `image_id` (file name `name`) by: the file name itself,
+// so that the model opens in COLMAP beside the images, unless it holds whitespace or a
+// control character, on which COLMAP's pair lists and text models would split; then
+// "reference-<id>.png". references.bin keeps the file names either way.
+std::string colmap_image_name(int image_id, const std::string& name);
+
 class ColmapDatabase {
  public:
   explicit ColmapDatabase(const std::filesystem::path& path);
@@ -50,6 +56,8 @@ class ColmapDatabase {
   void add_matches(int image_id1, int image_id2, const std::vector<std::pair<std::uint32_t, std::uint32_t>>& matches);
   // Pairs COLMAP verified (two_view_geometries with inliers) and the inlier count over them.
   std::pair<std::size_t, std::size_t> verified_pairs() const;
+  // image_id -> name, as stored.
+  std::map<int, std::string> image_names() const;
 
  private:
   void exec(const std::string& sql);

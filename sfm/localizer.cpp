@@ -17,6 +17,7 @@
 
 #include "engine/core/stopwatch.hpp"
 #include "engine/core/atomic_file.hpp"
+#include "engine/core/json_text.hpp"
 #include "engine/core/error.hpp"
 #include "sfm/colmap.hpp"
 #include "sfm/features.hpp"
@@ -340,6 +341,8 @@ std::vector<Localization> localize_with_colmap(const fs::path& sparse_dir, const
   for (const IndexedReference& r : index.references) matchers.emplace_back(descriptors_as_float(r.descriptors));
 
   ColmapDatabase db(work / "database.db");
+  // Pairs by the database's names (colmap_image_name()), not the index's file names.
+  const std::map<int, std::string> db_names = db.image_names();
   db.begin();
   std::string pair_list;
   for (size_t q = 0; q < images.size(); ++q) {
@@ -385,7 +388,9 @@ std::vector<Localization> localize_with_colmap(const fs::path& sparse_dir, const
       out.correspondences += int(matches.size());
       if (matches.empty()) continue;
       db.add_matches(ref.image_id, query_id[q], matches);
-      pair_list += ref.name + " " + name + "\n";
+      const auto known = db_names.find(ref.image_id);
+      if (known == db_names.end()) fail_file(sparse_dir / "database.db", "has no image " + std::to_string(ref.image_id));
+      pair_list += known->second + " " + name + "\n";
     }
   }
   db.commit();
@@ -471,7 +476,7 @@ void write_poses_json(const fs::path& path, const std::vector<std::string>& name
     e.update(localization_json(results[i]));
     list.push_back(e);
   }
-  write_text_atomically(path, nlohmann::json{{"images", list}}.dump(1) + "\n");
+  write_text_atomically(path, json_text(nlohmann::json{{"images", list}}, 1));
 }
 
 }  // namespace splatpose::sfm

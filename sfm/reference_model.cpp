@@ -16,6 +16,7 @@
 
 #include "engine/core/stopwatch.hpp"
 #include "engine/core/atomic_file.hpp"
+#include "engine/core/json_text.hpp"
 #include "engine/core/error.hpp"
 #include "sfm/colmap.hpp"
 #include "sfm/features.hpp"
@@ -176,7 +177,7 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
   db.add_pinhole_camera(1, K);
   for (int i = 0; i < n; ++i) {
     const ReferenceView& v = object.references[reference_indices[i]];
-    db.add_image(i + 1, v.name, 1);
+    db.add_image(i + 1, colmap_image_name(i + 1, v.name), 1);
     db.add_features(i + 1, features[i].xy, features[i].scale, features[i].orientation, features[i].descriptors);
   }
 
@@ -201,7 +202,8 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
     const auto [i, j] = pairs[p];
     report.matches += matches[p].size();
     db.add_matches(i + 1, j + 1, matches[p]);
-    pair_list += object.references[reference_indices[i]].name + " " + object.references[reference_indices[j]].name + "\n";
+    pair_list += colmap_image_name(i + 1, object.references[reference_indices[i]].name) + " " +
+                 colmap_image_name(j + 1, object.references[reference_indices[j]].name) + "\n";
   }
   db.commit();
   write_text_atomically(tmp / "pairs.txt", pair_list);
@@ -220,7 +222,8 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
   // 4. Triangulation with the known poses held fixed (and the camera: no intrinsics refinement).
   t0 = Clock::now();
   std::vector<std::pair<int, std::string>> image_names;
-  for (int i = 0; i < n; ++i) image_names.emplace_back(i + 1, object.references[reference_indices[i]].name);
+  for (int i = 0; i < n; ++i)
+    image_names.emplace_back(i + 1, colmap_image_name(i + 1, object.references[reference_indices[i]].name));
   write_known_pose_model(tmp / "input", K, image_names, poses);
   fs::create_directories(tmp / "triangulated", ec);
   fs::create_directories(tmp / "model", ec);
@@ -322,7 +325,7 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
   j["mean_track_length"] = report.mean_track_length;
   j["timing_ms"] = {{"extract", report.extract_ms}, {"match", report.match_ms}, {"verify", report.verify_ms},
                     {"triangulate", report.triangulate_ms}, {"total", report.total_ms}};
-  write_text_atomically(tmp / "report.json", j.dump(2) + "\n");
+  write_text_atomically(tmp / "report.json", json_text(j));
 
   // Replace an earlier model only now that the new one is complete.
   if (fs::exists(sparse_dir, ec)) fs::remove_all(sparse_dir, ec);

@@ -1,9 +1,12 @@
 // Dataset I/O: camera conventions, transforms.json, the MAD-Sim layout, and bad input.
+#include <unistd.h>
+
 #include <fstream>
 #include <nlohmann/json.hpp>
 
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
+#include "engine/dataset/image.hpp"
 #include "engine/dataset/madsim.hpp"
 #include "engine/dataset/transforms.hpp"
 #include "testkit/testkit.hpp"
@@ -218,6 +221,55 @@ TEST(AtomicWrite, FailureLeavesNothingBehind) {
     EXPECT_EQ(what.find("Success"), std::string::npos) << what;
   }
   EXPECT_EQ(testkit::list_files(dir), (std::vector<std::string>{"out.txt"})) << "no temporary file left";
+}
+
+// A write that fails part way (a full disk; here a file-size limit, which fails the same
+// way with EFBIG) is an error naming the file, and leaves nothing under its name: no
+// empty or truncated image, no temporary file.
+TEST(AtomicWrite, AFailedImageWriteLeavesNoFile) {
+  fs::path dir = testkit::temp_dir("atomic-full");
+  Image noise(96, 96, 3);
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<float> u(0, 1);
+  for (float& v : noise.pixels) v = u(rng);
+  for (const char* name : {"frame.png", "map.exr"}) {
+    const fs::path target = dir / name;
+    try {
+      testkit::FileSizeLimit limit(4096);  // a 96x96 noise image takes ~27 kB
+      if (target.extension() == ".png") write_png(target, noise);
+      else write_float_image(target, noise);
+      ADD_FAILURE() << name << ": a write past the limit succeeded";
+    } catch (const Error& e) {
+      const std::string what = e.what();
+      EXPECT_NE(what.find(name), std::string::npos) << what;
+      EXPECT_NE(what.find("write failed"), std::string::npos) << what;
+    }
+    EXPECT_TRUE(testkit::list_files(dir).empty()) << name;
+  }
+  write_png(dir / "frame.png", noise);  // the limit is gone: the same write succeeds
+  EXPECT_EQ(read_image(dir / "frame.png").pixels.size(), noise.pixels.size());
+}
+
+// What kill -9 leaves behind (temporaries named after a process that is gone) is swept;
+// a live process's temporaries (another run's) and everything else stay.
+TEST(AtomicWrite, StaleTemporariesOfDeadRunsAreSwept) {
+  const fs::path dir = testkit::temp_dir("stale");
+  const std::string dead = std::to_string(testkit::dead_pid()), alive = std::to_string(::getpid());
+  auto touch = [&](const fs::path& rel) {
+    fs::create_directories((dir / rel).parent_path());
+    std::ofstream(dir / rel) << "x";
+  };
+  touch("heatmaps/test/Burrs/0.tmp-" + dead + ".png");
+  touch("sparse.tmp-" + dead + "/0/cameras.bin");
+  touch("model.tmp-" + dead + ".json");
+  touch("object.synth-tmp-" + dead + "/transforms.json");
+  touch("checkpoint.tmp-" + alive + ".json");
+  touch("notes.tmp-12ab.txt");
+  touch("heatmaps/test/Burrs/1.png");
+  EXPECT_EQ(remove_stale_temporaries(dir, false, "object."), 1u);
+  EXPECT_EQ(remove_stale_temporaries(dir, true), 3u);
+  EXPECT_EQ(testkit::list_files(dir), (std::vector<std::string>{"checkpoint.tmp-" + alive + ".json",
+                                                                "heatmaps/test/Burrs/1.png", "notes.tmp-12ab.txt"}));
 }
 
 }  // namespace

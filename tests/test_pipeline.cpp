@@ -123,6 +123,46 @@ TEST_F(Pipeline, TwoTrainingsIntoOneFolderCannotMix) {
   EXPECT_FALSE(fs::exists(dir / "sparse"));
 }
 
+// --resume continues a run only on the data and options it was made with: other images
+// (here one reference changed in a copy of the object) are refused before anything is
+// touched, naming the record; the same data resumes (the checkpoint is at its end, so it
+// goes straight to the threshold).
+TEST_F(Pipeline, ResumeRefusesOtherData) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  const fs::path dir = testkit::temp_dir("resume-data");
+  fs::copy(model(), dir / "model", fs::copy_options::recursive);
+  fs::remove(dir / "model" / "model.json");  // as an interrupted run leaves it
+  fs::copy(obj(), dir / "obj", fs::copy_options::recursive);
+  const fs::path changed = dir / "obj" / "train" / "good" / "3.png";
+  Image img = read_image(changed);
+  for (float& v : img.pixels) v = 1.0f - v;
+  write_png(changed, img);
+  const std::vector<std::string> common = {"--iterations", "300", "--densify-from", "50", "--densify-interval", "100",
+                                           "--sh-interval", "100", "--densify-until", "250", "--seed", "1", "--resume"};
+  std::vector<std::string> args = {"--quiet", "train", "--data", (dir / "obj").string(), "--out",
+                                   (dir / "model").string()};
+  args.insert(args.end(), common.begin(), common.end());
+  const std::string checkpoint_before = read_text_file(dir / "model" / "checkpoint" / "checkpoint.json");
+  auto r = run_cli(args);
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_NE(r.output.find("sfm_done.json"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("reference images"), std::string::npos) << r.output;
+  EXPECT_EQ(count_lines(r.output), 1) << r.output;
+  EXPECT_EQ(read_text_file(dir / "model" / "checkpoint" / "checkpoint.json"), checkpoint_before);
+  // Another seed is another run too.
+  std::vector<std::string> other_seed = {"--quiet", "train", "--data", obj().string(), "--out", (dir / "model").string()};
+  other_seed.insert(other_seed.end(), common.begin(), common.end());
+  other_seed[other_seed.size() - 2] = "2";
+  r = run_cli(other_seed);
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_NE(r.output.find("--seed"), std::string::npos) << r.output;
+  // The data it was made from resumes.
+  args[3] = obj().string();
+  r = run_cli(args, 600);
+  EXPECT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(pipeline::read_model_info(dir / "model").iterations, 300);
+}
+
 TEST_F(Pipeline, EvalMetricsAgreeWithScoresCsv) {
   ASSERT_EQ(train_->exit_code, 0) << train_->output;
   const fs::path out = *root_ / "eval";
@@ -375,17 +415,25 @@ TEST_F(Pipeline, DetectWritesResultsAndSurvivesBadImages) {
   write_png(in / "noise.png", noise);
   write_png(in / "wide.png", Image(200, 100, 3, 0.5f));
   { std::ofstream(in / "corrupt.png") << "\x89PNG\r\n\x1a\n garbage"; }
+  // A file name that is not UTF-8 (Latin-1 "café"): JSON cannot hold it as it is.
+  fs::copy_file(obj() / "test" / "good" / "0.png", in / "caf\xe9.png");
   const fs::path out = *root_ / "detect_out";
   auto r = run_cli({"detect", "--model", model().string(), "--images", in.string(), "--out", out.string()}, 300);
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const auto res = read_json(out / "results.json");
-  ASSERT_EQ(res["images"].size(), 5u);
+  ASSERT_EQ(res["images"].size(), 6u);
+  EXPECT_EQ(res["complete"], true);
   std::map<std::string, nlohmann::json> by_name;
   for (const auto& j : res["images"]) by_name[j["name"].get<std::string>()] = j;
-  for (const char* name : {"burrs0.png", "good0.png", "noise.png"}) {
+  // Its invalid byte is written as U+FFFD; its outputs are there under its real name.
+  const std::string replaced = "caf\xef\xbf\xbd.png";
+  ASSERT_TRUE(by_name.count(replaced)) << res.dump();
+  EXPECT_TRUE(fs::exists(out / "heatmaps" / "caf\xe9.png"));
+  for (const std::string name : {"burrs0.png", "good0.png", "noise.png", replaced.c_str()}) {
     const auto& j = by_name.at(name);
     EXPECT_TRUE(j["score"].is_number()) << name;
     EXPECT_TRUE(j["label"] == "good" || j["label"] == "anomalous") << name;
+    if (name == replaced) continue;  // its paths in the JSON carry the U+FFFD too
     EXPECT_TRUE(fs::exists(out / j["files"]["heatmap"].get<std::string>())) << name;
     EXPECT_TRUE(fs::exists(out / j["files"]["mask"].get<std::string>())) << name;
   }

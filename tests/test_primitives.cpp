@@ -42,6 +42,31 @@ TEST_F(Primitives, ExclusiveScanMatchesCpp) {
   }
 }
 
+// A sum past 32 bits saturates rather than wrapping, in the block scan and across blocks
+// (the tile-intersection count must not wrap to a small number), and the offsets before
+// the overflow stay exact.
+TEST_F(Primitives, ExclusiveScanSaturatesInsteadOfWrapping) {
+  PrefixSum scan(ctx());
+  for (std::uint32_t n : {3u, 5000u, 3000001u}) {
+    std::vector<std::uint32_t> in(n, 1500u);  // 3000001 x 1500 = 4.5e9 > 2^32
+    if (n < 5000) in = {0xfffffff0u, 0x20u, 5u};
+    if (n == 5000) in[4000] = 0xfffff000u;  // wraps in the second block
+    Buffer a(ctx(), n * 4, "in"), b(ctx(), n * 4, "out"), total(ctx(), 4, "total");
+    a.upload(in);
+    Commands cmd(ctx());
+    scan.record(cmd, a, b, n, &total);
+    cmd.submit_and_wait();
+    EXPECT_EQ(total.download<std::uint32_t>(1)[0], PrefixSum::kSaturated) << "n = " << n;
+    const std::vector<std::uint32_t> out = b.download<std::uint32_t>(n);
+    std::uint64_t exact = 0;
+    for (std::uint32_t i = 0; i < n; ++i) {
+      const std::uint32_t expect = exact < PrefixSum::kSaturated ? std::uint32_t(exact) : PrefixSum::kSaturated;
+      ASSERT_EQ(out[i], expect) << "n = " << n << ", i = " << i;
+      exact += in[i];
+    }
+  }
+}
+
 TEST_F(Primitives, ExclusiveScanInPlace) {
   PrefixSum scan(ctx());
   const std::uint32_t n = 70001;

@@ -227,6 +227,36 @@ TEST_F(Render, WideKeysBeyond4096Tiles) {
   EXPECT_GE(psnr(got.alpha, ref.alpha), 45.0);
 }
 
+// 2^18 Gaussians that each cover all 129 x 128 tiles of the frame: 4.3e9 tile
+// intersections, past 32 bits. A clear error, not a wrapped count (which would size the
+// key buffers for a few million and write past them), and the renderer stays usable.
+TEST_F(Render, IntersectionsPast32BitsAreRefused) {
+  const std::size_t n = std::size_t(1) << 18;
+  splat::GaussianModel m;
+  m.resize(n);
+  for (std::size_t g = 0; g < n; ++g) {
+    m.positions[3 * g] = 1e-4f * float(g % 97);
+    m.positions[3 * g + 2] = 3.0f + 1e-6f * float(g);
+    for (int c = 0; c < 3; ++c) m.log_scales[3 * g + c] = std::log(5.0f);
+    m.rotations[4 * g] = 1;
+    m.opacity_logits[g] = 4;
+  }
+  render::DeviceModel model(ctx());
+  model.upload(m);
+  render::Renderer renderer(ctx());
+  try {
+    renderer.render(model, camera_for(2064, 2048), Pose{});
+    ADD_FAILURE() << "rendered " << renderer.last_stats().intersections << " intersections";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("tile intersections"), std::string::npos) << e.what();
+  }
+  splat::RandomSceneOptions o;
+  model.upload(splat::random_scene(3, 300, 0, o));
+  const render::RenderedImage img = renderer.render(model, camera_for(32, 32), o.camera);
+  EXPECT_GT(renderer.last_stats().intersections, 0u);
+  EXPECT_EQ(img.rgb.width, 32);
+}
+
 // `splatpose render` on a .ply written by our writer: PNGs named after file_path, equal
 // to the reference up to 8-bit rounding; a malformed .ply is a one-line error.
 TEST(RenderCli, RendersEveryFrameOfTransforms) {
@@ -247,6 +277,9 @@ TEST(RenderCli, RendersEveryFrameOfTransforms) {
   tf.frames.push_back({"./test/a", blender_c2w_from_pose(cam)});
   tf.frames.push_back({"b.png", blender_c2w_from_pose(moved)});
   write_transforms(dir / "transforms.json", tf);
+  // A frame of an earlier run killed mid-write: swept, not left beside the new frames.
+  fs::create_directories(dir / "out" / "test");
+  std::ofstream(dir / "out" / "test" / ("a.tmp-" + std::to_string(testkit::dead_pid()) + ".png")) << "";
   auto r = testkit::run_cli({"render", "--model", (dir / "scene.ply").string(), "--transforms",
                              (dir / "transforms.json").string(), "--out", (dir / "out").string()});
   ASSERT_EQ(r.exit_code, 0) << r.output;
@@ -271,6 +304,19 @@ TEST(RenderCli, RendersEveryFrameOfTransforms) {
   EXPECT_NE(bad.output.find("bad.ply"), std::string::npos) << bad.output;
   EXPECT_EQ(std::count(bad.output.begin(), bad.output.end(), '\n'), 1) << bad.output;
   EXPECT_FALSE(fs::exists(dir / "bad-out"));
+
+  // A disk that fills up (a file-size limit fails writes the same way): a one-line error
+  // naming the frame, exit 1, and no empty or partial frame under a final name.
+  testkit::CliResult full;
+  {
+    testkit::FileSizeLimit limit(1024);
+    full = testkit::run_cli({"render", "--model", (dir / "scene.ply").string(), "--transforms",
+                             (dir / "transforms.json").string(), "--out", (dir / "full-out").string()});
+  }
+  EXPECT_EQ(full.exit_code, 1) << full.output;
+  EXPECT_NE(full.output.find("a.png"), std::string::npos) << full.output;
+  EXPECT_NE(full.output.find("write failed"), std::string::npos) << full.output;
+  EXPECT_TRUE(testkit::list_files(dir / "full-out").empty());
 }
 
 }  // namespace

@@ -18,6 +18,7 @@
 #include "engine/dataset/transforms.hpp"
 #include "sfm/colmap.hpp"
 #include "sfm/features.hpp"
+#include "sfm/index.hpp"
 #include "sfm/localizer.hpp"
 #include "sfm/pairs.hpp"
 #include "sfm/reference_model.hpp"
@@ -467,6 +468,25 @@ TEST_F(Sfm, MissingColmapNamesItAndTheFix) {
 
 // Too few points (here: a bar no model meets) is the references' fault, not COLMAP's: one
 // line that counts what was found and says what to do, and no model left behind.
+// File names with spaces (COLMAP's pair lists and text models split on them) build a
+// model, keep their names in the index, and localise through COLMAP.
+TEST_F(Sfm, ReferenceNamesWithSpacesWork) {
+  MadSimObject spaced = *object_;
+  for (ReferenceView& r : spaced.references) r.name = "train/good views/view " + r.name;
+  const fs::path out = testkit::temp_dir("spaces") / "sparse";
+  std::vector<int> refs(spaced.references.size());
+  for (std::size_t i = 0; i < refs.size(); ++i) refs[i] = int(i);
+  const sfm::SfmReport report = sfm::build_reference_model(spaced, refs, out);
+  EXPECT_GT(report.points, report_->points / 2);
+  const sfm::ReferenceIndex index = sfm::read_index(out / sfm::kIndexFile);
+  EXPECT_EQ(index.references.front().name, spaced.references.front().name);
+  const auto images = sfm::read_model_images(out / "model" / "images.txt");
+  EXPECT_EQ(images.at(1).name, "reference-1.png");
+  const std::vector<sfm::Localization> cm = sfm::localize_with_colmap(out, {object_->queries.front().image_path});
+  ASSERT_EQ(cm.size(), 1u);
+  EXPECT_EQ(cm[0].status, "pnp") << cm[0].message;
+}
+
 TEST_F(Sfm, TooFewPointsSaysTheViewsOverlapTooLittle) {
   const fs::path out = testkit::temp_dir("few-points") / "sparse";
   sfm::SfmOptions o;

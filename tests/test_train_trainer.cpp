@@ -5,6 +5,7 @@
 #include <cmath>
 #include <random>
 
+#include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
 #include "engine/render/renderer.hpp"
 #include "testkit/testkit.hpp"
@@ -156,6 +157,29 @@ TEST_F(TrainTrainer, StopCheckpointAndResumeContinueTheRun) {
     max_diff = std::max(max_diff, double(std::abs(straight.model.positions[i] - resumed.model.positions[i])));
   EXPECT_LT(max_diff, 1e-3);
   EXPECT_NEAR(resumed.final_loss, straight.final_loss, 1e-3 * straight.final_loss + 1e-5);
+
+  // A checkpoint past the run's end is refused, not "finished" without training.
+  TrainOptions shorter = b;
+  shorter.iterations = 40;
+  try {
+    train_gaussians(ctx(), views, splat::GaussianModel{}, shorter);
+    ADD_FAILURE() << "resumed a checkpoint at 60 into a run of 40";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("checkpoint.json"), std::string::npos) << e.what();
+  }
+  // A field of the wrong type is an error naming the file.
+  const std::filesystem::path json_path = a.checkpoint_dir / "checkpoint.json";
+  std::string text = read_text_file(json_path);
+  const std::size_t at = text.find("\"sh_degree\": 3");
+  ASSERT_NE(at, std::string::npos) << text;
+  text.replace(at, std::string("\"sh_degree\": 3").size(), "\"sh_degree\": \"three\"");
+  write_text_atomically(json_path, text);
+  try {
+    read_checkpoint(a.checkpoint_dir);
+    ADD_FAILURE() << "a string sh_degree was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("checkpoint.json"), std::string::npos) << e.what();
+  }
 }
 
 // A run that ends on a multiple of the opacity-reset interval, inside the densification
@@ -180,6 +204,34 @@ TEST_F(TrainTrainer, LastIterationNeitherResetsOpacityNorDensifies) {
   TrainOptions shorter = o;
   shorter.iterations = 29;  // the last densification (20) is the same, so the size must be too
   EXPECT_EQ(train_gaussians(ctx(), views, truth, shorter).model.size(), r.model.size());
+}
+
+// AbsGS's statistic (the sum of per-pixel gradient magnitudes) is at least 3DGS's (the
+// magnitude of the summed gradient) for every Gaussian and view, so at the first
+// densification, from the same state, it selects a superset: at every threshold the
+// model grows at least as much, and at some threshold strictly more.
+TEST_F(TrainTrainer, AbsoluteGradientDensifiesASuperset) {
+  const splat::GaussianModel truth = known_scene();
+  const std::vector<TrainingView> views = testkit::orbit_views(ctx(), truth, 4, 32);
+  const splat::GaussianModel start = perturbed(truth, 3);
+  TrainOptions o;
+  o.iterations = 11;
+  o.densify_from = 0;
+  o.densify_interval = 10;  // one densification, at iteration 10
+  o.densify_until = 100;
+  o.opacity_reset_interval = 1000;
+  o.max_sh_degree = 0;
+  bool strictly_more = false;
+  for (float threshold : {1e-4f, 3e-4f, 1e-3f, 3e-3f, 1e-2f}) {
+    o.grad_threshold = threshold;
+    o.absolute_gradient = false;
+    const std::size_t plain = train_gaussians(ctx(), views, start, o).model.size();
+    o.absolute_gradient = true;
+    const std::size_t absolute = train_gaussians(ctx(), views, start, o).model.size();
+    EXPECT_GE(absolute, plain) << "threshold " << threshold;
+    strictly_more = strictly_more || absolute > plain;
+  }
+  EXPECT_TRUE(strictly_more) << "no threshold told the two statistics apart";
 }
 
 TEST_F(TrainTrainer, NonFiniteLossOrParametersNameTheIteration) {

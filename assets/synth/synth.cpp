@@ -155,6 +155,8 @@ SynthSummary generate_object(const SynthOptions& options) {
   const fs::path tmp = out.parent_path() / (out.filename().string() + ".synth-tmp-" + std::to_string(::getpid()));
   std::error_code ec;
   fs::remove_all(tmp, ec);
+  // Earlier runs into `out` killed before their rename (only theirs: the parent is the user's).
+  remove_stale_temporaries(out.parent_path(), /*recursive=*/false, out.filename().string() + ".synth-tmp-");
   fs::create_directories(tmp, ec);
   if (ec) fail_file(tmp, "cannot create folder (" + ec.message() + ")");
 

@@ -12,6 +12,7 @@
 #include <sstream>
 
 #include "engine/core/atomic_file.hpp"
+#include "engine/core/json_text.hpp"
 #include "engine/core/error.hpp"
 #include "engine/dataset/madsim.hpp"
 #include "scoring/metrics/metrics.hpp"
@@ -220,7 +221,7 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
   j["threshold"] = detector.threshold() ? json(*detector.threshold()) : json(nullptr);
   j["normalisation"] = "min-max over the object's scored test maps; scores.csv and maps/ hold normalised values";
   summary.metrics_json = options.out / "metrics.json";
-  write_text_atomically(summary.metrics_json, j.dump(2) + "\n");
+  write_text_atomically(summary.metrics_json, json_text(j));
 
   metrics::ReportData report;
   report.object = object.object_name;
@@ -299,7 +300,7 @@ std::vector<EvalSummary> evaluate_objects(const gpu::Context& ctx, const EvalOpt
   j["objects"] = per;
   j["mean"] = {{"image_auroc", mi.value()}, {"pixel_auroc", mp.value()}, {"aupro", ma.value()}};
   md << "| **mean** | " << cell(mi.value()) << " | " << cell(mp.value()) << " | " << cell(ma.value()) << " | |\n";
-  write_text_atomically(options.out / "metrics.json", j.dump(2) + "\n");
+  write_text_atomically(options.out / "metrics.json", json_text(j));
   write_text_atomically(options.out / "table.md", md.str());
   return all;
 }

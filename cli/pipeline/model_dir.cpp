@@ -4,6 +4,7 @@
 
 #include "engine/core/error.hpp"
 #include "engine/core/atomic_file.hpp"
+#include "engine/core/json_text.hpp"
 
 namespace splatpose::pipeline {
 
@@ -32,7 +33,7 @@ void write_model_info(const fs::path& model_dir, const ModelInfo& info) {
                  {"subtract_p90", info.map.subtract_p90}};
   j["holdout_scores"] = info.holdout_scores;
   if (!info.json_extra.empty()) j["reports"] = nlohmann::ordered_json::parse(info.json_extra);
-  write_text_atomically(model_json_path(model_dir), j.dump(2) + "\n");
+  write_text_atomically(model_json_path(model_dir), json_text(j));
 }
 
 ModelInfo read_model_info(const fs::path& model_dir) {

@@ -4,10 +4,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <nlohmann/json.hpp>
 
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
+#include "engine/core/json_text.hpp"
 #include "engine/core/folder_lock.hpp"
 #include "engine/dataset/madsim.hpp"
 #include "cli/pipeline/detector.hpp"
@@ -27,6 +29,43 @@ constexpr const char* kCheckpointName = "checkpoint";
 struct Split {
   std::vector<int> sfm, holdout;
 };
+
+std::string fnv1a_hex(std::string_view bytes, std::uint64_t h = 1469598103934665603ull) {
+  for (unsigned char c : bytes) h = (h ^ c) * 1099511628211ull;
+  char out[17];
+  std::snprintf(out, sizeof out, "%016llx", static_cast<unsigned long long>(h));
+  return out;
+}
+
+// What a run's SfM and checkpoint were made from: the data (transforms.json's bytes, each
+// reference image's name, size and modification time) and the options that shape the
+// model. --resume continues only a run with the same identity; --iterations may differ.
+json run_identity(const MadSimObject& full, const TrainModelOptions& o) {
+  std::string images;
+  for (const ReferenceView& r : full.references) {
+    std::error_code ec;
+    const auto size = fs::file_size(r.image_path, ec);
+    const auto mtime = fs::last_write_time(r.image_path, ec).time_since_epoch().count();
+    images += r.name + '\n' + std::to_string(size) + '\n' + std::to_string(mtime) + '\n';
+  }
+  const train::TrainOptions& t = o.train;
+  return json{{"transforms.json", fnv1a_hex(read_text_file(full.root / "transforms.json"))},
+              {"reference images", fnv1a_hex(images)},
+              {"--size", o.size ? *o.size : 0},
+              {"--seed", t.seed},
+              {"--ref-fraction", o.ref_fraction},
+              {"--init", o.init},
+              {"densification", {t.densify_from, t.densify_until, t.densify_interval, t.grad_threshold,
+                                 t.absolute_gradient}},
+              {"--sh-interval", t.sh_interval}};
+}
+
+// The first entry of `now` that `before` lacks or holds differently ("" if none).
+std::string first_difference(const json& before, const json& now) {
+  for (const auto& [key, value] : now.items())
+    if (!before.is_object() || !before.contains(key) || before[key] != value) return key;
+  return "";
+}
 
 // Held-out good views calibrate the threshold; they stay out of SfM and 3DGS so their
 // scores are those of unseen views. With a reference fraction below 1 the unused views
@@ -185,6 +224,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   // trains and renders at --size (the scorer sees 224 px anyway).
   check_output_folder(options.out);
   const FolderLock lock(options.out);  // a second run on OUT fails here, before touching anything
+  remove_stale_temporaries(options.out, /*recursive=*/true);
   const MadSimObject full = open_madsim(options.data);
   const MadSimObject object = at_load_size(full, options.size);
   if (object.references.empty()) fail_file(options.data, "has no reference views");
@@ -203,9 +243,15 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   TrainModelResult result;
   const fs::path sfm_marker = work / kSfmMarkerName;
   bool have_sfm = false;
+  const json identity = run_identity(full, options);
   if (options.resume && fs::exists(sfm_marker, ec)) {
     const json j = json::parse(read_text_file(sfm_marker), nullptr, false);
-    if (!j.is_discarded() && j.value("references", std::vector<std::string>{}) == sfm_names && j.contains("report")) {
+    const std::string changed = j.is_object() ? first_difference(j.value("run", json()), identity) : "the file";
+    if (!changed.empty())
+      fail_file(sfm_marker, "the interrupted run was made with different " +
+                                (changed == "the file" ? std::string("data (unreadable record)") : changed) +
+                                "; --resume continues only the same data and options (drop --resume to start over)");
+    if (j.value("references", std::vector<std::string>{}) == sfm_names && j.contains("report")) {
       result.sfm = sfm_report_from_json(j["report"]);
       have_sfm = true;
       spdlog::info("resume: reusing the SfM model in {}", sparse_dir(work).string());
@@ -214,7 +260,11 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   if (!have_sfm) {
     spdlog::info("SfM: {} reference views (known poses), {} held out", split.sfm.size(), split.holdout.size());
     result.sfm = sfm::build_reference_model(full, split.sfm, sparse_dir(work), options.sfm);
-    write_text_atomically(sfm_marker, json{{"references", sfm_names}, {"report", sfm_report_json(result.sfm)}}.dump(2));
+    // A checkpoint of another SfM model must not be resumed on top of this one.
+    fs::remove_all(work / kCheckpointName, ec);
+    write_text_atomically(sfm_marker, json_text(json{{"references", sfm_names},
+                                           {"run", identity},
+                                           {"report", sfm_report_json(result.sfm)}}));
   }
   spdlog::info("SfM: {} points, {:.2f} px mean reprojection error, {:.1f} s", result.sfm.points,
                result.sfm.mean_reprojection_px, result.sfm.total_ms / 1000);
@@ -269,7 +319,20 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
     std::vector<fs::path> paths;
     for (int i : split.holdout) paths.push_back(object.references[i].image_path);
     double highest = 0;
-    for (const Detection& d : detector.detect(paths, info.holdout_references)) {
+    std::vector<Detection> scored;
+    // One view at a time, so that Ctrl-C here stops within one view; the checkpoint of the
+    // finished run is on disk and --resume goes straight to this stage.
+    for (std::size_t v = 0; v < paths.size(); ++v) {
+      if (options.train.stop && options.train.stop->load()) {
+        result.interrupted = true;
+        spdlog::warn("interrupted while calibrating the threshold: the trained model is checkpointed in {} "
+                     "(finish with --resume)",
+                     topt.checkpoint_dir.string());
+        return result;
+      }
+      for (Detection& d : detector.detect({paths[v]}, {info.holdout_references[v]})) scored.push_back(std::move(d));
+    }
+    for (const Detection& d : scored) {
       if (!d.scored) {
         spdlog::warn("threshold: held-out view {} not scored ({})", d.name, d.error);
         continue;

@@ -2,6 +2,7 @@
 
 #include <OpenImageIO/imagebuf.h>
 #include <OpenImageIO/imagebufalgo.h>
+#include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 
 #include <algorithm>
@@ -163,14 +164,19 @@ Image resize_image(const Image& image, int width, int height) {
 
 static void write_with_oiio(const fs::path& path, const Image& image, OIIO::TypeDesc file_type,
                             const void* data, OIIO::TypeDesc data_type) {
-  write_atomically(path, [&](const fs::path& tmp) {
-    auto out = OIIO::ImageOutput::create(tmp.string());
-    if (!out) fail_file(path, "no image writer for this extension");
-    OIIO::ImageSpec spec = spec_of(image, file_type);
-    if (!out->open(tmp.string(), spec)) fail_file(path, "cannot open for writing (" + one_line(out->geterror()) + ")");
-    if (!out->write_image(data_type, data)) fail_file(path, "write failed (" + one_line(out->geterror()) + ")");
-    if (!out->close()) fail_file(path, "write failed (" + one_line(out->geterror()) + ")");
-  });
+  // Encoded in memory, then written with checked writes: OpenImageIO's writers (PNG's
+  // among them) do not all notice a failed write to a full disk, and would leave an empty
+  // or truncated file to be renamed into place.
+  std::vector<unsigned char> encoded;
+  OIIO::Filesystem::IOVecOutput memory(encoded);
+  auto out = OIIO::ImageOutput::create(path.string(), &memory);
+  if (!out) fail_file(path, "no image writer for this extension");
+  if (!out->supports("ioproxy")) fail_file(path, "this image format cannot be written (no in-memory writer)");
+  OIIO::ImageSpec spec = spec_of(image, file_type);
+  if (!out->open(path.string(), spec)) fail_file(path, "cannot encode (" + one_line(out->geterror()) + ")");
+  if (!out->write_image(data_type, data)) fail_file(path, "cannot encode (" + one_line(out->geterror()) + ")");
+  if (!out->close()) fail_file(path, "cannot encode (" + one_line(out->geterror()) + ")");
+  write_file_atomically(path, {encoded.data(), encoded.size()});
 }
 
 void write_png(const fs::path& path, const Image& image) {

@@ -13,11 +13,13 @@ class PrefixSum {
 
   // Records out[i] = sum_{j<i} f(in[j]) for i < n, f = identity or (x != 0) with
   // `count_nonzero`. `in` and `out` may be the same buffer. If `total` is given, the sum
-  // of all n elements is written to its first uint.
+  // of all n elements is written to its first uint. Sums saturate: a total of
+  // kSaturated means the true one is at least that (and the offsets past it are not valid).
   void record(Commands& cmd, const Buffer& in, const Buffer& out, std::uint32_t n, const Buffer* total = nullptr,
               bool count_nonzero = false);
 
   static constexpr std::uint32_t kBlock = 1024;  // elements per workgroup
+  static constexpr std::uint32_t kSaturated = 0xffffffffu;
 
  private:
   const Context* ctx_;

@@ -178,6 +178,11 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
     cmd.submit_and_wait();
     stats_.stages = cmd.stage_times();
     count = total.download<std::uint32_t>(1)[0];
+    // The scan saturates rather than wraps: a wrapped count would size the key buffers
+    // too small and emit_keys would write past them.
+    if (count == gpu::PrefixSum::kSaturated)
+      throw Error("render: " + std::to_string(n) + " Gaussians at " + std::to_string(W) + "x" + std::to_string(H) +
+                  " cover 2^32 or more tile intersections, more than the renderer counts; render at a smaller size");
   }
   stats_.intersections = count;
 

@@ -471,7 +471,7 @@ void write_ply(const fs::path& path, const GaussianModel& model) {
       out.write(reinterpret_cast<const char*>(rows.data()), static_cast<std::streamsize>(rows.size() * sizeof(float)));
     }
     out.close();
-    if (!out) fail_file(tmp, "write failed");
+    if (!out) fail_file(path, "write failed");
   });
 }
 

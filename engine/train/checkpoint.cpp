@@ -1,6 +1,7 @@
 #include "engine/train/checkpoint.hpp"
 
 #include <cstring>
+#include <optional>
 #include <fstream>
 
 #include <nlohmann/json.hpp>
@@ -71,6 +72,7 @@ Checkpoint read_checkpoint(const fs::path& dir) {
   }
   Checkpoint c;
   std::string model_name, state_name;
+  std::optional<int> sh_degree;
   try {
     if (j.at("format").get<std::string>() != kFormat) fail_file(json_path, "not a splatpose training checkpoint");
     c.iteration = j.at("iteration").get<int>();
@@ -78,6 +80,7 @@ Checkpoint read_checkpoint(const fs::path& dir) {
     c.adam_steps = j.at("adam_steps").get<std::array<int, kAttributes>>();
     model_name = j.at("model").get<std::string>();
     state_name = j.at("state").get<std::string>();
+    if (j.contains("sh_degree")) sh_degree = j["sh_degree"].get<int>();
   } catch (const nlohmann::json::exception& e) {
     fail_file(json_path, std::string("missing or ill-typed field (") + e.what() + ")");
   }
@@ -85,7 +88,7 @@ Checkpoint read_checkpoint(const fs::path& dir) {
   if (fs::path(model_name).filename() != model_name || fs::path(state_name).filename() != state_name)
     fail_file(json_path, "model and state must be file names inside the checkpoint folder");
   c.model = splat::read_ply(dir / model_name);
-  if (j.contains("sh_degree") && j["sh_degree"].get<int>() != c.model.sh_degree)
+  if (sh_degree && *sh_degree != c.model.sh_degree)
     fail_file(dir / model_name, "SH degree disagrees with checkpoint.json");
 
   const fs::path state_path = dir / state_name;

@@ -108,6 +108,10 @@ TrainResult train_gaussians(const gpu::Context& ctx, const std::vector<TrainingV
   std::array<int, kAttributes> steps{};
   if (o.resume) {
     Checkpoint c = read_checkpoint(o.checkpoint_dir);
+    if (c.iteration > o.iterations)
+      fail_file(o.checkpoint_dir / "checkpoint.json",
+                "is at iteration " + std::to_string(c.iteration) + ", past the run's " + std::to_string(o.iterations) +
+                    " (resume with at least --iterations " + std::to_string(c.iteration) + ")");
     model.upload(c.model);
     model.upload_state(c.state);
     start = c.iteration;
@@ -178,7 +182,8 @@ TrainResult train_gaussians(const gpu::Context& ctx, const std::vector<TrainingV
     renderer.record_backward(cmd, view_model, grad_color, grads);
     if (in_densify) {
       cmd.stage("densify stats");
-      density.record_stats(cmd, model, renderer.visible_buffer(), grads.mean2d());
+      density.record_stats(cmd, model, renderer.visible_buffer(),
+                           o.absolute_gradient ? grads.mean2d_abs() : grads.mean2d());
     }
     // 3DGS replaces the parameter tensors when it densifies (and the opacity when it
     // resets it); the new tensors have no gradient, so that iteration takes no step.

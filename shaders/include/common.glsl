@@ -5,6 +5,12 @@
 // Linear workgroup index of a dispatch split over x and y by groups_1d() (engine/commands.hpp).
 uint linear_group() { return gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x; }
 
+// a + b, or 0xffffffff where that would wrap: a sum that saturates says it overflowed.
+uint saturating_add(uint a, uint b) {
+  const uint s = a + b;
+  return s < a ? 0xffffffffu : s;
+}
+
 // a / b for a < 2^24, b > 0 and a quotient below 2^21 (pixel, row and plane indices),
 // without an integer division: CPU drivers (lavapipe) run a vector one lane by lane,
 // since x86 has none, and it cost more than the loads in the scoring kernels. The float

@@ -1,5 +1,6 @@
 #version 450
-// Adds each block's scanned offset to its elements (second half of a multi-level scan).
+// Adds each block's scanned offset to its elements (second half of a multi-level scan),
+// saturating as scan_blocks.comp does.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 
@@ -23,6 +24,6 @@ void main() {
   const uint first = block * WG * ITEMS;
   for (uint k = 0; k < ITEMS; ++k) {
     uint i = first + k * WG + gl_LocalInvocationID.x;
-    if (i < n) data[data_offset + i] += add;
+    if (i < n) data[data_offset + i] = saturating_add(data[data_offset + i], add);
   }
 }

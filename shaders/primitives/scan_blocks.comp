@@ -2,6 +2,8 @@
 // Exclusive prefix sum of one block of WG*ITEMS uints, in place, and the block's total
 // into sums[]. Blocks are combined by scan_add.comp (see primitives/scan.cpp). No
 // subgroup operations: the in-block scan runs in shared memory, so any subgroup size works.
+// Every addition saturates at 0xffffffff, so a total that overflows 32 bits reads as
+// 0xffffffff (the offsets past that point are then meaningless).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 
@@ -36,7 +38,7 @@ void main() {
     uint v = i < n ? src[src_offset + i] : 0u;
     if (PREDICATE != 0) v = v != 0u ? 1u : 0u;
     values[k] = local_sum;
-    local_sum += v;
+    local_sum = saturating_add(local_sum, v);
   }
 
   // Hillis-Steele inclusive scan of the per-thread sums, double-buffered.
@@ -45,7 +47,7 @@ void main() {
   barrier();
   for (uint step = 1; step < WG; step <<= 1) {
     uint v = partial[ping][t];
-    if (t >= step) v += partial[ping][t - step];
+    if (t >= step) v = saturating_add(v, partial[ping][t - step]);
     partial[1 - ping][t] = v;
     ping = 1 - ping;
     barrier();
@@ -54,7 +56,7 @@ void main() {
 
   for (uint k = 0; k < ITEMS; ++k) {
     uint i = first + k;
-    if (i < n) dst[dst_offset + i] = before + values[k];
+    if (i < n) dst[dst_offset + i] = saturating_add(before, values[k]);
   }
   if (t == WG - 1) sums[sums_offset + block] = partial[ping][t];
 }

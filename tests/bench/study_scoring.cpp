@@ -17,7 +17,8 @@
 //
 // --terms adds candidate terms (the squared CIELAB difference of the blurred 224 px images
 // at three blurs, each tap's cosine distance) alone, summed, and added to the reference
-// terms, at weights relative to the reference map's mean and at fixed weights.
+// terms, at weights relative to the reference map's mean and at fixed weights, and the
+// default map with narrower final blurs (of the Lab term alone, or of the whole map).
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -151,6 +152,9 @@ struct Variant {
   Pooling pooling = Pooling::kMax;
   Standardise standardise = Standardise::kNone;
   double param = 0;  // tau or kappa
+  // > 0: the Lab term (5) takes its own final blur of this sigma (4 sigma + 1 taps)
+  // instead of the map's, so that a defect of a few pixels keeps its peak.
+  float colour_final_sigma = 0;
 };
 
 double image_score(const std::vector<float>& map, Pooling p) {
@@ -186,11 +190,18 @@ void evaluate(const std::vector<Query>& queries, const Variant& v) {
   std::vector<double> scores;
   std::vector<int> labels;
   for (const Query& q : queries) {
-    std::vector<float> sum(std::size_t(kSize) * kSize, 0.0f);
+    std::vector<float> sum(std::size_t(kSize) * kSize, 0.0f), colour(sum.size(), 0.0f);
     for (int t = 0; t < kTerms; ++t)
-      if (v.weight[t] != 0)
-        for (std::size_t p = 0; p < sum.size(); ++p) sum[p] += float(v.weight[t]) * q.terms[t][p];
+      if (v.weight[t] != 0) {
+        std::vector<float>& into = t == 5 && v.colour_final_sigma > 0 ? colour : sum;
+        for (std::size_t p = 0; p < sum.size(); ++p) into[p] += float(v.weight[t]) * q.terms[t][p];
+      }
     set.maps.push_back(scoring::gaussian_blur(sum, kSize, kSize, v.taps, v.sigma));
+    if (v.colour_final_sigma > 0) {
+      const int taps = 2 * int(std::ceil(2 * v.colour_final_sigma)) + 1;
+      const std::vector<float> c = scoring::gaussian_blur(colour, kSize, kSize, taps, v.colour_final_sigma);
+      for (std::size_t p = 0; p < c.size(); ++p) set.maps.back()[p] += c[p];
+    }
     if (v.standardise >= Standardise::kMemorySum) {
       std::vector<float>& m = set.maps.back();
       const std::vector<float> mem = scoring::gaussian_blur(q.memory, kSize, kSize, v.taps, v.sigma);
@@ -535,6 +546,21 @@ int main(int argc, char** argv) {
         scaled(std::string(kTermNames[t]) + " alone", w);
       }
       scaled("cos taps, equal", {0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1});
+      // The default map (Lab w 5, map - p90) with the Lab term's final blur narrowed, and
+      // with the whole map's final blur narrowed.
+      for (float cs : {0.0f, 1.0f, 2.0f}) {
+        for (float ms : {4.0f, 2.0f}) {
+          Variant v{"default, colour final blur " + (cs > 0 ? std::to_string(cs).substr(0, 3) : std::string("as map")) +
+                        ", map blur " + std::to_string(ms).substr(0, 3),
+                    {1, 1, 1, 1, 1}};
+          v.weight[5] = 5;
+          v.standardise = Standardise::kMinusP90;
+          v.colour_final_sigma = cs;
+          v.sigma = ms;
+          v.taps = ms == 4.0f ? scoring::kBlurTaps : 9;
+          evaluate(queries, v);
+        }
+      }
       // Fixed weights on the Lab term (what a product default can use), with shift tolerance.
       for (int t : {5, 6, 11})
         for (double w : {5.0, 7.0}) {

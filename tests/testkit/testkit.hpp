@@ -3,6 +3,7 @@
 // test), per-test temporary directories, and running the CLI binary.
 #include <gtest/gtest.h>
 
+#include <cstdint>
 #include <filesystem>
 #include <functional>
 #include <random>
@@ -30,12 +31,31 @@ class DeviceTest : public ::testing::Test {
 // Fresh empty directory under the build tree's test scratch area, removed at exit of the test.
 std::filesystem::path temp_dir(const std::string& name);
 
+// The pid of a process that has exited (forked, reaped): what a run killed by kill -9
+// leaves in the names of its temporary files.
+int dead_pid();
+
 struct CliResult {
   int exit_code = -1;
   std::string output;  // stdout and stderr together
 };
 // Runs the splatpose binary with `args` (shell-quoted here) and a time limit in seconds.
 CliResult run_cli(const std::vector<std::string>& args, int timeout_s = 120);
+
+// While alive, files this process and its children write stop growing at `bytes` (the
+// soft RLIMIT_FSIZE; SIGXFSZ ignored, so a write past it fails with EFBIG as one to a
+// full disk fails with ENOSPC). Restores both on destruction.
+class FileSizeLimit {
+ public:
+  explicit FileSizeLimit(std::uint64_t bytes);
+  ~FileSizeLimit();
+  FileSizeLimit(const FileSizeLimit&) = delete;
+  FileSizeLimit& operator=(const FileSizeLimit&) = delete;
+
+ private:
+  std::uint64_t old_soft_ = 0;
+  void (*old_handler_)(int) = nullptr;
+};
 
 // A fixture directory made once per build of `binary` and shared by every test process
 // (ctest runs each test in its own): under a file lock, the first caller removes older
