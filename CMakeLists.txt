@@ -12,14 +12,23 @@ endif()
 option(SPLATPOSE_WERROR "Treat warnings as errors (CI turns this on)" OFF)
 option(SPLATPOSE_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(SPLATPOSE_BUILD_BENCH "Build the Google Benchmark executables" ON)
+option(SPLATPOSE_FUZZ "Build the libFuzzer targets in tests/fuzz (clang; ci/fuzz.sh)" OFF)
 
 # ASan + UBSan build type: cmake -DCMAKE_BUILD_TYPE=Sanitize
 set(CMAKE_CXX_FLAGS_SANITIZE "-O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=undefined"
     CACHE STRING "" FORCE)
 set(CMAKE_EXE_LINKER_FLAGS_SANITIZE "-fsanitize=address,undefined" CACHE STRING "" FORCE)
 set(CMAKE_SHARED_LINKER_FLAGS_SANITIZE "-fsanitize=address,undefined" CACHE STRING "" FORCE)
+# libFuzzer build type (clang): coverage for the fuzzer plus ASan + UBSan.
+set(CMAKE_CXX_FLAGS_FUZZ
+    "-O1 -g -fno-omit-frame-pointer -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined"
+    CACHE STRING "" FORCE)
+set(CMAKE_EXE_LINKER_FLAGS_FUZZ "-fsanitize=address,undefined" CACHE STRING "" FORCE)
 
-add_compile_options(-Wall -Wextra -Wpedantic -Wshadow=local -Wno-missing-field-initializers)
+add_compile_options(-Wall -Wextra -Wpedantic -Wno-missing-field-initializers)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  add_compile_options(-Wshadow=local)
+endif()
 if(SPLATPOSE_WERROR)
   add_compile_options(-Werror)
 endif()
@@ -54,4 +63,7 @@ add_subdirectory(cli)
 if(SPLATPOSE_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+if(SPLATPOSE_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()

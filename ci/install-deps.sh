@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs what splatpose needs from Debian 12 packages, only what is missing.
 # Idempotent and non-interactive; run as root or with sudo available.
+#   --fuzz  also clang and its libFuzzer runtime (ci/fuzz.sh)
 set -euo pipefail
 
 packages=(
@@ -11,6 +12,7 @@ packages=(
   colmap
   libgtest-dev libgmock-dev libbenchmark-dev nlohmann-json3-dev libcli11-dev libspdlog-dev libfmt-dev libsqlite3-dev
 )
+[ "${1:-}" = --fuzz ] && packages+=(clang libclang-rt-14-dev)
 # Node.js + npm convert the CNN weights (ci/fetch-weights.sh); any installed copy will do,
 # Debian's packages only where none is on PATH.
 command -v node >/dev/null || packages+=(nodejs)

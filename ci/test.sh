@@ -2,7 +2,9 @@
 # The test job: installs everything, builds with -Werror, runs the whole suite on the
 # Vulkan device (lavapipe on a machine without a GPU) with the validation layer as a
 # failure source, then again built with AddressSanitizer + UndefinedBehaviorSanitizer.
+# Last, every file reader's libFuzzer target runs 30 s (ci/fuzz.sh).
 #   SPLATPOSE_SKIP_SANITIZE=1  skip the sanitizer build (quicker local runs)
+#   SPLATPOSE_SKIP_FUZZ=1      skip the fuzz targets
 #   SPLATPOSE_TEST_ANY_DEVICE=1  let the loader pick the device instead of forcing lavapipe
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -38,5 +40,8 @@ if [ "${SPLATPOSE_SKIP_SANITIZE:-0}" != 1 ]; then
     export SPLATPOSE_PIN_LIBRARIES=$(sed -n 's/.*"library_path": *"\([^"]*\)".*/\1/p' "$lvp")
   fi
   ctest --test-dir build-ci/sanitize -j2 --output-on-failure --timeout 1800
+fi
+if [ "${SPLATPOSE_SKIP_FUZZ:-0}" != 1 ]; then
+  bash ci/fuzz.sh 30
 fi
 echo "== all tests passed"
