@@ -1,6 +1,7 @@
 // train -> detect -> eval through the CLI on a tiny synthetic object, the model directory
 // format, and the bad inputs of the user-facing verbs.
 #include <algorithm>
+#include <atomic>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -11,6 +12,7 @@
 #include "engine/core/folder_lock.hpp"
 #include "engine/dataset/image.hpp"
 #include "cli/pipeline/model_dir.hpp"
+#include "cli/pipeline/train_model.hpp"
 #include "testkit/testkit.hpp"
 
 using namespace splatpose;
@@ -161,6 +163,36 @@ TEST_F(Pipeline, ResumeRefusesOtherData) {
   r = run_cli(args, 600);
   EXPECT_EQ(r.exit_code, 0) << r.output;
   EXPECT_EQ(pipeline::read_model_info(dir / "model").iterations, 300);
+}
+
+// Ctrl-C after the last iteration, while the held-out views calibrate the threshold,
+// stops there (no model.json) and --resume then finishes without training again.
+TEST_F(Pipeline, CtrlCDuringTheThresholdStopsAndResumeFinishes) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  const fs::path dir = testkit::temp_dir("threshold-stop");
+  fs::copy(model(), dir / "model", fs::copy_options::recursive);
+  fs::remove(dir / "model" / "model.json");  // trained to the end, threshold not yet stored
+  pipeline::TrainModelOptions o;
+  o.data = obj();
+  o.out = dir / "model";
+  o.resume = true;
+  o.train.iterations = 300;
+  o.train.densify_from = 50;
+  o.train.densify_interval = 100;
+  o.train.sh_interval = 100;
+  o.train.densify_until = 250;
+  o.train.seed = 1;
+  std::atomic<bool> stop{true};  // pressed before the threshold stage began
+  o.train.stop = &stop;
+  const pipeline::TrainModelResult interrupted = pipeline::train_model(testkit::context(), o);
+  EXPECT_TRUE(interrupted.interrupted);
+  EXPECT_FALSE(fs::exists(dir / "model" / "model.json"));
+  stop = false;
+  const pipeline::TrainModelResult finished = pipeline::train_model(testkit::context(), o);
+  EXPECT_FALSE(finished.interrupted);
+  EXPECT_EQ(finished.info.holdout_scores.size(), finished.info.holdout_references.size());
+  EXPECT_TRUE(finished.info.threshold.has_value());
+  EXPECT_NO_THROW(pipeline::read_model_info(dir / "model"));
 }
 
 TEST_F(Pipeline, EvalMetricsAgreeWithScoresCsv) {
