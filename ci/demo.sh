@@ -8,7 +8,8 @@
 # densifies every 200 iterations from 200 to 3000: the reference interval of 1000 would
 # densify three times in so short a run (tests/bench/RESULTS.md has the results). The SH degree
 # steps up every 250 iterations for the same reason: at the reference 1000 it would reach
-# degree 3 only after 3000 of the 5400 iterations instead of after 750.
+# degree 3 only after 3000 of the 5400 iterations instead of after 750. Densification
+# uses train's default statistic, AbsGS's (engine/train/README.md).
 #   SPLATPOSE_DEMO_OUT         output folder (default out/demo)
 #   SPLATPOSE_DEMO_SEED        object seed (default 1)
 #   SPLATPOSE_DEMO_ITERATIONS  3DGS iterations (default 5400)

@@ -27,6 +27,11 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
   auto o = std::make_shared<pipeline::TrainModelOptions>();
   auto data = std::make_shared<std::string>(), out = std::make_shared<std::string>();
   o->train.checkpoint_every = 1000;  // the library's default is none; a CLI run should survive a crash
+  // AbsGS's densification statistic and threshold (the library keeps 3DGS's): it raised the
+  // image AUROC on the demo's objects at about the same Gaussian count (engine/train/README.md).
+  o->train.absolute_gradient = true;
+  o->train.grad_threshold = 4e-4f;
+  auto plain_gradient = std::make_shared<bool>(false);
   auto* cmd = app.add_subcommand("train", "SfM from known poses, then 3D Gaussian Splatting (writes MODEL/)");
   cmd->add_option("--data", *data, "MAD-Sim-layout object (transforms.json, train/good)")->required();
   cmd->add_option("--out", *out, "model directory to write")->required();
@@ -40,11 +45,13 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_option("--densify-until", o->train.densify_until, "last densification iteration (default 15000)");
   cmd->add_option("--densify-interval", o->train.densify_interval, "iterations between densifications (default 1000)")
       ->check(CLI::PositiveNumber);
-  cmd->add_option("--densify-grad-threshold", o->train.grad_threshold,
-                  "screen-space gradient (NDC) that selects a Gaussian for densification (default 0.0002)")
-      ->check(CLI::PositiveNumber);
-  cmd->add_flag("--densify-absgrad", o->train.absolute_gradient,
-                "select by the sum of per-pixel gradient magnitudes (AbsGS) instead of the summed gradient");
+  auto* threshold = cmd->add_option("--densify-grad-threshold", o->train.grad_threshold,
+                                    "screen-space gradient (NDC) that selects a Gaussian for densification "
+                                    "(default 0.0004; 0.0002 with --densify-plain-gradient)")
+                        ->check(CLI::PositiveNumber);
+  cmd->add_flag("--densify-plain-gradient", *plain_gradient,
+                "select by the magnitude of the summed gradient (3DGS) instead of the sum of per-pixel "
+                "magnitudes (AbsGS)");
   cmd->add_option("--sh-interval", o->train.sh_interval, "iterations per SH degree step (default 1000)")->check(CLI::PositiveNumber);
   cmd->add_option("--checkpoint-every", o->train.checkpoint_every, "iterations between checkpoints (default 1000; 0: only at the end or on Ctrl-C)")
       ->check(CLI::NonNegativeNumber);
@@ -54,7 +61,11 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_option("--threshold-margin", o->threshold_margin, "threshold = margin x highest held-out good score")
       ->check(CLI::Range(1.0, 100.0));
   cmd->add_option("--weights", o->weights, "CNN weights (default: assets/weights/mobilenet_v2.safetensors)");
-  cmd->callback([o, data, out, &global, &action] {
+  cmd->callback([o, data, out, plain_gradient, threshold, &global, &action] {
+    if (*plain_gradient) {
+      o->train.absolute_gradient = false;
+      if (threshold->count() == 0) o->train.grad_threshold = 2e-4f;
+    }
     action = [o, data, out, &global] {
       o->data = *data;
       o->out = *out;

@@ -182,6 +182,8 @@ TEST_F(Pipeline, CtrlCDuringTheThresholdStopsAndResumeFinishes) {
   o.train.sh_interval = 100;
   o.train.densify_until = 250;
   o.train.seed = 1;
+  o.train.absolute_gradient = true;  // the train verb's defaults, which made the suite's model
+  o.train.grad_threshold = 4e-4f;
   std::atomic<bool> stop{true};  // pressed before the threshold stage began
   o.train.stop = &stop;
   const pipeline::TrainModelResult interrupted = pipeline::train_model(testkit::context(), o);
