@@ -27,8 +27,9 @@ for t in "${targets[@]}"; do
   "build-fuzz/tests/fuzz/fuzz_$t" -max_total_time="$seconds" -max_len=65536 -rss_limit_mb=4096 \
       -artifact_prefix="$findings/" -print_final_stats=1 "$work" "tests/fuzz/corpus/$t" 2>&1 |
     grep -E "^(#[0-9]+[[:space:]]+DONE|stat::number_of_executed_units|stat::average_exec_per_sec|==[0-9]+==ERROR|SUMMARY|fuzz:)" || true
-  if ls "$findings"/crash-* "$findings"/leak-* "$findings"/timeout-* "$findings"/oom-* >/dev/null 2>&1; then
-    echo "fuzz: fuzz_$t found a failing input: $(ls "$findings" | head -3 | tr '\n' ' ')" >&2
+  found=$(find "$findings" -type f \( -name 'crash-*' -o -name 'leak-*' -o -name 'timeout-*' -o -name 'oom-*' \))
+  if [ -n "$found" ]; then
+    echo "fuzz: fuzz_$t found a failing input: $(echo "$found" | head -3 | tr '\n' ' ')" >&2
     exit 1
   fi
 done

@@ -157,6 +157,9 @@ TEST(DatasetBadInput, TruncatedAndIllFormedJson) {
   expect_error_naming([&] { open_madsim(root); }, "transforms.json", "4x4");
   std::ofstream(root / "transforms.json") << R"({"frames": []})";
   expect_error_naming([&] { open_madsim(root); }, "transforms.json", "camera_angle_x");
+  // A number past double (found by fuzz_transforms): the parser's out_of_range, not a raw one.
+  std::ofstream(root / "transforms.json") << R"({"camera_angle_x": 8e88888888888, "frames": []})";
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "invalid JSON");
   // An image side no int holds (the cast was undefined and read as -2147483648), and NaN-like.
   std::ofstream(root / "transforms.json") << R"({"camera_angle_x": 0.7, "w": 1e12, "frames": []})";
   expect_error_naming([&] { read_transforms(root / "transforms.json"); }, "transforms.json",

@@ -19,7 +19,7 @@ Transforms read_transforms(const fs::path& path) {
   json doc;
   try {
     doc = json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for a number past double
     fail_file(path, std::string("invalid JSON (") + e.what() + ")");
   }
   if (!doc.is_object()) fail_file(path, "expected a JSON object at the top level");

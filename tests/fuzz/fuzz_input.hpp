@@ -51,6 +51,15 @@ void expect_error_or_success(F&& read) {
   }
 }
 
+// The common target: the input as file `name` in the scratch folder, handed to `read`.
+template <class F>
+int feed_file(const std::uint8_t* data, std::size_t size, const char* name, F&& read) {
+  const std::filesystem::path path = scratch() / name;
+  write_bytes(path, {reinterpret_cast<const char*>(data), size});
+  expect_error_or_success([&] { read(path); });
+  return 0;
+}
+
 // Splits one input into two files' contents at the first "\n--8<--\n", so a target can
 // fuzz a pair (model.json and references.bin; checkpoint.json and its state).
 inline std::pair<std::string_view, std::string_view> split_two(std::string_view all) {

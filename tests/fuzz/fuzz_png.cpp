@@ -4,8 +4,5 @@
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   using namespace splatpose;
-  const auto path = fuzz::scratch() / "image.png";
-  fuzz::write_bytes(path, {reinterpret_cast<const char*>(data), size});
-  fuzz::expect_error_or_success([&] { read_image(path); });
-  return 0;
+  return fuzz::feed_file(data, size, "image.png", [](const std::filesystem::path& p) { read_image(p); });
 }
