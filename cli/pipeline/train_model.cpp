@@ -30,7 +30,8 @@ struct Split {
   std::vector<int> sfm, holdout;
 };
 
-std::string fnv1a_hex(std::string_view bytes, std::uint64_t h = 1469598103934665603ull) {
+std::string fnv1a_hex(std::string_view bytes) {
+  std::uint64_t h = 1469598103934665603ull;
   for (unsigned char c : bytes) h = (h ^ c) * 1099511628211ull;
   char out[17];
   std::snprintf(out, sizeof out, "%016llx", static_cast<unsigned long long>(h));
@@ -319,7 +320,6 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
     std::vector<fs::path> paths;
     for (int i : split.holdout) paths.push_back(object.references[i].image_path);
     double highest = 0;
-    std::vector<Detection> scored;
     // One view at a time, so that Ctrl-C here stops within one view; the checkpoint of the
     // finished run is on disk and --resume goes straight to this stage.
     for (std::size_t v = 0; v < paths.size(); ++v) {
@@ -330,9 +330,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
                      topt.checkpoint_dir.string());
         return result;
       }
-      for (Detection& d : detector.detect({paths[v]}, {info.holdout_references[v]})) scored.push_back(std::move(d));
-    }
-    for (const Detection& d : scored) {
+      const Detection d = detector.detect_one(paths[v], info.holdout_references[v]);
       if (!d.scored) {
         spdlog::warn("threshold: held-out view {} not scored ({})", d.name, d.error);
         continue;

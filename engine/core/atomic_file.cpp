@@ -28,6 +28,23 @@ void sync_file(const fs::path& file) {
   if (rc != 0) fail_file(file, std::string("write failed: ") + std::strerror(err));
 }
 
+// The pid in "<name>.tmp-<pid>..." or "<name>.synth-tmp-<pid>", 0 if the name has none.
+pid_t temporary_owner(const std::string& name) {
+  for (const char* marker : {".tmp-", ".synth-tmp-"}) {
+    const std::size_t at = name.rfind(marker);
+    if (at == std::string::npos || at == 0) continue;
+    std::size_t i = at + std::strlen(marker);
+    long pid = 0;
+    const std::size_t digits = i;
+    while (i < name.size() && std::isdigit(static_cast<unsigned char>(name[i])) && pid < (1L << 30))
+      pid = pid * 10 + (name[i++] - '0');
+    if (i > digits && (i == name.size() || name[i] == '.')) return pid_t(pid);
+  }
+  return 0;
+}
+
+bool process_is_gone(pid_t pid) { return pid > 0 && ::kill(pid, 0) != 0 && errno == ESRCH; }
+
 }  // namespace
 
 void write_atomically(const fs::path& path, const std::function<void(const fs::path&)>& write) {
@@ -79,27 +96,6 @@ void write_file_atomically(const fs::path& path, std::span<const std::uint8_t> b
 void write_text_atomically(const fs::path& path, std::string_view text) {
   write_file_atomically(path, {reinterpret_cast<const std::uint8_t*>(text.data()), text.size()});
 }
-
-namespace {
-
-// The pid in "<name>.tmp-<pid>..." or "<name>.synth-tmp-<pid>", 0 if the name has none.
-pid_t temporary_owner(const std::string& name) {
-  for (const char* marker : {".tmp-", ".synth-tmp-"}) {
-    const std::size_t at = name.rfind(marker);
-    if (at == std::string::npos || at == 0) continue;
-    std::size_t i = at + std::strlen(marker);
-    long pid = 0;
-    const std::size_t digits = i;
-    while (i < name.size() && std::isdigit(static_cast<unsigned char>(name[i])) && pid < (1L << 30))
-      pid = pid * 10 + (name[i++] - '0');
-    if (i > digits && (i == name.size() || name[i] == '.')) return pid_t(pid);
-  }
-  return 0;
-}
-
-bool process_is_gone(pid_t pid) { return pid > 0 && ::kill(pid, 0) != 0 && errno == ESRCH; }
-
-}  // namespace
 
 std::size_t remove_stale_temporaries(const fs::path& dir, bool recursive, std::string_view prefix) {
   std::size_t removed = 0;
