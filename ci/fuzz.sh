@@ -21,6 +21,7 @@ export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 for t in "${targets[@]}"; do
   work=build-fuzz/corpus/$t findings=build-fuzz/findings/$t
+  rm -rf "$findings"  # only this run's findings count: an earlier run's may be fixed since
   mkdir -p "$work" "$findings"
   echo "== fuzz_$t for ${seconds} s"
   # New inputs go to the build folder's corpus; the tracked seeds stay as they are.
