@@ -116,6 +116,20 @@ static MatchList match_known_pair(const DescriptorIndex& index1, const cv::Mat& 
   return out;
 }
 
+// Whether a point_triangulator log reports any triangulated point ("=> Triangulated N points").
+static bool triangulated_any(const std::string& log) {
+  const std::string key = "=> Triangulated ";
+  for (std::size_t at = log.find(key); at != std::string::npos; at = log.find(key, at + 1))
+    if (std::atoi(log.c_str() + at + key.size()) > 0) return true;
+  return false;
+}
+
+fs::path colmap_log_path(const fs::path& sparse_dir) {
+  fs::path log = sparse_dir;
+  log += ".colmap.log";
+  return log;
+}
+
 SfmReport build_reference_model(const MadSimObject& object, const std::vector<int>& reference_indices,
                                 const fs::path& sparse_dir, const SfmOptions& options) {
   const auto t_start = Clock::now();
@@ -144,7 +158,8 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
       if (!keep) fs::remove_all(dir, e);
     }
   } cleanup{tmp};
-  const fs::path log = tmp / "colmap.log";
+  const fs::path log = colmap_log_path(sparse_dir);
+  fs::remove(log, ec);
   const fs::path db_path = tmp / "database.db";
   SfmReport report;
   report.references = size_t(n);
@@ -227,15 +242,29 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
   write_known_pose_model(tmp / "input", K, image_names, poses);
   fs::create_directories(tmp / "triangulated", ec);
   fs::create_directories(tmp / "model", ec);
+  const std::vector<std::string> triangulate = {
+      "point_triangulator", "--database_path", db_path.string(), "--image_path", object.root.string(),
+      "--input_path", (tmp / "input").string(), "--output_path", (tmp / "triangulated").string(),
+      "--Mapper.extract_colors", "0", "--Mapper.ba_refine_focal_length", "0", "--Mapper.ba_refine_principal_point", "0",
+      "--Mapper.ba_refine_extra_params", "0", "--Mapper.num_threads", std::to_string(threads)};
+  fs::path triangulated = tmp / "triangulated";
+  try {
+    run_colmap(colmap, triangulate, log, options.colmap_timeout_s, options.stop);
+  } catch (const Error& e) {
+    if (options.stop && options.stop->load()) throw;
+    // COLMAP 3.8 aborts (a CHECK on bundle_adjuster.Solve) when bundle adjustment gets no
+    // points at all. With the poses known that is a model without points, not a failure.
+    const std::string text = read_text_file(log);
+    const std::size_t last = text.rfind("$ ");  // the last command's part of the log
+    const std::string run = last == std::string::npos ? text : text.substr(last);
+    if (run.find("bundle_adjuster.Solve") == std::string::npos) throw;
+    if (triangulated_any(run))
+      throw Error(sparse_dir.string() + ": COLMAP's point_triangulator aborted in bundle adjustment with few points "
+                  "(the views overlap too little, the part has little texture or the images are small): " + e.what());
+    triangulated = tmp / "input";
+  }
   run_colmap(colmap,
-             {"point_triangulator", "--database_path", db_path.string(), "--image_path", object.root.string(),
-              "--input_path", (tmp / "input").string(), "--output_path", (tmp / "triangulated").string(),
-              "--Mapper.extract_colors", "0", "--Mapper.ba_refine_focal_length", "0",
-              "--Mapper.ba_refine_principal_point", "0", "--Mapper.ba_refine_extra_params", "0", "--Mapper.num_threads",
-              std::to_string(threads)},
-             log, options.colmap_timeout_s, options.stop);
-  run_colmap(colmap,
-             {"model_converter", "--input_path", (tmp / "triangulated").string(), "--output_path",
+             {"model_converter", "--input_path", triangulated.string(), "--output_path",
               (tmp / "model").string(), "--output_type", "TXT"},
              log, options.colmap_timeout_s, options.stop);
   fs::remove_all(tmp / "triangulated", ec);
@@ -266,7 +295,7 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
   }
   write_model_points(tmp / "model" / "points3D.txt", points);
   report.points = points.size();
-  report.mean_track_length = obs / double(points.size());
+  report.mean_track_length = points.empty() ? 0 : obs / double(points.size());
   report.mean_reprojection_px = obs > 0 ? err_sum / obs : 0;
 
   // 5. Localisation index: per reference, its triangulated keypoints and their descriptors.
@@ -327,6 +356,8 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
                     {"triangulate", report.triangulate_ms}, {"total", report.total_ms}};
   write_text_atomically(tmp / "report.json", json_text(j));
 
+  fs::rename(log, tmp / "colmap.log", ec);
+  if (ec) fail_file(log, "cannot be moved into the model: " + ec.message());
   // Replace an earlier model only now that the new one is complete.
   if (fs::exists(sparse_dir, ec)) fs::remove_all(sparse_dir, ec);
   if (ec) fail_file(sparse_dir, "cannot replace the earlier model: " + ec.message());

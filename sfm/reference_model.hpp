@@ -52,6 +52,10 @@ struct SfmReport {
 // Images are decoded with load_rgb at the object's load size (`object.intrinsics` is already at
 // that size). Throws Error for a missing COLMAP binary (naming it and how to install it), a
 // failing COLMAP command (with its last lines), too few points, or bad input.
+// Where build_reference_model keeps COLMAP's log while it runs: beside `sparse_dir`, so that
+// it outlives a failure that names it (the finished model takes it in as colmap.log).
+std::filesystem::path colmap_log_path(const std::filesystem::path& sparse_dir);
+
 SfmReport build_reference_model(const MadSimObject& object, const std::vector<int>& reference_indices,
                                 const std::filesystem::path& sparse_dir, const SfmOptions& options = {});
 

@@ -240,16 +240,16 @@ TEST_F(Pipeline, EvalMetricsAgreeWithScoresCsv) {
   EXPECT_NEAR(m["image_auroc"].get<double>(), brute_auroc(scores, labels), 1e-12);
   // The normalised score is one increasing affine function of the raw one: the highest raw
   // score maps to 1 and every other lies on the same line through it.
+  // The line is fixed by the highest and lowest raw scores; the maps are float, so the
+  // others lie on it to float precision of the normalised value.
   const std::size_t top = std::size_t(std::max_element(raws.begin(), raws.end()) - raws.begin());
+  const std::size_t low = std::size_t(std::min_element(raws.begin(), raws.end()) - raws.begin());
   EXPECT_NEAR(scores[top], 1.0, 1e-6);
-  double slope = -1;
-  for (std::size_t i = 0; i < raws.size(); ++i) {
-    if (raws[top] - raws[i] < 1e-6 * raws[top]) continue;
-    const double s_i = (1.0 - scores[i]) / (raws[top] - raws[i]);
-    if (slope < 0) slope = s_i;
-    EXPECT_NEAR(s_i, slope, 1e-4 * slope) << i;
-  }
+  ASSERT_GT(raws[top], raws[low]);
+  const double slope = (scores[top] - scores[low]) / (raws[top] - raws[low]);
   EXPECT_GT(slope, 0.0);
+  for (std::size_t i = 0; i < raws.size(); ++i)
+    EXPECT_NEAR(scores[i], scores[top] - slope * (raws[top] - raws[i]), 1e-5) << i;
   EXPECT_TRUE(fs::exists(out / "report.html"));
   EXPECT_TRUE(fs::exists(out / "heatmaps" / "test" / "Burrs" / "0.png"));
 }
@@ -596,6 +596,52 @@ TEST(PipelineErrors, MissingColmapStopsTrainWithItsName) {
   EXPECT_NE(r.output.find("/nonexistent/colmap"), std::string::npos) << r.output;
   EXPECT_EQ(count_lines(r.output), 1) << r.output;
   EXPECT_FALSE(fs::exists(dir / "model" / "model.json"));
+}
+
+// A COLMAP failure names its log, the log is there, and the folder it leaves is still one
+// train may write into.
+TEST(PipelineErrors, FailedColmapKeepsItsLogAndTheFolderReusable) {
+  const fs::path dir = testkit::temp_dir("failing_colmap");
+  auto s = run_cli({"synth", "--out", (dir / "obj").string(), "--preset", "tiny", "--queries", "0"}, 300);
+  ASSERT_EQ(s.exit_code, 0) << s.output;
+  const fs::path fail = dir / "fail.sh";
+  write_text_atomically(fail, "#!/bin/sh\necho 'F1220 sqlite.cc:1] database is locked'\nexit 3\n");
+  fs::permissions(fail, fs::perms::owner_all);
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    auto r = run_cli({"--quiet", "train", "--data", (dir / "obj").string(), "--out", (dir / "model").string(), "--colmap",
+                      fail.string(), "--iterations", "5"});
+    EXPECT_EQ(r.exit_code, 1) << r.output;
+    EXPECT_EQ(count_lines(r.output), 1) << r.output;
+    const fs::path log = dir / "model" / "sparse.colmap.log";
+    EXPECT_NE(r.output.find(log.string()), std::string::npos) << r.output;
+    EXPECT_NE(read_text_file(log).find("database is locked"), std::string::npos);
+    EXPECT_FALSE(fs::exists(dir / "model" / "model.json"));
+  }
+}
+
+// The tiny preset at its 96 px gives SIFT a few dozen keypoints per view: SfM triangulates a
+// handful of points or none (and COLMAP 3.8 then aborts in bundle adjustment). The poses
+// are known, so train still makes a model, from random points in the part's bound, and
+// says so in model.json.
+TEST(PipelineInit, TooFewSfmPointsStartFromRandomPoints) {
+  for (const char* seed : {"1", "2", "3"}) {
+    const fs::path dir = testkit::temp_dir(std::string("few_points_") + seed);
+    auto s = run_cli({"--quiet", "synth", "--out", (dir / "obj").string(), "--preset", "tiny", "--queries", "0", "--seed",
+                      seed}, 300);
+    ASSERT_EQ(s.exit_code, 0) << s.output;
+    auto r = run_cli({"train", "--data", (dir / "obj").string(), "--out", (dir / "model").string(), "--iterations", "20",
+                      "--seed", seed}, 600);
+    ASSERT_EQ(r.exit_code, 0) << "seed " << seed << ": " << r.output;
+    const nlohmann::json reports = read_json(dir / "model" / "model.json")["reports"];
+    const nlohmann::json& init = reports["init"];
+    ASSERT_LT(init["framed_points"].get<int>(), 100) << "seed " << seed << ": the tiny preset now triangulates well; "
+                                                     << "this test needs an object that does not";
+    EXPECT_EQ(init["source"], "random") << init.dump();
+    EXPECT_GT(init["bound"]["radius"].get<double>(), 0) << init.dump();
+    EXPECT_NE(r.output.find("random points in the part's bound"), std::string::npos) << r.output;
+    EXPECT_TRUE(fs::exists(dir / "model" / "sparse" / "colmap.log"));
+    EXPECT_FALSE(fs::exists(dir / "model" / "sparse.colmap.log")) << "the log belongs in the finished model";
+  }
 }
 
 }  // namespace

@@ -523,6 +523,9 @@ TEST_F(Sfm, ColmapFailureAndTimeoutAreReported) {
     EXPECT_NE(what.find("boom: bad database"), std::string::npos) << what;
     EXPECT_NE(what.find("exit 3"), std::string::npos) << what;
     EXPECT_NE(what.find("database_creator"), std::string::npos) << what;
+    // The log the message names is there to read.
+    EXPECT_NE(what.find("log " + (dir / "a.colmap.log").string()), std::string::npos) << what;
+    EXPECT_NE(read_text_file(dir / "a.colmap.log").find("boom: bad database"), std::string::npos);
   }
   EXPECT_FALSE(fs::exists(dir / "a"));
   o.colmap = hang.string();
@@ -535,6 +538,44 @@ TEST_F(Sfm, ColmapFailureAndTimeoutAreReported) {
     EXPECT_NE(std::string(e.what()).find("timed out"), std::string::npos) << e.what();
   }
   EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 15.0);
+}
+
+// COLMAP 3.8's point_triangulator aborts in bundle adjustment when it has no points (a fake
+// COLMAP replays that abort here, and passes every other command to the real one). With the
+// poses known, nothing triangulated is a model without points; an abort after some points
+// did triangulate is an error that names the likely cause.
+TEST_F(Sfm, BundleAdjustmentAbortOnNoPointsGivesAnEmptyModel) {
+  const fs::path dir = testkit::temp_dir("ba-abort");
+  auto fake = [&](int points) {
+    const fs::path script = dir / ("colmap-" + std::to_string(points) + ".sh");
+    write_text_atomically(script, "#!/bin/sh\nif [ \"$1\" = point_triangulator ]; then\n"
+                                  "  echo '  => Triangulated " + std::to_string(points) + " points'\n"
+                                  "  echo 'F1220 sfm.cc:473] Check failed: bundle_adjuster.Solve(&reconstruction)'\n"
+                                  "  kill -ABRT $$\nfi\nexec colmap \"$@\"\n");
+    fs::permissions(script, fs::perms::owner_all);
+    return script.string();
+  };
+  sfm::SfmOptions o;
+  o.min_points = 0;
+  o.colmap = fake(0);
+  const sfm::SfmReport report = sfm::build_reference_model(*object_, {0, 1, 2, 3}, dir / "none", o);
+  EXPECT_EQ(report.points, 0u);
+  EXPECT_EQ(report.mean_track_length, 0);
+  EXPECT_TRUE(sfm::read_sparse_points(dir / "none").xyz.empty());
+  EXPECT_EQ(sfm::read_model_images(dir / "none" / "model" / "images.txt").size(), 4u) << "the known poses stay";
+  EXPECT_EQ(sfm::read_index(dir / "none" / sfm::kIndexFile).references.size(), 4u);
+
+  o.colmap = fake(7);
+  try {
+    sfm::build_reference_model(*object_, {0, 1, 2, 3}, dir / "some", o);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("aborted in bundle adjustment with few points"), std::string::npos) << what;
+    EXPECT_NE(what.find("overlap too little"), std::string::npos) << what;
+    EXPECT_TRUE(fs::exists(dir / "some.colmap.log")) << what;
+  }
+  EXPECT_FALSE(fs::exists(dir / "some"));
 }
 
 // Ctrl-C (the stop flag the train verb's signal handler sets): SfM stops between images,

@@ -14,6 +14,7 @@
 #include "engine/dataset/madsim.hpp"
 #include "cli/pipeline/detector.hpp"
 #include "engine/splat/ply.hpp"
+#include "engine/train/object_bound.hpp"
 
 namespace splatpose::pipeline {
 
@@ -112,48 +113,62 @@ sfm::SfmReport sfm_report_from_json(const json& j) {
   return r;
 }
 
-// The camera rig: the cameras look at the object from outside, so the object lies inside
-// the sphere around their mean centre that reaches the nearest camera.
-struct Rig {
-  Eigen::Vector3d center = Eigen::Vector3d::Zero();
-  double nearest = 1e300;  // distance of the nearest camera from `center`
-};
-Rig rig_of(const std::vector<train::TrainingView>& views) {
-  Rig rig;
-  for (const auto& v : views) rig.center += v.cam_from_world.center();
-  rig.center /= double(views.size());
-  for (const auto& v : views) rig.nearest = std::min(rig.nearest, (v.cam_from_world.center() - rig.center).norm());
-  return rig;
+std::vector<train::BoundCamera> bound_cameras(const std::vector<train::TrainingView>& views) {
+  std::vector<train::BoundCamera> cameras;
+  for (const auto& v : views) cameras.push_back({v.cam_from_world, v.camera});
+  return cameras;
 }
 
-// Random Gaussians in the references' bounding sphere: half the rig's inner radius.
-splat::GaussianModel random_init(const std::vector<train::TrainingView>& views, std::uint64_t seed) {
-  const Rig rig = rig_of(views);
-  return train::init_random(rig.center.cast<float>(), float(0.5 * rig.nearest), 100000, seed);
-}
+// Fewer SfM points than this where the references look, and 3DGS starts from random points
+// instead (the 3DGS paper's initialisation for synthetic scenes): the poses are known, so
+// training goes on, but the model.json says so.
+constexpr std::size_t kMinInitPoints = 100;
+constexpr std::size_t kRandomInitPoints = 100000;
+
+struct InitialModel {
+  splat::GaussianModel model;
+  json record;  // model.json's reports.init: where the Gaussians came from
+};
 
 // 3DGS from the SfM points, with two guards the reference's COLMAP input did not need:
-// points outside the camera rig (mis-triangulated, far behind the object) are dropped, and
-// initial scales are capped at 3x the median 3-NN distance, so a few isolated points do not
-// start as Gaussians wider than the object that fog every view.
-splat::GaussianModel initial_model_from_sfm(const sfm::SparsePoints& points, const std::vector<train::TrainingView>& views) {
-  const Rig rig = rig_of(views);
-  sfm::SparsePoints kept;
-  for (std::size_t i = 0; i < points.xyz.size(); ++i)
-    if ((points.xyz[i].cast<double>() - rig.center).norm() < 0.9 * rig.nearest) {
-      kept.xyz.push_back(points.xyz[i]);
-      kept.rgb.push_back(points.rgb[i]);
+// points that most references do not frame (mis-triangulated, far from the part) are
+// dropped, and initial scales are capped at 3x the median 3-NN distance, so a few isolated
+// points do not start as Gaussians wider than the object that fog every view.
+InitialModel initial_model(const std::string& init, const fs::path& sparse, const std::vector<train::TrainingView>& views,
+                           std::uint64_t seed) {
+  if (init != "sfm" && init != "random") throw Error("--init must be 'sfm' or 'random', not '" + init + "'");
+  const std::vector<train::BoundCamera> cameras = bound_cameras(views);
+  InitialModel out;
+  sfm::SparsePoints framed;
+  if (init == "sfm") {
+    const sfm::SparsePoints points = sfm::read_sparse_points(sparse);
+    for (std::size_t i : train::points_framed_by_most(cameras, points.xyz)) {
+      framed.xyz.push_back(points.xyz[i]);
+      framed.rgb.push_back(points.rgb[i]);
     }
-  if (kept.xyz.size() < points.xyz.size())
-    spdlog::info("3DGS init: {} of {} SfM points lie outside the camera rig, dropped", points.xyz.size() - kept.xyz.size(),
-                 points.xyz.size());
-  if (kept.xyz.size() < 100) throw Error("only " + std::to_string(kept.xyz.size()) + " SfM points inside the camera rig (too few to initialise 3DGS; try --init random)");
-  splat::GaussianModel model = train::init_from_points(kept.xyz, kept.rgb);
-  std::vector<float> s = model.log_scales;
-  std::nth_element(s.begin(), s.begin() + s.size() / 2, s.end());
-  const float cap = s[s.size() / 2] + std::log(3.0f);
-  for (float& v : model.log_scales) v = std::min(v, cap);
-  return model;
+    out.record["sfm_points"] = points.xyz.size();
+    out.record["framed_points"] = framed.xyz.size();
+    if (framed.xyz.size() < points.xyz.size())
+      spdlog::info("3DGS init: {} of {} SfM points lie outside most reference frames, dropped",
+                   points.xyz.size() - framed.xyz.size(), points.xyz.size());
+    if (framed.xyz.size() >= kMinInitPoints) {
+      out.model = train::init_from_points(framed.xyz, framed.rgb);
+      std::vector<float> s = out.model.log_scales;
+      std::nth_element(s.begin(), s.begin() + std::ptrdiff_t(s.size() / 2), s.end());
+      const float cap = s[s.size() / 2] + std::log(3.0f);
+      for (float& v : out.model.log_scales) v = std::min(v, cap);
+      out.record["source"] = "sfm";
+      return out;
+    }
+    spdlog::warn("3DGS init: only {} SfM points where the references look ({} needed); starting from {} random "
+                 "points in the part's bound instead",
+                 framed.xyz.size(), kMinInitPoints, kRandomInitPoints);
+  }
+  const train::ObjectBound bound = train::bound_object(cameras, framed.xyz);
+  out.model = train::init_random(bound.center.cast<float>(), float(bound.radius), kRandomInitPoints, seed);
+  out.record["source"] = "random";
+  out.record["bound"] = {{"center", {bound.center.x(), bound.center.y(), bound.center.z()}}, {"radius", bound.radius}};
+  return out;
 }
 
 // What train may write into: a new or empty folder, a model it made, or an interrupted run
@@ -168,7 +183,7 @@ void check_output_folder(const fs::path& out) {
     if (name == FolderLock::lock_path(out).filename().string()) continue;
     empty = false;
     if (name == model_json_path(out).filename().string() || name == kSfmMarkerName || name == kCheckpointName ||
-        name == kStagingName)
+        name == kStagingName || name == sfm::colmap_log_path(sparse_dir(out)).filename().string())
       ours = true;
   }
   if (ec) fail_file(out, "cannot be listed (" + ec.message() + ")");
@@ -260,7 +275,15 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   }
   if (!have_sfm) {
     spdlog::info("SfM: {} reference views (known poses), {} held out", split.sfm.size(), split.holdout.size());
-    result.sfm = sfm::build_reference_model(full, split.sfm, sparse_dir(work), options.sfm);
+    // The poses are known: few points weaken localisation, they do not stop training.
+    sfm::SfmOptions sfm_options = options.sfm;
+    sfm_options.min_points = 0;
+    result.sfm = sfm::build_reference_model(full, split.sfm, sparse_dir(work), sfm_options);
+    if (result.sfm.points < options.sfm.min_points)
+      spdlog::warn("SfM triangulated only {} points from {} reference views ({} of {} pairs verified): queries "
+                   "will localise poorly (the views overlap too little, the part has little texture or the "
+                   "images are small)",
+                   result.sfm.points, split.sfm.size(), result.sfm.verified_pairs, result.sfm.pairs);
     // A checkpoint of another SfM model must not be resumed on top of this one.
     fs::remove_all(work / kCheckpointName, ec);
     write_text_atomically(sfm_marker, json_text(json{{"references", sfm_names},
@@ -277,19 +300,10 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
     views.push_back({r.name, load_rgb(object, r.image_path), object.intrinsics, r.cam_from_world});
   }
 
-  splat::GaussianModel init;
-  if (options.init == "sfm") {
-    const sfm::SparsePoints points = sfm::read_sparse_points(sparse_dir(work));
-    if (points.xyz.size() < 100)
-      fail_file(sparse_dir(work), "has only " + std::to_string(points.xyz.size()) +
-                                             " SfM points (too few to initialise 3DGS; try --init random)");
-    init = initial_model_from_sfm(points, views);
-  } else if (options.init == "random") {
-    init = random_init(views, options.train.seed);
-  } else {
-    throw Error("--init must be 'sfm' or 'random', not '" + options.init + "'");
-  }
-  spdlog::info("3DGS: {} initial Gaussians ({}), {} iterations", init.size(), options.init, options.train.iterations);
+  const InitialModel initial = initial_model(options.init, sparse_dir(work), views, options.train.seed);
+  const splat::GaussianModel& init = initial.model;
+  spdlog::info("3DGS: {} initial Gaussians ({}), {} iterations", init.size(), initial.record["source"].get<std::string>(),
+               options.train.iterations);
 
   train::TrainOptions topt = options.train;
   topt.checkpoint_dir = work / kCheckpointName;
@@ -349,6 +363,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
 
   json reports;
   reports["sfm"] = sfm_report_json(result.sfm);
+  reports["init"] = initial.record;
   json t;
   t["iterations"] = result.train.iterations_done;
   t["seconds"] = result.train.seconds;

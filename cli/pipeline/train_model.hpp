@@ -18,7 +18,7 @@ struct TrainModelOptions {
   std::filesystem::path data, out;
   std::optional<int> size;             // 3DGS image size, longer side in px (default: the files'); SfM uses the files
   double ref_fraction = 1.0;           // seeded random subset of the references (sparse-view study)
-  std::string init = "sfm";            // "sfm" points, or "random" in the references' bounding sphere
+  std::string init = "sfm";            // "sfm" points (random when too few), or "random" in the part's bound
   bool resume = false;                 // reuse OUT/sparse and continue from OUT/checkpoint
   double threshold_margin = 1.25;      // threshold = margin x highest held-out good score
   sfm::SfmOptions sfm;
