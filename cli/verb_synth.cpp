@@ -19,6 +19,8 @@ static void add_synth_verb(CLI::App& app, const GlobalOptions& global, Action& a
       ->check(CLI::IsMember(synth::synth_presets()));
   cmd->add_option("--size", o->size, "image side in px, overrides the preset")->check(CLI::Range(16, 4096));
   cmd->add_option("--views", o->views, "reference views, evenly spread over the 210-view rig")->check(CLI::Range(1, 210));
+  cmd->add_option("--rig", o->rig, "reference cameras: sphere (all around, as MAD-Sim) or hemisphere (upper half)")
+      ->check(CLI::IsMember(synth::synth_rigs()));
   cmd->add_option("--queries", o->queries, "queries per type")->check(CLI::NonNegativeNumber);
   cmd->add_option("--shape", o->shape, "named shape; default: chosen by the seed")
       ->check(CLI::IsMember(synth::synth_shapes()));

@@ -271,6 +271,43 @@ TEST(SynthRig, ViewSelectionSpreadsOverTheRig) {
   EXPECT_NEAR(std::atan2(b.y(), b.x()) - std::atan2(a.y(), a.x()), 320.0 / 14 * M_PI / 180, 1e-9);
 }
 
+// The hemisphere rig: references and queries all from above (polar 5-85 degrees), still
+// looking at the origin, queries off the rig.
+TEST(SynthRig, HemisphereRigSeesThePartFromAbove) {
+  const fs::path dir = testkit::temp_dir("hemisphere");
+  SynthOptions o = small_options(dir, 8);
+  o.size = 48;
+  o.views = 20;
+  o.rig = "hemisphere";
+  const SynthSummary s = generate_object(o);
+  const MadSimObject obj = open_madsim(dir);
+  ASSERT_EQ(obj.references.size(), 20u);
+  double highest = 0;
+  for (const ReferenceView& v : obj.references) {
+    const Eigen::Vector3d c = v.cam_from_world.center();
+    EXPECT_NEAR(c.norm(), s.rig_radius, 1e-6) << v.name;
+    EXPECT_GE(polar_deg(c), 5.0 - 1e-6) << v.name;
+    EXPECT_LE(polar_deg(c), 85.0 + 1e-6) << v.name;
+    highest = std::max(highest, polar_deg(c));
+    EXPECT_NEAR(v.cam_from_world.t.x() / v.cam_from_world.t.z(), 0.0, 1e-9) << "looks at the origin";
+  }
+  EXPECT_GT(highest, 70.0) << "the views spread down to the equator";
+  const Transforms poses = read_transforms(dir / "ground_truth/query_poses.json");
+  ASSERT_EQ(poses.frames.size(), 8u);
+  const RigSpan span = rig_span("hemisphere");
+  for (const auto& f : poses.frames) {
+    const Eigen::Vector3d c = f.pose().center();
+    EXPECT_GE(polar_deg(c), 5.0 - 1e-6) << f.file_path;
+    EXPECT_LE(polar_deg(c), 85.0 + 1e-6) << f.file_path;
+    double nearest = 180;
+    for (int i = 0; i < kRigViews; ++i)
+      nearest = std::min(nearest,
+                         std::acos(std::clamp(c.normalized().dot(rig_centre(i, 1, span)), -1.0, 1.0)) * 180 / M_PI);
+    EXPECT_GE(nearest, 2.0) << f.file_path << " sits on the rig";
+  }
+  EXPECT_THROW(rig_span("dome"), Error);
+}
+
 TEST(SynthLayout, LoadsThroughTheDatasetReader) {
   const fs::path dir = testkit::temp_dir("obj");
   SynthOptions o = small_options(dir, 8);

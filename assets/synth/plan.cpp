@@ -4,12 +4,12 @@
 #include <cmath>
 
 #include "assets/synth/rng.hpp"
+#include "engine/core/error.hpp"
 
 namespace splatpose::synth {
 namespace {
 
 constexpr double kDeg = M_PI / 180.0;
-constexpr double kPolarMin = 5.0 * kDeg, kPolarMax = 175.0 * kDeg;
 constexpr double kAzimuthStep = 320.0 / 14.0 * kDeg;  // 22.86 degrees, as in MAD-Sim
 constexpr double kMinRigDistance = 2.0 * kDeg;
 constexpr double kMaxRoll = 8.0 * kDeg;
@@ -188,20 +188,26 @@ double camera_angle_x() { return 2.0 * std::atan(400.0 / kFocal800); }
 
 Intrinsics intrinsics_for(int size) { return Intrinsics::from_fov_x(camera_angle_x(), size, size); }
 
-Eigen::Vector3d rig_centre(int i, double radius) {
+RigSpan rig_span(const std::string& rig) {
+  if (rig == "sphere") return {5.0 * kDeg, 175.0 * kDeg};
+  if (rig == "hemisphere") return {5.0 * kDeg, 85.0 * kDeg};
+  throw Error("unknown rig '" + rig + "' (sphere or hemisphere)");
+}
+
+Eigen::Vector3d rig_centre(int i, double radius, const RigSpan& span) {
   const int ring = i / kRigAzimuths, az = i % kRigAzimuths;
-  const double polar = kPolarMin + ring * (kPolarMax - kPolarMin) / (kRigRings - 1);
+  const double polar = span.polar_min + ring * (span.polar_max - span.polar_min) / (kRigRings - 1);
   return spherical(polar, az * kAzimuthStep, radius);
 }
 
-std::vector<int> select_rig_views(int count) {
+std::vector<int> select_rig_views(int count, const RigSpan& span) {
   std::vector<int> chosen;
   if (count >= kRigViews) {
     for (int i = 0; i < kRigViews; ++i) chosen.push_back(i);
     return chosen;
   }
   std::vector<Eigen::Vector3d> dirs(kRigViews);
-  for (int i = 0; i < kRigViews; ++i) dirs[i] = rig_centre(i, 1.0);
+  for (int i = 0; i < kRigViews; ++i) dirs[i] = rig_centre(i, 1.0, span);
   std::vector<double> dist(kRigViews, 1e30);
   int next = 0;
   for (int k = 0; k < count; ++k) {
@@ -240,7 +246,7 @@ bool defect_size_ok(int mask_pixels, int size) {
 }
 
 QueryPlan draw_query(const LegoObject& object, std::uint64_t seed, const std::string& type, int n, int attempt,
-                     int size) {
+                     int size, const RigSpan& span) {
   const auto type_index = std::uint64_t(std::find(kQueryTypes.begin(), kQueryTypes.end(), type) - kQueryTypes.begin());
   Rng rng(stream_key({seed, 0x9e5e7, type_index, std::uint64_t(n), std::uint64_t(attempt)}));
   QueryPlan plan;
@@ -253,11 +259,11 @@ QueryPlan draw_query(const LegoObject& object, std::uint64_t seed, const std::st
   Eigen::Vector3d centre;
   for (int tries = 0;; ++tries) {
     const double az = rng.uniform(0, 2 * M_PI);
-    const double polar = std::acos(rng.uniform(std::cos(kPolarMax), std::cos(kPolarMin)));
+    const double polar = std::acos(rng.uniform(std::cos(span.polar_max), std::cos(span.polar_min)));
     centre = spherical(polar, az, rng.uniform(rmin, rmax));
     double nearest = 1e30;
     for (int i = 0; i < kRigViews; ++i) {
-      const double c = std::clamp(centre.normalized().dot(rig_centre(i, 1.0)), -1.0, 1.0);
+      const double c = std::clamp(centre.normalized().dot(rig_centre(i, 1.0, span)), -1.0, 1.0);
       nearest = std::min(nearest, std::acos(c));
     }
     if (nearest >= kMinRigDistance || tries > 1000) break;

@@ -51,6 +51,7 @@ Resolved resolve(const SynthOptions& o) {
   if (r.queries > 100000) throw Error("--queries must be at most 100000 (got " + std::to_string(r.queries) + ")");
   if (o.threads < 0) throw Error("--threads must not be negative");
   if (o.out.empty()) throw Error("--out is required");
+  rig_span(o.rig);  // an unknown rig fails here, before any work
   if (!o.shape.empty() && std::find(shape_names().begin(), shape_names().end(), o.shape) == shape_names().end()) {
     std::string list;
     for (const auto& n : shape_names()) list += (list.empty() ? "" : ", ") + n;
@@ -132,6 +133,11 @@ fs::path check_out(const fs::path& requested) {
 
 }  // namespace
 
+const std::vector<std::string>& synth_rigs() {
+  static const std::vector<std::string> rigs = {"sphere", "hemisphere"};
+  return rigs;
+}
+
 const std::vector<std::string>& synth_shapes() { return shape_names(); }
 
 const std::vector<std::string>& synth_presets() {
@@ -165,12 +171,13 @@ SynthSummary generate_object(const SynthOptions& options) {
     const LegoObject object = with_specular_scaled(build_object(options.seed, options.shape), options.specular);
     const int size = r.size;
     const Intrinsics K = intrinsics_for(size);
-    const std::vector<int> rig = select_rig_views(r.views);
+    const RigSpan span = rig_span(options.rig);
+    const std::vector<int> rig = select_rig_views(r.views, span);
     const int views = int(rig.size()), nq = r.queries, ntypes = int(kQueryTypes.size());
 
     std::vector<Pose> ref_poses(views);
     for (int k = 0; k < views; ++k)
-      ref_poses[k] = look_at(rig_centre(rig[k], object.rig_radius), Eigen::Vector3d::Zero());
+      ref_poses[k] = look_at(rig_centre(rig[k], object.rig_radius, span), Eigen::Vector3d::Zero());
 
     // Queries first (they may redraw), interleaving types; then references.
     std::vector<Job> jobs;
@@ -218,7 +225,7 @@ SynthSummary generate_object(const SynthOptions& options) {
             // A defect must show in its image: of acceptable size, and different enough
             // from the same view without it (defect_visibility), whatever it sits on.
             for (int attempt = 0; attempt < kMaxAttempts && !accepted; ++attempt) {
-              plan = draw_query(object, options.seed, type, job.index, attempt, size);
+              plan = draw_query(object, options.seed, type, job.index, attempt, size, span);
               ro = render_view(object, plan.view, good ? nullptr : &plan.defect);
               if (good) {
                 accepted = true;
@@ -305,6 +312,7 @@ SynthSummary generate_object(const SynthOptions& options) {
     meta["shape"] = object.shape;
     meta["specular"] = options.specular;
     meta["parts"] = object.parts.size();
+    meta["rig"] = options.rig;
     meta["rig_radius"] = object.rig_radius;
     meta["colours"] = nlohmann::json::array();
     for (Vec3 c : object.palette) meta["colours"].push_back(hex_colour(c));

@@ -34,6 +34,7 @@ struct SynthOptions {
   std::optional<int> views;     // reference views (1..210), evenly spread over the rig
   std::optional<int> queries;   // queries per type (>= 0)
   std::string shape;            // "animal", "vehicle", "robot", "building", "sculpture"; empty: from the seed
+  std::string rig = "sphere";   // "sphere" (MAD-Sim's) or "hemisphere" (upper half only), see plan.hpp
   bool clean_twins = false;     // also write ground_truth/clean/ (see above)
   float specular = 1.0f;        // scales every material's highlight (0: matte Lambertian plastic), for studies
   int threads = 0;              // 0 = hardware concurrency
@@ -67,6 +68,7 @@ struct SynthSummary {
 };
 
 // Names accepted by SynthOptions::shape and presets by SynthOptions::preset.
+const std::vector<std::string>& synth_rigs();  // accepted by SynthOptions::rig
 const std::vector<std::string>& synth_shapes();
 const std::vector<std::string>& synth_presets();
 
