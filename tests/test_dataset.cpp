@@ -203,6 +203,51 @@ TEST(DatasetBadInput, MissingImageAndMask) {
   expect_error_naming([&] { open_madsim(root); }, "0_mask.png", "mask not found");
 }
 
+TEST(DatasetBadInput, MirroredCameraAndSizeMismatchNameTheFrame) {
+  fs::path root = write_object(testkit::temp_dir("obj"));
+  Transforms t = read_transforms(root / "transforms.json");
+  Transforms mirrored = t;
+  mirrored.frames[1].c2w_blender.col(0) *= -1;  // orthonormal, determinant -1
+  write_transforms(root / "transforms.json", mirrored);
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "frames[1]: 'transform_matrix' is a reflection");
+  Transforms projective = t;
+  projective.frames[2].c2w_blender(3, 0) = 0.5;
+  write_transforms(root / "transforms.json", projective);
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "frames[2]: 'transform_matrix' last row");
+  Transforms tall = t;
+  tall.width = 32;
+  tall.height = 31;
+  write_transforms(root / "transforms.json", tall);
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "'h' is 31 but the images are 32 px high");
+  tall.height = 32;
+  write_transforms(root / "transforms.json", tall);
+  EXPECT_EQ(open_madsim(root).references.size(), 3u);
+}
+
+// NeRF-synthetic's layout: transforms_train.json naming ./train/r_<n> without extension,
+// RGBA images, and a test/ folder of its own (r_<n>.png beside depth and normal maps).
+TEST(Dataset, LoadsNerfSyntheticReferences) {
+  const fs::path root = testkit::temp_dir("lego");
+  Transforms t;
+  t.camera_angle_x = 0.6911;
+  for (int i = 0; i < 3; ++i) {
+    t.frames.push_back({"./train/r_" + std::to_string(i), look_at_origin_c2w({4 * std::cos(2.0 * i), 4 * std::sin(2.0 * i), 1})});
+    write_png(root / "train" / ("r_" + std::to_string(i) + ".png"), Image(24, 24, 4, 0.25f));
+  }
+  write_transforms(root / "transforms_train.json", t);
+  write_transforms(root / "transforms_test.json", t);
+  write_png(root / "test" / "r_0.png", Image(24, 24, 4, 0.5f));
+  write_png(root / "test" / "r_0_depth_0000.png", Image(24, 24, 1, 0.5f));
+  const MadSimObject obj = open_madsim(root);
+  ASSERT_EQ(obj.references.size(), 3u);
+  EXPECT_EQ(obj.references[2].name, "train/r_2.png");
+  EXPECT_TRUE(obj.queries.empty()) << "NeRF-synthetic's test/ holds no MAD-Sim queries";
+  EXPECT_EQ(obj.file_width, 24);
+  const Image rgb = load_rgb(obj, obj.references[0].image_path);
+  EXPECT_EQ(rgb.channels, 3);
+  EXPECT_NEAR(rgb.at(0, 0, 0), 0.25f * 0.25f + 0.75f, 1e-2) << "RGBA composited onto white";
+}
+
 TEST(AtomicWrite, FailureLeavesNothingBehind) {
   fs::path dir = testkit::temp_dir("atomic");
   EXPECT_THROW(write_atomically(dir / "out.txt", [](const fs::path& tmp) {

@@ -76,8 +76,12 @@ MadSimObject open_madsim(const fs::path& root_in, const LoadOptions& options) {
   fs::path test_dir = obj.root / "test";
   if (fs::is_directory(test_dir, ec)) {
     std::vector<fs::path> files;
-    for (const auto& e : fs::recursive_directory_iterator(test_dir))
-      if (e.is_regular_file() && is_image_file(e.path())) files.push_back(e.path());
+    // MAD-Sim's queries are test/<type>/<n>.png. Files directly under test/ are another
+    // layout's (NeRF-synthetic's test/r_<n>.png with its depth and normal maps), not queries.
+    for (const auto& type : fs::directory_iterator(test_dir))
+      if (type.is_directory())
+        for (const auto& e : fs::directory_iterator(type.path()))
+          if (e.is_regular_file() && is_image_file(e.path())) files.push_back(e.path());
     std::sort(files.begin(), files.end(), natural_less);
     for (const fs::path& f : files) {
       QueryImage q;
@@ -101,6 +105,9 @@ MadSimObject open_madsim(const fs::path& root_in, const LoadOptions& options) {
 
   if (tf.width && *tf.width != obj.file_width)
     fail_file(tf_path, "'w' is " + std::to_string(*tf.width) + " but the images are " + std::to_string(obj.file_width) + " px wide");
+  if (tf.height && *tf.height != obj.file_height)
+    fail_file(tf_path, "'h' is " + std::to_string(*tf.height) + " but the images are " + std::to_string(obj.file_height) +
+                           " px high");
   obj.intrinsics = Intrinsics::from_fov_x(tf.camera_angle_x, obj.file_width, obj.file_height);
   return at_load_size(std::move(obj), options.size);
 }

@@ -60,6 +60,10 @@ Transforms read_transforms(const fs::path& path) {
     Eigen::Matrix3d r = frame.c2w_blender.topLeftCorner<3, 3>();
     if ((r.transpose() * r - Eigen::Matrix3d::Identity()).norm() > 1e-3)
       fail_file(path, where + ": 'transform_matrix' rotation is not orthonormal");
+    // Orthonormal with determinant -1 is a mirror: no camera sees the world that way.
+    if (r.determinant() < 0) fail_file(path, where + ": 'transform_matrix' is a reflection (determinant -1), not a rotation");
+    if ((frame.c2w_blender.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > 1e-6)
+      fail_file(path, where + ": 'transform_matrix' last row must be 0 0 0 1");
     t.frames.push_back(std::move(frame));
   }
   if (t.frames.empty()) fail_file(path, "'frames' is empty");
