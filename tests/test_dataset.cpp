@@ -1,7 +1,10 @@
 // Dataset I/O: camera conventions, transforms.json, the MAD-Sim layout, and bad input.
 #include <unistd.h>
 
+#include <OpenImageIO/imageio.h>
+
 #include <fstream>
+#include <set>
 #include <nlohmann/json.hpp>
 
 #include "engine/core/atomic_file.hpp"
@@ -246,6 +249,54 @@ TEST(Dataset, LoadsNerfSyntheticReferences) {
   const Image rgb = load_rgb(obj, obj.references[0].image_path);
   EXPECT_EQ(rgb.channels, 3);
   EXPECT_NEAR(rgb.at(0, 0, 0), 0.25f * 0.25f + 0.75f, 1e-2) << "RGBA composited onto white";
+}
+
+// A photo as other tools write it: `type` samples of `value` (OpenImageIO picks the format
+// from the extension).
+void write_photo(const fs::path& path, int size, float value, OIIO::TypeDesc type) {
+  fs::create_directories(path.parent_path());
+  auto out = OIIO::ImageOutput::create(path.string());
+  ASSERT_TRUE(out) << path;
+  OIIO::ImageSpec spec(size, size, 3, type);
+  ASSERT_TRUE(out->open(path.string(), spec)) << out->geterror();
+  const std::vector<float> pixels(std::size_t(size) * size * 3, value);
+  ASSERT_TRUE(out->write_image(OIIO::TypeDesc::FLOAT, pixels.data())) << out->geterror();
+  ASSERT_TRUE(out->close());
+}
+
+// JPEG, TIFF and 16-bit PNG work wherever 8-bit PNG does: references (also named without
+// an extension), queries, and the images detect is given; their outputs never collide.
+TEST(Dataset, JpegTiffAnd16BitPngLoadLikePng) {
+  const fs::path root = write_object(testkit::temp_dir("formats"));
+  fs::remove(root / "train/good/0.png");
+  fs::remove(root / "train/good/1.png");
+  fs::remove(root / "train/good/2.png");
+  write_photo(root / "train/good/0.jpg", 32, 0.5f, OIIO::TypeDesc::UINT8);
+  write_photo(root / "train/good/1.tif", 32, 0.5f, OIIO::TypeDesc::UINT16);
+  write_photo(root / "train/good/2.png", 32, 0.5f, OIIO::TypeDesc::UINT16);
+  write_photo(root / "test/good/1.jpeg", 32, 0.9f, OIIO::TypeDesc::UINT8);
+  const MadSimObject obj = open_madsim(root);
+  ASSERT_EQ(obj.references.size(), 3u);
+  EXPECT_EQ(obj.references[0].name, "train/good/0.jpg");
+  EXPECT_EQ(obj.references[1].name, "train/good/1.tif");
+  for (const ReferenceView& v : obj.references) {
+    const Image rgb = load_rgb(obj, v.image_path);
+    EXPECT_NEAR(rgb.at(5, 5, 1), 0.5f, 0.01f) << v.name;
+  }
+  ASSERT_EQ(obj.queries.size(), 3u);
+
+  std::vector<fs::path> files;
+  std::vector<std::string> names;
+  write_photo(root / "test/good/0.jpg", 32, 0.9f, OIIO::TypeDesc::UINT8);
+  collect_images({(root / "test" / "good").string()}, files, names);
+  EXPECT_EQ(names, (std::vector<std::string>{"0.jpg", "0.png", "1.jpeg"}));
+  std::set<fs::path> outputs;
+  for (const std::string& n : names) outputs.insert(output_name(n, ".png"));
+  EXPECT_EQ(outputs.size(), names.size()) << "0.jpg and 0.png keep apart";
+  EXPECT_EQ(output_name("Burrs/0.png", ".exr"), fs::path("Burrs/0.exr"));
+  EXPECT_EQ(output_name("0.JPG", ".png"), fs::path("0.JPG.png"));
+  EXPECT_TRUE(is_image_file("a/B.TIFF"));
+  EXPECT_FALSE(is_image_file("a/b.txt"));
 }
 
 TEST(AtomicWrite, FailureLeavesNothingBehind) {

@@ -192,8 +192,7 @@ static cv::Mat map_at(const scoring::AnomalyMap& map, int width, int height) {
 
 DetectionFiles write_detection_images(const fs::path& out_dir, const Detection& d, std::optional<double> threshold) {
   DetectionFiles files;
-  fs::path rel = fs::path(d.name);
-  rel.replace_extension(".png");
+  const fs::path rel = output_name(d.name, ".png");
   if (!d.render.empty()) {
     files.render = out_dir / "renders" / rel;
     write_png(files.render, d.render);

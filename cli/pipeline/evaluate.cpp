@@ -194,8 +194,7 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
   for (const Scored& s : scored) {
     Image m(kMapSize, kMapSize, 1);
     m.pixels = set.maps[s.slot];
-    fs::path rel(s.name);
-    rel.replace_extension(".exr");
+    const fs::path rel = output_name(s.name, ".exr");
     write_float_image(options.out / "maps" / rel, m);
   }
   std::ostringstream csv;

@@ -238,6 +238,24 @@ void make_names_unique(std::vector<fs::path>& files, std::vector<std::string>& n
 
 }  // namespace
 
+static std::string lower_extension(const fs::path& path) {
+  std::string ext = path.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  return ext;
+}
+
+bool is_image_file(const fs::path& path) {
+  const std::string ext = lower_extension(path);
+  return ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".tif" || ext == ".tiff";
+}
+
+fs::path output_name(const std::string& name, const std::string& extension) {
+  fs::path out(name);
+  if (lower_extension(out) == ".png") return out.replace_extension(extension);
+  out += extension;
+  return out;
+}
+
 void collect_images(const std::vector<std::string>& paths, std::vector<fs::path>& files, std::vector<std::string>& names) {
   for (const std::string& p : paths) {
     std::error_code ec;
@@ -246,13 +264,11 @@ void collect_images(const std::vector<std::string>& paths, std::vector<fs::path>
       std::vector<fs::path> found;
       for (auto it = fs::recursive_directory_iterator(path, ec); !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
         if (!it->is_regular_file()) continue;
-        std::string ext = it->path().extension().string();
-        std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
-        if (ext == ".png") found.push_back(it->path());
+        if (is_image_file(it->path())) found.push_back(it->path());
       }
       if (ec) fail_file(path, "cannot be listed (" + ec.message() + ")");
       std::sort(found.begin(), found.end());
-      if (found.empty()) fail_file(path, "contains no PNG images");
+      if (found.empty()) fail_file(path, "contains no images (PNG, JPEG or TIFF)");
       for (const fs::path& f : found) {
         files.push_back(f);
         names.push_back(fs::relative(f, path).generic_string());

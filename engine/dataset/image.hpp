@@ -52,11 +52,19 @@ void write_png(const std::filesystem::path& path, const Image& image);
 // float32 EXR or TIFF (by extension), written atomically: for maps that must read back exactly.
 void write_float_image(const std::filesystem::path& path, const Image& image);
 
-// Every PNG below each path (directories recursively, sorted), with display names: the
+// The photos splatpose reads, by extension (any case): PNG (8 or 16 bit), JPEG, TIFF.
+bool is_image_file(const std::filesystem::path& path);
+
+// Where the output for an input named `name` goes: `name` with `extension` (".png", ".exr")
+// in place of its own, except that a non-PNG input keeps its own too ("0.jpg" -> "0.jpg.png"),
+// so that inputs differing only in format never share an output.
+std::filesystem::path output_name(const std::string& name, const std::string& extension);
+
+// Every image below each path (directories recursively, sorted), with display names: the
 // path relative to the directory given, or the file name for a file given directly. Names
 // are unique: a file given twice is listed once, and names that would collide take
 // folders from their own paths until they differ ("Burrs/0.png", "good/0.png").
-// Error("<path>: ...") for a path that does not exist or a directory without PNGs.
+// Error("<path>: ...") for a path that does not exist or a directory without images.
 void collect_images(const std::vector<std::string>& paths, std::vector<std::filesystem::path>& files,
                     std::vector<std::string>& names);
 

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "engine/core/error.hpp"
+#include "engine/dataset/image.hpp"
 #include "engine/dataset/transforms.hpp"
 
 namespace splatpose {
@@ -14,18 +15,16 @@ static fs::path resolve_frame_path(const fs::path& root, const std::string& file
   fs::path p = root / file_path;
   std::error_code ec;
   if (fs::is_regular_file(p, ec)) return p.lexically_normal();
+  for (const char* ext : {".png", ".jpg", ".jpeg", ".tif", ".tiff"}) {  // NeRF-style paths without one
+    fs::path with = p;
+    with += ext;
+    if (fs::is_regular_file(with, ec)) return with.lexically_normal();
+  }
   fs::path with_png = p;
   with_png += ".png";
-  if (fs::is_regular_file(with_png, ec)) return with_png.lexically_normal();
   fs::path madsim = root / "train" / "good" / (std::to_string(index) + ".png");
   if (fs::is_regular_file(madsim, ec)) return madsim;
   fail_file(with_png, "reference image not found (frame " + std::to_string(index) + " of transforms)");
-}
-
-static bool is_image_file(const fs::path& p) {
-  std::string ext = p.extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
-  return ext == ".png" || ext == ".jpg" || ext == ".jpeg";
 }
 
 // Natural order so that 2.png comes before 10.png.
