@@ -4,6 +4,7 @@
 
 #include <atomic>
 #include <csignal>
+#include <functional>
 #include <iostream>
 #include <memory>
 
@@ -15,6 +16,21 @@ namespace splatpose::cli {
 namespace {
 std::atomic<bool> g_stop{false};
 extern "C" void on_interrupt(int) { g_stop.store(true); }
+
+// `quick` is a schedule a CPU device finishes in minutes: 3DGS at 200 px (the scorer sees
+// 224 px), 5400 iterations, densification every 200 until 3000, SH degree up every 250.
+// `reference` is the paper's: 15 000 iterations at the files' size (TrainOptions' defaults).
+// Flags given on the command line win over either.
+void apply_preset(const std::string& preset, pipeline::TrainModelOptions& o,
+                  const std::function<bool(const char*)>& given) {
+  if (preset != "quick") return;
+  if (!given("--size")) o.max_size = 200;
+  if (!given("--iterations")) o.train.iterations = 5400;
+  if (!given("--densify-from")) o.train.densify_from = 200;
+  if (!given("--densify-interval")) o.train.densify_interval = 200;
+  if (!given("--densify-until")) o.train.densify_until = 3000;
+  if (!given("--sh-interval")) o.train.sh_interval = 250;
+}
 
 std::string duration(double seconds) {
   if (!(seconds >= 0) || seconds > 1e7) return "?";
@@ -35,15 +51,20 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
   auto* cmd = app.add_subcommand("train", "SfM from known poses, then 3D Gaussian Splatting (writes MODEL/)");
   cmd->add_option("--data", *data, "MAD-Sim-layout object (transforms.json, train/good)")->required();
   cmd->add_option("--out", *out, "model directory to write")->required();
-  cmd->add_option("--iterations", o->train.iterations, "3DGS iterations (default 15000)")->check(CLI::Range(1, 1000000));
+  auto preset = std::make_shared<std::string>();
+  cmd->add_option("--preset", *preset,
+                  "schedule: quick (200 px, 5400 iterations; the default on CPU devices) or reference (15000 "
+                  "iterations at the files' size; the default on GPUs); flags given override it")
+      ->check(CLI::IsMember({"quick", "reference"}));
+  cmd->add_option("--iterations", o->train.iterations, "3DGS iterations (reference preset: 15000)")->check(CLI::Range(1, 1000000));
   cmd->add_option("--size", o->size, "3DGS training/render size, longer side in px (default: the files'; SfM and localisation always use the files' size)")->check(CLI::Range(16, 4096));
   cmd->add_option("--ref-fraction", o->ref_fraction, "train on a seeded random subset of the references")
       ->check(CLI::Range(0.01, 1.0));
   cmd->add_option("--seed", o->train.seed, "seed of the subset, the view order and densification");
   cmd->add_option("--init", o->init, "3DGS initialisation: sfm (points) or random")->check(CLI::IsMember({"sfm", "random"}));
-  cmd->add_option("--densify-from", o->train.densify_from, "first densification after this iteration (default 500)");
-  cmd->add_option("--densify-until", o->train.densify_until, "last densification iteration (default 15000)");
-  cmd->add_option("--densify-interval", o->train.densify_interval, "iterations between densifications (default 1000)")
+  cmd->add_option("--densify-from", o->train.densify_from, "first densification after this iteration (reference preset: 500)");
+  cmd->add_option("--densify-until", o->train.densify_until, "last densification iteration (reference preset: 15000)");
+  cmd->add_option("--densify-interval", o->train.densify_interval, "iterations between densifications (reference preset: 1000)")
       ->check(CLI::PositiveNumber);
   auto* threshold = cmd->add_option("--densify-grad-threshold", o->train.grad_threshold,
                                     "screen-space gradient (NDC) that selects a Gaussian for densification "
@@ -52,7 +73,7 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_flag("--densify-plain-gradient", *plain_gradient,
                 "select by the magnitude of the summed gradient (3DGS) instead of the sum of per-pixel "
                 "magnitudes (AbsGS)");
-  cmd->add_option("--sh-interval", o->train.sh_interval, "iterations per SH degree step (default 1000)")->check(CLI::PositiveNumber);
+  cmd->add_option("--sh-interval", o->train.sh_interval, "iterations per SH degree step (reference preset: 1000)")->check(CLI::PositiveNumber);
   cmd->add_option("--checkpoint-every", o->train.checkpoint_every, "iterations between checkpoints (default 1000; 0: only at the end or on Ctrl-C)")
       ->check(CLI::NonNegativeNumber);
   cmd->add_flag("--resume", o->resume, "reuse OUT/sparse and continue from OUT/checkpoint");
@@ -61,12 +82,12 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_option("--threshold-margin", o->threshold_margin, "threshold = margin x highest held-out good score")
       ->check(CLI::Range(1.0, 100.0));
   cmd->add_option("--weights", o->weights, "CNN weights (default: assets/weights/mobilenet_v2.safetensors)");
-  cmd->callback([o, data, out, plain_gradient, threshold, &global, &action] {
+  cmd->callback([o, data, out, plain_gradient, threshold, preset, cmd, &global, &action] {
     if (*plain_gradient) {
       o->train.absolute_gradient = false;
       if (threshold->count() == 0) o->train.grad_threshold = 2e-4f;
     }
-    action = [o, data, out, &global] {
+    action = [o, data, out, preset, cmd, &global] {
       o->data = *data;
       o->out = *out;
       o->train.stop = &g_stop;
@@ -80,6 +101,11 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
       std::signal(SIGINT, on_interrupt);
       std::signal(SIGTERM, on_interrupt);
       gpu::Context ctx(global.context_options());
+      const bool cpu = ctx.info().type == gpu::DeviceType::cpu;
+      const std::string schedule = !preset->empty() ? *preset : (cpu ? "quick" : "reference");
+      apply_preset(schedule, *o, [cmd](const char* flag) { return cmd->count(flag) > 0; });
+      spdlog::info("schedule: {}{}", schedule,
+                   preset->empty() ? (cpu ? " (the default on a CPU device)" : " (the default on a GPU)") : "");
       const pipeline::TrainModelResult r = pipeline::train_model(ctx, *o);
       std::signal(SIGINT, SIG_DFL);
       std::signal(SIGTERM, SIG_DFL);

@@ -42,7 +42,7 @@ std::string fnv1a_hex(std::string_view bytes) {
 // What a run's SfM and checkpoint were made from: the data (transforms.json's bytes, each
 // reference image's name, size and modification time) and the options that shape the
 // model. --resume continues only a run with the same identity; --iterations may differ.
-json run_identity(const MadSimObject& full, const TrainModelOptions& o) {
+json run_identity(const MadSimObject& full, const TrainModelOptions& o, std::optional<int> train_size) {
   std::string images;
   for (const ReferenceView& r : full.references) {
     std::error_code ec;
@@ -53,7 +53,7 @@ json run_identity(const MadSimObject& full, const TrainModelOptions& o) {
   const train::TrainOptions& t = o.train;
   return json{{"transforms.json", fnv1a_hex(read_text_file(full.root / "transforms.json"))},
               {"reference images", fnv1a_hex(images)},
-              {"--size", o.size ? *o.size : 0},
+              {"--size", train_size ? *train_size : 0},
               {"--seed", t.seed},
               {"--ref-fraction", o.ref_fraction},
               {"--init", o.init},
@@ -242,7 +242,9 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   const FolderLock lock(options.out);  // a second run on OUT fails here, before touching anything
   remove_stale_temporaries(options.out, /*recursive=*/true);
   const MadSimObject full = open_madsim(options.data);
-  const MadSimObject object = at_load_size(full, options.size);
+  std::optional<int> size = options.size;
+  if (!size && options.max_size && std::max(full.file_width, full.file_height) > *options.max_size) size = options.max_size;
+  const MadSimObject object = at_load_size(full, size);
   if (object.references.empty()) fail_file(options.data, "has no reference views");
   const Split split = split_references(int(object.references.size()), options.ref_fraction, options.train.seed);
 
@@ -259,7 +261,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   TrainModelResult result;
   const fs::path sfm_marker = work / kSfmMarkerName;
   bool have_sfm = false;
-  const json identity = run_identity(full, options);
+  const json identity = run_identity(full, options, size);
   if (options.resume && fs::exists(sfm_marker, ec)) {
     const json j = json::parse(read_text_file(sfm_marker), nullptr, false);
     const std::string changed = j.is_object() ? first_difference(j.value("run", json()), identity) : "the file";

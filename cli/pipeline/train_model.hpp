@@ -17,6 +17,7 @@ namespace splatpose::pipeline {
 struct TrainModelOptions {
   std::filesystem::path data, out;
   std::optional<int> size;             // 3DGS image size, longer side in px (default: the files'); SfM uses the files
+  std::optional<int> max_size;         // without `size`: files larger than this train at it (a preset's cap)
   double ref_fraction = 1.0;           // seeded random subset of the references (sparse-view study)
   std::string init = "sfm";            // "sfm" points (random when too few), or "random" in the part's bound
   bool resume = false;                 // reuse OUT/sparse and continue from OUT/checkpoint
