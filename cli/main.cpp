@@ -24,6 +24,9 @@ int main(int argc, char** argv) {
   using namespace splatpose::cli;
   CLI::App app{"splatpose: pose-agnostic 3D anomaly detection with Gaussian splatting on Vulkan"};
   app.require_subcommand(1);
+  app.set_version_flag("--version", "splatpose " SPLATPOSE_VERSION);
+  // Global options are accepted after the verb too (`splatpose detect ... --quiet`).
+  app.fallthrough();
   GlobalOptions global;
   app.add_option("--device", global.device, "Vulkan device: index or name substring (default: discrete > integrated > CPU)");
   app.add_option("--log-level", global.log_level, "trace, debug, info, warn, error, off")

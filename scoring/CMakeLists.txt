@@ -4,6 +4,11 @@ add_subdirectory(metrics)
 add_library(splatpose_scoring STATIC anomaly_map.cpp device_ops.cpp scorer.cpp)
 target_link_libraries(splatpose_scoring PUBLIC splatpose_cnn splatpose_dataset splatpose_engine
                       PRIVATE splatpose_shaders)
-# Default weights folder for binaries run from the build tree (SPLATPOSE_WEIGHTS_DIR overrides).
-target_compile_definitions(splatpose_scoring PRIVATE SPLATPOSE_SCORING_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# Where the weights are looked for (scorer.hpp: weights_search_path): the installed data
+# folder, and the source tree for binaries run from the build tree.
+target_compile_definitions(splatpose_scoring PRIVATE SPLATPOSE_SCORING_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                           SPLATPOSE_INSTALL_DATA_DIR="${CMAKE_INSTALL_FULL_DATADIR}/splatpose")
+# The fetched weights (ci/fetch-weights.sh) go with an install when they are there.
+install(FILES ${PROJECT_SOURCE_DIR}/assets/weights/mobilenet_v2.safetensors
+        DESTINATION ${CMAKE_INSTALL_DATADIR}/splatpose OPTIONAL)
 target_link_libraries(splatpose_libs INTERFACE splatpose_scoring)

@@ -11,24 +11,45 @@ namespace splatpose::scoring {
 
 namespace fs = std::filesystem;
 
+std::vector<fs::path> weights_search_path() {
+  std::vector<fs::path> dirs;
+  if (const char* dir = std::getenv("SPLATPOSE_WEIGHTS_DIR"); dir && *dir) dirs.emplace_back(dir);
+  if (const char* data = std::getenv("XDG_DATA_HOME"); data && *data) dirs.push_back(fs::path(data) / "splatpose");
+  else if (const char* home = std::getenv("HOME"); home && *home) dirs.push_back(fs::path(home) / ".local/share/splatpose");
+  dirs.emplace_back(SPLATPOSE_INSTALL_DATA_DIR);
+  dirs.push_back(fs::path(SPLATPOSE_SCORING_SOURCE_DIR) / "assets" / "weights");
+  return dirs;
+}
+
 fs::path default_weights_path(const std::string& backbone) {
   const fs::path file = backbone + ".safetensors";
-  if (const char* dir = std::getenv("SPLATPOSE_WEIGHTS_DIR"); dir && *dir) return fs::path(dir) / file;
-  return fs::path(SPLATPOSE_SCORING_SOURCE_DIR) / "assets" / "weights" / file;
+  const std::vector<fs::path> dirs = weights_search_path();
+  for (const fs::path& dir : dirs) {
+    std::error_code ec;
+    if (fs::is_regular_file(dir / file, ec)) return dir / file;
+  }
+  return dirs.front() / file;
 }
 
 Network load_backbone(const ScorerOptions& options) {
   const bool mobilenet = options.backbone == "mobilenet_v2";
   if (!mobilenet && options.backbone != "efficientnet_b4")
     throw Error("unknown backbone '" + options.backbone + "' (mobilenet_v2 or efficientnet_b4)");
-  const fs::path path = options.weights.empty() ? default_weights_path(options.backbone) : options.weights;
+  const std::string how = mobilenet ? "fetch them with `bash ci/fetch-weights.sh`, or pass --weights FILE"
+                                    : "convert the EfficientNet-B4 checkpoint to safetensors as scoring/README.md "
+                                      "describes, or pass --weights FILE";
   std::error_code ec;
-  if (!fs::is_regular_file(path, ec))
-    fail_file(path, mobilenet ? "weights not found; fetch them with `bash ci/fetch-weights.sh` (or point "
-                                "SPLATPOSE_WEIGHTS_DIR / --weights at mobilenet_v2.safetensors)"
-                              : "weights not found; convert the EfficientNet-B4 checkpoint to safetensors as "
-                                "scoring/README.md describes");
-  return mobilenet ? mobilenet_v2_from_safetensors(path) : efficientnet_b4_from_safetensors(path);
+  if (options.weights.empty()) {
+    const fs::path path = default_weights_path(options.backbone);
+    if (!fs::is_regular_file(path, ec)) {
+      std::string places;
+      for (const fs::path& dir : weights_search_path()) places += (places.empty() ? "" : ", ") + dir.string();
+      throw Error("CNN weights " + path.filename().string() + " not found in " + places + "; " + how);
+    }
+    return mobilenet ? mobilenet_v2_from_safetensors(path) : efficientnet_b4_from_safetensors(path);
+  }
+  if (!fs::is_regular_file(options.weights, ec)) fail_file(options.weights, "weights not found; " + how);
+  return mobilenet ? mobilenet_v2_from_safetensors(options.weights) : efficientnet_b4_from_safetensors(options.weights);
 }
 
 struct Scorer::Impl {

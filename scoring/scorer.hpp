@@ -20,15 +20,19 @@
 namespace splatpose::scoring {
 
 struct ScorerOptions {
-  // Empty = default: $SPLATPOSE_WEIGHTS_DIR/<backbone>.safetensors, else
-  // <source>/assets/weights/<backbone>.safetensors (default_weights_path).
+  // Empty = default: <backbone>.safetensors in the first folder of weights_search_path()
+  // that has it (default_weights_path).
   std::filesystem::path weights;
   std::string backbone = "mobilenet_v2";  // or "efficientnet_b4" (user-supplied weights)
   DeviceOps::Choice kernels;              // default: by device type (benchmarks compare variants)
   MapOptions map;                         // the anomaly map's colour term
 };
 
-// Where the weights of `backbone` are looked for when ScorerOptions::weights is empty.
+// The folders weights are looked for in, in order: $SPLATPOSE_WEIGHTS_DIR, the XDG data
+// folder ($XDG_DATA_HOME, else ~/.local/share)/splatpose, the install's share/splatpose,
+// and the source tree's assets/weights (for binaries run from the build tree).
+std::vector<std::filesystem::path> weights_search_path();
+// <backbone>.safetensors in the first of them that has it (the first folder when none has).
 std::filesystem::path default_weights_path(const std::string& backbone = "mobilenet_v2");
 // The backbone network from its weights file; Error naming the file and how to get it.
 Network load_backbone(const ScorerOptions& options);

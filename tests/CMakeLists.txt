@@ -24,6 +24,10 @@ foreach(src IN LISTS test_sources)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endforeach()
 
+add_test(NAME Install.PrefixHoldsARunnableBinaryAndTheWeights
+         COMMAND ${CMAKE_COMMAND} -DBUILD=${PROJECT_BINARY_DIR} -DPREFIX=${PROJECT_BINARY_DIR}/test-scratch/install
+                 -DSOURCE=${PROJECT_SOURCE_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/install_check.cmake)
+
 if(SPLATPOSE_BUILD_BENCH)
   add_subdirectory(bench)
 endif()

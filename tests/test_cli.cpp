@@ -23,6 +23,16 @@ TEST(Cli, HelpAndUsageErrors) {
   EXPECT_EQ(run_cli({"inspect"}).exit_code, 2) << "missing --data";
 }
 
+TEST(Cli, VersionAndGlobalOptionsAfterTheVerb) {
+  const auto v = run_cli({"--version"});
+  EXPECT_EQ(v.exit_code, 0) << v.output;
+  EXPECT_EQ(v.output.rfind("splatpose ", 0), 0u) << v.output;
+  // Global options go before or after the verb.
+  const auto after = run_cli({"devices", "--json", "--quiet", "--log-level", "warn"});
+  EXPECT_EQ(after.exit_code, 0) << after.output;
+  EXPECT_EQ(run_cli({"devices", "--no-such-flag"}).exit_code, 2) << "unknown options are still refused";
+}
+
 TEST(Cli, DevicesJsonNamesSubgroupSizeAndFloatAtomics) {
   auto r = run_cli({"devices", "--json"});
   ASSERT_EQ(r.exit_code, 0) << r.output;

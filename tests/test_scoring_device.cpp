@@ -7,8 +7,11 @@
 #include <cmath>
 #include <filesystem>
 #include <iostream>
+#include <optional>
 #include <random>
+#include <string>
 
+#include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
 #include "engine/dataset/colour.hpp"
 #include "scoring/anomaly_map.hpp"
@@ -620,3 +623,56 @@ TEST_F(ScoringDevice, MissingWeightsNameTheFileAndTheFetchScript) {
   EXPECT_THROW(Scorer(ctx(), ScorerOptions{"", "resnet50"}), Error);
   EXPECT_EQ(default_weights_path("efficientnet_b4").filename(), "efficientnet_b4.safetensors");
 }
+
+namespace {
+
+// Sets an environment variable for one scope (the test process's own environment).
+class ScopedEnv {
+ public:
+  ScopedEnv(const char* name, const std::string& value) : name_(name) {
+    if (const char* old = std::getenv(name)) old_ = old;
+    ::setenv(name, value.c_str(), 1);
+  }
+  ~ScopedEnv() { old_ ? (void)::setenv(name_, old_->c_str(), 1) : (void)::unsetenv(name_); }
+  ScopedEnv(const ScopedEnv&) = delete;
+  ScopedEnv& operator=(const ScopedEnv&) = delete;
+
+ private:
+  const char* name_;
+  std::optional<std::string> old_;
+};
+
+// Weights are looked for in $SPLATPOSE_WEIGHTS_DIR, the XDG data folder, the install's
+// share/splatpose and the source tree, in that order; the first that has the file wins.
+TEST(ScoringWeights, SearchPathOrderAndFirstHit) {
+  const fs::path root = testkit::temp_dir("weights-search");
+  const ScopedEnv env_dir("SPLATPOSE_WEIGHTS_DIR", (root / "env").string());
+  const ScopedEnv xdg("XDG_DATA_HOME", (root / "xdg").string());
+  const std::vector<fs::path> dirs = weights_search_path();
+  ASSERT_EQ(dirs.size(), 4u);
+  EXPECT_EQ(dirs[0], root / "env");
+  EXPECT_EQ(dirs[1], root / "xdg" / "splatpose");
+  EXPECT_EQ(dirs[2].filename(), "splatpose");
+  EXPECT_EQ(dirs[3], fs::path(SPLATPOSE_SOURCE_DIR) / "assets" / "weights");
+  EXPECT_EQ(default_weights_path("efficientnet_b4"), root / "env" / "efficientnet_b4.safetensors") << "none: the first";
+  write_text_atomically(root / "xdg" / "splatpose" / "efficientnet_b4.safetensors", "x");
+  EXPECT_EQ(default_weights_path("efficientnet_b4"), root / "xdg" / "splatpose" / "efficientnet_b4.safetensors");
+  write_text_atomically(root / "env" / "efficientnet_b4.safetensors", "x");
+  EXPECT_EQ(default_weights_path("efficientnet_b4"), root / "env" / "efficientnet_b4.safetensors");
+  // A backbone found nowhere: one line naming every place looked in.
+  fs::remove(root / "env" / "efficientnet_b4.safetensors");
+  fs::remove(root / "xdg" / "splatpose" / "efficientnet_b4.safetensors");
+  if (fs::exists(dirs[2] / "efficientnet_b4.safetensors") || fs::exists(dirs[3] / "efficientnet_b4.safetensors"))
+    GTEST_SKIP() << "EfficientNet-B4 weights are installed here";
+  try {
+    load_backbone(ScorerOptions{"", "efficientnet_b4"});
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    const std::string what = e.what();
+    for (const fs::path& d : dirs) EXPECT_NE(what.find(d.string()), std::string::npos) << what;
+    EXPECT_NE(what.find("efficientnet_b4.safetensors not found"), std::string::npos) << what;
+    EXPECT_EQ(what.find('\n'), std::string::npos) << what;
+  }
+}
+
+}  // namespace

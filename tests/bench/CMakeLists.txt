@@ -8,7 +8,11 @@ add_executable(bench_sfm bench_sfm.cpp)
 target_link_libraries(bench_sfm PRIVATE splatpose_libs)
 add_executable(bench_scoring bench_scoring.cpp)
 target_link_libraries(bench_scoring PRIVATE splatpose_libs ${OpenCV_LIBS} Eigen3::Eigen)
-target_compile_options(bench_scoring PRIVATE -O3 -mavx2 -mfma)
+# The CPU GEMM the benchmark compares against, at the width x86 cores have; other
+# architectures (aarch64 boards with Vulkan) build it with their defaults.
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|amd64")
+  target_compile_options(bench_scoring PRIVATE -O3 -mavx2 -mfma)
+endif()
 add_executable(bench_backward bench_backward.cpp)
 target_link_libraries(bench_backward PRIVATE splatpose_libs)
 add_executable(bench_train bench_train.cpp)
