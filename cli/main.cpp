@@ -5,10 +5,12 @@
 #include <malloc.h>
 
 #include <csignal>
+#include <filesystem>
 #include <iostream>
 
 #include "cli/verbs.hpp"
 #include "engine/core/error.hpp"
+#include "scoring/scorer.hpp"
 
 int main(int argc, char** argv) {
   // glibc: keep freed memory in the heap rather than returning it to the kernel. The
@@ -24,7 +26,12 @@ int main(int argc, char** argv) {
   using namespace splatpose::cli;
   CLI::App app{"splatpose: pose-agnostic 3D anomaly detection with Gaussian splatting on Vulkan"};
   app.require_subcommand(1);
-  app.set_version_flag("--version", "splatpose " SPLATPOSE_VERSION);
+  app.set_version_flag("--version", [] {
+    const std::filesystem::path weights = splatpose::scoring::default_weights_path();
+    std::error_code ec;
+    return std::string("splatpose " SPLATPOSE_VERSION "\nCNN weights: ") +
+           (std::filesystem::is_regular_file(weights, ec) ? weights.string() : "not found (ci/fetch-weights.sh)");
+  });
   // Global options are accepted after the verb too (`splatpose detect ... --quiet`).
   app.fallthrough();
   GlobalOptions global;

@@ -7,7 +7,7 @@ target_link_libraries(splatpose_scoring PUBLIC splatpose_cnn splatpose_dataset s
 # Where the weights are looked for (scorer.hpp: weights_search_path): the installed data
 # folder, and the source tree for binaries run from the build tree.
 target_compile_definitions(splatpose_scoring PRIVATE SPLATPOSE_SCORING_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-                           SPLATPOSE_INSTALL_DATA_DIR="${CMAKE_INSTALL_FULL_DATADIR}/splatpose")
+                           SPLATPOSE_INSTALL_DATA_DIR="${CMAKE_INSTALL_FULL_DATADIR}")
 # The fetched weights (ci/fetch-weights.sh) go with an install when they are there.
 install(FILES ${PROJECT_SOURCE_DIR}/assets/weights/mobilenet_v2.safetensors
         DESTINATION ${CMAKE_INSTALL_DATADIR}/splatpose OPTIONAL)

@@ -16,7 +16,10 @@ std::vector<fs::path> weights_search_path() {
   if (const char* dir = std::getenv("SPLATPOSE_WEIGHTS_DIR"); dir && *dir) dirs.emplace_back(dir);
   if (const char* data = std::getenv("XDG_DATA_HOME"); data && *data) dirs.push_back(fs::path(data) / "splatpose");
   else if (const char* home = std::getenv("HOME"); home && *home) dirs.push_back(fs::path(home) / ".local/share/splatpose");
-  dirs.emplace_back(SPLATPOSE_INSTALL_DATA_DIR);
+  // PREFIX/share/splatpose beside PREFIX/bin/splatpose, wherever the install or package put it.
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  dirs.push_back((ec ? fs::path(SPLATPOSE_INSTALL_DATA_DIR) : exe.parent_path().parent_path() / "share") / "splatpose");
   dirs.push_back(fs::path(SPLATPOSE_SCORING_SOURCE_DIR) / "assets" / "weights");
   return dirs;
 }

@@ -29,7 +29,8 @@ struct ScorerOptions {
 };
 
 // The folders weights are looked for in, in order: $SPLATPOSE_WEIGHTS_DIR, the XDG data
-// folder ($XDG_DATA_HOME, else ~/.local/share)/splatpose, the install's share/splatpose,
+// folder ($XDG_DATA_HOME, else ~/.local/share)/splatpose, share/splatpose beside the
+// binary's bin/ (an install or the .deb, wherever its prefix),
 // and the source tree's assets/weights (for binaries run from the build tree).
 std::vector<std::filesystem::path> weights_search_path();
 // <backbone>.safetensors in the first of them that has it (the first folder when none has).

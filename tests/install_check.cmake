@@ -13,7 +13,14 @@ execute_process(COMMAND "${PREFIX}/bin/splatpose" --version OUTPUT_VARIABLE vers
 if(NOT rc EQUAL 0 OR NOT version MATCHES "^splatpose [0-9]+\\.[0-9]+\\.[0-9]+")
   message(FATAL_ERROR "installed splatpose --version: '${version}' (exit ${rc})")
 endif()
-if(EXISTS "${SOURCE}/assets/weights/mobilenet_v2.safetensors"
-   AND NOT EXISTS "${PREFIX}/share/splatpose/mobilenet_v2.safetensors")
-  message(FATAL_ERROR "the fetched weights were not installed to share/splatpose")
+if(EXISTS "${SOURCE}/assets/weights/mobilenet_v2.safetensors")
+  if(NOT EXISTS "${PREFIX}/share/splatpose/mobilenet_v2.safetensors")
+    message(FATAL_ERROR "the fetched weights were not installed to share/splatpose")
+  endif()
+  # The installed binary finds them there, before the source tree.
+  execute_process(COMMAND "${CMAKE_COMMAND}" -E env --unset=SPLATPOSE_WEIGHTS_DIR "XDG_DATA_HOME=${PREFIX}/no-data"
+                          "${PREFIX}/bin/splatpose" --version OUTPUT_VARIABLE found)
+  if(NOT found MATCHES "CNN weights: ${PREFIX}/share/splatpose/mobilenet_v2.safetensors")
+    message(FATAL_ERROR "the installed binary does not use its installed weights: '${found}'")
+  endif()
 endif()
