@@ -55,7 +55,11 @@ static void add_render_verb(CLI::App& app, const GlobalOptions& global, Action& 
       render::Renderer renderer(ctx);
       render::RenderOptions options;
       options.background = {o->background[0], o->background[1], o->background[2]};
-      const Intrinsics k = Intrinsics::from_fov_x(tf.camera_angle_x, width, height);
+      // A camera in pixels (fl_x ...) is at the file's w x h; --size scales it.
+      if (tf.pixels && (!tf.width || !tf.height))
+        fail_file(o->transforms, "gives the camera in pixels ('fl_x') but no 'w' and 'h' for it");
+      const Intrinsics k = tf.pixels ? camera_of(tf, *tf.width, *tf.height).scaled_to(width, height)
+                                     : Intrinsics::from_fov_x(tf.camera_angle_x, width, height);
       // Each frame is written under its file_path (folders kept, so test/Burrs/0 and
       // test/good/0 stay apart); a path that would leave --out keeps its file name only.
       std::vector<fs::path> names;

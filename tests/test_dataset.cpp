@@ -299,6 +299,57 @@ TEST(Dataset, JpegTiffAnd16BitPngLoadLikePng) {
   EXPECT_FALSE(is_image_file("a/b.txt"));
 }
 
+// The camera in pixels, as nerfstudio and instant-ngp write it: at the top level or in
+// every frame; the same camera as camera_angle_x gives when it says the same.
+TEST(Dataset, CameraInPixelsAsNerfstudioWritesIt) {
+  fs::path root = write_object(testkit::temp_dir("pixels"));
+  const MadSimObject by_angle = open_madsim(root);
+  nlohmann::json doc = nlohmann::json::parse(read_text_file(root / "transforms.json"));
+  doc.erase("camera_angle_x");
+  doc["fl_x"] = by_angle.intrinsics.fx;
+  doc["fl_y"] = by_angle.intrinsics.fy;
+  doc["cx"] = 16.0;
+  doc["cy"] = 16.0;
+  write_text_atomically(root / "transforms.json", doc.dump());
+  const MadSimObject same = open_madsim(root);
+  EXPECT_NEAR(same.intrinsics.fx, by_angle.intrinsics.fx, 1e-12);
+  EXPECT_NEAR(same.intrinsics.fy, by_angle.intrinsics.fy, 1e-12);
+  EXPECT_EQ(same.intrinsics.cx, by_angle.intrinsics.cx);
+  EXPECT_EQ(same.intrinsics.cy, by_angle.intrinsics.cy);
+
+  // Per frame (nerfstudio's multi-camera form with one camera), off-centre, fx != fy; at a
+  // load size the camera scales with the images.
+  doc = nlohmann::json::parse(read_text_file(root / "transforms.json"));
+  for (const char* key : {"fl_x", "fl_y", "cx", "cy"}) doc.erase(key);
+  for (auto& f : doc["frames"]) f.update({{"fl_x", 40.0}, {"fl_y", 42.0}, {"cx", 15.0}, {"cy", 17.5}});
+  write_text_atomically(root / "transforms.json", doc.dump());
+  const MadSimObject framed = open_madsim(root, LoadOptions{.size = 16});
+  EXPECT_EQ(framed.intrinsics.width, 16);
+  EXPECT_NEAR(framed.intrinsics.fx, 20.0, 1e-12);
+  EXPECT_NEAR(framed.intrinsics.fy, 21.0, 1e-12);
+  EXPECT_NEAR(framed.intrinsics.cx, 7.5, 1e-12);
+  EXPECT_NEAR(framed.intrinsics.cy, 8.75, 1e-12);
+  const Transforms back = read_transforms(root / "transforms.json");
+  write_transforms(root / "round.json", back);
+  EXPECT_EQ(read_transforms(root / "round.json").pixels->fy, 42.0);
+
+  // One camera only, no lens distortion, a principal point on the image.
+  doc["frames"][2]["fl_x"] = 41.0;
+  write_text_atomically(root / "transforms.json", doc.dump());
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "frames[2]: its camera (fl_x, fl_y, cx, cy) differs");
+  doc["frames"][2]["fl_x"] = 40.0;
+  doc["frames"][1]["k1"] = -0.05;
+  write_text_atomically(root / "transforms.json", doc.dump());
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "frames[1]: lens distortion ('k1') is not supported");
+  doc["frames"][1]["k1"] = 0.0;  // explicit zeros are an undistorted camera
+  for (auto& f : doc["frames"]) f["cx"] = 40.0;
+  write_text_atomically(root / "transforms.json", doc.dump());
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "principal point (cx, cy) lies outside");
+  for (auto& f : doc["frames"]) f["fl_x"] = -3.0;
+  write_text_atomically(root / "transforms.json", doc.dump());
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "'fl_x' must be a positive number");
+}
+
 TEST(AtomicWrite, FailureLeavesNothingBehind) {
   fs::path dir = testkit::temp_dir("atomic");
   EXPECT_THROW(write_atomically(dir / "out.txt", [](const fs::path& tmp) {

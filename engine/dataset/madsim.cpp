@@ -107,7 +107,10 @@ MadSimObject open_madsim(const fs::path& root_in, const LoadOptions& options) {
   if (tf.height && *tf.height != obj.file_height)
     fail_file(tf_path, "'h' is " + std::to_string(*tf.height) + " but the images are " + std::to_string(obj.file_height) +
                            " px high");
-  obj.intrinsics = Intrinsics::from_fov_x(tf.camera_angle_x, obj.file_width, obj.file_height);
+  obj.intrinsics = camera_of(tf, obj.file_width, obj.file_height);
+  if (obj.intrinsics.cx >= obj.file_width || obj.intrinsics.cy >= obj.file_height)
+    fail_file(tf_path, "the principal point (cx, cy) lies outside the " + std::to_string(obj.file_width) + "x" +
+                           std::to_string(obj.file_height) + " images");
   return at_load_size(std::move(obj), options.size);
 }
 

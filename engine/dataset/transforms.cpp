@@ -8,11 +8,42 @@
 
 namespace splatpose {
 
-namespace {
-constexpr int kMaxTransformsImageSide = 1 << 20;
-}  // namespace
 namespace fs = std::filesystem;
 using nlohmann::json;
+
+namespace {
+constexpr int kMaxTransformsImageSide = 1 << 20;
+
+double positive_number(const fs::path& path, const json& j, const char* key, const std::string& where) {
+  if (!j[key].is_number() || !std::isfinite(j[key].get<double>()) || !(j[key].get<double>() > 0))
+    fail_file(path, where + "'" + key + "' must be a positive number");
+  return j[key].get<double>();
+}
+
+PixelCamera pixel_camera(const fs::path& path, const json& j, const std::string& where) {
+  PixelCamera c;
+  if (!j.contains("fl_x")) fail_file(path, where + "'fl_y', 'cx' or 'cy' without 'fl_x'");
+  c.fx = positive_number(path, j, "fl_x", where);
+  c.fy = j.contains("fl_y") ? positive_number(path, j, "fl_y", where) : c.fx;
+  if (j.contains("cx")) c.cx = positive_number(path, j, "cx", where);
+  if (j.contains("cy")) c.cy = positive_number(path, j, "cy", where);
+  return c;
+}
+
+// Lens distortion is not modelled: the images must be undistorted already.
+void reject_distortion(const fs::path& path, const json& j, const std::string& where) {
+  for (const char* key : {"k1", "k2", "k3", "k4", "p1", "p2"})
+    if (j.contains(key) && !(j[key].is_number() && j[key].get<double>() == 0))
+      fail_file(path, where + "lens distortion ('" + key + "') is not supported: undistort the images first (e.g. "
+                              "colmap image_undistorter) and give the pinhole camera it reports");
+}
+}  // namespace
+
+Intrinsics camera_of(const Transforms& t, int width, int height) {
+  if (!t.pixels) return Intrinsics::from_fov_x(t.camera_angle_x, width, height);
+  return Intrinsics{width, height, t.pixels->fx, t.pixels->fy, t.pixels->cx.value_or(width / 2.0),
+                    t.pixels->cy.value_or(height / 2.0)};
+}
 
 Transforms read_transforms(const fs::path& path) {
   std::string text = read_text_file(path);
@@ -24,11 +55,19 @@ Transforms read_transforms(const fs::path& path) {
   }
   if (!doc.is_object()) fail_file(path, "expected a JSON object at the top level");
   Transforms t;
-  if (!doc.contains("camera_angle_x") || !doc["camera_angle_x"].is_number())
-    fail_file(path, "missing number 'camera_angle_x'");
-  t.camera_angle_x = doc["camera_angle_x"].get<double>();
-  if (!(t.camera_angle_x > 0 && t.camera_angle_x < M_PI))
-    fail_file(path, "'camera_angle_x' must lie in (0, pi)");
+  if (!doc.contains("frames") || !doc["frames"].is_array()) fail_file(path, "missing array 'frames'");
+  // The camera in pixels: top level, else the first frame's (every frame must agree).
+  const json& first = doc["frames"].empty() ? doc : doc["frames"][0];
+  const bool top_level = doc.contains("fl_x");
+  if (top_level || (first.is_object() && first.contains("fl_x")))
+    t.pixels = pixel_camera(path, top_level ? doc : first, top_level ? "" : "frames[0]: ");
+  if (!t.pixels) {
+    if (!doc.contains("camera_angle_x") || !doc["camera_angle_x"].is_number())
+      fail_file(path, "missing number 'camera_angle_x' (or the camera in pixels: 'fl_x', 'fl_y', 'cx', 'cy')");
+    t.camera_angle_x = doc["camera_angle_x"].get<double>();
+    if (!(t.camera_angle_x > 0 && t.camera_angle_x < M_PI)) fail_file(path, "'camera_angle_x' must lie in (0, pi)");
+  }
+  reject_distortion(path, doc, "");
   for (const char* key : {"w", "h"}) {
     if (!doc.contains(key)) continue;
     if (!doc[key].is_number() || !(doc[key].get<double>() >= 1))
@@ -38,7 +77,6 @@ Transforms read_transforms(const fs::path& path) {
                           std::to_string(kMaxTransformsImageSide) + " px");
     (key[0] == 'w' ? t.width : t.height) = static_cast<int>(doc[key].get<double>());
   }
-  if (!doc.contains("frames") || !doc["frames"].is_array()) fail_file(path, "missing array 'frames'");
   size_t index = 0;
   for (const json& f : doc["frames"]) {
     std::string where = "frames[" + std::to_string(index++) + "]";
@@ -46,6 +84,13 @@ Transforms read_transforms(const fs::path& path) {
       fail_file(path, where + ": missing string 'file_path'");
     if (!f.contains("transform_matrix") || !f["transform_matrix"].is_array() || f["transform_matrix"].size() != 4)
       fail_file(path, where + ": 'transform_matrix' must be a 4x4 array");
+    reject_distortion(path, f, where + ": ");
+    if (f.contains("fl_x") || f.contains("fl_y") || f.contains("cx") || f.contains("cy")) {
+      const PixelCamera own = pixel_camera(path, f, where + ": ");
+      if (!t.pixels || own.fx != t.pixels->fx || own.fy != t.pixels->fy || own.cx != t.pixels->cx || own.cy != t.pixels->cy)
+        fail_file(path, where + ": its camera (fl_x, fl_y, cx, cy) differs from the others'; splatpose takes one camera "
+                                "for all frames");
+    }
     TransformsFrame frame;
     frame.file_path = f["file_path"].get<std::string>();
     for (int r = 0; r < 4; ++r) {
@@ -72,7 +117,14 @@ Transforms read_transforms(const fs::path& path) {
 
 void write_transforms(const fs::path& path, const Transforms& t) {
   json doc;
-  doc["camera_angle_x"] = t.camera_angle_x;
+  if (t.pixels) {
+    doc["fl_x"] = t.pixels->fx;
+    doc["fl_y"] = t.pixels->fy;
+    if (t.pixels->cx) doc["cx"] = *t.pixels->cx;
+    if (t.pixels->cy) doc["cy"] = *t.pixels->cy;
+  } else {
+    doc["camera_angle_x"] = t.camera_angle_x;
+  }
   if (t.width) doc["w"] = *t.width;
   if (t.height) doc["h"] = *t.height;
   doc["frames"] = json::array();

@@ -1,6 +1,8 @@
 #pragma once
 // transforms.json (NeRF-synthetic / MAD-Sim schema): camera_angle_x, optional w/h, and
-// frames of {file_path, transform_matrix (Blender camera-to-world)}.
+// frames of {file_path, transform_matrix (Blender camera-to-world)}. The camera may instead
+// be given in pixels as nerfstudio and instant-ngp write it: fl_x, fl_y, cx, cy, at the
+// top level or repeated per frame (then the same in every frame: one camera).
 #include <filesystem>
 #include <optional>
 #include <string>
@@ -16,11 +18,22 @@ struct TransformsFrame {
   Pose pose() const { return pose_from_blender_c2w(c2w_blender); }
 };
 
+// A pinhole camera in pixels at the images' size (nerfstudio's fl_x, fl_y, cx, cy).
+struct PixelCamera {
+  double fx = 0, fy = 0;
+  std::optional<double> cx, cy;  // absent: the image centre
+};
+
 struct Transforms {
-  double camera_angle_x = 0;
+  double camera_angle_x = 0;          // 0 when `pixels` gives the camera
+  std::optional<PixelCamera> pixels;  // fl_x ...: takes the place of camera_angle_x
   std::optional<int> width, height;  // "w", "h" when present
   std::vector<TransformsFrame> frames;
 };
+
+// The camera at the images' size (width x height): from fl_x ... when given, else from
+// camera_angle_x with the principal point at the centre.
+Intrinsics camera_of(const Transforms& transforms, int width, int height);
 
 // Throws Error("<path>: <problem>") on missing file, bad JSON, missing or ill-typed fields.
 Transforms read_transforms(const std::filesystem::path& path);
