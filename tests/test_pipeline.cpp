@@ -619,6 +619,20 @@ TEST(PipelineErrors, FailedColmapKeepsItsLogAndTheFolderReusable) {
   }
 }
 
+// NeRF-synthetic names its poses transforms_train.json: train reads and records that file
+// (the run's identity for --resume) as it does transforms.json.
+TEST(PipelineInit, TrainsFromTransformsTrainJson) {
+  const fs::path dir = testkit::temp_dir("nerf_names");
+  auto s = run_cli({"--quiet", "synth", "--out", (dir / "obj").string(), "--preset", "tiny", "--queries", "0"}, 300);
+  ASSERT_EQ(s.exit_code, 0) << s.output;
+  fs::rename(dir / "obj" / "transforms.json", dir / "obj" / "transforms_train.json");
+  auto r = run_cli({"--quiet", "train", "--data", (dir / "obj").string(), "--out", (dir / "model").string(), "--iterations",
+                    "10"}, 600);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const nlohmann::json run = read_json(dir / "model" / "sfm_done.json")["run"];
+  EXPECT_TRUE(run.contains("transforms_train.json")) << run.dump();
+}
+
 // The tiny preset at its 96 px gives SIFT a few dozen keypoints per view: SfM triangulates a
 // handful of points or none (and COLMAP 3.8 then aborts in bundle adjustment). The poses
 // are known, so train still makes a model, from random points in the part's bound, and

@@ -51,7 +51,7 @@ json run_identity(const MadSimObject& full, const TrainModelOptions& o, std::opt
     images += r.name + '\n' + std::to_string(size) + '\n' + std::to_string(mtime) + '\n';
   }
   const train::TrainOptions& t = o.train;
-  return json{{"transforms.json", fnv1a_hex(read_text_file(full.root / "transforms.json"))},
+  return json{{full.poses_file.filename().string(), fnv1a_hex(read_text_file(full.poses_file))},
               {"reference images", fnv1a_hex(images)},
               {"--size", train_size ? *train_size : 0},
               {"--seed", t.seed},

@@ -48,6 +48,7 @@ MadSimObject open_madsim(const fs::path& root_in, const LoadOptions& options) {
   if (!fs::exists(tf_path, ec) && fs::exists(obj.root / "transforms_train.json", ec))
     tf_path = obj.root / "transforms_train.json";
   Transforms tf = read_transforms(tf_path);
+  obj.poses_file = tf_path;
 
   for (size_t i = 0; i < tf.frames.size(); ++i) {
     ReferenceView v;

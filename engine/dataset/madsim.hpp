@@ -28,6 +28,7 @@ struct QueryImage {
 
 struct MadSimObject {
   std::filesystem::path root;
+  std::filesystem::path poses_file;  // where the reference poses came from (transforms.json, transforms_train.json)
   std::string object_name;
   Intrinsics intrinsics;            // at the size images are loaded at
   int file_width = 0, file_height = 0;  // size on disk
