@@ -26,14 +26,14 @@ static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& 
   auto o = std::make_shared<Opts>();
   auto* cmd = app.add_subcommand("detect", "Localise, render and score query images");
   cmd->add_option("--model", o->model, "model directory written by train")->required();
-  cmd->add_option("--images", o->images, "PNG files or directories (every PNG below them)")->required();
+  cmd->add_option("--images", o->images, "image files or directories (every PNG, JPEG or TIFF below them)")->required();
   cmd->add_option("--out", o->out, "output directory: results.json, heatmaps/, overlays/, masks/, renders/")->required();
   cmd->add_option("--threshold", o->detector.threshold, "raw anomaly-map threshold (default: the model's, from held-out views)");
   cmd->add_option("--localizer", o->detector.localizer.method, "inprocess (default) or colmap")
       ->check(CLI::IsMember({"inprocess", "colmap"}));
   cmd->add_option("--top-k", o->detector.localizer.retrieval_top_k, "references retrieved per query")->check(CLI::Range(1, 1000));
   cmd->add_option("--ransac-px", o->detector.localizer.ransac_px, "PnP RANSAC threshold in px")->check(CLI::PositiveNumber);
-  cmd->add_option("--weights", o->weights, "CNN weights (default: assets/weights/mobilenet_v2.safetensors)");
+  cmd->add_option("--weights", o->weights, "CNN weights file (default: mobilenet_v2.safetensors in $SPLATPOSE_WEIGHTS_DIR, the XDG data folder, share/splatpose, or the source tree; see --version)");
   cmd->callback([o, &global, &action] {
     action = [o, &global] {
       std::vector<fs::path> files;

@@ -29,7 +29,7 @@ static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& ac
                   "score each query against DIR/<name> instead of a render (e.g. OBJ/ground_truth/clean from "
                   "synth --clean-twins): the oracle without the model's error")
       ->check(CLI::ExistingDirectory);
-  cmd->add_option("--weights", o->weights, "CNN weights (default: assets/weights/mobilenet_v2.safetensors)");
+  cmd->add_option("--weights", o->weights, "CNN weights file (default: mobilenet_v2.safetensors in $SPLATPOSE_WEIGHTS_DIR, the XDG data folder, share/splatpose, or the source tree; see --version)");
   cmd->callback([o, &global, &action] {
     action = [o, &global] {
       o->eval.data = o->data;

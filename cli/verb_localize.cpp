@@ -25,7 +25,7 @@ static void add_localize_verb(CLI::App& app, const GlobalOptions& global, Action
   auto* cmd = app.add_subcommand("localize", "Estimate each query image's pose against a trained model");
   cmd->add_option("--model", o->model, "model directory (its sparse/ SfM model is used) or a sparse directory")
       ->required();
-  cmd->add_option("--images", o->images, "image files or directories (every PNG below them)")->required();
+  cmd->add_option("--images", o->images, "image files or directories (every PNG, JPEG or TIFF below them)")->required();
   cmd->add_option("--out", o->out, "poses.json to write")->required();
   cmd->add_option("--localizer", o->localizer, "inprocess (real-time, default) or colmap (batch image_registrator)")
       ->check(CLI::IsMember({"inprocess", "colmap"}));

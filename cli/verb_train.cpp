@@ -57,7 +57,7 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
                   "iterations at the files' size; the default on GPUs); flags given override it")
       ->check(CLI::IsMember({"quick", "reference"}));
   cmd->add_option("--iterations", o->train.iterations, "3DGS iterations (reference preset: 15000)")->check(CLI::Range(1, 1000000));
-  cmd->add_option("--size", o->size, "3DGS training/render size, longer side in px (default: the files'; SfM and localisation always use the files' size)")->check(CLI::Range(16, 4096));
+  cmd->add_option("--size", o->size, "3DGS training/render size, longer side in px (default: the files', at most 200 with the quick preset; SfM and localisation always use the files' size)")->check(CLI::Range(16, 4096));
   cmd->add_option("--ref-fraction", o->ref_fraction, "train on a seeded random subset of the references")
       ->check(CLI::Range(0.01, 1.0));
   cmd->add_option("--seed", o->train.seed, "seed of the subset, the view order and densification");
@@ -81,7 +81,7 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_option("--colmap", o->sfm.colmap, "COLMAP binary (default: colmap on PATH)");
   cmd->add_option("--threshold-margin", o->threshold_margin, "threshold = margin x highest held-out good score")
       ->check(CLI::Range(1.0, 100.0));
-  cmd->add_option("--weights", o->weights, "CNN weights (default: assets/weights/mobilenet_v2.safetensors)");
+  cmd->add_option("--weights", o->weights, "CNN weights file (default: mobilenet_v2.safetensors in $SPLATPOSE_WEIGHTS_DIR, the XDG data folder, share/splatpose, or the source tree; see --version)");
   cmd->callback([o, data, out, plain_gradient, threshold, preset, cmd, &global, &action] {
     if (*plain_gradient) {
       o->train.absolute_gradient = false;

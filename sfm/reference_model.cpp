@@ -248,17 +248,17 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
       "--Mapper.extract_colors", "0", "--Mapper.ba_refine_focal_length", "0", "--Mapper.ba_refine_principal_point", "0",
       "--Mapper.ba_refine_extra_params", "0", "--Mapper.num_threads", std::to_string(threads)};
   fs::path triangulated = tmp / "triangulated";
+  const std::size_t log_before = read_text_file(log).size();  // where this command's output starts
   try {
     run_colmap(colmap, triangulate, log, options.colmap_timeout_s, options.stop);
   } catch (const Error& e) {
     if (options.stop && options.stop->load()) throw;
     // COLMAP 3.8 aborts (a CHECK on bundle_adjuster.Solve) when bundle adjustment gets no
-    // points at all. With the poses known that is a model without points, not a failure.
-    const std::string text = read_text_file(log);
-    const std::size_t last = text.rfind("$ ");  // the last command's part of the log
-    const std::string run = last == std::string::npos ? text : text.substr(last);
+    // points: none triangulated, or the few there were filtered out. With the poses known
+    // that is a model without points; a caller that needs points (min_points) gets an error.
+    const std::string run = read_text_file(log).substr(log_before);
     if (run.find("bundle_adjuster.Solve") == std::string::npos) throw;
-    if (triangulated_any(run))
+    if (triangulated_any(run) && options.min_points > 0)
       throw Error(sparse_dir.string() + ": COLMAP's point_triangulator aborted in bundle adjustment with few points "
                   "(the views overlap too little, the part has little texture or the images are small): " + e.what());
     triangulated = tmp / "input";

@@ -20,7 +20,9 @@ if(EXISTS "${SOURCE}/assets/weights/mobilenet_v2.safetensors")
   # The installed binary finds them there, before the source tree.
   execute_process(COMMAND "${CMAKE_COMMAND}" -E env --unset=SPLATPOSE_WEIGHTS_DIR "XDG_DATA_HOME=${PREFIX}/no-data"
                           "${PREFIX}/bin/splatpose" --version OUTPUT_VARIABLE found)
-  if(NOT found MATCHES "CNN weights: ${PREFIX}/share/splatpose/mobilenet_v2.safetensors")
+  file(REAL_PATH "${PREFIX}" real_prefix)  # /proc/self/exe names the resolved path
+  string(FIND "${found}" "CNN weights: ${real_prefix}/share/splatpose/mobilenet_v2.safetensors" at)
+  if(at EQUAL -1)
     message(FATAL_ERROR "the installed binary does not use its installed weights: '${found}'")
   endif()
 endif()

@@ -330,6 +330,19 @@ TEST(Dataset, CameraInPixelsAsNerfstudioWritesIt) {
   EXPECT_NEAR(framed.intrinsics.cx, 7.5, 1e-12);
   EXPECT_NEAR(framed.intrinsics.cy, 8.75, 1e-12);
   const Transforms back = read_transforms(root / "transforms.json");
+  // A frame's keys override the file's: the principal point at the top, the focal
+  // lengths per frame, is the same camera.
+  nlohmann::json split = doc;
+  split["cx"] = 15.0;
+  split["cy"] = 17.5;
+  for (auto& f : split["frames"]) f.erase("cx"), f.erase("cy");
+  write_text_atomically(root / "split.json", split.dump());
+  const Transforms merged = read_transforms(root / "split.json");
+  EXPECT_EQ(merged.pixels->cx, 15.0);
+  EXPECT_EQ(merged.pixels->fy, 42.0);
+  split["camera_model"] = "OPENCV_FISHEYE";
+  write_text_atomically(root / "split.json", split.dump());
+  expect_error_naming([&] { read_transforms(root / "split.json"); }, "split.json", "OPENCV_FISHEYE is not supported");
   write_transforms(root / "round.json", back);
   EXPECT_EQ(read_transforms(root / "round.json").pixels->fy, 42.0);
 

@@ -655,12 +655,17 @@ TEST(PipelineInit, TooFewSfmPointsStartFromRandomPoints) {
     EXPECT_NE(r.output.find("random points in the part's bound"), std::string::npos) << r.output;
     EXPECT_TRUE(fs::exists(dir / "model" / "sparse" / "colmap.log"));
     EXPECT_FALSE(fs::exists(dir / "model" / "sparse.colmap.log")) << "the log belongs in the finished model";
-    // lavapipe is a CPU device: the quick schedule is the default, and a flag given wins.
-    EXPECT_NE(r.output.find("schedule: quick (the default on a CPU device)"), std::string::npos) << r.output;
+    // On a CPU device (lavapipe) the quick schedule is the default, on a GPU the reference
+    // one; a flag given wins either way.
     const nlohmann::json run = read_json(dir / "model" / "sfm_done.json")["run"];
-    EXPECT_EQ(run["densification"][0], 200) << run.dump();
-    EXPECT_EQ(run["densification"][2], 200) << run.dump();
-    EXPECT_EQ(run["--sh-interval"], 250) << run.dump();
+    if (r.output.find("schedule: quick (the default on a CPU device)") != std::string::npos) {
+      EXPECT_EQ(run["densification"][0], 200) << run.dump();
+      EXPECT_EQ(run["densification"][2], 200) << run.dump();
+      EXPECT_EQ(run["--sh-interval"], 250) << run.dump();
+    } else {
+      EXPECT_NE(r.output.find("schedule: reference (the default on a GPU)"), std::string::npos) << r.output;
+      EXPECT_EQ(run["densification"][0], 500) << run.dump();
+    }
     EXPECT_EQ(reports["train"]["iterations"], 20);
   }
 }

@@ -565,7 +565,11 @@ TEST_F(Sfm, BundleAdjustmentAbortOnNoPointsGivesAnEmptyModel) {
   EXPECT_EQ(sfm::read_model_images(dir / "none" / "model" / "images.txt").size(), 4u) << "the known poses stay";
   EXPECT_EQ(sfm::read_index(dir / "none" / sfm::kIndexFile).references.size(), 4u);
 
+  // Some points, then the abort: without points to demand (min_points 0, as train sets)
+  // the model has none; with a minimum it is an error naming the likely cause.
   o.colmap = fake(7);
+  EXPECT_EQ(sfm::build_reference_model(*object_, {0, 1, 2, 3}, dir / "few", o).points, 0u);
+  o.min_points = 1;
   try {
     sfm::build_reference_model(*object_, {0, 1, 2, 3}, dir / "some", o);
     ADD_FAILURE() << "no error";

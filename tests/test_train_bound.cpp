@@ -99,6 +99,29 @@ TEST(TrainBound, PartPointsAreKeptAndStrayPointsDropped) {
     }
 }
 
+TEST(TrainBound, RadiusIsTheMedianFrameAndPointsNeedHalfTheFrames) {
+  // Cameras at 3, 3, 4, 6 and 8 units, 12 of each: the median frame holds 4 sin(19.8 deg),
+  // which neither the mean (4.8), the nearest (3) nor the farthest (8) camera gives.
+  std::vector<BoundCamera> cameras = rig(kPart, 1, 20, 160, 0, 324);
+  const double distances[5] = {3, 3, 4, 6, 8};
+  for (std::size_t i = 0; i < cameras.size(); ++i) {
+    const Eigen::Vector3d dir = (cameras[i].cam_from_world.center() - kPart).normalized();
+    cameras[i].cam_from_world = looking_at(kPart + distances[i % 5] * dir, kPart);
+  }
+  const ObjectBound b = bound_object(cameras);
+  EXPECT_LT((b.center - kPart).norm(), 1e-9);
+  EXPECT_NEAR(b.radius, 4 * std::sin(std::atan(400.0 / 1111.111)), 1e-9);
+
+  // Four cameras look at A, six at B, 20 units apart: A is in 40 % of the frames (dropped),
+  // B in 60 % (kept).
+  const Eigen::Vector3d a(-10, 0, 0), bb(10, 0, 0);
+  std::vector<BoundCamera> split;
+  for (int i = 0; i < 4; ++i) split.push_back({looking_at(a + Eigen::Vector3d(0, -4, 0.5 * i), a), camera()});
+  for (int i = 0; i < 6; ++i) split.push_back({looking_at(bb + Eigen::Vector3d(0, -4, 0.5 * i), bb), camera()});
+  const std::vector<std::size_t> kept = points_framed_by_most(split, {a.cast<float>(), bb.cast<float>()});
+  EXPECT_EQ(kept, (std::vector<std::size_t>{1}));
+}
+
 TEST(TrainBound, ParallelCamerasTakeTheCentreFromThePoints) {
   // A row of cameras all facing +y (a conveyor seen from one side): the axes never cross.
   std::vector<BoundCamera> cameras;

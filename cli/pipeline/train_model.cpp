@@ -135,19 +135,21 @@ struct InitialModel {
 // dropped, and initial scales are capped at 3x the median 3-NN distance, so a few isolated
 // points do not start as Gaussians wider than the object that fog every view.
 InitialModel initial_model(const std::string& init, const fs::path& sparse, const std::vector<train::TrainingView>& views,
-                           std::uint64_t seed) {
+                           std::uint64_t seed, const fs::path& poses_file) {
   if (init != "sfm" && init != "random") throw Error("--init must be 'sfm' or 'random', not '" + init + "'");
   const std::vector<train::BoundCamera> cameras = bound_cameras(views);
   InitialModel out;
+  // The framed SfM points start 3DGS (--init sfm) or, for a random start, place the part
+  // when the cameras' axes are parallel.
   sfm::SparsePoints framed;
+  const sfm::SparsePoints points = sfm::read_sparse_points(sparse);
+  for (std::size_t i : train::points_framed_by_most(cameras, points.xyz)) {
+    framed.xyz.push_back(points.xyz[i]);
+    framed.rgb.push_back(points.rgb[i]);
+  }
+  out.record["sfm_points"] = points.xyz.size();
+  out.record["framed_points"] = framed.xyz.size();
   if (init == "sfm") {
-    const sfm::SparsePoints points = sfm::read_sparse_points(sparse);
-    for (std::size_t i : train::points_framed_by_most(cameras, points.xyz)) {
-      framed.xyz.push_back(points.xyz[i]);
-      framed.rgb.push_back(points.rgb[i]);
-    }
-    out.record["sfm_points"] = points.xyz.size();
-    out.record["framed_points"] = framed.xyz.size();
     if (framed.xyz.size() < points.xyz.size())
       spdlog::info("3DGS init: {} of {} SfM points lie outside most reference frames, dropped",
                    points.xyz.size() - framed.xyz.size(), points.xyz.size());
@@ -164,7 +166,12 @@ InitialModel initial_model(const std::string& init, const fs::path& sparse, cons
                  "points in the part's bound instead",
                  framed.xyz.size(), kMinInitPoints, kRandomInitPoints);
   }
-  const train::ObjectBound bound = train::bound_object(cameras, framed.xyz);
+  train::ObjectBound bound;
+  try {
+    bound = train::bound_object(cameras, framed.xyz);
+  } catch (const Error& e) {
+    fail_file(poses_file, std::string("the reference poses do not bound a part: ") + e.what());
+  }
   out.model = train::init_random(bound.center.cast<float>(), float(bound.radius), kRandomInitPoints, seed);
   out.record["source"] = "random";
   out.record["bound"] = {{"center", {bound.center.x(), bound.center.y(), bound.center.z()}}, {"radius", bound.radius}};
@@ -302,7 +309,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
     views.push_back({r.name, load_rgb(object, r.image_path), object.intrinsics, r.cam_from_world});
   }
 
-  const InitialModel initial = initial_model(options.init, sparse_dir(work), views, options.train.seed);
+  const InitialModel initial = initial_model(options.init, sparse_dir(work), views, options.train.seed, full.poses_file);
   const splat::GaussianModel& init = initial.model;
   spdlog::info("3DGS: {} initial Gaussians ({}), {} iterations", init.size(), initial.record["source"].get<std::string>(),
                options.train.iterations);

@@ -30,8 +30,22 @@ PixelCamera pixel_camera(const fs::path& path, const json& j, const std::string&
   return c;
 }
 
-// Lens distortion is not modelled: the images must be undistorted already.
+// A frame's camera: its own fl_x, fl_y, cx, cy over the file's (nerfstudio's rule).
+json camera_keys(const json& file, const json& frame) {
+  json c = json::object();
+  for (const char* key : {"fl_x", "fl_y", "cx", "cy"})
+    if (frame.is_object() && frame.contains(key)) c[key] = frame[key];
+    else if (file.contains(key)) c[key] = file[key];
+  return c;
+}
+
+// Lens distortion is not modelled: the images must be undistorted already. A fisheye
+// projection is not a pinhole even with zero coefficients.
 void reject_distortion(const fs::path& path, const json& j, const std::string& where) {
+  if (j.contains("camera_model") && j["camera_model"].is_string() &&
+      j["camera_model"].get<std::string>().find("FISHEYE") != std::string::npos)
+    fail_file(path, where + "camera_model " + j["camera_model"].get<std::string>() +
+                        " is not supported: splatpose takes pinhole images (undistort them first)");
   for (const char* key : {"k1", "k2", "k3", "k4", "p1", "p2"})
     if (j.contains(key) && !(j[key].is_number() && j[key].get<double>() == 0))
       fail_file(path, where + "lens distortion ('" + key + "') is not supported: undistort the images first (e.g. "
@@ -56,11 +70,9 @@ Transforms read_transforms(const fs::path& path) {
   if (!doc.is_object()) fail_file(path, "expected a JSON object at the top level");
   Transforms t;
   if (!doc.contains("frames") || !doc["frames"].is_array()) fail_file(path, "missing array 'frames'");
-  // The camera in pixels: top level, else the first frame's (every frame must agree).
-  const json& first = doc["frames"].empty() ? doc : doc["frames"][0];
-  const bool top_level = doc.contains("fl_x");
-  if (top_level || (first.is_object() && first.contains("fl_x")))
-    t.pixels = pixel_camera(path, top_level ? doc : first, top_level ? "" : "frames[0]: ");
+  // The camera in pixels: the first frame's keys over the file's (every frame must agree).
+  const json first = camera_keys(doc, doc["frames"].empty() ? json::object() : doc["frames"][0]);
+  if (!first.empty()) t.pixels = pixel_camera(path, first, "");
   if (!t.pixels) {
     if (!doc.contains("camera_angle_x") || !doc["camera_angle_x"].is_number())
       fail_file(path, "missing number 'camera_angle_x' (or the camera in pixels: 'fl_x', 'fl_y', 'cx', 'cy')");
@@ -86,7 +98,7 @@ Transforms read_transforms(const fs::path& path) {
       fail_file(path, where + ": 'transform_matrix' must be a 4x4 array");
     reject_distortion(path, f, where + ": ");
     if (f.contains("fl_x") || f.contains("fl_y") || f.contains("cx") || f.contains("cy")) {
-      const PixelCamera own = pixel_camera(path, f, where + ": ");
+      const PixelCamera own = pixel_camera(path, camera_keys(doc, f), where + ": ");
       if (!t.pixels || own.fx != t.pixels->fx || own.fy != t.pixels->fy || own.cx != t.pixels->cx || own.cy != t.pixels->cy)
         fail_file(path, where + ": its camera (fl_x, fl_y, cx, cy) differs from the others'; splatpose takes one camera "
                                 "for all frames");
