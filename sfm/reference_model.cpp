@@ -248,7 +248,8 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
       "--Mapper.extract_colors", "0", "--Mapper.ba_refine_focal_length", "0", "--Mapper.ba_refine_principal_point", "0",
       "--Mapper.ba_refine_extra_params", "0", "--Mapper.num_threads", std::to_string(threads)};
   fs::path triangulated = tmp / "triangulated";
-  const std::size_t log_before = read_text_file(log).size();  // where this command's output starts
+  const std::uintmax_t log_size = fs::file_size(log, ec);
+  const std::size_t log_before = ec ? 0 : std::size_t(log_size);  // where this command's output starts
   try {
     run_colmap(colmap, triangulate, log, options.colmap_timeout_s, options.stop);
   } catch (const Error& e) {
