@@ -1,5 +1,6 @@
 // splatpose: one binary, one verb per stage (see README and cli.md).
 // Exit codes: 0 success, 1 runtime failure (one line on stderr), 2 usage error.
+#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
 #include <malloc.h>
@@ -10,6 +11,7 @@
 
 #include "cli/verbs.hpp"
 #include "engine/core/error.hpp"
+#include "engine/core/sha256.hpp"
 #include "scoring/scorer.hpp"
 
 int main(int argc, char** argv) {
@@ -29,8 +31,14 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", [] {
     const std::filesystem::path weights = splatpose::scoring::default_weights_path();
     std::error_code ec;
-    return std::string("splatpose " SPLATPOSE_VERSION "\nCNN weights: ") +
-           (std::filesystem::is_regular_file(weights, ec) ? weights.string() : "not found (ci/fetch-weights.sh)");
+    std::string found = "not found (ci/fetch-weights.sh)";
+    if (std::filesystem::is_regular_file(weights, ec)) {
+      const std::string sha = splatpose::sha256_file_hex(weights);
+      found = weights.string() + "\n  sha256 " + sha +
+              (sha == splatpose::scoring::pinned_weights_sha256("mobilenet_v2") ? " (the pinned conversion)"
+                                                                                 : " (NOT the pinned conversion)");
+    }
+    return std::string("splatpose " SPLATPOSE_VERSION "\nCNN weights: ") + found;
   });
   // Global options are accepted after the verb too (`splatpose detect ... --quiet`).
   app.fallthrough();
@@ -52,6 +60,8 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? 0 : 2;
   }
+  // Logs go to stderr: stdout carries results (--json summaries, devices --json).
+  spdlog::set_default_logger(spdlog::stderr_color_mt("splatpose"));
   spdlog::set_level(global.quiet ? spdlog::level::err : spdlog::level::from_str(global.log_level));
   spdlog::set_pattern("%^[%l]%$ %v");
   try {

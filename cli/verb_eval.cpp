@@ -22,7 +22,8 @@ static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& ac
   cmd->add_option("--limit-per-type", o->eval.limit_per_type, "only the first N queries of each type")->check(CLI::PositiveNumber);
   cmd->add_option("--localizer", o->eval.detector.localizer.method, "inprocess (default) or colmap")
       ->check(CLI::IsMember({"inprocess", "colmap"}));
-  cmd->add_option("--threshold", o->eval.detector.threshold, "raw threshold for the masks (default: the model's)");
+  cmd->add_option("--threshold", o->eval.detector.threshold, "raw anomaly-map threshold; pred_score maps it to 0.5 (default: the model's)")
+      ->check(CLI::PositiveNumber);
   cmd->add_option("--poses", o->poses,
                   "score at these poses instead of localising (a transforms.json, e.g. OBJ/ground_truth/query_poses.json)");
   cmd->add_option("--against", o->against,

@@ -81,7 +81,9 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_option("--colmap", o->sfm.colmap, "COLMAP binary (default: colmap on PATH)");
   cmd->add_option("--threshold-margin", o->threshold_margin, "threshold = margin x highest held-out good score")
       ->check(CLI::Range(1.0, 100.0));
-  cmd->add_option("--weights", o->weights, "CNN weights file (default: mobilenet_v2.safetensors in $SPLATPOSE_WEIGHTS_DIR, the XDG data folder, share/splatpose, or the source tree; see --version)");
+  cmd->add_option("--weights", o->weights, "CNN weights file (default: <backbone>.safetensors in $SPLATPOSE_WEIGHTS_DIR, the XDG data folder, share/splatpose, or the source tree; see --version)");
+  cmd->add_option("--backbone", o->backbone, "scoring CNN; model.json records it and detect scores with it")
+      ->check(CLI::IsMember({"mobilenet_v2", "efficientnet_b4"}));
   cmd->callback([o, data, out, plain_gradient, threshold, preset, cmd, &global, &action] {
     if (*plain_gradient) {
       o->train.absolute_gradient = false;

@@ -34,6 +34,12 @@ fs::path default_weights_path(const std::string& backbone) {
   return dirs.front() / file;
 }
 
+std::string pinned_weights_sha256(const std::string& backbone) {
+  // nsfwjs 4.3.0's MobileNetV2 through assets/convert/tfjs_to_safetensors.js; ci/fetch-weights.sh
+  // checks its output against the same value.
+  return backbone == "mobilenet_v2" ? "1a0947a36d4abf1bb2e660b9125b2548d027c7eb415b46b2b7377efdb83fc3cd" : "";
+}
+
 Network load_backbone(const ScorerOptions& options) {
   const bool mobilenet = options.backbone == "mobilenet_v2";
   if (!mobilenet && options.backbone != "efficientnet_b4")

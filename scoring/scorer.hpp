@@ -35,6 +35,9 @@ struct ScorerOptions {
 std::vector<std::filesystem::path> weights_search_path();
 // <backbone>.safetensors in the first of them that has it (the first folder when none has).
 std::filesystem::path default_weights_path(const std::string& backbone = "mobilenet_v2");
+// SHA-256 of the weights file ci/fetch-weights.sh converts for `backbone` (the pinned
+// conversion), or "" where none is pinned (EfficientNet-B4 is user-supplied).
+std::string pinned_weights_sha256(const std::string& backbone);
 // The backbone network from its weights file; Error naming the file and how to get it.
 Network load_backbone(const ScorerOptions& options);
 

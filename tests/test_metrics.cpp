@@ -424,3 +424,26 @@ TEST(NormalizeMinMax, OverAllMapsAtOnce) {
 }
 
 }  // namespace
+
+// Counted by hand: scores 0.1 0.4 0.5 0.5 0.9 with labels 0 1 0 1 1 at threshold 0.5
+// (>= is anomalous): predicted 0 0 1 1 1 -> tp 2 (0.5, 0.9), fp 1 (0.5), tn 1, fn 1 (0.4).
+TEST(Metrics, ConfusionAtAThresholdCountsTiesAsAnomalous) {
+  const Confusion c = confusion_at({0.1, 0.4, 0.5, 0.5, 0.9}, {0, 1, 0, 1, 1}, 0.5);
+  EXPECT_EQ(c.tp, 2);
+  EXPECT_EQ(c.fp, 1);
+  EXPECT_EQ(c.tn, 1);
+  EXPECT_EQ(c.fn, 1);
+  EXPECT_DOUBLE_EQ(c.precision(), 2.0 / 3.0);
+  EXPECT_DOUBLE_EQ(c.recall(), 2.0 / 3.0);
+  EXPECT_DOUBLE_EQ(c.f1(), 4.0 / 6.0);
+  // Nothing predicted anomalous: precision undefined, recall 0, F1 0.
+  const Confusion none = confusion_at({0.1, 0.2}, {0, 1}, 0.5);
+  EXPECT_TRUE(std::isnan(none.precision()));
+  EXPECT_DOUBLE_EQ(none.recall(), 0.0);
+  EXPECT_DOUBLE_EQ(none.f1(), 0.0);
+  // Only good images, all predicted good: every rate undefined.
+  EXPECT_TRUE(std::isnan(confusion_at({0.1}, {0}, 0.5).f1()));
+  EXPECT_THROW(confusion_at({0.1}, {0, 1}, 0.5), Error);
+  EXPECT_THROW(confusion_at({0.1}, {2}, 0.5), Error);
+  EXPECT_THROW(confusion_at({std::nan("")}, {0}, 0.5), Error);
+}

@@ -10,9 +10,12 @@
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
 #include "engine/core/folder_lock.hpp"
+#include "engine/core/sha256.hpp"
 #include "engine/dataset/image.hpp"
 #include "cli/pipeline/model_dir.hpp"
 #include "cli/pipeline/train_model.hpp"
+#include "cli/pipeline/verdict.hpp"
+#include "scoring/scorer.hpp"
 #include "testkit/testkit.hpp"
 
 using namespace splatpose;
@@ -85,6 +88,15 @@ TEST_F(Pipeline, TrainWritesACompleteModel) {
   EXPECT_GT(*info.threshold, 0.0);
   EXPECT_EQ(info.holdout_scores.size(), info.holdout_references.size());
   EXPECT_EQ(info.map, scoring::MapOptions{}) << "the threshold is calibrated with the default map";
+  // What the threshold holds for: the scorer's backbone and weights, and the tool.
+  EXPECT_DOUBLE_EQ(info.score_span, 2.0 * *info.threshold);
+  EXPECT_EQ(info.backbone, "mobilenet_v2");
+  EXPECT_EQ(info.weights_sha256, sha256_file_hex(scoring::default_weights_path("mobilenet_v2")));
+  EXPECT_EQ(info.weights_sha256, scoring::pinned_weights_sha256("mobilenet_v2"))
+      << "ci/fetch-weights.sh's conversion is not the pinned one";
+  const auto version = run_cli({"--version"});
+  ASSERT_FALSE(info.tool_version.empty());
+  EXPECT_NE(version.output.find("splatpose " + info.tool_version + "\n"), std::string::npos) << version.output;
 }
 
 TEST_F(Pipeline, RetrainKeepsTheOldModelUntilTheNewOneIsComplete) {
@@ -213,43 +225,56 @@ TEST_F(Pipeline, EvalMetricsAgreeWithScoresCsv) {
   const auto& loc = m["localization"];
   EXPECT_EQ(loc["pnp"].get<int>() + loc["fallback"].get<int>() + loc["failed"].get<int>(), 16);
 
+  // pred_score is the raw score rescaled so that the model's threshold is 0.5; the maps eval
+  // writes are in the same units, unclamped; pred_label is raw >= threshold.
+  const pipeline::ModelInfo info = pipeline::read_model_info(model());
+  ASSERT_TRUE(info.threshold.has_value());
+  const double threshold = *info.threshold, span = info.score_span;
+  EXPECT_DOUBLE_EQ(m["threshold"].get<double>(), threshold);
+  EXPECT_DOUBLE_EQ(m["score_normalization"]["span"].get<double>(), span);
   std::ifstream csv(out / "scores.csv");
   std::string line;
   std::getline(csv, line);
-  EXPECT_EQ(line, "name,type,score,raw_score");
-  std::vector<double> scores, raws;
+  EXPECT_EQ(line, "name,type,pred_score,raw_score,pred_label");
+  std::vector<double> raws;
   std::vector<int> labels;
+  int tp = 0, fp = 0, tn = 0, fn = 0;
   while (std::getline(csv, line)) {
     std::stringstream ss(line);
-    std::string name, type, score, raw;
+    std::string name, type, pred, raw, label;
     std::getline(ss, name, ',');
     std::getline(ss, type, ',');
-    std::getline(ss, score, ',');
+    std::getline(ss, pred, ',');
     std::getline(ss, raw, ',');
-    scores.push_back(std::stod(score));
+    std::getline(ss, label, ',');
     raws.push_back(std::stod(raw));
     labels.push_back(type == "good" ? 0 : 1);
+    const double unclamped = 0.5 + (raws.back() - threshold) / span;
+    EXPECT_NEAR(std::stod(pred), std::clamp(unclamped, 0.0, 1.0), 1e-7) << line;
+    const bool anomalous = raws.back() >= threshold;
+    EXPECT_EQ(label, anomalous ? "true" : "false") << line;
+    (labels.back() ? (anomalous ? tp : fn) : (anomalous ? fp : tn))++;
     fs::path map = out / "maps" / name;
     map.replace_extension(".exr");
     const Image img = read_image(map);
     EXPECT_EQ(img.width, 224);
     EXPECT_EQ(img.height, 224);
-    EXPECT_NEAR(*std::max_element(img.pixels.begin(), img.pixels.end()), scores.back(), 1e-6) << name;
+    EXPECT_NEAR(*std::max_element(img.pixels.begin(), img.pixels.end()), unclamped, 1e-5 * std::max(1.0, std::abs(unclamped)))
+        << name;
   }
-  ASSERT_EQ(scores.size(), 16u);
-  EXPECT_NEAR(m["image_auroc"].get<double>(), brute_auroc(scores, labels), 1e-12);
-  // The normalised score is one increasing affine function of the raw one: the highest raw
-  // score maps to 1 and every other lies on the same line through it.
-  // The line is fixed by the highest and lowest raw scores; the maps are float, so the
-  // others lie on it to float precision of the normalised value.
-  const std::size_t top = std::size_t(std::max_element(raws.begin(), raws.end()) - raws.begin());
-  const std::size_t low = std::size_t(std::min_element(raws.begin(), raws.end()) - raws.begin());
-  EXPECT_NEAR(scores[top], 1.0, 1e-6);
-  ASSERT_GT(raws[top], raws[low]);
-  const double slope = (scores[top] - scores[low]) / (raws[top] - raws[low]);
-  EXPECT_GT(slope, 0.0);
-  for (std::size_t i = 0; i < raws.size(); ++i)
-    EXPECT_NEAR(scores[i], scores[top] - slope * (raws[top] - raws[i]), 1e-5) << i;
+  ASSERT_EQ(raws.size(), 16u);
+  EXPECT_NEAR(m["image_auroc"].get<double>(), brute_auroc(raws, labels), 1e-12);
+  const auto& at = m["at_threshold"];
+  EXPECT_EQ(at["tp"].get<int>(), tp);
+  EXPECT_EQ(at["fp"].get<int>(), fp);
+  EXPECT_EQ(at["tn"].get<int>(), tn);
+  EXPECT_EQ(at["fn"].get<int>(), fn);
+  if (tp + fn > 0) {
+    EXPECT_DOUBLE_EQ(at["recall"].get<double>(), double(tp) / (tp + fn));
+  }
+  if (tp + fp > 0) {
+    EXPECT_DOUBLE_EQ(at["precision"].get<double>(), double(tp) / (tp + fp));
+  }
   EXPECT_TRUE(fs::exists(out / "report.html"));
   EXPECT_TRUE(fs::exists(out / "heatmaps" / "test" / "Burrs" / "0.png"));
 }
@@ -358,7 +383,13 @@ TEST_F(Pipeline, EvalAgainstAFolderScoresEachQueryAgainstItsTwin) {
   int rows = 0;
   while (std::getline(csv, line)) {
     ++rows;
-    EXPECT_EQ(line.substr(line.rfind(',') + 1), "0") << line;
+    std::stringstream ss(line);
+    std::string name, type, pred, raw;
+    std::getline(ss, name, ',');
+    std::getline(ss, type, ',');
+    std::getline(ss, pred, ',');
+    std::getline(ss, raw, ',');
+    EXPECT_EQ(raw, "0") << line;
   }
   EXPECT_EQ(rows, 16);
   const Image query = read_image(obj() / "test" / "Burrs" / "1.png");
@@ -453,7 +484,9 @@ TEST_F(Pipeline, DetectWritesResultsAndSurvivesBadImages) {
   fs::copy_file(obj() / "test" / "good" / "0.png", in / "caf\xe9.png");
   const fs::path out = *root_ / "detect_out";
   auto r = run_cli({"detect", "--model", model().string(), "--images", in.string(), "--out", out.string()}, 300);
-  ASSERT_EQ(r.exit_code, 0) << r.output;
+  // Images that could not be scored make the run fail, after every other one is written.
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_NE(r.output.find("2 of 6 images could not be scored"), std::string::npos) << r.output;
   const auto res = read_json(out / "results.json");
   ASSERT_EQ(res["images"].size(), 6u);
   EXPECT_EQ(res["complete"], true);
@@ -465,21 +498,125 @@ TEST_F(Pipeline, DetectWritesResultsAndSurvivesBadImages) {
   EXPECT_TRUE(fs::exists(out / "heatmaps" / "caf\xe9.png"));
   for (const std::string name : {"burrs0.png", "good0.png", "noise.png", replaced.c_str()}) {
     const auto& j = by_name.at(name);
-    EXPECT_TRUE(j["score"].is_number()) << name;
-    EXPECT_TRUE(j["label"] == "good" || j["label"] == "anomalous") << name;
+    EXPECT_TRUE(j["pred_score"].is_number()) << name;
+    EXPECT_TRUE(j["raw_score"].is_number()) << name;
+    EXPECT_TRUE(j["pred_label"].is_boolean()) << name;
+    EXPECT_EQ(j["pred_label"].get<bool>(), j["pred_score"].get<double>() >= 0.5) << name;
+    EXPECT_TRUE(j["timing_ms"]["total"].is_number()) << name;
     if (name == replaced) continue;  // its paths in the JSON carry the U+FFFD too
-    EXPECT_TRUE(fs::exists(out / j["files"]["heatmap"].get<std::string>())) << name;
-    EXPECT_TRUE(fs::exists(out / j["files"]["mask"].get<std::string>())) << name;
+    for (const char* file : {"heatmap", "overlay", "pred_mask", "anomaly_map", "render"})
+      EXPECT_TRUE(fs::exists(out / j[file].get<std::string>())) << name << " " << file;
+    EXPECT_EQ(j["anomaly_map"], "maps/" + fs::path(name).stem().string() + ".exr") << name;
+    const Image map = read_image(out / j["anomaly_map"].get<std::string>());
+    EXPECT_EQ(map.width, 224);
+    EXPECT_NEAR(std::clamp(double(*std::max_element(map.pixels.begin(), map.pixels.end())), 0.0, 1.0),
+                j["pred_score"].get<double>(), 1e-6)
+        << name;
+    const Image mask = read_image(out / j["pred_mask"].get<std::string>());
+    EXPECT_EQ(mask.width, 128) << "the mask is at the query's size";
   }
   for (const char* name : {"wide.png", "corrupt.png"}) {
     const auto& j = by_name.at(name);
-    EXPECT_TRUE(j["score"].is_null()) << name;
+    EXPECT_FALSE(j.contains("pred_score")) << name;
     EXPECT_EQ(j["pose"]["status"], "failed") << name;
     EXPECT_NE(j["error"].get<std::string>().find(name), std::string::npos) << j.dump();
   }
   // An unrelated image has no 2D-3D matches: it falls back to the top-1 reference pose
   // (how high it scores depends on the model's quality, which this short run does not reach).
   EXPECT_EQ(by_name["noise.png"]["pose"]["status"], "fallback");
+}
+
+// anomalib's convention: the threshold maps to 0.5, and detect and eval give one image one
+// pred_score. --threshold set to an image's own raw score puts it exactly at 0.5 and
+// anomalous (>=); --fail-on-anomaly and --json serve scripts.
+TEST_F(Pipeline, DetectAndEvalGiveAnImageTheSamePredScore) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  const fs::path out = *root_ / "same_score";
+  fs::remove_all(out);
+  auto r = run_cli({"--quiet", "eval", "--data", obj().string(), "--model", model().string(), "--out",
+                    (out / "eval").string(), "--limit-per-type", "1"}, 600);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  std::map<std::string, std::pair<double, double>> eval_scores;  // name -> (pred, raw)
+  {
+    std::ifstream csv(out / "eval" / "scores.csv");
+    std::string line;
+    std::getline(csv, line);
+    while (std::getline(csv, line)) {
+      std::stringstream ss(line);
+      std::string name, type, pred, raw;
+      std::getline(ss, name, ',');
+      std::getline(ss, type, ',');
+      std::getline(ss, pred, ',');
+      std::getline(ss, raw, ',');
+      eval_scores[name] = {std::stod(pred), std::stod(raw)};
+    }
+  }
+  ASSERT_EQ(eval_scores.size(), 4u);
+  r = run_cli({"detect", "--model", model().string(), "--images", (obj() / "test").string(), "--out",
+               (out / "detect").string(), "--quiet", "--json"}, 300);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto summary = nlohmann::json::parse(r.output);  // stdout holds the summary alone
+  EXPECT_EQ(summary["images"].get<int>(), 16);
+  const auto res = read_json(out / "detect" / "results.json");
+  int compared = 0, anomalous = 0;
+  double highest_raw = 0;
+  std::string highest;
+  for (const auto& j : res["images"]) {
+    anomalous += j["pred_label"].get<bool>();
+    if (j["raw_score"].get<double>() > highest_raw) highest_raw = j["raw_score"], highest = j["name"];
+    const auto it = eval_scores.find("test/" + j["name"].get<std::string>());
+    if (it == eval_scores.end()) continue;
+    ++compared;
+    EXPECT_NEAR(j["raw_score"].get<double>(), it->second.second, 1e-6 * std::max(1.0, it->second.second)) << it->first;
+    EXPECT_NEAR(j["pred_score"].get<double>(), it->second.first, 1e-7) << it->first;
+  }
+  EXPECT_EQ(compared, 4);
+  EXPECT_EQ(summary["anomalous"].get<int>(), anomalous);
+
+  const fs::path one = obj() / "test" / highest;
+  char threshold[64];
+  std::snprintf(threshold, sizeof threshold, "%.17g", highest_raw);
+  r = run_cli({"detect", "--model", model().string(), "--images", one.string(), "--out", (out / "at").string(),
+               "--threshold", threshold, "--fail-on-anomaly", "--quiet"}, 300);
+  EXPECT_EQ(r.exit_code, 3) << r.output;
+  const auto at = read_json(out / "at" / "results.json")["images"][0];
+  EXPECT_NEAR(at["pred_score"].get<double>(), 0.5, 1e-12) << at.dump();
+  EXPECT_TRUE(at["pred_label"].get<bool>()) << at.dump();
+  EXPECT_DOUBLE_EQ(read_json(out / "at" / "results.json")["score_normalization"]["span"].get<double>(),
+                   pipeline::read_model_info(model()).score_span);
+  r = run_cli({"detect", "--model", model().string(), "--images", one.string(), "--out", (out / "above").string(),
+               "--threshold", std::to_string(highest_raw * 4 + 1), "--fail-on-anomaly", "--quiet"}, 300);
+  EXPECT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_FALSE(read_json(out / "above" / "results.json")["images"][0]["pred_label"].get<bool>());
+}
+
+// A model is scored only with the weights its threshold was calibrated with.
+TEST_F(Pipeline, DetectRefusesWeightsOtherThanTheModels) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  const fs::path dir = testkit::temp_dir("other_weights");
+  fs::copy(model(), dir / "model", fs::copy_options::recursive);
+  nlohmann::json j = read_json(dir / "model" / "model.json");
+  j["scorer"]["weights_sha256"] = std::string(64, '0');
+  write_text_atomically(dir / "model" / "model.json", j.dump(2));
+  auto r = run_cli({"detect", "--model", (dir / "model").string(), "--images", (obj() / "test" / "good" / "0.png").string(),
+                    "--out", (dir / "out").string()});
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_EQ(count_lines(r.output), 1) << r.output;
+  EXPECT_NE(r.output.find("was calibrated with other mobilenet_v2 weights"), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(dir / "out" / "results.json"));
+}
+
+TEST(Verdict, ThresholdMapsToOneHalfAndClampsTheScore) {
+  const pipeline::ScoreScale s{0.2, pipeline::default_score_span(0.2)};
+  EXPECT_DOUBLE_EQ(s.pred_score(0.2), 0.5);
+  EXPECT_DOUBLE_EQ(s.pred_score(0.0), 0.0);
+  EXPECT_DOUBLE_EQ(s.pred_score(0.4), 1.0);
+  EXPECT_DOUBLE_EQ(s.pred_score(0.1), 0.25);
+  EXPECT_DOUBLE_EQ(s.pred_score(9.0), 1.0);
+  EXPECT_DOUBLE_EQ(s.normalised(0.6), 1.5);
+  EXPECT_TRUE(s.anomalous(0.2));
+  EXPECT_FALSE(s.anomalous(0.19999));
+  EXPECT_DOUBLE_EQ(pipeline::default_score_span(0.0), 1.0);
 }
 
 TEST_F(Pipeline, BenchPrintsStageTimings) {
@@ -538,8 +675,16 @@ TEST(PipelineErrors, ModelJsonRoundTripAndCorruption) {
   info.threshold_rule = "rule";
   info.holdout_scores = {0.2};
   info.json_extra = R"({"a": 1})";
+  info.score_span = 0.7;
+  info.tool_version = "9.8.7";
+  info.backbone = "efficientnet_b4";
+  info.weights_sha256 = std::string(64, 'a');
   pipeline::write_model_info(dir, info);
   const pipeline::ModelInfo back = pipeline::read_model_info(dir);
+  EXPECT_DOUBLE_EQ(back.score_span, 0.7);
+  EXPECT_EQ(back.tool_version, "9.8.7");
+  EXPECT_EQ(back.backbone, "efficientnet_b4");
+  EXPECT_EQ(back.weights_sha256, info.weights_sha256);
   EXPECT_EQ(back.camera.width, 64);
   EXPECT_DOUBLE_EQ(back.camera.fx, info.camera.fx);
   EXPECT_EQ(back.holdout_references, info.holdout_references);
@@ -555,6 +700,26 @@ TEST(PipelineErrors, ModelJsonRoundTripAndCorruption) {
   { std::ofstream(dir / "model.json") << old; }
   EXPECT_EQ(pipeline::read_model_info(dir).map, (scoring::MapOptions{.colour_weight = 0.0f, .subtract_p90 = false}))
       << old;
+  // ... and, from before provenance and the score span, as MobileNetV2 with span 2 x threshold.
+  {
+    nlohmann::json older = nlohmann::json::parse(old);
+    older.erase("version");
+    older.erase("score_span");
+    write_text_atomically(dir / "model.json", older.dump(2));
+    const pipeline::ModelInfo o = pipeline::read_model_info(dir);
+    EXPECT_EQ(o.backbone, "mobilenet_v2");
+    EXPECT_TRUE(o.weights_sha256.empty());
+    EXPECT_DOUBLE_EQ(o.score_span, 0.5);
+    nlohmann::json unknown = nlohmann::json::parse(text);
+    unknown["scorer"]["backbone"] = "resnet50";
+    write_text_atomically(dir / "model.json", unknown.dump(2));
+    try {
+      pipeline::read_model_info(dir);
+      FAIL() << "unknown backbone accepted";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("unknown backbone 'resnet50'"), std::string::npos) << e.what();
+    }
+  }
   std::string bad = text;
   bad.insert(bad.find("\"colour_weight\": ") + 17, "-");
   { std::ofstream(dir / "model.json") << bad; }

@@ -9,6 +9,7 @@
 
 #include "engine/core/stopwatch.hpp"
 #include "engine/core/error.hpp"
+#include "engine/core/sha256.hpp"
 #include "engine/dataset/transforms.hpp"
 #include "engine/render/renderer.hpp"
 #include "scoring/scorer.hpp"
@@ -22,7 +23,7 @@ namespace fs = std::filesystem;
 struct Detector::Stages {
   Stages(const gpu::Context& ctx, const fs::path& model_dir, const ModelInfo& info, const DetectorOptions& options)
       : localizer(sparse_dir(model_dir), options.localizer), model(ctx), renderer(ctx),
-        scorer(ctx, scoring::ScorerOptions{.weights = options.weights, .map = info.map}) {}
+        scorer(ctx, scoring::ScorerOptions{.weights = options.weights, .backbone = info.backbone, .map = info.map}) {}
   sfm::Localizer localizer;
   render::DeviceModel model;
   render::Renderer renderer;
@@ -56,11 +57,28 @@ Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const Det
 Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const ModelInfo& info, const DetectorOptions& options)
     : info_(info), options_(options), model_dir_(model_dir) {
   threshold_ = options.threshold ? options.threshold : info_.threshold;
+  if (options.threshold)
+    scale_ = ScoreScale{*options.threshold, info_.threshold ? info_.score_span : default_score_span(*options.threshold)};
+  else if (info_.threshold)
+    scale_ = ScoreScale{*info_.threshold, info_.score_span};
   if (info_.map.colour_weight == 0.0f && !info_.map.subtract_p90)
     spdlog::warn("{}: the model predates the anomaly map's colour term; it is scored with the map it was "
                  "calibrated with (retrain it for the current scorer)",
                  model_json_path(model_dir).string());
   stages_ = std::make_unique<Stages>(ctx, model_dir, info_, options);
+  // The threshold holds only for the weights it was calibrated with.
+  weights_path_ = options.weights.empty() ? scoring::default_weights_path(info_.backbone) : options.weights;
+  weights_sha256_ = sha256_file_hex(weights_path_);
+  if (info_.weights_sha256.empty()) {
+    if (info_.threshold)
+      spdlog::warn("{}: records no weights hash (trained before splatpose 0.1.0 recorded it); scoring with {}",
+                   model_json_path(model_dir).string(), weights_path_.string());
+  } else if (info_.weights_sha256 != weights_sha256_) {
+    fail_file(model_json_path(model_dir),
+              "was calibrated with other " + info_.backbone + " weights (sha256 " + info_.weights_sha256.substr(0, 12) +
+                  "...) than " + weights_path_.string() + " (sha256 " + weights_sha256_.substr(0, 12) +
+                  "...): pass the weights it was trained with (--weights FILE), or retrain");
+  }
   stages_->model.upload(splat::read_ply(point_cloud_path(model_dir)));
 }
 
@@ -190,21 +208,35 @@ static cv::Mat map_at(const scoring::AnomalyMap& map, int width, int height) {
   return big;
 }
 
-DetectionFiles write_detection_images(const fs::path& out_dir, const Detection& d, std::optional<double> threshold) {
+std::vector<float> map_in_output_units(const scoring::AnomalyMap& map, const std::optional<ScoreScale>& scale) {
+  std::vector<float> values = map.values;
+  if (scale)
+    for (float& v : values) v = float(scale->normalised(v));
+  return values;
+}
+
+DetectionFiles write_detection_images(const fs::path& out_dir, const Detection& d, const std::optional<ScoreScale>& scale) {
   DetectionFiles files;
-  const fs::path rel = output_name(d.name, ".png");
   if (!d.render.empty()) {
-    files.render = out_dir / "renders" / rel;
+    files.render = out_dir / "renders" / output_name(d.name, ".png");
     write_png(files.render, d.render);
   }
   if (!d.scored) return files;
+  Image map(d.map.width, d.map.height, 1);
+  map.pixels = map_in_output_units(d.map, scale);
+  files.anomaly_map = out_dir / "maps" / output_name(d.name, ".exr");
+  write_float_image(files.anomaly_map, map);
+
+  const fs::path rel = output_name(d.name, ".png");
   const int w = d.query.width, h = d.query.height;
   const cv::Mat values = map_at(d.map, w, h);
-  // Threshold at mid-scale so colours mean the same across images; without a threshold
-  // the image's own maximum is the top of the scale.
-  const double top = threshold ? 2.0 * *threshold : std::max(1e-12, double(d.map.score));
+  // The threshold at mid-scale so colours mean the same across images; without one the
+  // image's own maximum is the top of the scale.
   cv::Mat grey;
-  values.convertTo(grey, CV_8U, 255.0 / top);
+  if (scale)
+    values.convertTo(grey, CV_8U, 255.0 / scale->span, 255.0 * (0.5 - scale->threshold / scale->span));
+  else
+    values.convertTo(grey, CV_8U, 255.0 / std::max(1e-12, double(d.map.score)));
   cv::Mat bgr, rgb;
   cv::applyColorMap(grey, bgr, cv::COLORMAP_JET);
   cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
@@ -214,10 +246,10 @@ DetectionFiles write_detection_images(const fs::path& out_dir, const Detection& 
   cv::addWeighted(to_cv_rgb8(d.query), 0.5, rgb, 0.5, 0.0, overlay);
   files.overlay = out_dir / "overlays" / rel;
   write_png(files.overlay, from_cv_rgb8(overlay));
-  if (threshold) {
+  if (scale) {
     Image mask(w, h, 1);
     for (int y = 0; y < h; ++y)
-      for (int x = 0; x < w; ++x) mask.at(x, y, 0) = values.at<float>(y, x) > *threshold ? 1.0f : 0.0f;
+      for (int x = 0; x < w; ++x) mask.at(x, y, 0) = scale->anomalous(values.at<float>(y, x)) ? 1.0f : 0.0f;
     files.mask = out_dir / "masks" / rel;
     write_png(files.mask, mask);
   }

@@ -12,6 +12,7 @@
 #include "engine/vk/commands.hpp"
 #include "engine/vk/context.hpp"
 #include "cli/pipeline/model_dir.hpp"
+#include "cli/pipeline/verdict.hpp"
 #include "scoring/anomaly_map.hpp"
 #include "sfm/localizer.hpp"
 
@@ -57,6 +58,12 @@ class Detector {
   ~Detector();
   const ModelInfo& model() const { return info_; }
   std::optional<double> threshold() const { return threshold_; }
+  // How raw scores become pred_score: the threshold in use (--threshold or model.json's) at
+  // 0.5, with model.json's span (2 x a --threshold given without one). Absent without a threshold.
+  std::optional<ScoreScale> scale() const { return scale_; }
+  // The weights file the scorer loaded and its SHA-256 (train records it in model.json).
+  const std::filesystem::path& weights_path() const { return weights_path_; }
+  const std::string& weights_sha256() const { return weights_sha256_; }
 
   // Images are decoded here; a bad file gives a Detection with `error` set, never a throw.
   // The COLMAP localiser registers the whole batch at once (its time is shared out evenly).
@@ -70,15 +77,24 @@ class Detector {
   ModelInfo info_;
   DetectorOptions options_;
   std::optional<double> threshold_;
-  std::filesystem::path model_dir_;
+  std::optional<ScoreScale> scale_;
+  std::filesystem::path model_dir_, weights_path_;
+  std::string weights_sha256_;
   std::unique_ptr<Stages> stages_;
 };
 
-// The PNGs a detection produces, each written atomically under out_dir/<kind>/<name>.png:
-// heatmaps (colour-mapped, threshold at mid-scale), overlays (heat map over the query),
-// masks (map > threshold, at the query's size), renders (the pseudo-reference).
-struct DetectionFiles { std::filesystem::path heatmap, overlay, mask, render; };
+// What a detection writes, each file atomically under out_dir/<kind>/<name>.<ext>:
+//   maps/      the 224 x 224 anomaly map as float EXR, in pred_score units (unclamped: 0.5 =
+//              the threshold) when there is a scale, raw values otherwise;
+//   heatmaps/  that map colour-mapped at the query's size (0.5 at mid-scale; without a
+//              scale the image's own maximum is the top);
+//   overlays/  the heat map over the query;
+//   masks/     pred_mask: map >= threshold at the query's size (only with a scale);
+//   renders/   the pseudo-reference.
+struct DetectionFiles { std::filesystem::path anomaly_map, heatmap, overlay, mask, render; };
 DetectionFiles write_detection_images(const std::filesystem::path& out_dir, const Detection& d,
-                                      std::optional<double> threshold);
+                                      const std::optional<ScoreScale>& scale);
+// The anomaly map exactly as maps/<name>.exr holds it (see above).
+std::vector<float> map_in_output_units(const scoring::AnomalyMap& map, const std::optional<ScoreScale>& scale);
 
 }  // namespace splatpose::pipeline

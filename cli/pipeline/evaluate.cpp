@@ -51,8 +51,8 @@ double mean_of(const std::vector<double>& v) {
 struct Scored {
   std::string name, type;
   int label = 0;
-  double score = 0;  // normalised
-  double raw = 0;    // before the object-wide normalisation (detect's score)
+  double pred = 0;  // pred_score (the raw score where there is no threshold)
+  double raw = 0;   // the map's maximum
   std::size_t slot = 0;  // index into the map set
   DetectionFiles files;
 };
@@ -89,7 +89,7 @@ SubsetMetrics metrics_of(const std::vector<Scored>& all, const metrics::MapSet& 
   sub.height = set.height;
   for (const Scored& s : all) {
     if (!pick(s)) continue;
-    scores.push_back(s.score);
+    scores.push_back(s.raw);  // not pred_score: its clamping would tie the extremes
     labels.push_back(s.label);
     sub.maps.push_back(set.maps[s.slot]);
     sub.masks.push_back(set.masks[s.slot]);
@@ -110,6 +110,7 @@ SubsetMetrics metrics_of(const std::vector<Scored>& all, const metrics::MapSet& 
 EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options) {
   Detector detector(ctx, options.model, options.detector);
   const ModelInfo& info = detector.model();
+  const std::optional<ScoreScale> scale = detector.scale();
   LoadOptions load;
   load.size = std::max(info.camera.width, info.camera.height);
   const MadSimObject object = open_madsim(options.data, load);
@@ -148,9 +149,12 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     t_render.push_back(d.render_ms);
     t_score.push_back(d.score_ms);
     t_total.push_back(d.total_ms);
-    Scored s{d.name, queries[i].type, queries[i].type == "good" ? 0 : 1, 0, d.map.score, set.maps.size(), {}};
-    s.files = write_detection_images(options.out, d, detector.threshold());
-    set.maps.push_back(d.map.values);
+    Scored s{d.name, queries[i].type, queries[i].type == "good" ? 0 : 1, scale ? scale->pred_score(d.map.score) : d.map.score,
+             d.map.score, set.maps.size(), {}};
+    s.files = write_detection_images(options.out, d, scale);
+    // The metrics see the maps eval writes (maps/<name>.exr): pred_score units, one affine
+    // function of the raw map for every image, so pixel AUROC and AUPRO are the raw map's.
+    set.maps.push_back(map_in_output_units(d.map, scale));
     set.masks.push_back(mask_224(queries[i]));
     scored.push_back(s);
     // The full-size images are written; keep only the map in memory.
@@ -159,8 +163,6 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
   }
   if (scored.empty()) throw Error("eval: no query could be scored");
 
-  const auto [map_min, map_max] = metrics::normalize_min_max(set.maps);
-  for (Scored& s : scored) s.score = *std::max_element(set.maps[s.slot].begin(), set.maps[s.slot].end());
 
   EvalSummary summary;
   summary.object = object.object_name;
@@ -168,7 +170,7 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
   std::vector<double> all_scores;
   std::vector<int> all_labels;
   for (const Scored& s : scored) {
-    all_scores.push_back(s.score);
+    all_scores.push_back(s.raw);
     all_labels.push_back(s.label);
   }
   const auto overall = metrics_of(scored, set, [](const Scored&) { return true; });
@@ -190,17 +192,18 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     per_type[t] = {m.image_auroc, m.pixel_auroc, m.aupro};
   }
 
-  // maps/<name>.exr: the normalised maps the metrics were computed from.
-  for (const Scored& s : scored) {
-    Image m(kMapSize, kMapSize, 1);
-    m.pixels = set.maps[s.slot];
-    const fs::path rel = output_name(s.name, ".exr");
-    write_float_image(options.out / "maps" / rel, m);
-  }
+  // pred_score and pred_label are detect's for the same image; without a threshold both
+  // columns are empty.
   std::ostringstream csv;
-  csv << "name,type,score,raw_score\n";
+  csv << "name,type,pred_score,raw_score,pred_label\n";
   csv.precision(9);
-  for (const Scored& s : scored) csv << s.name << "," << s.type << "," << s.score << "," << s.raw << "\n";
+  for (const Scored& s : scored) {
+    csv << s.name << "," << s.type << ",";
+    if (scale) csv << s.pred;
+    csv << "," << s.raw << ",";
+    if (scale) csv << (scale->anomalous(s.raw) ? "true" : "false");
+    csv << "\n";
+  }
   write_text_atomically(options.out / "scores.csv", csv.str());
 
   json j;
@@ -217,8 +220,24 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
   j["localization"] = {{"pnp", status_count["pnp"]}, {"fallback", status_count["fallback"]}, {"failed", status_count["failed"]}};
   if (status_count["given"] > 0) j["localization"]["given"] = status_count["given"];
   j["not_scored"] = int(detections.size()) - summary.num_images;
-  j["threshold"] = detector.threshold() ? json(*detector.threshold()) : json(nullptr);
-  j["normalisation"] = "min-max over the object's scored test maps; scores.csv and maps/ hold normalised values";
+  j["threshold"] = scale ? json(scale->threshold) : json(nullptr);
+  if (scale) {
+    j["score_normalization"] = {{"threshold", scale->threshold},
+                                {"span", scale->span},
+                                {"pred_score", "clamp(0.5 + (raw_score - threshold) / span, 0, 1)"},
+                                {"maps", "0.5 + (raw - threshold) / span, unclamped"}};
+    // The shipped threshold's image-level verdicts (the AUROCs above need none).
+    const metrics::Confusion c = metrics::confusion_at(all_scores, all_labels, scale->threshold);
+    j["at_threshold"] = {{"tp", c.tp},
+                         {"fp", c.fp},
+                         {"tn", c.tn},
+                         {"fn", c.fn},
+                         {"precision", c.precision()},
+                         {"recall", c.recall()},
+                         {"f1", c.f1()}};
+  } else {
+    j["score_normalization"] = nullptr;  // no threshold: scores.csv and maps/ hold raw values
+  }
   summary.metrics_json = options.out / "metrics.json";
   write_text_atomically(summary.metrics_json, json_text(j));
 
@@ -230,10 +249,8 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
   if (!std::isnan(summary.image_auroc)) report.roc = metrics::roc_curve(all_scores, all_labels);
   report.pro = overall.pro;
   report.per_type = per_type;
-  // The report shows normalised scores, so the raw threshold is normalised the same way.
-  report.threshold = detector.threshold() && map_max > map_min
-                         ? (*detector.threshold() - map_min) / (map_max - map_min)
-                         : NAN;
+  // The report shows pred_score, where the threshold is 0.5.
+  report.threshold = scale ? 0.5 : NAN;
   report.worst_count = options.report_examples;
   // The report picks its worst cases itself; every image it may show lies beside it.
   auto rel = [&](const fs::path& p) { return p.empty() ? p : fs::relative(p, options.out); };
@@ -243,7 +260,7 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     fs::create_directories(query.parent_path(), ec);
     fs::copy_file(object.root / s.name, query, fs::copy_options::overwrite_existing, ec);
     if (ec) fail_file(query, "cannot be written (" + ec.message() + ")");
-    report.images.push_back({s.name, s.type, s.score, s.label, rel(query), rel(s.files.render), rel(s.files.heatmap),
+    report.images.push_back({s.name, s.type, s.pred, s.label, rel(query), rel(s.files.render), rel(s.files.heatmap),
                              rel(s.files.overlay)});
   }
   summary.report_html = options.out / "report.html";

@@ -5,6 +5,7 @@
 #include "engine/core/error.hpp"
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/json_text.hpp"
+#include "cli/pipeline/verdict.hpp"
 
 namespace splatpose::pipeline {
 
@@ -17,6 +18,7 @@ fs::path model_json_path(const fs::path& model_dir) { return model_dir / "model.
 void write_model_info(const fs::path& model_dir, const ModelInfo& info) {
   nlohmann::ordered_json j;
   j["format"] = "splatpose-model-1";
+  j["version"] = info.tool_version;
   j["object"] = info.object;
   j["data"] = info.data.string();
   j["camera"] = {{"width", info.camera.width}, {"height", info.camera.height}, {"fx", info.camera.fx},
@@ -28,7 +30,10 @@ void write_model_info(const fs::path& model_dir, const ModelInfo& info) {
   j["holdout_references"] = info.holdout_references;
   j["threshold"] = info.threshold ? nlohmann::ordered_json(*info.threshold) : nlohmann::ordered_json(nullptr);
   j["threshold_rule"] = info.threshold_rule;
-  j["scorer"] = {{"colour_weight", info.map.colour_weight},
+  j["score_span"] = info.score_span;
+  j["scorer"] = {{"backbone", info.backbone},
+                 {"weights_sha256", info.weights_sha256},
+                 {"colour_weight", info.map.colour_weight},
                  {"colour_sigma", info.map.colour_sigma},
                  {"subtract_p90", info.map.subtract_p90}};
   j["holdout_scores"] = info.holdout_scores;
@@ -67,11 +72,15 @@ ModelInfo read_model_info(const fs::path& model_dir) {
     info.holdout_references = j.at("holdout_references").get<std::vector<std::string>>();
     if (!j.at("threshold").is_null()) info.threshold = j.at("threshold").get<double>();
     info.threshold_rule = j.at("threshold_rule").get<std::string>();
+    info.tool_version = j.value("version", "");
+    if (info.threshold) info.score_span = j.value("score_span", default_score_span(*info.threshold));
     info.holdout_scores = j.at("holdout_scores").get<std::vector<double>>();
     if (j.contains("scorer")) {
       info.map.colour_weight = j["scorer"].at("colour_weight").get<float>();
       info.map.colour_sigma = j["scorer"].at("colour_sigma").get<float>();
       info.map.subtract_p90 = j["scorer"].at("subtract_p90").get<bool>();
+      info.backbone = j["scorer"].value("backbone", "mobilenet_v2");
+      info.weights_sha256 = j["scorer"].value("weights_sha256", "");
     } else {  // the map before the colour term and the p90
       info.map.colour_weight = 0.0f;
       info.map.subtract_p90 = false;
@@ -82,6 +91,9 @@ ModelInfo read_model_info(const fs::path& model_dir) {
   }
   if (info.camera.width <= 0 || info.camera.height <= 0 || !(info.camera.fx > 0) || !(info.camera.fy > 0))
     fail_file(path, "camera has a non-positive size or focal length");
+  if (info.threshold && !(info.score_span > 0)) fail_file(path, "score_span must be positive");
+  if (info.backbone != "mobilenet_v2" && info.backbone != "efficientnet_b4")
+    fail_file(path, "scorer: unknown backbone '" + info.backbone + "'");
   try {
     scoring::validate(info.map);
   } catch (const Error& e) {

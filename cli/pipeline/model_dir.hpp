@@ -30,6 +30,14 @@ struct ModelInfo {
   // colour_weight 0, subtract_p90 false.
   scoring::MapOptions map;
   std::string threshold_rule;          // how it was chosen, in words
+  // pred_score = clamp(0.5 + (raw - threshold) / score_span, 0, 1) (verdict.hpp); 0 when
+  // there is no threshold.
+  double score_span = 0;
+  // What the threshold was calibrated with; detect and eval refuse other weights. Empty in
+  // a model.json from before these were recorded (scored as it is, with a warning).
+  std::string tool_version;            // the splatpose that trained it
+  std::string backbone = "mobilenet_v2";
+  std::string weights_sha256;
   std::vector<double> holdout_scores;
   std::string json_extra;              // training/SfM reports, free-form JSON object text
 };

@@ -15,6 +15,7 @@
 #include "cli/pipeline/detector.hpp"
 #include "engine/splat/ply.hpp"
 #include "engine/train/object_bound.hpp"
+#include "scoring/scorer.hpp"
 
 namespace splatpose::pipeline {
 
@@ -335,11 +336,19 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   info.seed = options.train.seed;
   info.sfm_references = sfm_names;
   for (int i : split.holdout) info.holdout_references.push_back(object.references[i].name);
+  info.tool_version = SPLATPOSE_VERSION;
+  info.backbone = options.backbone;
 
   if (!split.holdout.empty()) {
     DetectorOptions dopt;
     dopt.weights = options.weights;
     Detector detector(ctx, work, info, dopt);
+    info.weights_sha256 = detector.weights_sha256();
+    if (const std::string pinned = scoring::pinned_weights_sha256(info.backbone);
+        !pinned.empty() && info.weights_sha256 != pinned)
+      spdlog::warn("{} is not the pinned conversion of the {} weights (sha256 {}); the model will need these "
+                   "same weights to detect",
+                   detector.weights_path().string(), info.backbone, info.weights_sha256);
     std::vector<fs::path> paths;
     for (int i : split.holdout) paths.push_back(object.references[i].image_path);
     double highest = 0;
@@ -363,6 +372,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
     }
     if (!info.holdout_scores.empty()) {
       info.threshold = options.threshold_margin * highest;
+      info.score_span = default_score_span(*info.threshold);
       info.threshold_rule = std::to_string(options.threshold_margin) + " x the highest raw score of " +
                             std::to_string(info.holdout_scores.size()) +
                             " held-out good reference views (kept out of SfM and 3DGS)";

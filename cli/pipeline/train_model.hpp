@@ -25,6 +25,7 @@ struct TrainModelOptions {
   sfm::SfmOptions sfm;
   train::TrainOptions train;           // iterations, seed, checkpoints, stop flag, progress
   std::filesystem::path weights;       // CNN weights for the threshold calibration
+  std::string backbone = "mobilenet_v2";  // or "efficientnet_b4"; detect scores with the same
 };
 
 struct TrainModelResult {

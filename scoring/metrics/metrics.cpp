@@ -419,4 +419,24 @@ std::pair<float, float> normalize_min_max(std::vector<std::vector<float>>& maps)
   return {lo, hi};
 }
 
+static double ratio(int num, int den) { return den > 0 ? double(num) / den : std::numeric_limits<double>::quiet_NaN(); }
+
+double Confusion::precision() const { return ratio(tp, tp + fp); }
+double Confusion::recall() const { return ratio(tp, tp + fn); }
+double Confusion::f1() const { return ratio(2 * tp, 2 * tp + fp + fn); }
+
+Confusion confusion_at(const std::vector<double>& scores, const std::vector<int>& labels, double threshold) {
+  if (scores.size() != labels.size()) throw Error("confusion: " + std::to_string(scores.size()) + " scores but " +
+                                                  std::to_string(labels.size()) + " labels");
+  Confusion c;
+  for (std::size_t i = 0; i < scores.size(); ++i) {
+    if (std::isnan(scores[i])) throw Error("confusion: score " + std::to_string(i) + " is NaN");
+    if (labels[i] != 0 && labels[i] != 1) throw Error("confusion: label " + std::to_string(i) + " is not 0 or 1");
+    const bool predicted = scores[i] >= threshold;
+    if (labels[i]) (predicted ? c.tp : c.fn)++;
+    else (predicted ? c.fp : c.tn)++;
+  }
+  return c;
+}
+
 }  // namespace splatpose::metrics

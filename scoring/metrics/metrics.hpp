@@ -24,6 +24,17 @@ double roc_auc(const std::vector<double>& scores, const std::vector<int>& labels
 // (0,0), then one vertex per distinct score from the highest down, ending at (1,1).
 Curve roc_curve(const std::vector<double>& scores, const std::vector<int>& labels);
 
+// Image-level counts at one threshold (score >= threshold = predicted anomalous), and the
+// rates derived from them; a rate whose denominator is 0 is NaN (no prediction of that
+// class, or no image of it). Error on different lengths, NaN scores or labels other than 0/1.
+struct Confusion {
+  int tp = 0, fp = 0, tn = 0, fn = 0;
+  double precision() const;  // tp / (tp + fp)
+  double recall() const;     // tp / (tp + fn)
+  double f1() const;         // 2 tp / (2 tp + fp + fn)
+};
+Confusion confusion_at(const std::vector<double>& scores, const std::vector<int>& labels, double threshold);
+
 // Maps and masks: row-major planes of width x height (224x224 in practice), one per image,
 // masks[i] belongs to maps[i]; mask > 0 = defect. Good images have all-zero masks.
 struct MapSet {
