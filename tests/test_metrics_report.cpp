@@ -92,10 +92,20 @@ TEST(MetricsReport, HoldsNumbersCurvesAndExistingImages) {
   EXPECT_NE(html.find("1 of 2 good images flagged"), std::string::npos);
   EXPECT_NE(html.find("2 of 3 defective images missed"), std::string::npos);
 
-  // Two inline SVG plots; the 100001-vertex PRO curve is thinned to a drawable size.
+  // Three inline SVG plots (ROC, PRO, histogram); the 100001-vertex PRO curve is thinned to
+  // a drawable size.
   std::size_t svgs = 0;
   for (std::size_t at = html.find("<svg"); at != std::string::npos; at = html.find("<svg", at + 1)) ++svgs;
-  EXPECT_EQ(svgs, 2u);
+  EXPECT_EQ(svgs, 3u);
+  // The histogram: scores in [0, 1], so 20 bins over it: 0.10, 0.70 good; 0.30, 0.55, 0.95
+  // defective, one bar each; the threshold 0.6 at x = 48 + 300 x 0.6.
+  const std::size_t hist = html.find("<svg class=\"histogram\"");
+  ASSERT_NE(hist, std::string::npos);
+  const std::string h = html.substr(hist, html.find("</svg>", hist) - hist);
+  EXPECT_EQ(attributes(h, "<rect", "fill").size(), 6u) << h;  // 5 bars and the frame
+  EXPECT_NE(h.find("<line class=\"threshold\" x1=\"228.00\""), std::string::npos) << h;
+  EXPECT_NE(h.find("x=\"78.00\" y=\"28.00\" width=\"7.50\" height=\"252.00\" fill=\"#27ae60\""), std::string::npos)
+      << "0.10 is bin 2 (x 48 + 2 x 15), good, the tallest bar (1 of 1) " << h;
   std::vector<std::size_t> point_counts;
   for (const std::string& pts : attributes(html, "<polyline class=\"curve\"", "points"))
     point_counts.push_back(std::count(pts.begin(), pts.end(), ','));
@@ -135,6 +145,22 @@ TEST(MetricsReport, HoldsNumbersCurvesAndExistingImages) {
   EXPECT_NE(html.find("class=\"none\">-</td>"), std::string::npos);
   // Nothing but the report and the images in the folder (no temporary left behind).
   for (const auto& f : testkit::list_files(dir)) EXPECT_TRUE(f == "report.html" || f.rfind("maps/", 0) == 0) << f;
+}
+
+// A worst case with a panel shows the panel alone; a panel that is not there is an error.
+TEST(MetricsReport, WorstCasesShowTheirPanel) {
+  const fs::path dir = testkit::temp_dir("metrics_report_panel");
+  ReportData d = make_report(dir);
+  d.images[2].panel_png = "panels/Burrs 2.png";  // the worst false negative (0.30)
+  EXPECT_THROW(write_report_html(dir / "report.html", d), Error);
+  write_png(dir / d.images[2].panel_png, Image(8, 4, 3, 0.5f));
+  write_report_html(dir / "report.html", d);
+  const std::string html = slurp(dir / "report.html");
+  const auto fn_at = html.find("Worst false negatives");
+  const std::string fn_part = html.substr(fn_at, html.find("All images") - fn_at);
+  EXPECT_NE(fn_part.find("<td colspan=\"4\"><a href=\"panels/Burrs%202.png\">"), std::string::npos) << fn_part;
+  EXPECT_EQ(fn_part.find("Burrs%202_query.png"), std::string::npos) << "the panel replaces the four images";
+  EXPECT_NE(fn_part.find("Missing%204_query.png"), std::string::npos) << "a case without a panel keeps them";
 }
 
 TEST(MetricsReport, BadImagePathsAreErrorsAndWriteNothing) {

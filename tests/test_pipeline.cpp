@@ -12,6 +12,7 @@
 #include "engine/core/folder_lock.hpp"
 #include "engine/core/sha256.hpp"
 #include "engine/dataset/image.hpp"
+#include "cli/pipeline/detector.hpp"
 #include "cli/pipeline/model_dir.hpp"
 #include "cli/pipeline/train_model.hpp"
 #include "cli/pipeline/verdict.hpp"
@@ -277,6 +278,22 @@ TEST_F(Pipeline, EvalMetricsAgreeWithScoresCsv) {
   }
   EXPECT_TRUE(fs::exists(out / "report.html"));
   EXPECT_TRUE(fs::exists(out / "heatmaps" / "test" / "Burrs" / "0.png"));
+  // One panel per query; a defect's ground truth is outlined in white in the overlay tile
+  // (the heat map's colours are never white), a good query has no outline.
+  for (const std::string name : {"test/Burrs/0.png", "test/good/0.png"}) {
+    const Image panel = read_image(out / "panels" / name);
+    ASSERT_EQ(std::pair(panel.width, panel.height), pipeline::panel_size(128, 128)) << name;
+    int white = 0;
+    for (int y = 24; y < panel.height; ++y)
+      for (int x = 256; x < 384; ++x)
+        white += panel.at(x, y, 0) == 1.0f && panel.at(x, y, 1) == 1.0f && panel.at(x, y, 2) == 1.0f;
+    if (name == "test/good/0.png") {
+      EXPECT_EQ(white, 0) << name;
+    } else {
+      EXPECT_GT(white, 0) << name;
+    }
+  }
+  EXPECT_NE(read_text_file(out / "report.html").find("panels/test/"), std::string::npos);
 }
 
 // --poses: every query scored at its given pose (here the true one) without localising;
@@ -514,6 +531,8 @@ TEST_F(Pipeline, DetectWritesResultsAndSurvivesBadImages) {
         << name;
     const Image mask = read_image(out / j["pred_mask"].get<std::string>());
     EXPECT_EQ(mask.width, 128) << "the mask is at the query's size";
+    const ImageShape panel = read_image_shape(out / "panels" / (fs::path(name).stem().string() + ".png"));
+    EXPECT_EQ(std::pair(panel.width, panel.height), pipeline::panel_size(128, 128)) << name;
   }
   for (const char* name : {"wide.png", "corrupt.png"}) {
     const auto& j = by_name.at(name);

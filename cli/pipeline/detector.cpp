@@ -215,7 +215,58 @@ std::vector<float> map_in_output_units(const scoring::AnomalyMap& map, const std
   return values;
 }
 
-DetectionFiles write_detection_images(const fs::path& out_dir, const Detection& d, const std::optional<ScoreScale>& scale) {
+// Outlines of a 0/255 mask drawn onto an RGB image.
+static void draw_outline(cv::Mat& rgb, const cv::Mat& mask, const cv::Scalar& colour) {
+  std::vector<std::vector<cv::Point>> contours;
+  cv::findContours(mask.clone(), contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_NONE);
+  cv::drawContours(rgb, contours, -1, colour, 1, cv::LINE_8);
+}
+
+static cv::Mat make_panel(const Detection& d, const cv::Mat& query, const cv::Mat& render, const cv::Mat& overlay,
+                          const cv::Mat& pred_mask, const Image* truth, const std::optional<ScoreScale>& scale) {
+  const int w = query.cols, h = query.rows;
+  const auto [pw, ph] = panel_size(w, h);
+  const int top = ph - h;
+  cv::Mat panel(ph, pw, CV_8UC3, cv::Scalar(255, 255, 255));
+  query.copyTo(panel(cv::Rect(0, top, w, h)));
+  render.copyTo(panel(cv::Rect(w, top, w, h)));
+  cv::Mat outlined = overlay.clone();
+  if (truth) {
+    cv::Mat t(truth->height, truth->width, CV_8U);
+    for (int y = 0; y < truth->height; ++y)
+      for (int x = 0; x < truth->width; ++x) t.at<uchar>(y, x) = truth->at(x, y, 0) > 0.0f ? 255 : 0;
+    cv::Mat at_size;
+    cv::resize(t, at_size, cv::Size(w, h), 0, 0, cv::INTER_NEAREST);
+    draw_outline(outlined, at_size, cv::Scalar(255, 255, 255));
+  }
+  if (!pred_mask.empty()) draw_outline(outlined, pred_mask, cv::Scalar(255, 0, 0));
+  outlined.copyTo(panel(cv::Rect(2 * w, top, w, h)));
+  // Colour bar: the heat map's scale, top = 1, the threshold (0.5) ticked in black.
+  const int bar_x = 3 * w + 12, bar_w = 16;
+  cv::Mat ramp(h, 1, CV_8U);
+  for (int y = 0; y < h; ++y) ramp.at<uchar>(y, 0) = cv::saturate_cast<uchar>(255.0 * (h - 1 - y) / std::max(1, h - 1));
+  cv::Mat bar_bgr, bar_rgb;
+  cv::applyColorMap(ramp, bar_bgr, cv::COLORMAP_JET);
+  cv::cvtColor(bar_bgr, bar_rgb, cv::COLOR_BGR2RGB);
+  cv::Mat bar;
+  cv::resize(bar_rgb, bar, cv::Size(bar_w, h), 0, 0, cv::INTER_NEAREST);
+  bar.copyTo(panel(cv::Rect(bar_x, top, bar_w, h)));
+  if (scale) cv::line(panel, {bar_x - 4, top + h / 2}, {bar_x + bar_w + 3, top + h / 2}, cv::Scalar(0, 0, 0), 1);
+  std::string title = d.name;
+  cv::Scalar colour(0, 0, 0);
+  if (scale) {
+    const bool anomalous = scale->anomalous(d.map.score);
+    title += fmt::format("  pred_score {:.3f}  {}", scale->pred_score(d.map.score), anomalous ? "ANOMALOUS" : "good");
+    colour = anomalous ? cv::Scalar(200, 0, 0) : cv::Scalar(0, 130, 0);
+  } else {
+    title += fmt::format("  raw score {:.4g}", d.map.score);
+  }
+  cv::putText(panel, title, {4, top - 7}, cv::FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv::LINE_AA);
+  return panel;
+}
+
+DetectionFiles write_detection_images(const fs::path& out_dir, const Detection& d, const std::optional<ScoreScale>& scale,
+                                      const Image* truth) {
   DetectionFiles files;
   if (!d.render.empty()) {
     files.render = out_dir / "renders" / output_name(d.name, ".png");
@@ -246,13 +297,22 @@ DetectionFiles write_detection_images(const fs::path& out_dir, const Detection& 
   cv::addWeighted(to_cv_rgb8(d.query), 0.5, rgb, 0.5, 0.0, overlay);
   files.overlay = out_dir / "overlays" / rel;
   write_png(files.overlay, from_cv_rgb8(overlay));
+  cv::Mat pred_mask;
   if (scale) {
+    pred_mask = cv::Mat(h, w, CV_8U);
     Image mask(w, h, 1);
     for (int y = 0; y < h; ++y)
-      for (int x = 0; x < w; ++x) mask.at(x, y, 0) = scale->anomalous(values.at<float>(y, x)) ? 1.0f : 0.0f;
+      for (int x = 0; x < w; ++x) {
+        const bool on = scale->anomalous(values.at<float>(y, x));
+        mask.at(x, y, 0) = on ? 1.0f : 0.0f;
+        pred_mask.at<uchar>(y, x) = on ? 255 : 0;
+      }
     files.mask = out_dir / "masks" / rel;
     write_png(files.mask, mask);
   }
+  files.panel = out_dir / "panels" / rel;
+  write_png(files.panel,
+            from_cv_rgb8(make_panel(d, to_cv_rgb8(d.query), to_cv_rgb8(d.render), overlay, pred_mask, truth, scale)));
   return files;
 }
 

@@ -90,10 +90,16 @@ class Detector {
 //              scale the image's own maximum is the top);
 //   overlays/  the heat map over the query;
 //   masks/     pred_mask: map >= threshold at the query's size (only with a scale);
-//   renders/   the pseudo-reference.
-struct DetectionFiles { std::filesystem::path anomaly_map, heatmap, overlay, mask, render; };
+//   renders/   the pseudo-reference;
+//   panels/    query | render | overlay with pred_mask's outline in red and `truth`'s (a
+//              ground-truth mask, any size, > 0 = defect; eval passes it) in white, a colour
+//              bar with the threshold marked, and a title line with the name, score and
+//              verdict: panel_size() pixels.
+struct DetectionFiles { std::filesystem::path anomaly_map, heatmap, overlay, mask, render, panel; };
 DetectionFiles write_detection_images(const std::filesystem::path& out_dir, const Detection& d,
-                                      const std::optional<ScoreScale>& scale);
+                                      const std::optional<ScoreScale>& scale, const Image* truth = nullptr);
+// The panel of a query of width x height (the model's image size): {3 width + 40, height + 24}.
+inline std::pair<int, int> panel_size(int width, int height) { return {3 * width + 40, height + 24}; }
 // The anomaly map exactly as maps/<name>.exr holds it (see above).
 std::vector<float> map_in_output_units(const scoring::AnomalyMap& map, const std::optional<ScoreScale>& scale);
 

@@ -151,7 +151,8 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     t_total.push_back(d.total_ms);
     Scored s{d.name, queries[i].type, queries[i].type == "good" ? 0 : 1, scale ? scale->pred_score(d.map.score) : d.map.score,
              d.map.score, set.maps.size(), {}};
-    s.files = write_detection_images(options.out, d, scale);
+    const Image truth = queries[i].mask_path ? read_image(*queries[i].mask_path) : Image();
+    s.files = write_detection_images(options.out, d, scale, truth.empty() ? nullptr : &truth);
     // The metrics see the maps eval writes (maps/<name>.exr): pred_score units, one affine
     // function of the raw map for every image, so pixel AUROC and AUPRO are the raw map's.
     set.maps.push_back(map_in_output_units(d.map, scale));
@@ -261,7 +262,7 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     fs::copy_file(object.root / s.name, query, fs::copy_options::overwrite_existing, ec);
     if (ec) fail_file(query, "cannot be written (" + ec.message() + ")");
     report.images.push_back({s.name, s.type, s.pred, s.label, rel(query), rel(s.files.render), rel(s.files.heatmap),
-                             rel(s.files.overlay)});
+                             rel(s.files.overlay), rel(s.files.panel)});
   }
   summary.report_html = options.out / "report.html";
   metrics::write_report_html(summary.report_html, report);

@@ -1,9 +1,11 @@
 #include "scoring/metrics/report.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cctype>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <sstream>
 
 #include "engine/core/atomic_file.hpp"
@@ -123,6 +125,61 @@ std::string image_cell(const std::filesystem::path& p, const std::string& alt) {
          "\" width=\"160\"></a></td>";
 }
 
+// Score histogram: good and defective images in 20 bins (over [0, 1] when every score is in
+// it, as pred_score is, else over the scores' range), the threshold as a dashed line.
+std::string svg_histogram(const std::vector<ReportImage>& images, double threshold) {
+  constexpr double W = 360, H = 320, L = 48, R = 12, T = 28, B = 40;
+  constexpr int kBins = 20;
+  const double pw = W - L - R, ph = H - T - B;
+  double lo = 0, hi = 1;
+  for (const ReportImage& im : images)
+    if (im.score < 0 || im.score > 1) {
+      lo = std::numeric_limits<double>::infinity(), hi = -lo;
+      for (const ReportImage& j : images) lo = std::min(lo, j.score), hi = std::max(hi, j.score);
+      if (!std::isnan(threshold)) lo = std::min(lo, threshold), hi = std::max(hi, threshold);
+      if (!(hi > lo)) hi = lo + 1;
+      break;
+    }
+  std::array<std::array<int, kBins>, 2> count{};
+  for (const ReportImage& im : images) {
+    const int bin = std::clamp(int((im.score - lo) / (hi - lo) * kBins), 0, kBins - 1);
+    ++count[im.label != 0][std::size_t(bin)];
+  }
+  int top = 1;
+  for (const auto& c : count) top = std::max(top, *std::max_element(c.begin(), c.end()));
+  const auto sx = [&](double v) { return L + pw * (v - lo) / (hi - lo); };
+  std::ostringstream s;
+  s.setf(std::ios::fixed);
+  s.precision(2);
+  s << "<svg class=\"histogram\" xmlns=\"http://www.w3.org/2000/svg\" width=\"" << W << "\" height=\"" << H
+    << "\" viewBox=\"0 0 " << W << ' ' << H << "\" role=\"img\" aria-label=\"score histogram\">\n"
+    << "<text x=\"" << W / 2 << "\" y=\"18\" text-anchor=\"middle\" font-weight=\"bold\">Scores (good "
+    << "<tspan fill=\"#27ae60\">&#9632;</tspan>, defective <tspan fill=\"#c0392b\">&#9632;</tspan>)</text>\n";
+  const double bw = pw / kBins;
+  for (int k = 0; k < 2; ++k)
+    for (int b = 0; b < kBins; ++b) {
+      const int n = count[std::size_t(k)][std::size_t(b)];
+      if (n == 0) continue;
+      const double bh = ph * n / top;
+      s << "<rect x=\"" << L + b * bw + k * bw / 2 << "\" y=\"" << T + ph - bh << "\" width=\"" << bw / 2
+        << "\" height=\"" << bh << "\" fill=\"" << (k ? "#c0392b" : "#27ae60") << "\"><title>" << n << "</title></rect>\n";
+    }
+  for (int i = 0; i <= 5; ++i) {
+    const double v = lo + (hi - lo) * i / 5.0;
+    s << "<text x=\"" << sx(v) << "\" y=\"" << T + ph + 14 << "\" text-anchor=\"middle\" font-size=\"11\">"
+      << fmt("%.3g", v) << "</text>\n";
+  }
+  s << "<text x=\"" << L - 4 << "\" y=\"" << T + 4 << "\" text-anchor=\"end\" font-size=\"11\">" << top
+    << "</text>\n<rect x=\"" << L << "\" y=\"" << T << "\" width=\"" << pw << "\" height=\"" << ph
+    << "\" fill=\"none\" stroke=\"#444\"/>\n";
+  if (!std::isnan(threshold))
+    s << "<line class=\"threshold\" x1=\"" << sx(threshold) << "\" y1=\"" << T << "\" x2=\"" << sx(threshold)
+      << "\" y2=\"" << T + ph << "\" stroke=\"#000\" stroke-dasharray=\"5 3\"/>\n";
+  s << "<text x=\"" << L + pw / 2 << "\" y=\"" << H - 6 << "\" text-anchor=\"middle\" font-size=\"12\">score"
+    << (std::isnan(threshold) ? "" : " (dashed: threshold)") << "</text>\n</svg>\n";
+  return s.str();
+}
+
 std::string worst_table(const std::vector<const ReportImage*>& rows, double threshold) {
   if (rows.empty()) return "<p>none</p>\n";
   std::ostringstream s;
@@ -133,8 +190,14 @@ std::string worst_table(const std::vector<const ReportImage*>& rows, double thre
     s << "<tr><td>" << escape(im->name) << "<br><small>" << escape(im->type) << "</small></td><td"
       << (wrong ? " class=\"wrong\"" : "") << '>' << score(im->score)
       << (std::isnan(threshold) ? "" : wrong ? "<br><small>misclassified</small>" : "<br><small>correct</small>")
-      << "</td>" << image_cell(im->query_png, "query") << image_cell(im->render_png, "render")
-      << image_cell(im->heatmap_png, "heat map") << image_cell(im->overlay_png, "overlay") << "</tr>\n";
+      << "</td>";
+    if (!im->panel_png.empty())
+      s << "<td colspan=\"4\"><a href=\"" << url_of(im->panel_png) << "\"><img src=\"" << url_of(im->panel_png)
+        << "\" alt=\"panel\" width=\"680\"></a></td>";
+    else
+      s << image_cell(im->query_png, "query") << image_cell(im->render_png, "render")
+        << image_cell(im->heatmap_png, "heat map") << image_cell(im->overlay_png, "overlay");
+    s << "</tr>\n";
   }
   s << "</table>\n";
   return s.str();
@@ -147,7 +210,7 @@ void write_report_html(const std::filesystem::path& path, const ReportData& data
   check_curve(path, "PRO", data.pro);
   const auto folder = path.parent_path();
   for (const ReportImage& im : data.images)
-    for (const auto* p : {&im.query_png, &im.render_png, &im.heatmap_png, &im.overlay_png}) {
+    for (const auto* p : {&im.query_png, &im.render_png, &im.heatmap_png, &im.overlay_png, &im.panel_png}) {
       if (p->empty()) continue;
       if (p->is_absolute())
         fail_file(path, "image path " + p->string() + " is absolute; the report needs paths relative to its folder");
@@ -213,7 +276,7 @@ void write_report_html(const std::filesystem::path& path, const ReportData& data
                 "true-positive rate", true)
     << svg_plot("PRO (AUPRO " + metric(data.aupro) + ")", data.pro, pro_limit, "false-positive rate (pixels)",
                 "per-region overlap", false)
-    << "</div>\n";
+    << svg_histogram(data.images, data.threshold) << "</div>\n";
 
   h << "<h2>Worst false positives</h2>\n<p>The highest-scored good images.</p>\n"
     << worst_table(worst_fp, data.threshold);

@@ -17,6 +17,7 @@ struct ReportImage {
   int label = 0;           // 0 = good, 1 = defective
   // Relative to the report's folder; empty = no such image (shown as "-").
   std::filesystem::path query_png, render_png, heatmap_png, overlay_png;
+  std::filesystem::path panel_png;  // one picture of all of them; the worst cases show it instead
 };
 
 struct ReportData {
@@ -30,8 +31,10 @@ struct ReportData {
 };
 
 // Writes the report atomically: the metrics table (overall and per type), the ROC and PRO
-// curves (inline SVG), the worst false positives (highest-scored good images) and false
-// negatives (lowest-scored defective images) with their query/render/heatmap/overlay images,
+// curves and a histogram of the scores of good and defective images with the threshold
+// (inline SVG), the worst false positives (highest-scored good images) and false
+// negatives (lowest-scored defective images) with their panel, else their
+// query/render/heatmap/overlay images,
 // and a table of all images. Error naming `path` if an image path is absolute or names a file
 // that does not exist beside the report (write the images first), or a curve is malformed.
 void write_report_html(const std::filesystem::path& path, const ReportData& data);
