@@ -42,6 +42,8 @@ int main(int argc, char** argv) {
   });
   // Global options are accepted after the verb too (`splatpose detect ... --quiet`).
   app.fallthrough();
+  // --help shows each option's default from its variable (verbs inherit this).
+  app.option_defaults()->always_capture_default();
   GlobalOptions global;
   app.add_option("--device", global.device, "Vulkan device: index or name substring (default: discrete > integrated > CPU)");
   app.add_option("--log-level", global.log_level, "trace, debug, info, warn, error, off")

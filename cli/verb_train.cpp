@@ -56,15 +56,19 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
                   "schedule: quick (200 px, 5400 iterations; the default on CPU devices) or reference (15000 "
                   "iterations at the files' size; the default on GPUs); flags given override it")
       ->check(CLI::IsMember({"quick", "reference"}));
-  cmd->add_option("--iterations", o->train.iterations, "3DGS iterations (reference preset: 15000)")->check(CLI::Range(1, 1000000));
+  cmd->add_option("--iterations", o->train.iterations, "3DGS iterations (quick preset: 5400, reference: 15000)")
+      ->default_str("by --preset")->check(CLI::Range(1, 1000000));
   cmd->add_option("--size", o->size, "3DGS training/render size, longer side in px (default: the files', at most 200 with the quick preset; SfM and localisation always use the files' size)")->check(CLI::Range(16, 4096));
   cmd->add_option("--ref-fraction", o->ref_fraction, "train on a seeded random subset of the references")
       ->check(CLI::Range(0.01, 1.0));
   cmd->add_option("--seed", o->train.seed, "seed of the subset, the view order and densification");
   cmd->add_option("--init", o->init, "3DGS initialisation: sfm (points) or random")->check(CLI::IsMember({"sfm", "random"}));
-  cmd->add_option("--densify-from", o->train.densify_from, "first densification after this iteration (reference preset: 500)");
-  cmd->add_option("--densify-until", o->train.densify_until, "last densification iteration (reference preset: 15000)");
-  cmd->add_option("--densify-interval", o->train.densify_interval, "iterations between densifications (reference preset: 1000)")
+  cmd->add_option("--densify-from", o->train.densify_from, "first densification after this iteration (quick preset: 200, reference: 500)")
+      ->default_str("by --preset");
+  cmd->add_option("--densify-until", o->train.densify_until, "last densification iteration (quick preset: 3000, reference: 15000)")
+      ->default_str("by --preset");
+  cmd->add_option("--densify-interval", o->train.densify_interval, "iterations between densifications (quick preset: 200, reference: 1000)")
+      ->default_str("by --preset")
       ->check(CLI::PositiveNumber);
   auto* threshold = cmd->add_option("--densify-grad-threshold", o->train.grad_threshold,
                                     "screen-space gradient (NDC) that selects a Gaussian for densification "
@@ -73,7 +77,8 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_flag("--densify-plain-gradient", *plain_gradient,
                 "select by the magnitude of the summed gradient (3DGS) instead of the sum of per-pixel "
                 "magnitudes (AbsGS)");
-  cmd->add_option("--sh-interval", o->train.sh_interval, "iterations per SH degree step (reference preset: 1000)")->check(CLI::PositiveNumber);
+  cmd->add_option("--sh-interval", o->train.sh_interval, "iterations per SH degree step (quick preset: 250, reference: 1000)")
+      ->default_str("by --preset")->check(CLI::PositiveNumber);
   cmd->add_option("--checkpoint-every", o->train.checkpoint_every, "iterations between checkpoints (default 1000; 0: only at the end or on Ctrl-C)")
       ->check(CLI::NonNegativeNumber);
   cmd->add_flag("--resume", o->resume, "reuse OUT/sparse and continue from OUT/checkpoint");

@@ -23,10 +23,22 @@ TEST(Cli, HelpAndUsageErrors) {
   EXPECT_EQ(run_cli({"inspect"}).exit_code, 2) << "missing --data";
 }
 
+// --help shows defaults from the option variables; the train schedule's come from the preset.
+TEST(Cli, HelpShowsDefaults) {
+  const auto detect = run_cli({"detect", "--help"});
+  EXPECT_EQ(detect.exit_code, 0);
+  EXPECT_NE(detect.output.find("=15\n"), std::string::npos) << detect.output;         // --top-k
+  EXPECT_NE(detect.output.find("=inprocess\n"), std::string::npos) << detect.output;  // --localizer
+  const auto train = run_cli({"train", "--help"});
+  EXPECT_NE(train.output.find("--iterations INT:INT in [1 - 1000000]=by --preset"), std::string::npos) << train.output;
+  EXPECT_NE(train.output.find("--threshold-margin FLOAT:FLOAT in [1 - 100]=1.25"), std::string::npos) << train.output;
+}
+
 TEST(Cli, VersionAndGlobalOptionsAfterTheVerb) {
   const auto v = run_cli({"--version"});
   EXPECT_EQ(v.exit_code, 0) << v.output;
   EXPECT_EQ(v.output.rfind("splatpose ", 0), 0u) << v.output;
+  EXPECT_NE(v.output.find("(the pinned conversion)"), std::string::npos) << v.output;
   // Global options go before or after the verb.
   const auto after = run_cli({"devices", "--json", "--quiet", "--log-level", "warn"});
   EXPECT_EQ(after.exit_code, 0) << after.output;
