@@ -215,6 +215,7 @@ TEST_F(Pipeline, EvalMetricsAgreeWithScoresCsv) {
   const fs::path out = *root_ / "eval";
   auto r = run_cli({"eval", "--data", obj().string(), "--model", model().string(), "--out", out.string()}, 600);
   ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("eval: 16/16 queries"), std::string::npos) << "no progress: " << r.output;
   const auto m = read_json(out / "metrics.json");
   for (const char* key : {"image_auroc", "pixel_auroc", "aupro"}) {
     ASSERT_TRUE(m[key].is_number()) << key;

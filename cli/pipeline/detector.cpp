@@ -160,6 +160,7 @@ std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, con
       d.localize_ms = share;
     }
   }
+  std::size_t done = 0;
   for (std::size_t i : readable) {
     Detection& d = out[i];
     const auto t0 = Clock::now();
@@ -177,6 +178,7 @@ std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, con
     d.total_ms += d.localize_ms + ms_since(t1);
     spdlog::debug("{}: {} ({} inliers), score {:.4g}, {:.0f} ms", d.name, d.pose.status, d.pose.inliers,
                   d.scored ? d.map.score : NAN, d.total_ms);
+    if (options_.on_progress) options_.on_progress(++done, readable.size());
   }
   return out;
 }

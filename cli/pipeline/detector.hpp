@@ -2,6 +2,7 @@
 // detect: per query image, localise against the SfM model, render the pseudo-reference
 // with the 3DGS model at that pose, and score query vs render through the CNN.
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <optional>
@@ -30,6 +31,8 @@ struct DetectorOptions {
   // scored against DIR/Burrs/3.png): the oracle that isolates the defect's own signal, e.g. against the
   // clean twins `synth --clean-twins` writes. Empty: render as usual.
   std::filesystem::path against;
+  // Called by detect() after each image with (images done, images in the batch).
+  std::function<void(std::size_t, std::size_t)> on_progress;
 };
 
 // The frames of a transforms.json (e.g. OBJ/ground_truth/query_poses.json) by file_path,

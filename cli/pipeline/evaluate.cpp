@@ -7,6 +7,7 @@
 #include <fstream>
 #include <limits>
 #include <map>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <numeric>
 #include <sstream>
@@ -14,6 +15,7 @@
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/json_text.hpp"
 #include "engine/core/error.hpp"
+#include "engine/core/stopwatch.hpp"
 #include "engine/dataset/madsim.hpp"
 #include "scoring/metrics/metrics.hpp"
 #include "scoring/metrics/report.hpp"
@@ -108,7 +110,16 @@ SubsetMetrics metrics_of(const std::vector<Scored>& all, const metrics::MapSet& 
 }  // namespace
 
 EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options) {
-  Detector detector(ctx, options.model, options.detector);
+  DetectorOptions detector_options = options.detector;
+  // Progress about every 10 % (and at the end), with the time left at the rate so far.
+  const auto start = std::make_shared<Clock::time_point>(Clock::now());  // reset when the queries start
+  detector_options.on_progress = [start, next = std::size_t(0)](std::size_t done, std::size_t total) mutable {
+    if (done < next && done != total) return;
+    next = done + std::max<std::size_t>(1, total / 10);
+    const double s = ms_since(*start) / 1000.0;
+    spdlog::info("eval: {}/{} queries, {:.0f} s, ETA {:.0f} s", done, total, s, s / double(done) * double(total - done));
+  };
+  Detector detector(ctx, options.model, detector_options);
   const ModelInfo& info = detector.model();
   const std::optional<ScoreScale> scale = detector.scale();
   LoadOptions load;
@@ -130,6 +141,7 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     paths.push_back(q.image_path);
     names.push_back(q.name);
   }
+  *start = Clock::now();
   std::vector<Detection> detections = detector.detect(paths, names);
 
   metrics::MapSet set;
