@@ -17,7 +17,7 @@ std::map<std::string, VerbAdder>& registry() {
   return verbs;
 }
 const char* const kContractOrder[] = {"devices", "synth", "train", "render", "localize", "detect",
-                                      "eval",    "features", "bench", "inspect"};
+                                      "eval",    "features", "bench", "serve",  "inspect"};
 }  // namespace
 
 VerbRegistration::VerbRegistration(const char* name, VerbAdder adder) { registry()[name] = adder; }
@@ -34,7 +34,7 @@ void add_registered_verbs(CLI::App& app, const GlobalOptions& global, Action& ac
 }
 
 // Verbs of the CLI contract whose stages are not built yet: they say so and fail, rather
-// than pretend. Each is replaced by its real implementation as its issue lands.
+// than pretend. Each is replaced by its real implementation once that is built.
 void add_pending_verbs(CLI::App& app, Action& action) {
   struct Pending {
     const char* name;

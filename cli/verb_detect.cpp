@@ -10,6 +10,7 @@
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/json_text.hpp"
 #include "cli/pipeline/detector.hpp"
+#include "cli/pipeline/results_json.hpp"
 
 namespace splatpose::cli {
 
@@ -70,27 +71,9 @@ static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& 
       for (std::size_t i = 0; i < files.size(); ++i) {
         pipeline::Detection d = detector.detect_one(files[i], names[i]);
         const pipeline::DetectionFiles written = pipeline::write_detection_images(o->out, d, scale);
-        json j = {{"name", d.name}};
-        auto put = [&](const char* key, const fs::path& p) {
-          if (!p.empty()) j[key] = fs::relative(p, o->out).generic_string();
-        };
-        if (d.scored) {
-          const bool anomaly = scale && scale->anomalous(d.map.score);
-          j["pred_score"] = scale ? json(scale->pred_score(d.map.score)) : json(nullptr);
-          j["raw_score"] = d.map.score;
-          j["pred_label"] = scale ? json(anomaly) : json(nullptr);
-          anomalous += anomaly;
-        } else {
-          j["error"] = d.error;
-          ++failed;
-        }
-        put("anomaly_map", written.anomaly_map);
-        put("pred_mask", written.mask);
-        put("heatmap", written.heatmap);
-        put("overlay", written.overlay);
-        put("render", written.render);
-        j["pose"] = sfm::localization_json(d.pose);
-        j["timing_ms"] = {{"localize", d.localize_ms}, {"render", d.render_ms}, {"score", d.score_ms}, {"total", d.total_ms}};
+        const json j = pipeline::detection_json(d, scale, written, o->out);
+        anomalous += d.scored && scale && scale->anomalous(d.map.score);
+        failed += !d.scored;
         images.push_back(j);
         write_results(i + 1 == files.size());
         if (!global.quiet)

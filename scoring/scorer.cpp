@@ -1,5 +1,7 @@
 #include "scoring/scorer.hpp"
 
+#include <dlfcn.h>
+
 #include <algorithm>
 #include <cstdlib>
 #include <optional>
@@ -11,15 +13,28 @@ namespace splatpose::scoring {
 
 namespace fs = std::filesystem;
 
+// PREFIX/share of the binary holding this code: libsplatpose.so when a program links the
+// library (dladdr names it), else the executable.
+static fs::path install_data_dir() {
+  Dl_info info{};
+  if (dladdr(reinterpret_cast<void*>(&install_data_dir), &info) != 0 && info.dli_fname) {
+    const fs::path so = info.dli_fname;
+    if (so.is_absolute() && so.filename().string().find(".so") != std::string::npos)
+      return (so.parent_path() / SPLATPOSE_LIB_TO_DATA).lexically_normal();
+  }
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  return ec ? fs::path(SPLATPOSE_INSTALL_DATA_DIR) : exe.parent_path().parent_path() / "share";
+}
+
 std::vector<fs::path> weights_search_path() {
   std::vector<fs::path> dirs;
   if (const char* dir = std::getenv("SPLATPOSE_WEIGHTS_DIR"); dir && *dir) dirs.emplace_back(dir);
   if (const char* data = std::getenv("XDG_DATA_HOME"); data && *data) dirs.push_back(fs::path(data) / "splatpose");
   else if (const char* home = std::getenv("HOME"); home && *home) dirs.push_back(fs::path(home) / ".local/share/splatpose");
-  // PREFIX/share/splatpose beside PREFIX/bin/splatpose, wherever the install or package put it.
-  std::error_code ec;
-  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  dirs.push_back((ec ? fs::path(SPLATPOSE_INSTALL_DATA_DIR) : exe.parent_path().parent_path() / "share") / "splatpose");
+  // PREFIX/share/splatpose beside PREFIX/bin/splatpose or PREFIX/<libdir>/libsplatpose.so,
+  // wherever the install or package put it.
+  dirs.push_back(install_data_dir() / "splatpose");
   dirs.push_back(fs::path(SPLATPOSE_SCORING_SOURCE_DIR) / "assets" / "weights");
   return dirs;
 }

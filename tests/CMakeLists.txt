@@ -26,7 +26,9 @@ endforeach()
 
 add_test(NAME Install.PrefixHoldsARunnableBinaryAndTheWeights
          COMMAND ${CMAKE_COMMAND} -DBUILD=${PROJECT_BINARY_DIR} -DPREFIX=${PROJECT_BINARY_DIR}/test-scratch/install
-                 -DSOURCE=${PROJECT_SOURCE_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/install_check.cmake)
+                 -DSOURCE=${PROJECT_SOURCE_DIR} -DSANITIZE=$<CONFIG:Sanitize>
+                 -P ${CMAKE_CURRENT_SOURCE_DIR}/install_check.cmake)
+set_tests_properties(Install.PrefixHoldsARunnableBinaryAndTheWeights PROPERTIES TIMEOUT 600)
 
 if(SPLATPOSE_BUILD_BENCH)
   add_subdirectory(bench)

@@ -626,6 +626,76 @@ TEST_F(Pipeline, DetectRefusesWeightsOtherThanTheModels) {
   EXPECT_FALSE(fs::exists(dir / "out" / "results.json"));
 }
 
+// serve over stdin: the same results as detect for the same images; a malformed line, a
+// request without an image, a missing file and a corrupt PNG each get an error line and the
+// service goes on; SIGTERM ends it with exit 0 and no response lost or cut.
+TEST_F(Pipeline, ServeAnswersLikeDetectAndSurvivesBadRequests) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  const fs::path dir = testkit::temp_dir("serve");
+  const fs::path good = obj() / "test" / "good" / "1.png", burr = obj() / "test" / "Burrs" / "2.png";
+  { std::ofstream(dir / "corrupt.png") << "\x89PNG\r\n\x1a\n garbage"; }
+  {
+    std::ofstream req(dir / "requests.txt");
+    req << nlohmann::json{{"image", good.string()}, {"id", 1}}.dump() << "\n"
+        << "{not json\n"
+        << "\n"
+        << nlohmann::json{{"id", "no image"}}.dump() << "\n"
+        << nlohmann::json{{"image", (dir / "missing.png").string()}, {"id", 3}}.dump() << "\n"
+        << nlohmann::json{{"image", (dir / "corrupt.png").string()}, {"id", 4}}.dump() << "\n"
+        << nlohmann::json{{"image", burr.string()}, {"id", 5}, {"name", "Burrs/2.png"}}.dump() << "\n";
+  }
+  const std::string cli = SPLATPOSE_CLI;
+  const std::string cmd = "timeout 300 '" + cli + "' --quiet serve --model '" + model().string() + "' < '" +
+                          (dir / "requests.txt").string() + "' > '" + (dir / "out.txt").string() + "' 2> '" +
+                          (dir / "err.txt").string() + "'";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << read_text_file(dir / "err.txt");
+  std::vector<nlohmann::json> lines;
+  {
+    std::ifstream out(dir / "out.txt");
+    for (std::string line; std::getline(out, line);) lines.push_back(nlohmann::json::parse(line));
+  }
+  ASSERT_EQ(lines.size(), 6u) << "one line per request, the blank line skipped";
+  EXPECT_EQ(lines[0]["id"], 1);
+  EXPECT_TRUE(lines[0]["pred_score"].is_number()) << lines[0].dump();
+  EXPECT_TRUE(lines[1]["id"].is_null());
+  EXPECT_NE(lines[1]["error"].get<std::string>().find("request 2: not JSON"), std::string::npos) << lines[1].dump();
+  EXPECT_EQ(lines[2]["id"], "no image");
+  EXPECT_NE(lines[2]["error"].get<std::string>().find("needs \"image\""), std::string::npos) << lines[2].dump();
+  EXPECT_NE(lines[3]["error"].get<std::string>().find("missing.png"), std::string::npos) << lines[3].dump();
+  EXPECT_NE(lines[4]["error"].get<std::string>().find("corrupt.png"), std::string::npos) << lines[4].dump();
+  EXPECT_EQ(lines[5]["name"], "Burrs/2.png");
+
+  auto r = run_cli({"--quiet", "detect", "--model", model().string(), "--images", good.string(), burr.string(), "--out",
+                    (dir / "detect").string()}, 300);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto res = read_json(dir / "detect" / "results.json");
+  for (const auto& [served, detected] : {std::pair(lines[0], res["images"][0]), std::pair(lines[5], res["images"][1])})
+    for (const char* key : {"pred_score", "raw_score", "pred_label"})
+      EXPECT_EQ(served[key], detected[key]) << key << ": " << served.dump() << " vs " << detected.dump();
+
+  // SIGTERM while waiting for the next request: the answered ones are all there, exit 0.
+  // (stdin stays open: the service is waiting, not at end of input.)
+  write_text_atomically(dir / "term.sh",
+                        "cd \"$1\" && mkfifo in.fifo || exit 9\n"
+                        "\"$2\" --quiet serve --model \"$3\" < in.fifo > term.txt 2> term.err &\n"
+                        "pid=$!\n"
+                        "exec 3> in.fifo\n"
+                        "head -1 requests.txt >&3\n"
+                        "for i in $(seq 600); do [ -s term.txt ] && break; sleep 0.1; done\n"
+                        "kill -TERM $pid\n"
+                        "wait $pid\n");
+  const std::string term = "timeout 300 sh '" + (dir / "term.sh").string() + "' '" + dir.string() + "' '" + cli + "' '" +
+                           model().string() + "'";
+  EXPECT_EQ(std::system(term.c_str()), 0) << read_text_file(dir / "term.err");
+  const std::string answered = read_text_file(dir / "term.txt");
+  EXPECT_EQ(count_lines(answered), 1) << answered;
+  EXPECT_EQ(nlohmann::json::parse(answered)["id"], 1) << answered;
+
+  r = run_cli({"serve", "--model", model().string(), "--listen", "127.0.0.1:8080"});
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_NE(r.output.find("HTTP is not built yet"), std::string::npos) << r.output;
+}
+
 TEST(Verdict, ThresholdMapsToOneHalfAndClampsTheScore) {
   const pipeline::ScoreScale s{0.2, pipeline::default_score_span(0.2)};
   EXPECT_DOUBLE_EQ(s.pred_score(0.2), 0.5);
