@@ -49,6 +49,8 @@ find_package(spdlog REQUIRED)
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(OpenImageIO REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc features2d calib3d)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)  # serve --listen
 
 # Tools and helpers shared by the subdirectories.
 include(shaders/EmbedShaders.cmake)

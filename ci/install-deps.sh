@@ -11,6 +11,7 @@ packages=(
   libeigen3-dev libopencv-dev libglm-dev libopenimageio-dev openimageio-tools python3-imath
   colmap
   libgtest-dev libgmock-dev libbenchmark-dev nlohmann-json3-dev libcli11-dev libspdlog-dev libfmt-dev libsqlite3-dev
+  libcpp-httplib-dev
 )
 [ "${1:-}" = --fuzz ] && packages+=(clang libclang-rt-14-dev)
 # Node.js + npm convert the CNN weights (ci/fetch-weights.sh); any installed copy will do,

@@ -1,25 +1,36 @@
 // splatpose serve: one model kept warm (device, pipelines, matcher index, model), answering
-// requests as JSON lines on stdin/stdout through splatpose::Inspector.
+// requests through splatpose::Inspector: JSON lines on stdin/stdout, or HTTP (--listen).
 #include <spdlog/spdlog.h>
+#include <unistd.h>
 
+#include <algorithm>
+#include <atomic>
+#include <condition_variable>
 #include <csignal>
+#include <fstream>
 #include <iostream>
+#include <map>
 #include <memory>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <splatpose/inspector.hpp>
+#include <thread>
 
 #include "cli/verbs.hpp"
 #include "engine/core/error.hpp"
 #include "engine/core/json_text.hpp"
+// Last: <resolv.h>, which it includes, defines a macro `_res` that Eigen's headers use as a name.
+#include <httplib.h>
 
 namespace splatpose::cli {
 
 namespace {
 
 using json = nlohmann::ordered_json;
+namespace fs = std::filesystem;
 
-volatile std::sig_atomic_t g_stop = 0;
-void on_stop(int) { g_stop = 1; }
+std::atomic<bool> g_stop{false};  // lock-free: set from the signal handler
+void on_stop(int) { g_stop = true; }
 
 // SIGTERM and SIGINT end the service after the request in progress; without SA_RESTART a
 // read waiting for the next request returns at once.
@@ -56,6 +67,177 @@ json answer(Inspector& inspector, const std::string& line, long number) {
   return response;
 }
 
+// HTTP requests reach the one Inspector in arrival order (tickets); at most `capacity` wait
+// behind the one in progress, the rest are turned away (503) so a burst cannot pile up.
+class TicketQueue {
+ public:
+  explicit TicketQueue(int capacity) : capacity_(std::uint64_t(capacity)) {}
+  std::optional<std::uint64_t> enter() {
+    std::lock_guard lock(mutex_);
+    if (next_ - serving_ > capacity_) return std::nullopt;
+    return next_++;
+  }
+  void wait_turn(std::uint64_t ticket) {
+    std::unique_lock lock(mutex_);
+    turn_.wait(lock, [&] { return serving_ == ticket; });
+  }
+  void leave() {
+    std::lock_guard lock(mutex_);
+    ++serving_;
+    turn_.notify_all();
+  }
+
+ private:
+  std::mutex mutex_;
+  std::condition_variable turn_;
+  std::uint64_t next_ = 0, serving_ = 0;
+  const std::uint64_t capacity_;
+};
+
+// Request counts and per-stage latency percentiles for GET /metrics (the last 10 000 scored
+// requests).
+class Metrics {
+ public:
+  void count(const char* what) {
+    std::lock_guard lock(mutex_);
+    ++counts_[what];
+  }
+  void record(const Inspection& r, double wall_ms) {
+    std::lock_guard lock(mutex_);
+    const std::pair<const char*, double> stages[] = {{"localize", r.localize_ms}, {"render", r.render_ms},
+                                                     {"score", r.score_ms}, {"request", wall_ms}};
+    for (const auto& [stage, ms] : stages) {
+      std::vector<double>& v = samples_[stage];
+      if (v.size() == kKept) v.erase(v.begin());
+      v.push_back(ms);
+    }
+  }
+  json to_json() const {
+    std::lock_guard lock(mutex_);
+    json j = {{"requests", json::object()}, {"latency_ms", json::object()}};
+    for (const auto& [what, n] : counts_) j["requests"][what] = n;
+    for (const auto& [stage, v] : samples_) {
+      std::vector<double> sorted = v;
+      std::sort(sorted.begin(), sorted.end());
+      const auto at = [&](double q) { return sorted[std::min(sorted.size() - 1, std::size_t(q * double(sorted.size())))]; };
+      j["latency_ms"][stage] = {{"count", sorted.size()}, {"p50", at(0.5)}, {"p95", at(0.95)}, {"p99", at(0.99)}};
+    }
+    return j;
+  }
+
+ private:
+  static constexpr std::size_t kKept = 10000;
+  mutable std::mutex mutex_;
+  std::map<std::string, long> counts_;
+  std::map<std::string, std::vector<double>> samples_;
+};
+
+// A file name for the posted bytes that says what they are (the image reader goes by it).
+std::string extension_of(const std::string& bytes) {
+  if (bytes.rfind("\x89PNG", 0) == 0) return ".png";
+  if (bytes.rfind("\xff\xd8", 0) == 0) return ".jpg";
+  if (bytes.rfind("II*", 0) == 0 || bytes.rfind("MM\0*", 0) == 0) return ".tif";
+  return ".png";  // anything else fails to decode, with the reader's message
+}
+
+int serve_http(Inspector& inspector, const std::string& model, const std::string& listen, int queue_capacity) {
+  const std::size_t colon = listen.rfind(':');
+  int port = -1;
+  try {
+    if (colon != std::string::npos && colon > 0) port = std::stoi(listen.substr(colon + 1));
+  } catch (const std::exception&) {
+  }
+  if (port < 0 || port > 65535) throw Error("serve --listen: '" + listen + "' is not HOST:PORT");
+  const std::string host = listen.substr(0, colon);
+
+  const fs::path scratch = fs::temp_directory_path() / ("splatpose-serve-" + std::to_string(::getpid()));
+  fs::create_directories(scratch);
+  struct Cleanup {
+    fs::path dir;
+    ~Cleanup() {
+      std::error_code ec;
+      fs::remove_all(dir, ec);
+    }
+  } cleanup{scratch};
+
+  TicketQueue queue(queue_capacity);
+  Metrics metrics;
+  httplib::Server server;
+  // Handlers beyond the queue's capacity answer 503 at once; /health and /metrics never wait.
+  server.new_task_queue = [queue_capacity] { return new httplib::ThreadPool(std::size_t(queue_capacity) + 3); };
+  server.set_payload_max_length(std::size_t(256) << 20);
+  const auto reply = [](httplib::Response& res, int status, const json& body) {
+    res.status = status;
+    res.set_content(json_text(body, -1), "application/json");
+  };
+  server.Get("/health", [&](const httplib::Request&, httplib::Response& res) {
+    const std::optional<double> t = inspector.threshold();
+    reply(res, 200, {{"status", "ok"}, {"model", model}, {"version", Inspector::version()},
+                     {"threshold", t ? json(*t) : json(nullptr)}});
+  });
+  server.Get("/metrics", [&](const httplib::Request&, httplib::Response& res) { reply(res, 200, metrics.to_json()); });
+  server.Post("/detect", [&](const httplib::Request& req, httplib::Response& res) {
+    const auto t0 = std::chrono::steady_clock::now();
+    metrics.count("received");
+    const json id = req.has_param("id") ? json(req.get_param_value("id")) : json(nullptr);
+    if (req.body.empty()) {
+      metrics.count("bad_request");
+      return reply(res, 400, {{"id", id}, {"error", "empty body: POST the image file's bytes"}});
+    }
+    const std::optional<std::uint64_t> ticket = queue.enter();
+    if (!ticket) {
+      metrics.count("rejected_busy");
+      res.set_header("Retry-After", "1");
+      return reply(res, 503, {{"id", id}, {"error", "busy: the queue is full, retry later"}});
+    }
+    queue.wait_turn(*ticket);
+    struct Leave {
+      TicketQueue& q;
+      ~Leave() { q.leave(); }
+    } leave{queue};
+    const std::string name = req.has_param("name") ? req.get_param_value("name") : "request-" + std::to_string(*ticket);
+    const fs::path file = scratch / ("request-" + std::to_string(*ticket) + extension_of(req.body));
+    json out = {{"id", id}};
+    try {
+      {
+        std::ofstream f(file, std::ios::binary);
+        f.write(req.body.data(), std::streamsize(req.body.size()));
+        if (!f.flush()) throw Error(file.string() + ": cannot write the posted image");
+      }
+      const Inspection r = inspector.detect(file, name);
+      std::error_code ec;
+      fs::remove(file, ec);
+      const json result = json::parse(r.json);
+      for (const auto& [key, value] : result.items()) out[key] = value;
+      if (r.scored) {
+        metrics.record(r, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+        metrics.count("scored");
+        return reply(res, 200, out);
+      }
+      metrics.count("not_scored");
+      return reply(res, 422, out);
+    } catch (const Error& e) {
+      metrics.count("not_scored");
+      out["error"] = e.what();
+      return reply(res, 422, out);
+    }
+  });
+
+  const int bound = port == 0 ? server.bind_to_any_port(host) : (server.bind_to_port(host, port) ? port : -1);
+  if (bound < 0) throw Error("serve --listen " + listen + ": cannot listen there (in use, or not a local address)");
+  install_stop_handlers();
+  std::thread watcher([&] {
+    while (!g_stop) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    server.stop();  // requests in progress finish; the listener closes
+  });
+  std::cout << "serve: listening on http://" << host << ":" << bound << std::endl;
+  server.listen_after_bind();
+  g_stop = true;
+  watcher.join();
+  spdlog::info("serve: stopped");
+  return 0;
+}
+
 }  // namespace
 
 static void add_serve_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
@@ -63,6 +245,7 @@ static void add_serve_verb(CLI::App& app, const GlobalOptions& global, Action& a
     std::string model, listen;
     InspectorOptions inspector;
     std::string out, weights;
+    int queue = 16;
   };
   auto o = std::make_shared<Opts>();
   auto* cmd = app.add_subcommand(
@@ -73,20 +256,25 @@ static void add_serve_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_option("--threshold", o->inspector.threshold, "raw anomaly-map threshold (default: the model's)")
       ->check(CLI::PositiveNumber);
   cmd->add_option("--weights", o->weights, "CNN weights file (default: see --version)");
-  cmd->add_option("--listen", o->listen, "HOST:PORT for HTTP (not built yet: JSON lines on stdin/stdout only)");
+  cmd->add_option("--listen", o->listen,
+                  "serve HTTP on HOST:PORT instead of stdin (port 0: any free one, printed): POST /detect with the "
+                  "image's bytes (?id=&name=), GET /health, GET /metrics");
+  cmd->add_option("--queue", o->queue, "HTTP requests that may wait behind the one in progress; more get 503")
+      ->check(CLI::Range(1, 1000));
   cmd->footer(
       "Request:  {\"image\": \"PATH\", \"id\": ANY, \"name\": \"NAME\"}   (id and name optional)\n"
       "Response: {\"id\": ANY, ...one results.json entry of detect...} or {\"id\": ANY, \"error\": \"...\"}\n"
       "A bad request gets an error line and the service goes on; end of input, SIGTERM or SIGINT end it\n"
-      "after the request in progress (exit 0).");
+      "after the request in progress (exit 0).\n"
+      "HTTP (--listen): POST /detect answers 200 with the same fields, 422 when the image could not be\n"
+      "scored, 400 without a body, 503 when the queue is full; requests are scored in arrival order.");
   cmd->callback([o, &global, &action] {
     action = [o, &global] {
-      if (!o->listen.empty())
-        throw Error("serve --listen: HTTP is not built yet; send JSON lines on stdin instead");
       o->inspector.device = global.device;
       o->inspector.weights = o->weights;
       o->inspector.out_dir = o->out;
       Inspector inspector(o->model, o->inspector);
+      if (!o->listen.empty()) return serve_http(inspector, o->model, o->listen, o->queue);
       install_stop_handlers();
       spdlog::info("serve: {} ready, one JSON request per line on stdin", o->model);
       std::string line;

@@ -23,6 +23,7 @@ foreach(src IN LISTS test_sources)
                                              SPLATPOSE_CLI="$<TARGET_FILE:splatpose>")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endforeach()
+target_link_libraries(test_pipeline PRIVATE PkgConfig::HTTPLIB)  # an HTTP client for serve --listen
 
 add_test(NAME Install.PrefixHoldsARunnableBinaryAndTheWeights
          COMMAND ${CMAKE_COMMAND} -DBUILD=${PROJECT_BINARY_DIR} -DPREFIX=${PROJECT_BINARY_DIR}/test-scratch/install

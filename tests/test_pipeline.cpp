@@ -1,6 +1,12 @@
 // train -> detect -> eval through the CLI on a tiny synthetic object, the model directory
 // format, and the bad inputs of the user-facing verbs.
+#include <fcntl.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+
 #include <algorithm>
+#include <thread>
 #include <atomic>
 #include <fstream>
 #include <map>
@@ -18,6 +24,8 @@
 #include "cli/pipeline/verdict.hpp"
 #include "scoring/scorer.hpp"
 #include "testkit/testkit.hpp"
+// Last: <resolv.h>, which it includes, defines a macro `_res` that Eigen's headers use as a name.
+#include <httplib.h>
 
 using namespace splatpose;
 using testkit::run_cli;
@@ -690,10 +698,85 @@ TEST_F(Pipeline, ServeAnswersLikeDetectAndSurvivesBadRequests) {
   const std::string answered = read_text_file(dir / "term.txt");
   EXPECT_EQ(count_lines(answered), 1) << answered;
   EXPECT_EQ(nlohmann::json::parse(answered)["id"], 1) << answered;
+}
 
-  r = run_cli({"serve", "--model", model().string(), "--listen", "127.0.0.1:8080"});
-  EXPECT_EQ(r.exit_code, 1) << r.output;
-  EXPECT_NE(r.output.find("HTTP is not built yet"), std::string::npos) << r.output;
+// serve --listen: /health, POST /detect with an image's bytes (the same scores as detect; a
+// corrupt image 422, an empty body 400), /metrics counting them; SIGTERM exits 0.
+TEST_F(Pipeline, ServeOverHttpOnLocalhost) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  const fs::path dir = testkit::temp_dir("serve_http");
+  // Our own child, so that its exit status can be read.
+  const std::string cli = SPLATPOSE_CLI, model_dir = model().string();
+  const std::string out_file = (dir / "out.txt").string(), err_file = (dir / "err.txt").string();
+  posix_spawn_file_actions_t files;
+  posix_spawn_file_actions_init(&files);
+  posix_spawn_file_actions_addopen(&files, 1, out_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_addopen(&files, 2, err_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  std::vector<std::string> args{cli, "serve", "--model", model_dir, "--listen", "127.0.0.1:0"};
+  std::vector<char*> argv;
+  for (std::string& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  pid_t pid = 0;
+  ASSERT_EQ(posix_spawn(&pid, cli.c_str(), &files, nullptr, argv.data(), environ), 0);
+  posix_spawn_file_actions_destroy(&files);
+  struct Reaper {  // a failed assertion must not leave the service running
+    pid_t pid;
+    bool reaped = false;
+    ~Reaper() {
+      if (!reaped) ::kill(pid, SIGKILL), ::waitpid(pid, nullptr, 0);
+    }
+  } reaper{pid};
+  int port = 0;
+  for (int i = 0; i < 600 && port == 0; ++i) {
+    const std::string out = fs::exists(dir / "out.txt") ? read_text_file(dir / "out.txt") : "";
+    const std::size_t at = out.find("listening on http://127.0.0.1:");
+    if (at != std::string::npos && out.find('\n', at) != std::string::npos) port = std::stoi(out.substr(at + 30));
+    else std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  ASSERT_GT(port, 0) << read_text_file(dir / "err.txt");
+  httplib::Client client("127.0.0.1", port);
+  client.set_read_timeout(120);
+  auto health = client.Get("/health");
+  ASSERT_TRUE(health) << "no answer";
+  EXPECT_EQ(health->status, 200);
+  EXPECT_EQ(nlohmann::json::parse(health->body)["status"], "ok");
+
+  const fs::path image = obj() / "test" / "Missing" / "1.png";
+  auto res = client.Post("/detect?id=7&name=Missing/1.png", read_text_file(image), "image/png");
+  ASSERT_TRUE(res);
+  EXPECT_EQ(res->status, 200) << res->body;
+  const auto served = nlohmann::json::parse(res->body);
+  EXPECT_EQ(served["id"], "7");
+  EXPECT_EQ(served["name"], "Missing/1.png");
+  auto bad = client.Post("/detect?id=8", std::string("\x89PNG\r\n\x1a\n garbage"), "image/png");
+  ASSERT_TRUE(bad);
+  EXPECT_EQ(bad->status, 422) << bad->body;
+  EXPECT_TRUE(nlohmann::json::parse(bad->body)["error"].is_string()) << bad->body;
+  auto empty = client.Post("/detect", std::string(), "image/png");
+  ASSERT_TRUE(empty);
+  EXPECT_EQ(empty->status, 400);
+  auto metrics = client.Get("/metrics");
+  ASSERT_TRUE(metrics);
+  const auto m = nlohmann::json::parse(metrics->body);
+  EXPECT_EQ(m["requests"]["received"], 3) << m.dump();
+  EXPECT_EQ(m["requests"]["scored"], 1) << m.dump();
+  EXPECT_EQ(m["latency_ms"]["request"]["count"], 1) << m.dump();
+
+  ::kill(pid, SIGTERM);
+  int status = 0;
+  pid_t done = 0;
+  for (int i = 0; i < 300 && (done = ::waitpid(pid, &status, WNOHANG)) == 0; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  reaper.reaped = done == pid;
+  ASSERT_EQ(done, pid) << "still running 30 s after SIGTERM";
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << status;
+  EXPECT_NE(read_text_file(dir / "err.txt").find("serve: stopped"), std::string::npos) << read_text_file(dir / "err.txt");
+
+  const auto r = run_cli({"--quiet", "detect", "--model", model().string(), "--images", image.string(), "--out",
+                          (dir / "detect").string()}, 300);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto detected = read_json(dir / "detect" / "results.json")["images"][0];
+  for (const char* key : {"pred_score", "raw_score", "pred_label"}) EXPECT_EQ(served[key], detected[key]) << key;
 }
 
 TEST(Verdict, ThresholdMapsToOneHalfAndClampsTheScore) {
