@@ -3,16 +3,22 @@
 #include <iostream>
 #include <memory>
 
+#include <nlohmann/json.hpp>
+
 #include "cli/verbs.hpp"
+#include "engine/core/json_text.hpp"
 #include "engine/core/error.hpp"
 #include "cli/pipeline/evaluate.hpp"
 
 namespace splatpose::cli {
 
+namespace fs = std::filesystem;
+
 static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
     std::string data, model, out, weights, poses, against;
     pipeline::EvalOptions eval;
+    bool json_summary = false;
   };
   auto o = std::make_shared<Opts>();
   auto* cmd = app.add_subcommand("eval", "Detect over OBJ/test; image AUROC, pixel AUROC, AUPRO (or a folder of objects)");
@@ -31,6 +37,7 @@ static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& ac
                   "synth --clean-twins): the oracle without the model's error")
       ->check(CLI::ExistingDirectory);
   cmd->add_option("--weights", o->weights, "CNN weights file (default: mobilenet_v2.safetensors in $SPLATPOSE_WEIGHTS_DIR, the XDG data folder, share/splatpose, or the source tree; see --version)");
+  cmd->add_flag("--json", o->json_summary, "print the summary as one JSON line on stdout");
   cmd->callback([o, &global, &action] {
     action = [o, &global] {
       o->eval.data = o->data;
@@ -54,6 +61,15 @@ static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& ac
         all.push_back(pipeline::evaluate_object(ctx, o->eval));
       else
         all = pipeline::evaluate_objects(ctx, o->eval);
+      if (o->json_summary) {
+        nlohmann::ordered_json j = nlohmann::ordered_json::array();
+        for (const auto& s : all)
+          j.push_back({{"object", s.object}, {"image_auroc", s.image_auroc}, {"pixel_auroc", s.pixel_auroc},
+                       {"aupro", s.aupro}, {"num_images", s.num_images}, {"metrics", fs::absolute(s.metrics_json).string()},
+                       {"report", fs::absolute(s.report_html).string()}});
+        std::cout << json_text(nlohmann::ordered_json{{"objects", j}}, -1);
+        return 0;
+      }
       const auto metric = [](double v) { return std::isnan(v) ? std::string("n/a") : std::to_string(v); };
       for (const auto& s : all)
         std::cout << "eval: " << s.object << ": image AUROC " << metric(s.image_auroc) << ", pixel AUROC "

@@ -18,6 +18,7 @@
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/json_text.hpp"
 #include "engine/core/error.hpp"
+#include "engine/core/progress.hpp"
 #include "sfm/colmap.hpp"
 #include "sfm/features.hpp"
 #include "sfm/index.hpp"
@@ -169,12 +170,14 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
   std::vector<Features> features(n);
   std::vector<std::vector<float>> globals(n);
   std::vector<Pose> poses(n);
+  Progress extracting("sfm: features", std::size_t(n), "views");
   parallel_for(n, threads, options.stop, [&](int i) {
     const ReferenceView& v = object.references[reference_indices[i]];
     const Image rgb = load_rgb(object, v.image_path);
     features[i] = extract_features(rgb, options.max_features);
     globals[i] = global_descriptor(rgb);
     poses[i] = v.cam_from_world;
+    extracting.step();
   });
   double kp_total = 0;
   for (const Features& f : features) kp_total += double(f.size());
@@ -207,10 +210,12 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
     indices[i] = std::make_unique<DescriptorIndex>(floats[i]);
   });
   std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> matches(pairs.size());
+  Progress matching("sfm: matching", pairs.size(), "pairs");
   parallel_for(int(pairs.size()), threads, options.stop, [&](int p) {
     const auto [i, j] = pairs[p];
     matches[p] = match_known_pair(*indices[i], floats[j], features[i], features[j], fundamental(K, poses[i], poses[j]),
                                   options.ratio, options.epipolar_px);
+    matching.step();
   });
   std::string pair_list;
   for (size_t p = 0; p < pairs.size(); ++p) {
@@ -223,6 +228,7 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
   db.commit();
   write_text_atomically(tmp / "pairs.txt", pair_list);
   const auto t_verify = Clock::now();
+  spdlog::info("sfm: COLMAP verifies {} pairs", pairs.size());
   // Pairs whose matches are already in the database are only verified, not re-matched.
   run_colmap(colmap,
              {"matches_importer", "--database_path", db_path.string(), "--match_list_path", (tmp / "pairs.txt").string(),
@@ -236,6 +242,8 @@ SfmReport build_reference_model(const MadSimObject& object, const std::vector<in
 
   // 4. Triangulation with the known poses held fixed (and the camera: no intrinsics refinement).
   t0 = Clock::now();
+  spdlog::info("sfm: {} of {} pairs verified ({:.0f} s); COLMAP triangulates", report.verified_pairs, report.pairs,
+               report.verify_ms / 1000.0);
   std::vector<std::pair<int, std::string>> image_names;
   for (int i = 0; i < n; ++i)
     image_names.emplace_back(i + 1, colmap_image_name(i + 1, object.references[reference_indices[i]].name));

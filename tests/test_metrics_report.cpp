@@ -185,3 +185,17 @@ TEST(MetricsReport, BadImagePathsAreErrorsAndWriteNothing) {
 }
 
 }  // namespace
+
+// Coordinates by hand: panel 360 x 260, plot from x 56 (width 292), y 48 (height 192); x
+// 0..10 and y 1..3 span it corner to corner. A series of another length is an error.
+TEST(MetricsReport, SeriesSvgScalesEachPanelToItsData) {
+  const fs::path dir = testkit::temp_dir("series_svg");
+  write_series_svg(dir / "c.svg", "t <1>", "iteration", {0, 10}, {{"loss", {1, 3}}, {"psnr", {20, 20}}});
+  const std::string svg = slurp(dir / "c.svg");
+  EXPECT_NE(svg.find("points=\"56.00,240.00 348.00,48.00 \""), std::string::npos) << svg;
+  // A flat series spans y_lo .. y_lo + 1: both points on the bottom edge, in the second panel.
+  EXPECT_NE(svg.find("points=\"416.00,240.00 708.00,240.00 \""), std::string::npos) << svg;
+  EXPECT_NE(svg.find("t &lt;1&gt;"), std::string::npos);
+  EXPECT_THROW(write_series_svg(dir / "d.svg", "t", "x", {0, 1, 2}, {{"loss", {1, 2}}}), Error);
+  EXPECT_FALSE(fs::exists(dir / "d.svg"));
+}

@@ -103,6 +103,15 @@ TEST_F(Pipeline, TrainWritesACompleteModel) {
   EXPECT_EQ(info.weights_sha256, sha256_file_hex(scoring::default_weights_path("mobilenet_v2")));
   EXPECT_EQ(info.weights_sha256, scoring::pinned_weights_sha256("mobilenet_v2"))
       << "ci/fetch-weights.sh's conversion is not the pinned one";
+  // The loss/PSNR/size curve: train reports every 100 of its 300 iterations.
+  const std::string curve = read_text_file(model() / "training_curve.svg");
+  std::size_t panels = 0;
+  for (std::size_t at = curve.find("<g class=\"series\">"); at != std::string::npos; at = curve.find("<g class", at + 1)) ++panels;
+  EXPECT_EQ(panels, 3u) << curve;
+  const std::size_t points = curve.find("points=\"");
+  ASSERT_NE(points, std::string::npos);
+  const std::string first = curve.substr(points + 8, curve.find('"', points + 8) - points - 8);
+  EXPECT_EQ(std::count(first.begin(), first.end(), ','), 3) << first;
   const auto version = run_cli({"--version"});
   ASSERT_FALSE(info.tool_version.empty());
   EXPECT_NE(version.output.find("splatpose " + info.tool_version + "\n"), std::string::npos) << version.output;

@@ -15,7 +15,7 @@
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/json_text.hpp"
 #include "engine/core/error.hpp"
-#include "engine/core/stopwatch.hpp"
+#include "engine/core/progress.hpp"
 #include "engine/dataset/madsim.hpp"
 #include "scoring/metrics/metrics.hpp"
 #include "scoring/metrics/report.hpp"
@@ -111,13 +111,9 @@ SubsetMetrics metrics_of(const std::vector<Scored>& all, const metrics::MapSet& 
 
 EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options) {
   DetectorOptions detector_options = options.detector;
-  // Progress about every 10 % (and at the end), with the time left at the rate so far.
-  const auto start = std::make_shared<Clock::time_point>(Clock::now());  // reset when the queries start
-  detector_options.on_progress = [start, next = std::size_t(0)](std::size_t done, std::size_t total) mutable {
-    if (done < next && done != total) return;
-    next = done + std::max<std::size_t>(1, total / 10);
-    const double s = ms_since(*start) / 1000.0;
-    spdlog::info("eval: {}/{} queries, {:.0f} s, ETA {:.0f} s", done, total, s, s / double(done) * double(total - done));
+  std::unique_ptr<Progress> progress;  // made when the queries start
+  detector_options.on_progress = [&progress](std::size_t, std::size_t) {
+    if (progress) progress->step();
   };
   Detector detector(ctx, options.model, detector_options);
   const ModelInfo& info = detector.model();
@@ -141,7 +137,7 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     paths.push_back(q.image_path);
     names.push_back(q.name);
   }
-  *start = Clock::now();
+  progress = std::make_unique<Progress>("eval:", paths.size(), "queries");
   std::vector<Detection> detections = detector.detect(paths, names);
 
   metrics::MapSet set;

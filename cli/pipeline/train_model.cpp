@@ -15,6 +15,7 @@
 #include "cli/pipeline/detector.hpp"
 #include "engine/splat/ply.hpp"
 #include "engine/train/object_bound.hpp"
+#include "scoring/metrics/report.hpp"
 #include "scoring/scorer.hpp"
 
 namespace splatpose::pipeline {
@@ -318,7 +319,20 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   train::TrainOptions topt = options.train;
   topt.checkpoint_dir = work / kCheckpointName;
   topt.resume = options.resume && fs::exists(topt.checkpoint_dir, ec);
+  // The loss and PSNR curve of this run (MODEL/training_curve.svg), beside any other listener.
+  std::vector<double> curve_iteration;
+  std::vector<metrics::Series> curve = {{"loss (L1 + D-SSIM)", {}}, {"PSNR (dB)", {}}, {"Gaussians", {}}};
+  topt.on_progress = [&, user = options.train.on_progress](const train::Progress& p) {
+    curve_iteration.push_back(p.iteration);
+    curve[0].y.push_back(p.loss);
+    curve[1].y.push_back(p.psnr);
+    curve[2].y.push_back(double(p.gaussians));
+    if (user) user(p);
+  };
   result.train = train::train_gaussians(ctx, views, init, topt);
+  if (!curve_iteration.empty())
+    metrics::write_series_svg(work / "training_curve.svg", object.object_name + ": 3DGS training", "iteration",
+                              curve_iteration, curve);
   splat::write_ply(point_cloud_path(work), result.train.model);
   if (result.train.interrupted) {
     result.interrupted = true;

@@ -295,4 +295,50 @@ void write_report_html(const std::filesystem::path& path, const ReportData& data
   write_text_atomically(path, h.str());
 }
 
+void write_series_svg(const std::filesystem::path& path, const std::string& title, const std::string& x_label,
+                      const std::vector<double>& x, const std::vector<Series>& series) {
+  if (x.empty()) fail_file(path, "no points to plot");
+  for (const Series& s : series)
+    if (s.y.size() != x.size())
+      fail_file(path, s.name + " has " + std::to_string(s.y.size()) + " values for " + std::to_string(x.size()) + " x");
+  constexpr double W = 360, H = 260, L = 56, R = 12, T = 28, B = 40;
+  const double pw = W - L - R, ph = H - T - B;
+  const auto [x_lo_it, x_hi_it] = std::minmax_element(x.begin(), x.end());
+  const double x_lo = *x_lo_it, x_hi = *x_hi_it > *x_lo_it ? *x_hi_it : *x_lo_it + 1;
+  std::ostringstream s;
+  s.setf(std::ios::fixed);
+  s.precision(2);
+  const double total_w = W * double(std::max<std::size_t>(1, series.size()));
+  s << "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"" << total_w << "\" height=\"" << H + 20
+    << "\" font-family=\"sans-serif\">\n<text x=\"" << total_w / 2 << "\" y=\"16\" text-anchor=\"middle\" "
+    << "font-weight=\"bold\">" << escape(title) << "</text>\n";
+  for (std::size_t k = 0; k < series.size(); ++k) {
+    const std::vector<double>& y = series[k].y;
+    double y_lo = std::numeric_limits<double>::infinity(), y_hi = -y_lo;
+    for (double v : y)
+      if (std::isfinite(v)) y_lo = std::min(y_lo, v), y_hi = std::max(y_hi, v);
+    if (!std::isfinite(y_lo)) y_lo = 0, y_hi = 1;
+    if (!(y_hi > y_lo)) y_hi = y_lo + 1;
+    const double ox = W * double(k), oy = 20;
+    const auto sx = [&](double v) { return ox + L + pw * (v - x_lo) / (x_hi - x_lo); };
+    const auto sy = [&](double v) { return oy + T + ph * (1.0 - (v - y_lo) / (y_hi - y_lo)); };
+    s << "<g class=\"series\"><text x=\"" << ox + L + pw / 2 << "\" y=\"" << oy + 18 << "\" text-anchor=\"middle\">"
+      << escape(series[k].name) << "</text>\n<rect x=\"" << ox + L << "\" y=\"" << oy + T << "\" width=\"" << pw
+      << "\" height=\"" << ph << "\" fill=\"none\" stroke=\"#444\"/>\n";
+    for (int i = 0; i <= 4; ++i) {
+      const double xv = x_lo + (x_hi - x_lo) * i / 4.0, yv = y_lo + (y_hi - y_lo) * i / 4.0;
+      s << "<text x=\"" << sx(xv) << "\" y=\"" << oy + T + ph + 14 << "\" text-anchor=\"middle\" font-size=\"11\">"
+        << fmt("%.0f", xv) << "</text><text x=\"" << ox + L - 4 << "\" y=\"" << sy(yv) + 4
+        << "\" text-anchor=\"end\" font-size=\"11\">" << fmt("%.3g", yv) << "</text>\n";
+    }
+    s << "<text x=\"" << ox + L + pw / 2 << "\" y=\"" << oy + H - 6 << "\" text-anchor=\"middle\" font-size=\"12\">"
+      << escape(x_label) << "</text>\n<polyline fill=\"none\" stroke=\"#2c6fbb\" stroke-width=\"1.5\" points=\"";
+    for (std::size_t i = 0; i < x.size(); ++i)
+      if (std::isfinite(y[i])) s << sx(x[i]) << ',' << sy(y[i]) << ' ';
+    s << "\"/></g>\n";
+  }
+  s << "</svg>\n";
+  write_text_atomically(path, s.str());
+}
+
 }  // namespace splatpose::metrics

@@ -39,4 +39,14 @@ struct ReportData {
 // that does not exist beside the report (write the images first), or a curve is malformed.
 void write_report_html(const std::filesystem::path& path, const ReportData& data);
 
+// A standalone SVG of one or more series against a shared x (e.g. training loss and PSNR
+// against the iteration), one panel per series, each y axis scaled to its data. Written
+// atomically; Error naming `path` when a series is empty or its length differs from x's.
+struct Series {
+  std::string name;
+  std::vector<double> y;
+};
+void write_series_svg(const std::filesystem::path& path, const std::string& title, const std::string& x_label,
+                      const std::vector<double>& x, const std::vector<Series>& series);
+
 }  // namespace splatpose::metrics
