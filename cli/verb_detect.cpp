@@ -11,6 +11,7 @@
 #include "engine/core/json_text.hpp"
 #include "cli/pipeline/detector.hpp"
 #include "cli/pipeline/results_json.hpp"
+#include "scoring/metrics/report.hpp"
 
 namespace splatpose::cli {
 
@@ -23,7 +24,7 @@ static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& 
     std::vector<std::string> images;
     pipeline::DetectorOptions detector;
     std::string weights;
-    bool fail_on_anomaly = false, json_summary = false;
+    bool fail_on_anomaly = false, json_summary = false, report = false;
   };
   auto o = std::make_shared<Opts>();
   auto* cmd = app.add_subcommand("detect", "Localise, render and score query images");
@@ -41,6 +42,7 @@ static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& 
   cmd->add_flag("--fail-on-anomaly", o->fail_on_anomaly,
                 "exit 3 when an image is anomalous (an image that could not be scored exits 1 first)");
   cmd->add_flag("--json", o->json_summary, "print the summary as one JSON line on stdout");
+  cmd->add_flag("--report", o->report, "also write DIR/report.html: counts, score histogram, every image's panel by score");
   cmd->callback([o, &global, &action] {
     action = [o, &global] {
       std::vector<fs::path> files;
@@ -68,10 +70,17 @@ static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& 
         write_text_atomically(results_path, json_text(results));
       };
       int anomalous = 0, failed = 0;
+      metrics::BatchReport report{fs::absolute(o->model).string(), scale ? 0.5 : NAN, {}};
       for (std::size_t i = 0; i < files.size(); ++i) {
         pipeline::Detection d = detector.detect_one(files[i], names[i]);
         const pipeline::DetectionFiles written = pipeline::write_detection_images(o->out, d, scale);
         const json j = pipeline::detection_json(d, scale, written, o->out);
+        metrics::BatchImage& b = report.images.emplace_back();
+        b.name = d.name;
+        b.error = d.error;
+        if (d.scored) b.score = scale ? scale->pred_score(d.map.score) : d.map.score;
+        if (d.scored && scale) b.anomalous = scale->anomalous(d.map.score);
+        if (!written.panel.empty()) b.panel_png = fs::relative(written.panel, o->out);
         anomalous += d.scored && scale && scale->anomalous(d.map.score);
         failed += !d.scored;
         images.push_back(j);
@@ -85,6 +94,7 @@ static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& 
                        d.pose.status, d.total_ms);
       }
       if (files.empty()) write_results(true);
+      if (o->report) metrics::write_batch_report_html(fs::path(o->out) / "report.html", report);
       if (o->json_summary) {
         const json summary = {{"images", files.size()}, {"anomalous", anomalous}, {"not_scored", failed},
                               {"results", fs::absolute(results_path).string()}};
@@ -92,6 +102,7 @@ static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& 
       } else {
         std::cout << "detect: " << files.size() << " images, " << anomalous << " anomalous, " << failed
                   << " not scored\n  results: " << results_path.string() << "\n";
+        if (o->report) std::cout << "  report:  " << (fs::path(o->out) / "report.html").string() << "\n";
       }
       if (failed > 0) {
         spdlog::error("{} of {} images could not be scored (their errors are in {})", failed, files.size(),

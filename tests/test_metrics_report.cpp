@@ -199,3 +199,24 @@ TEST(MetricsReport, SeriesSvgScalesEachPanelToItsData) {
   EXPECT_THROW(write_series_svg(dir / "d.svg", "t", "x", {0, 1, 2}, {{"loss", {1, 2}}}), Error);
   EXPECT_FALSE(fs::exists(dir / "d.svg"));
 }
+
+// detect --report: images by score, highest first, then those not scored; the verdicts and
+// the panel of each; a missing panel is an error naming it.
+TEST(MetricsReport, BatchReportOrdersByScore) {
+  const fs::path dir = testkit::temp_dir("batch_report");
+  write_png(dir / "panels" / "a.png", Image(8, 4, 3, 0.5f));
+  BatchReport r{"MODEL", 0.5, {}};
+  r.images.push_back({"low.png", 0.2, false, "", "panels/a.png"});
+  r.images.push_back({"bad.png", std::nullopt, std::nullopt, "bad.png: not a PNG", ""});
+  r.images.push_back({"high.png", 0.9, true, "", "panels/a.png"});
+  write_batch_report_html(dir / "report.html", r);
+  const std::string html = slurp(dir / "report.html");
+  EXPECT_NE(html.find("3 images: 1 anomalous, 1 good, 1 not scored."), std::string::npos) << html;
+  EXPECT_LT(html.find("high.png"), html.find("low.png"));
+  EXPECT_LT(html.find("low.png"), html.find("bad.png"));
+  EXPECT_NE(html.find("not scored: bad.png: not a PNG"), std::string::npos);
+  EXPECT_NE(html.find("<svg class=\"histogram\""), std::string::npos);
+  r.images[0].panel_png = "panels/missing.png";
+  EXPECT_THROW(write_batch_report_html(dir / "report2.html", r), Error);
+  EXPECT_FALSE(fs::exists(dir / "report2.html"));
+}

@@ -590,7 +590,7 @@ TEST_F(Pipeline, DetectAndEvalGiveAnImageTheSamePredScore) {
   }
   ASSERT_EQ(eval_scores.size(), 4u);
   r = run_cli({"detect", "--model", model().string(), "--images", (obj() / "test").string(), "--out",
-               (out / "detect").string(), "--quiet", "--json"}, 300);
+               (out / "detect").string(), "--quiet", "--json", "--report"}, 300);
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const auto summary = nlohmann::json::parse(r.output);  // stdout holds the summary alone
   EXPECT_EQ(summary["images"].get<int>(), 16);
@@ -609,6 +609,16 @@ TEST_F(Pipeline, DetectAndEvalGiveAnImageTheSamePredScore) {
   }
   EXPECT_EQ(compared, 4);
   EXPECT_EQ(summary["anomalous"].get<int>(), anomalous);
+  // --report: every image with its panel, highest score first.
+  const std::string html = read_text_file(out / "detect" / "report.html");
+  std::size_t panels = 0;
+  for (std::size_t at = html.find("<img src=\"panels/"); at != std::string::npos; at = html.find("<img src=\"panels/", at + 1))
+    ++panels;
+  EXPECT_EQ(panels, 16u);
+  EXPECT_NE(html.find(std::to_string(anomalous) + " anomalous"), std::string::npos);
+  const std::size_t first_row = html.find("<tr><td>");
+  ASSERT_NE(first_row, std::string::npos);
+  EXPECT_EQ(html.substr(first_row + 8, highest.size() + 5), highest + "</td>") << "the highest-scored image first";
 
   const fs::path one = obj() / "test" / highest;
   char threshold[64];

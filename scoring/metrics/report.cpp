@@ -127,7 +127,8 @@ std::string image_cell(const std::filesystem::path& p, const std::string& alt) {
 
 // Score histogram: good and defective images in 20 bins (over [0, 1] when every score is in
 // it, as pred_score is, else over the scores' range), the threshold as a dashed line.
-std::string svg_histogram(const std::vector<ReportImage>& images, double threshold) {
+std::string svg_histogram(const std::vector<ReportImage>& images, double threshold, const char* label0 = "good",
+                          const char* label1 = "defective") {
   constexpr double W = 360, H = 320, L = 48, R = 12, T = 28, B = 40;
   constexpr int kBins = 20;
   const double pw = W - L - R, ph = H - T - B;
@@ -153,8 +154,8 @@ std::string svg_histogram(const std::vector<ReportImage>& images, double thresho
   s.precision(2);
   s << "<svg class=\"histogram\" xmlns=\"http://www.w3.org/2000/svg\" width=\"" << W << "\" height=\"" << H
     << "\" viewBox=\"0 0 " << W << ' ' << H << "\" role=\"img\" aria-label=\"score histogram\">\n"
-    << "<text x=\"" << W / 2 << "\" y=\"18\" text-anchor=\"middle\" font-weight=\"bold\">Scores (good "
-    << "<tspan fill=\"#27ae60\">&#9632;</tspan>, defective <tspan fill=\"#c0392b\">&#9632;</tspan>)</text>\n";
+    << "<text x=\"" << W / 2 << "\" y=\"18\" text-anchor=\"middle\" font-weight=\"bold\">Scores (" << label0
+    << " <tspan fill=\"#27ae60\">&#9632;</tspan>, " << label1 << " <tspan fill=\"#c0392b\">&#9632;</tspan>)</text>\n";
   const double bw = pw / kBins;
   for (int k = 0; k < 2; ++k)
     for (int b = 0; b < kBins; ++b) {
@@ -339,6 +340,70 @@ void write_series_svg(const std::filesystem::path& path, const std::string& titl
   }
   s << "</svg>\n";
   write_text_atomically(path, s.str());
+}
+
+void write_batch_report_html(const std::filesystem::path& path, const BatchReport& data) {
+  const auto folder = path.parent_path();
+  for (const BatchImage& im : data.images) {
+    if (im.panel_png.empty()) continue;
+    if (im.panel_png.is_absolute())
+      fail_file(path, "image path " + im.panel_png.string() + " is absolute; the report needs paths relative to its folder");
+    if (!std::filesystem::is_regular_file(folder / im.panel_png))
+      fail_file(path, "image " + im.panel_png.string() + " (of " + im.name + ") does not exist beside the report");
+  }
+  std::vector<const BatchImage*> order;
+  std::vector<ReportImage> scored;  // for the histogram: label 1 = flagged
+  std::size_t flagged = 0, failed = 0;
+  for (const BatchImage& im : data.images) {
+    order.push_back(&im);
+    if (!im.score) {
+      ++failed;
+      continue;
+    }
+    const bool anomalous = im.anomalous.value_or(false);
+    flagged += anomalous;
+    ReportImage r;
+    r.score = *im.score;
+    r.label = anomalous ? 1 : 0;
+    scored.push_back(r);
+  }
+  // Highest score first; images that could not be scored last, in input order.
+  std::stable_sort(order.begin(), order.end(), [](const BatchImage* a, const BatchImage* b) {
+    if (a->score.has_value() != b->score.has_value()) return a->score.has_value();
+    return a->score && *a->score > *b->score;
+  });
+  std::ostringstream h;
+  const std::string title = "splatpose detect: " + data.model;
+  h << "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>" << escape(title)
+    << "</title>\n<style>\nbody{font-family:sans-serif;margin:1.5em;color:#222}table{border-collapse:collapse}"
+       "td,th{border:1px solid #ccc;padding:4px 8px;text-align:left;vertical-align:top}th{background:#f3f3f3}"
+       "td.flag{color:#c0392b;font-weight:bold}td.num{text-align:right}\n</style>\n</head>\n<body>\n<h1>"
+    << escape(title) << "</h1>\n<p>" << data.images.size() << " images: " << flagged << " anomalous, "
+    << scored.size() - flagged << " good, " << failed << " not scored.";
+  if (std::isnan(data.threshold))
+    h << " No threshold: no verdicts.";
+  else
+    h << " Threshold " << score(data.threshold) << " (score &ge; threshold = anomalous).";
+  h << "</p>\n";
+  if (!scored.empty()) h << svg_histogram(scored, data.threshold, "good", "anomalous");
+  h << "<h2>Images, highest score first</h2>\n<table><tr><th>image</th><th>score</th><th>verdict</th><th>panel</th></tr>\n";
+  for (const BatchImage* im : order) {
+    h << "<tr><td>" << escape(im->name) << "</td>";
+    if (!im->score) {
+      h << "<td>-</td><td class=\"flag\">not scored: " << escape(im->error) << "</td><td></td></tr>\n";
+      continue;
+    }
+    const bool anomalous = im->anomalous.value_or(false);
+    const char* verdict = !im->anomalous ? "-" : anomalous ? "anomalous" : "good";
+    h << "<td class=\"num\">" << score(*im->score) << "</td><td" << (anomalous ? " class=\"flag\"" : "") << ">"
+      << verdict << "</td><td>";
+    if (!im->panel_png.empty())
+      h << "<a href=\"" << url_of(im->panel_png) << "\"><img src=\"" << url_of(im->panel_png) << "\" alt=\"panel\" width=\""
+        << (anomalous ? 680 : 340) << "\"></a>";
+    h << "</td></tr>\n";
+  }
+  h << "</table>\n</body>\n</html>\n";
+  write_text_atomically(path, h.str());
 }
 
 }  // namespace splatpose::metrics

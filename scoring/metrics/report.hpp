@@ -4,6 +4,7 @@
 #include <array>
 #include <filesystem>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -38,6 +39,23 @@ struct ReportData {
 // and a table of all images. Error naming `path` if an image path is absolute or names a file
 // that does not exist beside the report (write the images first), or a curve is malformed.
 void write_report_html(const std::filesystem::path& path, const ReportData& data);
+
+// detect --report: one HTML page over a batch without ground truth: counts, a histogram
+// of the scores against the threshold, and every image by score with its panel. Paths
+// relative to the report's folder; Error naming `path` when a panel is absolute or missing.
+struct BatchImage {
+  std::string name;
+  std::optional<double> score;      // absent: not scored (`error` says why)
+  std::optional<bool> anomalous;    // absent: no threshold
+  std::string error;
+  std::filesystem::path panel_png;  // empty: none
+};
+struct BatchReport {
+  std::string model;
+  double threshold = 0;  // in the scores' units; NaN: none
+  std::vector<BatchImage> images;
+};
+void write_batch_report_html(const std::filesystem::path& path, const BatchReport& data);
 
 // A standalone SVG of one or more series against a shared x (e.g. training loss and PSNR
 // against the iteration), one panel per series, each y axis scaled to its data. Written
