@@ -220,3 +220,21 @@ TEST(MetricsReport, BatchReportOrdersByScore) {
   EXPECT_THROW(write_batch_report_html(dir / "report2.html", r), Error);
   EXPECT_FALSE(fs::exists(dir / "report2.html"));
 }
+
+// The rig: centres by hand. x 0..1, y 0..0.5, z 0..1: span 1, views 156 px at x 12 and 192,
+// y 32; from above the centre (0.5, 0.25) is at (90, 110).
+TEST(MetricsReport, RigShowsReferencesAndLocalisedQueries) {
+  const fs::path dir = testkit::temp_dir("metrics_report_rig");
+  ReportData d = make_report(dir);
+  d.cameras = {{{0, 0, 0}, "reference"}, {{1, 0, 1}, "reference"}, {{0.5, 0.5, 0.5}, "pnp"}};
+  write_report_html(dir / "report.html", d);
+  const std::string html = slurp(dir / "report.html");
+  const std::size_t rig = html.find("<svg class=\"rig\"");
+  ASSERT_NE(rig, std::string::npos);
+  const std::string svg = html.substr(rig, html.find("</svg>", rig) - rig);
+  EXPECT_EQ(attributes(svg, "<circle", "cx").size(), 6u);  // three cameras in each view
+  EXPECT_NE(svg.find("cx=\"12.0\" cy=\"149.0\" r=\"2\" fill=\"#999\""), std::string::npos) << svg;
+  EXPECT_NE(svg.find("cx=\"90.0\" cy=\"71.0\" r=\"3\" fill=\"#27ae60\""), std::string::npos) << svg;
+  // From the side (x, z): the reference at (1, 1) is the top right corner of the second view.
+  EXPECT_NE(svg.find("cx=\"348.0\" cy=\"32.0\""), std::string::npos) << svg;
+}

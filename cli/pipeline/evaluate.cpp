@@ -261,6 +261,15 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
   // The report shows pred_score, where the threshold is 0.5.
   report.threshold = scale ? 0.5 : NAN;
   report.worst_count = options.report_examples;
+  for (const ReferenceView& v : object.references) {
+    const Eigen::Vector3d c = v.cam_from_world.center();
+    report.cameras.push_back({{c.x(), c.y(), c.z()}, "reference"});
+  }
+  for (const Detection& d : detections)
+    if (d.pose.status != "failed") {
+      const Eigen::Vector3d c = d.pose.cam_from_world.center();
+      report.cameras.push_back({{c.x(), c.y(), c.z()}, d.pose.status});
+    }
   // The report picks its worst cases itself; every image it may show lies beside it.
   auto rel = [&](const fs::path& p) { return p.empty() ? p : fs::relative(p, options.out); };
   for (const Scored& s : scored) {

@@ -181,6 +181,45 @@ std::string svg_histogram(const std::vector<ReportImage>& images, double thresho
   return s.str();
 }
 
+// The camera rig from above (x, y) and from the side (x, z), one scale for both so the
+// shapes are true; references grey, queries coloured by pose status.
+std::string svg_rig(const std::vector<ReportData::Camera>& cameras) {
+  constexpr double W = 360, H = 220, M = 24, size = W / 2 - M;  // two square views side by side
+  double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
+  for (const auto& c : cameras)
+    for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], c.centre[std::size_t(a)]), hi[a] = std::max(hi[a], c.centre[std::size_t(a)]);
+  double span = 1e-9;
+  for (int a = 0; a < 3; ++a) span = std::max(span, hi[a] - lo[a]);
+  const auto colour = [](const std::string& kind) {
+    return kind == "reference" ? "#999" : kind == "pnp" ? "#27ae60" : kind == "given" ? "#2c6fbb" : "#e67e22";
+  };
+  std::ostringstream s;
+  s.setf(std::ios::fixed);
+  s.precision(1);
+  s << "<svg class=\"rig\" xmlns=\"http://www.w3.org/2000/svg\" width=\"" << W << "\" height=\"" << H
+    << "\" role=\"img\" aria-label=\"camera rig\">\n<text x=\"" << W / 2
+    << "\" y=\"18\" text-anchor=\"middle\" font-weight=\"bold\">Cameras: references <tspan fill=\"#999\">&#9679;</tspan>, "
+       "queries <tspan fill=\"#27ae60\">&#9679;</tspan> pnp <tspan fill=\"#e67e22\">&#9679;</tspan> fallback</text>\n";
+  const char* names[2] = {"from above (x, y)", "from the side (x, z)"};
+  for (int view = 0; view < 2; ++view) {
+    const double ox = M / 2 + view * (W / 2), oy = 32;
+    const int b = view == 0 ? 1 : 2;  // the second axis of this view
+    s << "<rect x=\"" << ox << "\" y=\"" << oy << "\" width=\"" << size << "\" height=\"" << size
+      << "\" fill=\"none\" stroke=\"#ccc\"/><text x=\"" << ox + size / 2 << "\" y=\"" << oy + size + 16
+      << "\" text-anchor=\"middle\" font-size=\"11\">" << names[view] << "</text>\n";
+    const double cx = (lo[0] + hi[0]) / 2, cb = (lo[b] + hi[b]) / 2;
+    for (const auto& c : cameras) {
+      const double px = ox + size / 2 + (c.centre[0] - cx) / span * size;
+      const double py = oy + size / 2 - (c.centre[std::size_t(b)] - cb) / span * size;
+      s << "<circle cx=\"" << px << "\" cy=\"" << py << "\" r=\"" << (c.kind == "reference" ? 2 : 3) << "\" fill=\""
+        << colour(c.kind) << "\"/>";
+    }
+    s << "\n";
+  }
+  s << "</svg>\n";
+  return s.str();
+}
+
 std::string worst_table(const std::vector<const ReportImage*>& rows, double threshold) {
   if (rows.empty()) return "<p>none</p>\n";
   std::ostringstream s;
@@ -277,7 +316,7 @@ void write_report_html(const std::filesystem::path& path, const ReportData& data
                 "true-positive rate", true)
     << svg_plot("PRO (AUPRO " + metric(data.aupro) + ")", data.pro, pro_limit, "false-positive rate (pixels)",
                 "per-region overlap", false)
-    << svg_histogram(data.images, data.threshold) << "</div>\n";
+    << svg_histogram(data.images, data.threshold) << (data.cameras.empty() ? "" : svg_rig(data.cameras)) << "</div>\n";
 
   h << "<h2>Worst false positives</h2>\n<p>The highest-scored good images.</p>\n"
     << worst_table(worst_fp, data.threshold);

@@ -29,6 +29,14 @@ struct ReportData {
   std::vector<ReportImage> images;                        // every test image
   double threshold = 0;                                   // NaN: no threshold known
   int worst_count = 6;  // how many false positives / false negatives to show
+  // Camera centres in world coordinates (z up): the references the model was trained from
+  // and each query where it was localised (status "pnp", "fallback", "given"); drawn from
+  // above and from the side. Empty: no rig plot.
+  struct Camera {
+    std::array<double, 3> centre;
+    std::string kind;  // "reference" or the query's pose status
+  };
+  std::vector<Camera> cameras;
 };
 
 // Writes the report atomically: the metrics table (overall and per type), the ROC and PRO
