@@ -14,6 +14,8 @@
 #include "engine/dataset/madsim.hpp"
 #include "engine/vk/device_info.hpp"
 #include "cli/pipeline/detector.hpp"
+#include "engine/core/stopwatch.hpp"
+#include "splatpose/inspector.hpp"
 
 namespace splatpose::cli {
 
@@ -37,12 +39,72 @@ static void add_gpu_passes(std::map<std::string, std::vector<double>>& t, const 
   for (const auto& [name, ms] : per_pass) t[prefix + name].push_back(ms);
 }
 
+// The queries bench times: evenly spread over the (type-ordered) queries, so every type is
+// represented.
+static void pick_queries(const MadSimObject& object, int n, std::vector<fs::path>& paths, std::vector<std::string>& names) {
+  n = std::min<int>(n, int(object.queries.size()));
+  for (int k = 0; k < n; ++k) {
+    const QueryImage& q = object.queries[std::size_t(k) * object.queries.size() / n];
+    paths.push_back(q.image_path);
+    names.push_back(q.name);
+  }
+}
+
+// --warm: what a line-side program sees through splatpose::Inspector: the cold start (open
+// the model: device, pipelines, index, CNN; then the first image) beside the warm
+// per-query stages after the warm-up.
+static json warm_bench(const std::string& model, const std::string& data, const InspectorOptions& io, int queries,
+                       int warmup) {
+  const pipeline::ModelInfo info = pipeline::read_model_info(model);
+  LoadOptions load;
+  load.size = std::max(info.camera.width, info.camera.height);
+  const MadSimObject object = open_madsim(data, load);
+  if (object.queries.empty()) fail_file(fs::path(data) / "test", "has no query images");
+  std::vector<fs::path> paths;
+  std::vector<std::string> names;
+  pick_queries(object, 1 + warmup + queries, paths, names);
+  auto t0 = Clock::now();
+  Inspector inspector(model, io);
+  const double open_ms = ms_since(t0);
+  t0 = Clock::now();
+  inspector.detect(paths[0], names[0]);
+  const double first_ms = ms_since(t0);
+  std::map<std::string, std::vector<double>> t;
+  for (std::size_t k = 1; k < paths.size(); ++k) {
+    t0 = Clock::now();
+    const Inspection r = inspector.detect(paths[k], names[k]);
+    const double wall = ms_since(t0);
+    if (k <= std::size_t(warmup)) continue;
+    t["localize"].push_back(r.localize_ms);
+    if (r.scored) t["render"].push_back(r.render_ms), t["score"].push_back(r.score_ms);
+    t["total"].push_back(r.total_ms);
+    t["call"].push_back(wall);  // detect() as the caller sees it, decoding included
+  }
+  json per_query = json::object();
+  for (const char* key : {"localize", "render", "score", "total", "call"}) {
+    std::vector<double> v = t[key];
+    json sj = summary(v);
+    if (!v.empty()) {
+      std::sort(v.begin(), v.end());
+      sj["p50"] = v[v.size() / 2];
+      sj["p99"] = v[std::min(v.size() - 1, std::size_t(std::ceil(0.99 * double(v.size()))) - 1)];
+    }
+    per_query[key] = sj;
+  }
+  return {{"mode", "warm: splatpose::Inspector"},
+          {"object", info.object},
+          {"image_size", {info.camera.width, info.camera.height}},
+          {"cold_ms", {{"open_model", open_ms}, {"first_query", first_ms}, {"total", open_ms + first_ms}}},
+          {"per_query_ms", per_query}};
+}
+
 static void add_bench_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
     std::string data, model, out, weights;
     int queries = 20;
     int warmup = 2;
     pipeline::DetectorOptions detector;
+    bool warm = false;
   };
   auto o = std::make_shared<Opts>();
   auto* cmd = app.add_subcommand("bench", "Per-stage timings of detect (mean, p95) and of training, as JSON");
@@ -54,8 +116,18 @@ static void add_bench_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_option("--localizer", o->detector.localizer.method, "inprocess (default) or colmap")
       ->check(CLI::IsMember({"inprocess", "colmap"}));
   cmd->add_option("--weights", o->weights, "CNN weights");
+  cmd->add_flag("--warm", o->warm,
+                "time through splatpose::Inspector: the cold start (open the model, first query) beside warm "
+                "per-query stages (p50, p95, p99)");
   cmd->callback([o, &global, &action] {
     action = [o, &global] {
+      if (o->warm) {
+        const json j = warm_bench(o->model, o->data, InspectorOptions{global.device, o->weights, {}, {}}, o->queries,
+                                  o->warmup);
+        if (o->out.empty()) std::cout << json_text(j);
+        else write_text_atomically(o->out, json_text(j));
+        return 0;
+      }
       o->detector.weights = o->weights;
       gpu::Context ctx(global.context_options());
       pipeline::Detector detector(ctx, o->model, o->detector);
@@ -63,15 +135,10 @@ static void add_bench_verb(CLI::App& app, const GlobalOptions& global, Action& a
       load.size = std::max(detector.model().camera.width, detector.model().camera.height);
       const MadSimObject object = open_madsim(o->data, load);
       if (object.queries.empty()) fail_file(fs::path(o->data) / "test", "has no query images");
-      // Evenly spread over the (type-ordered) queries, so every type is represented.
       std::vector<fs::path> paths;
       std::vector<std::string> names;
-      const int n = std::min<int>(o->queries + o->warmup, int(object.queries.size()));
-      for (int k = 0; k < n; ++k) {
-        const QueryImage& q = object.queries[std::size_t(k) * object.queries.size() / n];
-        paths.push_back(q.image_path);
-        names.push_back(q.name);
-      }
+      pick_queries(object, o->queries + o->warmup, paths, names);
+      const int n = int(paths.size());
       std::map<std::string, std::vector<double>> t;
       std::map<std::string, int> status;
       for (int k = 0; k < n; ++k) {

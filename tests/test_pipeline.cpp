@@ -823,6 +823,17 @@ TEST_F(Pipeline, BenchPrintsStageTimings) {
     EXPECT_GE(j["per_query_ms"][stage]["p95"].get<double>(), j["per_query_ms"][stage]["median"].get<double>()) << stage;
   }
   EXPECT_TRUE(j["training"]["train"]["stage_ms_per_iteration"].is_object());
+  // --warm: through splatpose::Inspector, the cold start beside the warm queries.
+  r = run_cli({"--quiet", "bench", "--data", obj().string(), "--model", model().string(), "--out",
+               (*root_ / "bench_warm.json").string(), "--queries", "3", "--warmup", "1", "--warm"}, 300);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto w = read_json(*root_ / "bench_warm.json");
+  EXPECT_GT(w["cold_ms"]["open_model"].get<double>(), 0.0) << w.dump();
+  EXPECT_GT(w["cold_ms"]["first_query"].get<double>(), 0.0) << w.dump();
+  for (const char* stage : {"localize", "render", "score", "total", "call"}) {
+    EXPECT_EQ(w["per_query_ms"][stage]["n"].get<int>(), 3) << stage << ": " << w.dump();
+    EXPECT_LE(w["per_query_ms"][stage]["p50"].get<double>(), w["per_query_ms"][stage]["p99"].get<double>()) << stage;
+  }
   // The device passes of the render and the scorer, each inside its stage's wall time
   // (over the same queries: both are recorded only for scored ones).
   if (!testkit::context().info().timestamps) GTEST_SKIP() << "device has no timestamps";
