@@ -6,6 +6,7 @@
 #include <cstring>
 #include <nlohmann/json.hpp>
 
+#include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
 #include "engine/vk/commands.hpp"
 #include "engine/vk/device_info.hpp"
@@ -13,6 +14,7 @@
 
 using namespace splatpose;
 using namespace splatpose::gpu;
+namespace fs = std::filesystem;
 
 namespace {
 
@@ -334,6 +336,56 @@ TEST_F(Engine, ValidationMessagesAreCaptured) {
   auto messages = ctx().take_validation_messages();
   ASSERT_FALSE(messages.empty()) << "the validation layer's messages do not reach the test";
   EXPECT_NE(messages[0].find("maxSets"), std::string::npos) << messages[0];
+}
+
+}  // namespace
+
+namespace {
+
+// A foreign, truncated or corrupt pipeline cache file is an empty cache: the context opens,
+// kernels build and run (validation on), and the header check tells the files apart.
+TEST(EnginePipelineCache, ForeignOrCorruptFilesAreAnEmptyCache) {
+  const auto dir = testkit::temp_dir("pipeline_cache");
+  vk::PhysicalDeviceProperties props = testkit::context().physical_device().getProperties();
+  std::vector<std::uint8_t> header(64, 0xAB);
+  const std::uint32_t words[4] = {32, VK_PIPELINE_CACHE_HEADER_VERSION_ONE, props.vendorID, props.deviceID};
+  std::memcpy(header.data(), words, sizeof words);
+  std::memcpy(header.data() + 16, props.pipelineCacheUUID.data(), VK_UUID_SIZE);
+  EXPECT_TRUE(pipeline_cache_header_matches(header, props));
+  std::vector<std::uint8_t> other = header;
+  other[8] ^= 1;  // another vendor
+  EXPECT_FALSE(pipeline_cache_header_matches(other, props));
+  other = header;
+  other[20] ^= 1;  // another driver build
+  EXPECT_FALSE(pipeline_cache_header_matches(other, props));
+  EXPECT_FALSE(pipeline_cache_header_matches(std::vector<std::uint8_t>(header.begin(), header.begin() + 31), props));
+
+  const fs::path file = pipeline_cache_file(dir, props);
+  EXPECT_EQ(file.parent_path(), dir);
+  for (const std::vector<std::uint8_t>& bytes : {other, header, std::vector<std::uint8_t>{1, 2, 3}}) {
+    write_file_atomically(file, bytes);
+    ContextOptions o;
+    o.validation = true;
+    o.pipeline_cache_dir = dir;
+    Context c(o);
+    EXPECT_EQ(c.pipeline_cache().path(), file);
+    if (bytes != header) {
+      EXPECT_EQ(c.pipeline_cache().loaded_bytes(), 0u) << "only a matching file loads";
+    }
+    Kernel k(c, {"uniform_window", spirv::testing_uniform_window, 2, 4, {}, /*uniform_bindings=*/1u});
+    const std::vector<float> x(256, 1.5f);
+    Buffer bx = upload(c, x, "x"), by(c, 256 * 4, "y");
+    Commands cmd(c);
+    cmd.dispatch(k, {&bx, &by}, std::uint32_t(256), {4, 1, 1});
+    cmd.submit_and_wait();
+    EXPECT_EQ(by.download<float>(256)[7], 3.0f);
+    EXPECT_TRUE(c.take_validation_messages().empty());
+  }
+  // An in-memory cache reads and writes nothing.
+  ContextOptions none;
+  none.pipeline_cache_dir.clear();
+  Context c(none);
+  EXPECT_TRUE(c.pipeline_cache().path().empty());
 }
 
 }  // namespace

@@ -99,11 +99,15 @@ Context::Context(const ContextOptions& options) : validation_(options.validation
   queue_ = vk::raii::Queue(device_, queue_family_, 0);
   command_pool_ = vk::raii::CommandPool(
       device_, vk::CommandPoolCreateInfo(vk::CommandPoolCreateFlagBits::eResetCommandBuffer, queue_family_));
-  spdlog::debug("Vulkan device: {}", info_.name);
+  pipeline_cache_.emplace(device_, physical_device_.getProperties(), options.pipeline_cache_dir);
+  spdlog::debug("Vulkan device: {}; pipeline cache {} ({} bytes loaded)", info_.name,
+                pipeline_cache_->path().empty() ? std::string("in memory") : pipeline_cache_->path().string(),
+                pipeline_cache_->loaded_bytes());
 }
 
 Context::~Context() {
   if (*device_) device_.waitIdle();
+  if (pipeline_cache_) pipeline_cache_->save();
 }
 
 void Context::run_now(const std::function<void(const vk::raii::CommandBuffer&)>& record) const {

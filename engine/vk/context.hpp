@@ -1,13 +1,16 @@
 #pragma once
 // One Vulkan device opened for compute: instance, device, queue, command pool, and the
 // validation-layer messages when validation is on. Everything else in engine/ borrows it.
+#include <filesystem>
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "engine/vk/device_info.hpp"
+#include "engine/vk/pipeline_cache.hpp"
 #include "engine/vk/vk.hpp"
 
 namespace splatpose::gpu {
@@ -21,6 +24,8 @@ struct ContextOptions {
   // fallbacks on a device that has everything, and a user can rule out a driver's
   // optional path (`splatpose --core-features`).
   bool core_features_only = false;
+  // Where compiled pipelines persist between runs (pipeline_cache.hpp); empty: in memory only.
+  std::filesystem::path pipeline_cache_dir = default_pipeline_cache_dir();
 };
 
 class Context {
@@ -40,6 +45,8 @@ class Context {
   const vk::raii::Queue& queue() const { return queue_; }
   std::uint32_t queue_family() const { return queue_family_; }
   const vk::raii::CommandPool& command_pool() const { return command_pool_; }
+  // Every kernel's pipeline is created through this; saved to disk when the context ends.
+  const PipelineCache& pipeline_cache() const { return *pipeline_cache_; }
 
   // Records `record` into a one-time command buffer, submits it and waits.
   void run_now(const std::function<void(const vk::raii::CommandBuffer&)>& record) const;
@@ -67,6 +74,7 @@ class Context {
   vk::raii::Queue queue_{nullptr};
   std::uint32_t queue_family_ = 0;
   vk::raii::CommandPool command_pool_{nullptr};
+  std::optional<PipelineCache> pipeline_cache_;
 };
 
 }  // namespace splatpose::gpu

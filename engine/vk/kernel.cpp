@@ -64,7 +64,8 @@ Kernel::Kernel(const Context& ctx, KernelDesc desc) : desc_(std::move(desc)) {
     vk::SpecializationInfo spec(entries, vk::ArrayProxyNoTemporaries<const std::uint32_t>(desc_.spec));
     vk::PipelineShaderStageCreateInfo stage({}, vk::ShaderStageFlagBits::eCompute, *module_, "main",
                                             desc_.spec.empty() ? nullptr : &spec);
-    pipeline_ = vk::raii::Pipeline(ctx.device(), nullptr, vk::ComputePipelineCreateInfo({}, stage, *layout_));
+    pipeline_ = vk::raii::Pipeline(ctx.device(), ctx.pipeline_cache().get(),
+                                   vk::ComputePipelineCreateInfo({}, stage, *layout_));
   } catch (const vk::SystemError& e) {
     throw Error("kernel " + desc_.name + ": pipeline creation failed (" + e.what() + ")");
   }
