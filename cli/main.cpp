@@ -1,5 +1,6 @@
 // splatpose: one binary, one verb per stage (see README and cli.md).
-// Exit codes: 0 success, 1 runtime failure (one line on stderr), 2 usage error.
+// Exit codes: 0 success, 1 runtime failure (one line on stderr), 2 usage error, 3 an
+// anomaly found by detect --fail-on-anomaly.
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 

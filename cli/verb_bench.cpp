@@ -86,8 +86,12 @@ static json warm_bench(const std::string& model, const std::string& data, const 
     json sj = summary(v);
     if (!v.empty()) {
       std::sort(v.begin(), v.end());
-      sj["p50"] = v[v.size() / 2];
-      sj["p99"] = v[std::min(v.size() - 1, std::size_t(std::ceil(0.99 * double(v.size()))) - 1)];
+      // Nearest rank, as summary()'s p95 and serve's /metrics.
+      const auto rank = [&](double q) {
+        return v[std::clamp<std::size_t>(std::size_t(std::ceil(q * double(v.size()))), 1, v.size()) - 1];
+      };
+      sj["p50"] = rank(0.5);
+      sj["p99"] = rank(0.99);
     }
     per_query[key] = sj;
   }
@@ -122,6 +126,8 @@ static void add_bench_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->callback([o, &global, &action] {
     action = [o, &global] {
       if (o->warm) {
+        if (o->detector.localizer.method != "inprocess")
+          throw Error("bench --warm times splatpose::Inspector, which localises in process: drop --localizer colmap");
         const json j = warm_bench(o->model, o->data, InspectorOptions{global.device, o->weights, {}, {}}, o->queries,
                                   o->warmup);
         if (o->out.empty()) std::cout << json_text(j);

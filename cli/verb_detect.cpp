@@ -79,6 +79,7 @@ static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& 
         b.name = d.name;
         b.error = d.error;
         if (d.scored) b.score = scale ? scale->pred_score(d.map.score) : d.map.score;
+        if (d.scored) b.raw = d.map.score;
         if (d.scored && scale) b.anomalous = scale->anomalous(d.map.score);
         if (!written.panel.empty()) b.panel_png = fs::relative(written.panel, o->out);
         anomalous += d.scored && scale && scale->anomalous(d.map.score);

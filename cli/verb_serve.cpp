@@ -1,10 +1,15 @@
 // splatpose serve: one model kept warm (device, pipelines, matcher index, model), answering
 // requests through splatpose::Inspector: JSON lines on stdin/stdout, or HTTP (--listen).
 #include <spdlog/spdlog.h>
+#include <poll.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
+#include <cmath>
+#include <string_view>
+#include <utility>
 #include <condition_variable>
 #include <csignal>
 #include <fstream>
@@ -32,8 +37,8 @@ namespace fs = std::filesystem;
 std::atomic<bool> g_stop{false};  // lock-free: set from the signal handler
 void on_stop(int) { g_stop = true; }
 
-// SIGTERM and SIGINT end the service after the request in progress; without SA_RESTART a
-// read waiting for the next request returns at once.
+// SIGTERM and SIGINT end the service after the request in progress (the loops below look at
+// g_stop between requests and at least every 200 ms while waiting).
 void install_stop_handlers() {
   struct sigaction sa {};
   sa.sa_handler = on_stop;
@@ -41,6 +46,15 @@ void install_stop_handlers() {
   sa.sa_flags = 0;
   sigaction(SIGTERM, &sa, nullptr);
   sigaction(SIGINT, &sa, nullptr);
+}
+
+// A request's name labels its output files under --out: a relative path that stays there.
+bool safe_name(const std::string& name) {
+  const fs::path p(name);
+  if (name.empty() || p.is_absolute()) return false;
+  for (const fs::path& part : p)
+    if (part == ".." || part == "." || part.empty()) return false;
+  return true;
 }
 
 // One request line -> one response line; never throws for a bad request.
@@ -56,6 +70,8 @@ json answer(Inspector& inspector, const std::string& line, long number) {
     return {{"id", id}, {"error", "request " + std::to_string(number) + ": needs \"image\": \"PATH\""}};
   const std::string image = request["image"].get<std::string>();
   const std::string name = request.contains("name") && request["name"].is_string() ? request["name"].get<std::string>() : "";
+  if (!name.empty() && !safe_name(name))
+    return {{"id", id}, {"error", "request " + std::to_string(number) + ": \"name\" must be a relative path without . or .."}};
   json response = {{"id", id}};
   try {
     const Inspection r = inspector.detect(image, name);
@@ -119,7 +135,11 @@ class Metrics {
     for (const auto& [stage, v] : samples_) {
       std::vector<double> sorted = v;
       std::sort(sorted.begin(), sorted.end());
-      const auto at = [&](double q) { return sorted[std::min(sorted.size() - 1, std::size_t(q * double(sorted.size())))]; };
+      // Nearest rank, as bench and load_serve.py: the smallest value with at least q of the samples at or below it.
+      const auto at = [&](double q) {
+        const auto rank = std::size_t(std::ceil(q * double(sorted.size())));
+        return sorted[std::clamp<std::size_t>(rank, 1, sorted.size()) - 1];
+      };
       j["latency_ms"][stage] = {{"count", sorted.size()}, {"p50", at(0.5)}, {"p95", at(0.95)}, {"p99", at(0.99)}};
     }
     return j;
@@ -136,7 +156,7 @@ class Metrics {
 std::string extension_of(const std::string& bytes) {
   if (bytes.rfind("\x89PNG", 0) == 0) return ".png";
   if (bytes.rfind("\xff\xd8", 0) == 0) return ".jpg";
-  if (bytes.rfind("II*", 0) == 0 || bytes.rfind("MM\0*", 0) == 0) return ".tif";
+  if (bytes.rfind(std::string_view("II*\0", 4), 0) == 0 || bytes.rfind(std::string_view("MM\0*", 4), 0) == 0) return ".tif";
   return ".png";  // anything else fails to decode, with the reader's message
 }
 
@@ -150,8 +170,10 @@ int serve_http(Inspector& inspector, const std::string& model, const std::string
   if (port < 0 || port > 65535) throw Error("serve --listen: '" + listen + "' is not HOST:PORT");
   const std::string host = listen.substr(0, colon);
 
-  const fs::path scratch = fs::temp_directory_path() / ("splatpose-serve-" + std::to_string(::getpid()));
-  fs::create_directories(scratch);
+  // Posted images pass through a private folder (mode 0700) that goes when the service does.
+  std::string scratch_template = (fs::temp_directory_path() / "splatpose-serve-XXXXXX").string();
+  if (!::mkdtemp(scratch_template.data())) throw Error(scratch_template + ": cannot create a scratch folder");
+  const fs::path scratch = scratch_template;
   struct Cleanup {
     fs::path dir;
     ~Cleanup() {
@@ -166,6 +188,9 @@ int serve_http(Inspector& inspector, const std::string& model, const std::string
   // Handlers beyond the queue's capacity answer 503 at once; /health and /metrics never wait.
   server.new_task_queue = [queue_capacity] { return new httplib::ThreadPool(std::size_t(queue_capacity) + 3); };
   server.set_payload_max_length(std::size_t(256) << 20);
+  // One request per connection: an idle keep-alive connection would hold a worker thread,
+  // and /health, /metrics and the 503s need one free.
+  server.set_keep_alive_max_count(1);
   const auto reply = [](httplib::Response& res, int status, const json& body) {
     res.status = status;
     res.set_content(json_text(body, -1), "application/json");
@@ -190,14 +215,25 @@ int serve_http(Inspector& inspector, const std::string& model, const std::string
       res.set_header("Retry-After", "1");
       return reply(res, 503, {{"id", id}, {"error", "busy: the queue is full, retry later"}});
     }
-    queue.wait_turn(*ticket);
-    struct Leave {
+    struct Leave {  // made before waiting: the turn passes on whatever happens below
       TicketQueue& q;
       ~Leave() { q.leave(); }
     } leave{queue};
+    queue.wait_turn(*ticket);
     const std::string name = req.has_param("name") ? req.get_param_value("name") : "request-" + std::to_string(*ticket);
+    if (!safe_name(name)) {
+      metrics.count("bad_request");
+      return reply(res, 400, {{"id", id}, {"error", "name must be a relative path without . or .."}});
+    }
     const fs::path file = scratch / ("request-" + std::to_string(*ticket) + extension_of(req.body));
     json out = {{"id", id}};
+    struct Remove {
+      fs::path file;
+      ~Remove() {
+        std::error_code ec;
+        fs::remove(file, ec);
+      }
+    } remove{file};
     try {
       {
         std::ofstream f(file, std::ios::binary);
@@ -205,8 +241,6 @@ int serve_http(Inspector& inspector, const std::string& model, const std::string
         if (!f.flush()) throw Error(file.string() + ": cannot write the posted image");
       }
       const Inspection r = inspector.detect(file, name);
-      std::error_code ec;
-      fs::remove(file, ec);
       const json result = json::parse(r.json);
       for (const auto& [key, value] : result.items()) out[key] = value;
       if (r.scored) {
@@ -277,13 +311,33 @@ static void add_serve_verb(CLI::App& app, const GlobalOptions& global, Action& a
       if (!o->listen.empty()) return serve_http(inspector, o->model, o->listen, o->queue);
       install_stop_handlers();
       spdlog::info("serve: {} ready, one JSON request per line on stdin", o->model);
-      std::string line;
       long number = 0, answered = 0;
-      while (!g_stop && std::getline(std::cin, line)) {
+      const auto handle = [&](const std::string& line) {
         ++number;
-        if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+        if (line.find_first_not_of(" \t\r") == std::string::npos) return;
         std::cout << json_text(answer(inspector, line, number), -1) << std::flush;
         ++answered;
+      };
+      // Lines are read with poll() and read(): a stop signal that arrives while the service
+      // waits for input is seen within 200 ms, never lost between a check and a blocking read.
+      std::string pending;
+      std::vector<char> chunk(1 << 16);
+      for (bool input = true; !g_stop;) {
+        if (const std::size_t nl = pending.find('\n'); nl != std::string::npos) {
+          const std::string line = pending.substr(0, nl);
+          pending.erase(0, nl + 1);
+          handle(line);
+          continue;
+        }
+        if (!input) {
+          if (!pending.empty()) handle(std::exchange(pending, {}));  // a last line without a newline
+          break;
+        }
+        pollfd in{STDIN_FILENO, POLLIN, 0};
+        if (::poll(&in, 1, 200) <= 0) continue;  // timeout or a signal: look at g_stop again
+        const ssize_t n = ::read(STDIN_FILENO, chunk.data(), chunk.size());
+        if (n > 0) pending.append(chunk.data(), std::size_t(n));
+        else if (n == 0 || errno != EINTR) input = false;
       }
       spdlog::info("serve: {} after {} requests", g_stop ? "stopped" : "end of input", answered);
       return 0;

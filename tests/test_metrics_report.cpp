@@ -209,9 +209,14 @@ TEST(MetricsReport, BatchReportOrdersByScore) {
   r.images.push_back({"low.png", 0.2, false, "", "panels/a.png"});
   r.images.push_back({"bad.png", std::nullopt, std::nullopt, "bad.png: not a PNG", ""});
   r.images.push_back({"high.png", 0.9, true, "", "panels/a.png"});
+  // Clamped scores tie at 1: the raw score ranks them.
+  r.images.push_back({"top-b.png", 1.0, true, "", "panels/a.png", 5.0});
+  r.images.push_back({"top-a.png", 1.0, true, "", "panels/a.png", 9.0});
   write_batch_report_html(dir / "report.html", r);
   const std::string html = slurp(dir / "report.html");
-  EXPECT_NE(html.find("3 images: 1 anomalous, 1 good, 1 not scored."), std::string::npos) << html;
+  EXPECT_NE(html.find("5 images: 3 anomalous, 1 good, 1 not scored."), std::string::npos) << html;
+  EXPECT_LT(html.find("top-a.png"), html.find("top-b.png"));
+  EXPECT_LT(html.find("top-b.png"), html.find("high.png"));
   EXPECT_LT(html.find("high.png"), html.find("low.png"));
   EXPECT_LT(html.find("low.png"), html.find("bad.png"));
   EXPECT_NE(html.find("not scored: bad.png: not a PNG"), std::string::npos);

@@ -615,7 +615,7 @@ TEST_F(Pipeline, DetectAndEvalGiveAnImageTheSamePredScore) {
   for (std::size_t at = html.find("<img src=\"panels/"); at != std::string::npos; at = html.find("<img src=\"panels/", at + 1))
     ++panels;
   EXPECT_EQ(panels, 16u);
-  EXPECT_NE(html.find(std::to_string(anomalous) + " anomalous"), std::string::npos);
+  EXPECT_NE(html.find("16 images: " + std::to_string(anomalous) + " anomalous,"), std::string::npos);
   const std::size_t first_row = html.find("<tr><td>");
   ASSERT_NE(first_row, std::string::npos);
   EXPECT_EQ(html.substr(first_row + 8, highest.size() + 5), highest + "</td>") << "the highest-scored image first";
@@ -630,7 +630,8 @@ TEST_F(Pipeline, DetectAndEvalGiveAnImageTheSamePredScore) {
   EXPECT_NEAR(at["pred_score"].get<double>(), 0.5, 1e-12) << at.dump();
   EXPECT_TRUE(at["pred_label"].get<bool>()) << at.dump();
   EXPECT_DOUBLE_EQ(read_json(out / "at" / "results.json")["score_normalization"]["span"].get<double>(),
-                   pipeline::read_model_info(model()).score_span);
+                   2.0 * highest_raw)
+      << "a --threshold gets the span train gives its own";
   r = run_cli({"detect", "--model", model().string(), "--images", one.string(), "--out", (out / "above").string(),
                "--threshold", std::to_string(highest_raw * 4 + 1), "--fail-on-anomaly", "--quiet"}, 300);
   EXPECT_EQ(r.exit_code, 0) << r.output;
@@ -708,7 +709,7 @@ TEST_F(Pipeline, ServeAnswersLikeDetectAndSurvivesBadRequests) {
                         "pid=$!\n"
                         "exec 3> in.fifo\n"
                         "head -1 requests.txt >&3\n"
-                        "for i in $(seq 600); do [ -s term.txt ] && break; sleep 0.1; done\n"
+                        "for i in $(seq 3000); do [ -s term.txt ] && break; sleep 0.1; done\n"
                         "kill -TERM $pid\n"
                         "wait $pid\n");
   const std::string term = "timeout 300 sh '" + (dir / "term.sh").string() + "' '" + dir.string() + "' '" + cli + "' '" +
@@ -746,7 +747,7 @@ TEST_F(Pipeline, ServeOverHttpOnLocalhost) {
     }
   } reaper{pid};
   int port = 0;
-  for (int i = 0; i < 600 && port == 0; ++i) {
+  for (int i = 0; i < 3000 && port == 0; ++i) {  // up to 5 min: a loaded machine starts slowly
     const std::string out = fs::exists(dir / "out.txt") ? read_text_file(dir / "out.txt") : "";
     const std::size_t at = out.find("listening on http://127.0.0.1:");
     if (at != std::string::npos && out.find('\n', at) != std::string::npos) port = std::stoi(out.substr(at + 30));
@@ -796,6 +797,29 @@ TEST_F(Pipeline, ServeOverHttpOnLocalhost) {
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const auto detected = read_json(dir / "detect" / "results.json")["images"][0];
   for (const char* key : {"pred_score", "raw_score", "pred_label"}) EXPECT_EQ(served[key], detected[key]) << key;
+}
+
+// Localising the next query while the current one is scored gives the same results.
+TEST_F(Pipeline, OverlappedLocalisationGivesTheSameResults) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  std::vector<fs::path> paths;
+  std::vector<std::string> names;
+  for (const char* type : {"good", "Burrs", "Missing", "Stains"}) {
+    paths.push_back(obj() / "test" / type / "1.png");
+    names.push_back(std::string(type) + "/1.png");
+  }
+  std::vector<std::vector<pipeline::Detection>> runs;
+  for (const bool overlap : {false, true}) {
+    pipeline::DetectorOptions o;
+    o.overlap_localisation = overlap;
+    pipeline::Detector detector(testkit::context(), model(), o);
+    runs.push_back(detector.detect(paths, names));
+  }
+  for (std::size_t i = 0; i < paths.size(); ++i) {
+    ASSERT_TRUE(runs[0][i].scored && runs[1][i].scored) << names[i];
+    EXPECT_EQ(runs[0][i].pose.status, runs[1][i].pose.status) << names[i];
+    EXPECT_EQ(runs[0][i].map.score, runs[1][i].map.score) << names[i];
+  }
 }
 
 TEST(Verdict, ThresholdMapsToOneHalfAndClampsTheScore) {

@@ -14,7 +14,7 @@ target_include_directories(splatpose_inspector PUBLIC $<BUILD_INTERFACE:${CMAKE_
                                                       $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(splatpose_inspector PRIVATE splatpose_pipeline)
 set_target_properties(splatpose_inspector PROPERTIES OUTPUT_NAME splatpose EXPORT_NAME inspector
-                      VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
+                      VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}.${PROJECT_VERSION_MINOR})
 # Only the Inspector is exported: the static modules' symbols stay inside the library.
 target_link_options(splatpose_inspector PRIVATE -Wl,--exclude-libs,ALL)
 
@@ -26,7 +26,7 @@ install(EXPORT splatposeTargets NAMESPACE splatpose:: DESTINATION ${CMAKE_INSTAL
 include(CMakePackageConfigHelpers)
 configure_package_config_file(splatposeConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/splatposeConfig.cmake
                               INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/splatpose)
-# 0.x: a minor version may change the interface.
+# 0.x: a minor version may change the interface (and the soname is major.minor).
 write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/splatposeConfigVersion.cmake
                                  COMPATIBILITY SameMinorVersion)
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/splatposeConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/splatposeConfigVersion.cmake

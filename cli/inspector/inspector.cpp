@@ -1,5 +1,8 @@
 #include "splatpose/inspector.hpp"
 
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
 #include "cli/pipeline/detector.hpp"
 #include "cli/pipeline/results_json.hpp"
 #include "engine/core/json_text.hpp"
@@ -7,9 +10,19 @@
 
 namespace splatpose {
 
+// The library's log goes to stderr: a program's stdout is its own. (The CLI, which links
+// these objects too, has set its logger already.)
+static bool log_to_stderr() {
+  static const bool once = [] {
+    if (!spdlog::get("splatpose")) spdlog::set_default_logger(spdlog::stderr_color_mt("splatpose"));
+    return true;
+  }();
+  return once;
+}
+
 struct Inspector::Impl {
   Impl(const std::filesystem::path& model_dir, const InspectorOptions& o)
-      : options(o), ctx(context_options(o)), detector(ctx, model_dir, detector_options(o)) {}
+      : logging(log_to_stderr()), options(o), ctx(context_options(o)), detector(ctx, model_dir, detector_options(o)) {}
 
   static gpu::ContextOptions context_options(const InspectorOptions& o) {
     gpu::ContextOptions c;
@@ -23,6 +36,7 @@ struct Inspector::Impl {
     return d;
   }
 
+  bool logging;
   InspectorOptions options;
   gpu::Context ctx;
   pipeline::Detector detector;

@@ -5,6 +5,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <future>
+#include <tuple>
 #include <opencv2/imgproc.hpp>
 
 #include "engine/core/stopwatch.hpp"
@@ -58,27 +60,34 @@ Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const Mod
     : info_(info), options_(options), model_dir_(model_dir) {
   threshold_ = options.threshold ? options.threshold : info_.threshold;
   if (options.threshold)
-    scale_ = ScoreScale{*options.threshold, info_.threshold ? info_.score_span : default_score_span(*options.threshold)};
+    scale_ = ScoreScale{*options.threshold, default_score_span(*options.threshold)};
   else if (info_.threshold)
     scale_ = ScoreScale{*info_.threshold, info_.score_span};
   if (info_.map.colour_weight == 0.0f && !info_.map.subtract_p90)
     spdlog::warn("{}: the model predates the anomaly map's colour term; it is scored with the map it was "
                  "calibrated with (retrain it for the current scorer)",
                  model_json_path(model_dir).string());
-  stages_ = std::make_unique<Stages>(ctx, model_dir, info_, options);
-  // The threshold holds only for the weights it was calibrated with.
+  overlap_ = options.overlap_localisation.value_or(ctx.info().type != gpu::DeviceType::cpu);
+  // The threshold holds only for the weights it was calibrated with: the file hashed here
+  // is the file the scorer loads.
   weights_path_ = options.weights.empty() ? scoring::default_weights_path(info_.backbone) : options.weights;
-  weights_sha256_ = sha256_file_hex(weights_path_);
-  if (info_.weights_sha256.empty()) {
-    if (info_.threshold)
-      spdlog::warn("{}: records no weights hash (trained before splatpose 0.1.0 recorded it); scoring with {}",
-                   model_json_path(model_dir).string(), weights_path_.string());
-  } else if (info_.weights_sha256 != weights_sha256_) {
-    fail_file(model_json_path(model_dir),
-              "was calibrated with other " + info_.backbone + " weights (sha256 " + info_.weights_sha256.substr(0, 12) +
-                  "...) than " + weights_path_.string() + " (sha256 " + weights_sha256_.substr(0, 12) +
-                  "...): pass the weights it was trained with (--weights FILE), or retrain");
+  DetectorOptions stage_options = options;
+  std::error_code ec;
+  if (fs::is_regular_file(weights_path_, ec)) {  // else the scorer fails, naming where it looked
+    weights_sha256_ = sha256_file_hex(weights_path_);
+    if (info_.weights_sha256.empty()) {
+      if (info_.threshold)
+        spdlog::warn("{}: records no weights hash (written before model.json recorded one); scoring with {}",
+                     model_json_path(model_dir).string(), weights_path_.string());
+    } else if (info_.weights_sha256 != weights_sha256_) {
+      fail_file(model_json_path(model_dir),
+                "was calibrated with other " + info_.backbone + " weights (sha256 " + info_.weights_sha256.substr(0, 12) +
+                    "...) than " + weights_path_.string() + " (sha256 " + weights_sha256_.substr(0, 12) +
+                    "...): pass the weights it was trained with (--weights FILE), or retrain");
+    }
+    stage_options.weights = weights_path_;
   }
+  stages_ = std::make_unique<Stages>(ctx, model_dir, info_, stage_options);
   stages_->model.upload(splat::read_ply(point_cloud_path(model_dir)));
 }
 
@@ -160,17 +169,27 @@ std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, con
       d.localize_ms = share;
     }
   }
-  std::size_t done = 0;
-  for (std::size_t i : readable) {
-    Detection& d = out[i];
+  // In-process localisation (host) of the next query runs while the current one is
+  // rendered and scored (device).
+  const bool localize_here = !against && !given && options_.localizer.method != "colmap";
+  const bool overlap = localize_here && overlap_ && readable.size() > 1;
+  const auto localize = [this, &out](std::size_t i) {
     const auto t0 = Clock::now();
+    sfm::Localization l = stages_->localizer.localize(out[i].query);
+    return std::pair(std::move(l), ms_since(t0));
+  };
+  std::future<std::pair<sfm::Localization, double>> next;
+  if (overlap) next = std::async(std::launch::async, localize, readable.front());
+  std::size_t done = 0;
+  for (std::size_t k = 0; k < readable.size(); ++k) {
+    Detection& d = out[readable[k]];
     if (against) {
       d.pose.status = "given";
     } else if (given) {
       d.pose = given_pose(options_.given_poses, d.name);
-    } else if (options_.localizer.method != "colmap") {
-      d.pose = stages_->localizer.localize(d.query);
-      d.localize_ms = ms_since(t0);
+    } else if (localize_here) {
+      std::tie(d.pose, d.localize_ms) = overlap ? next.get() : localize(readable[k]);
+      if (overlap && k + 1 < readable.size()) next = std::async(std::launch::async, localize, readable[k + 1]);
     }
     const auto t1 = Clock::now();
     d.query = at_size(d.query, info_.camera);  // render and score at the 3DGS model's size

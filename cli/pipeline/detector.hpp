@@ -31,6 +31,10 @@ struct DetectorOptions {
   // scored against DIR/Burrs/3.png): the oracle that isolates the defect's own signal, e.g. against the
   // clean twins `synth --clean-twins` writes. Empty: render as usual.
   std::filesystem::path against;
+  // In a batch, localise the next query (host) while the current one is rendered and
+  // scored (device); the results are the same either way. Default: on a GPU, not on a CPU
+  // device, where both compete for the same cores (measured slower on lavapipe).
+  std::optional<bool> overlap_localisation;
   // Called by detect() after each image with (images done, images in the batch).
   std::function<void(std::size_t, std::size_t)> on_progress;
 };
@@ -61,8 +65,8 @@ class Detector {
   ~Detector();
   const ModelInfo& model() const { return info_; }
   std::optional<double> threshold() const { return threshold_; }
-  // How raw scores become pred_score: the threshold in use (--threshold or model.json's) at
-  // 0.5, with model.json's span (2 x a --threshold given without one). Absent without a threshold.
+  // How raw scores become pred_score: the threshold in use at 0.5, with model.json's span,
+  // or 2 x a --threshold given instead. Absent without a threshold.
   std::optional<ScoreScale> scale() const { return scale_; }
   // The weights file the scorer loaded and its SHA-256 (train records it in model.json).
   const std::filesystem::path& weights_path() const { return weights_path_; }
@@ -83,6 +87,7 @@ class Detector {
   std::optional<ScoreScale> scale_;
   std::filesystem::path model_dir_, weights_path_;
   std::string weights_sha256_;
+  bool overlap_ = false;
   std::unique_ptr<Stages> stages_;
 };
 

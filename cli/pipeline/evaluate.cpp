@@ -111,9 +111,10 @@ SubsetMetrics metrics_of(const std::vector<Scored>& all, const metrics::MapSet& 
 
 EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options) {
   DetectorOptions detector_options = options.detector;
-  std::unique_ptr<Progress> progress;  // made when the queries start
-  detector_options.on_progress = [&progress](std::size_t, std::size_t) {
-    if (progress) progress->step();
+  std::unique_ptr<Progress> progress;  // made at the first query: the total counts the readable ones
+  detector_options.on_progress = [&progress](std::size_t, std::size_t total) {
+    if (!progress) progress = std::make_unique<Progress>("eval:", total, "queries");
+    progress->step();
   };
   Detector detector(ctx, options.model, detector_options);
   const ModelInfo& info = detector.model();
@@ -137,7 +138,6 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     paths.push_back(q.image_path);
     names.push_back(q.name);
   }
-  progress = std::make_unique<Progress>("eval:", paths.size(), "queries");
   std::vector<Detection> detections = detector.detect(paths, names);
 
   metrics::MapSet set;
@@ -266,7 +266,7 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     report.cameras.push_back({{c.x(), c.y(), c.z()}, "reference"});
   }
   for (const Detection& d : detections)
-    if (d.pose.status != "failed") {
+    if (d.pose.status != "failed" && options.detector.against.empty()) {  // --against scores at no pose
       const Eigen::Vector3d c = d.pose.cam_from_world.center();
       report.cameras.push_back({{c.x(), c.y(), c.z()}, d.pose.status});
     }
@@ -278,7 +278,7 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     fs::create_directories(query.parent_path(), ec);
     fs::copy_file(object.root / s.name, query, fs::copy_options::overwrite_existing, ec);
     if (ec) fail_file(query, "cannot be written (" + ec.message() + ")");
-    report.images.push_back({s.name, s.type, s.pred, s.label, rel(query), rel(s.files.render), rel(s.files.heatmap),
+    report.images.push_back({s.name, s.type, s.pred, s.raw, s.label, rel(query), rel(s.files.render), rel(s.files.heatmap),
                              rel(s.files.overlay), rel(s.files.panel)});
   }
   summary.report_html = options.out / "report.html";

@@ -17,8 +17,8 @@ struct ScoreScale {
   bool anomalous(double raw) const { return raw >= threshold; }
 };
 
-// The span train stores: a raw score of 0 (query and render alike) maps to 0, the
-// threshold to 0.5 and twice the threshold to 1.
+// The span train stores (and the one a --threshold override gets): a raw score of 0 (query
+// and render alike) maps to 0, the threshold to 0.5 and twice the threshold to 1.
 inline double default_score_span(double threshold) { return threshold > 0 ? 2.0 * threshold : 1.0; }
 
 }  // namespace splatpose::pipeline

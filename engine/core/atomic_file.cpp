@@ -1,5 +1,7 @@
 #include "engine/core/atomic_file.hpp"
 
+#include <atomic>
+
 #include <fcntl.h>
 #include <signal.h>
 #include <unistd.h>
@@ -54,9 +56,12 @@ void write_atomically(const fs::path& path, const std::function<void(const fs::p
     if (ec) fail_file(path.parent_path(), "cannot create directory: " + ec.message());
   }
   // Keep the extension last so writers that pick a format by extension still work.
+  // The pid (which the sweep of stale temporaries reads) and a per-process counter, so two
+  // threads writing the same file never share a temporary.
+  static std::atomic<unsigned> counter{0};
   fs::path tmp = path;
-  tmp.replace_filename(path.stem().string() + ".tmp-" + std::to_string(::getpid()) +
-                       path.extension().string());
+  tmp.replace_filename(path.stem().string() + ".tmp-" + std::to_string(::getpid()) + "." +
+                       std::to_string(counter++) + path.extension().string());
   try {
     write(tmp);
     sync_file(tmp);

@@ -260,7 +260,8 @@ void write_report_html(const std::filesystem::path& path, const ReportData& data
 
   std::vector<const ReportImage*> good, defective;
   for (const ReportImage& im : data.images) (im.label != 0 ? defective : good).push_back(&im);
-  const auto by_score = [](const ReportImage* a, const ReportImage* b) { return a->score < b->score; };
+  const auto rank = [](const ReportImage* im) { return std::isnan(im->raw) ? im->score : im->raw; };
+  const auto by_score = [&](const ReportImage* a, const ReportImage* b) { return rank(a) < rank(b); };
   std::stable_sort(good.begin(), good.end(), [&](auto* a, auto* b) { return by_score(b, a); });
   std::stable_sort(defective.begin(), defective.end(), by_score);
   const std::size_t k = std::size_t(std::max(0, data.worst_count));
@@ -409,7 +410,8 @@ void write_batch_report_html(const std::filesystem::path& path, const BatchRepor
   // Highest score first; images that could not be scored last, in input order.
   std::stable_sort(order.begin(), order.end(), [](const BatchImage* a, const BatchImage* b) {
     if (a->score.has_value() != b->score.has_value()) return a->score.has_value();
-    return a->score && *a->score > *b->score;
+    const auto rank = [](const BatchImage* im) { return std::isnan(im->raw) ? *im->score : im->raw; };
+    return a->score && rank(a) > rank(b);
   });
   std::ostringstream h;
   const std::string title = "splatpose detect: " + data.model;

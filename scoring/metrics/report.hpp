@@ -2,6 +2,7 @@
 // The report of eval a person opens: one HTML file (no scripts, no external styles; curves as
 // inline SVG) that refers to the per-image PNGs by paths relative to its own folder.
 #include <array>
+#include <cmath>
 #include <filesystem>
 #include <map>
 #include <optional>
@@ -14,7 +15,8 @@ namespace splatpose::metrics {
 
 struct ReportImage {
   std::string name, type;  // e.g. "test/Burrs/3.png", "Burrs" ("good" for good images)
-  double score = 0;        // image score; score >= threshold means "anomalous"
+  double score = 0;        // image score shown; score >= threshold means "anomalous"
+  double raw = NAN;        // what the worst cases are ranked by (a clamped score ties); NaN: score
   int label = 0;           // 0 = good, 1 = defective
   // Relative to the report's folder; empty = no such image (shown as "-").
   std::filesystem::path query_png, render_png, heatmap_png, overlay_png;
@@ -57,6 +59,7 @@ struct BatchImage {
   std::optional<bool> anomalous;    // absent: no threshold
   std::string error;
   std::filesystem::path panel_png;  // empty: none
+  double raw = NAN;                 // the ranking when `score` is clamped (ties); NaN: score
 };
 struct BatchReport {
   std::string model;

@@ -10,6 +10,7 @@ the 200s. Exits 1 when a request got no answer. Standard library only.
 """
 import argparse
 import json
+import math
 import pathlib
 import sys
 import threading
@@ -55,7 +56,8 @@ def main():
     for t in threads:
         t.join()
     ok = sorted(ms for status, ms in results if status == 200)
-    pct = lambda q: round(ok[min(len(ok) - 1, int(q * len(ok)))], 1) if ok else None
+    # nearest rank, as serve's /metrics and splatpose bench
+    pct = lambda q: round(ok[max(1, min(len(ok), math.ceil(q * len(ok)))) - 1], 1) if ok else None
     count = lambda s: sum(1 for status, _ in results if status == s)
     report = {"requests": a.requests, "rate_per_s": a.rate, "seconds": round(time.perf_counter() - start, 1),
               "ok": count(200), "not_scored": count(422), "busy": count(503), "no_answer": count(None),
