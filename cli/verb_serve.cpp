@@ -57,8 +57,18 @@ bool safe_name(const std::string& name) {
   return true;
 }
 
+// HTTP requests reach the one Inspector in arrival order (tickets); at most `capacity` wait
+// behind the one in progress, the rest are turned away (503) so a burst cannot pile up.
+class TicketQueue;
+class Metrics;
+
+// One model the service holds, by the name of its folder.
+struct Served;
+Served* pick(const std::vector<std::unique_ptr<Served>>& models, const std::string& wanted, std::string& error);
+Inspector& inspector_of(Served& m);
+
 // One request line -> one response line; never throws for a bad request.
-json answer(Inspector& inspector, const std::string& line, long number) {
+json answer(const std::vector<std::unique_ptr<Served>>& models, const std::string& line, long number) {
   json request;
   try {
     request = json::parse(line);
@@ -72,9 +82,13 @@ json answer(Inspector& inspector, const std::string& line, long number) {
   const std::string name = request.contains("name") && request["name"].is_string() ? request["name"].get<std::string>() : "";
   if (!name.empty() && !safe_name(name))
     return {{"id", id}, {"error", "request " + std::to_string(number) + ": \"name\" must be a relative path without . or .."}};
+  std::string error;
+  Served* model = pick(models, request.contains("model") && request["model"].is_string()
+                                   ? request["model"].get<std::string>() : "", error);
+  if (!model) return {{"id", id}, {"error", "request " + std::to_string(number) + ": " + error}};
   json response = {{"id", id}};
   try {
-    const Inspection r = inspector.detect(image, name);
+    const Inspection r = inspector_of(*model).detect(image, name);
     const json result = json::parse(r.json);
     for (const auto& [key, value] : result.items()) response[key] = value;
   } catch (const Error& e) {  // e.g. an output file that cannot be written
@@ -83,8 +97,6 @@ json answer(Inspector& inspector, const std::string& line, long number) {
   return response;
 }
 
-// HTTP requests reach the one Inspector in arrival order (tickets); at most `capacity` wait
-// behind the one in progress, the rest are turned away (503) so a burst cannot pile up.
 class TicketQueue {
  public:
   explicit TicketQueue(int capacity) : capacity_(std::uint64_t(capacity)) {}
@@ -152,6 +164,31 @@ class Metrics {
   std::map<std::string, std::vector<double>> samples_;
 };
 
+struct Served {
+  std::string name;  // its folder's name: requests choose a model by it
+  std::unique_ptr<Inspector> inspector;
+  std::unique_ptr<TicketQueue> queue;  // HTTP: requests to one model run in arrival order
+  Metrics metrics;
+};
+
+Inspector& inspector_of(Served& m) { return *m.inspector; }
+
+// The model a request names; with one model, a request may name none.
+Served* pick(const std::vector<std::unique_ptr<Served>>& models, const std::string& wanted, std::string& error) {
+  if (wanted.empty()) {
+    if (models.size() == 1) return models.front().get();
+    error = "this service holds " + std::to_string(models.size()) + " models: say which (\"model\": NAME)";
+    return nullptr;
+  }
+  std::string names;
+  for (const auto& m : models) {
+    if (m->name == wanted) return m.get();
+    names += (names.empty() ? "" : ", ") + m->name;
+  }
+  error = "no model named '" + wanted + "' (models: " + names + ")";
+  return nullptr;
+}
+
 // A file name for the posted bytes that says what they are (the image reader goes by it).
 std::string extension_of(const std::string& bytes) {
   if (bytes.rfind("\x89PNG", 0) == 0) return ".png";
@@ -160,7 +197,7 @@ std::string extension_of(const std::string& bytes) {
   return ".png";  // anything else fails to decode, with the reader's message
 }
 
-int serve_http(Inspector& inspector, const std::string& model, const std::string& listen, int queue_capacity) {
+int serve_http(const std::vector<std::unique_ptr<Served>>& models, const std::string& listen, int queue_capacity) {
   const std::size_t colon = listen.rfind(':');
   int port = -1;
   try {
@@ -182,11 +219,12 @@ int serve_http(Inspector& inspector, const std::string& model, const std::string
     }
   } cleanup{scratch};
 
-  TicketQueue queue(queue_capacity);
-  Metrics metrics;
+  for (const auto& m : models) m->queue = std::make_unique<TicketQueue>(queue_capacity);
+  Metrics metrics;  // over all models
   httplib::Server server;
-  // Handlers beyond the queue's capacity answer 503 at once; /health and /metrics never wait.
-  server.new_task_queue = [queue_capacity] { return new httplib::ThreadPool(std::size_t(queue_capacity) + 3); };
+  // Every model's queue full still leaves threads to answer 503, /health and /metrics.
+  const std::size_t threads = models.size() * (std::size_t(queue_capacity) + 1) + 2;
+  server.new_task_queue = [threads] { return new httplib::ThreadPool(threads); };
   server.set_payload_max_length(std::size_t(256) << 20);
   // One request per connection: an idle keep-alive connection would hold a worker thread,
   // and /health, /metrics and the 503s need one free.
@@ -196,11 +234,19 @@ int serve_http(Inspector& inspector, const std::string& model, const std::string
     res.set_content(json_text(body, -1), "application/json");
   };
   server.Get("/health", [&](const httplib::Request&, httplib::Response& res) {
-    const std::optional<double> t = inspector.threshold();
-    reply(res, 200, {{"status", "ok"}, {"model", model}, {"version", Inspector::version()},
-                     {"threshold", t ? json(*t) : json(nullptr)}});
+    json served = json::object();
+    for (const auto& m : models) {
+      const std::optional<double> t = m->inspector->threshold();
+      served[m->name] = {{"threshold", t ? json(*t) : json(nullptr)}};
+    }
+    reply(res, 200, {{"status", "ok"}, {"version", Inspector::version()}, {"models", served}});
   });
-  server.Get("/metrics", [&](const httplib::Request&, httplib::Response& res) { reply(res, 200, metrics.to_json()); });
+  server.Get("/metrics", [&](const httplib::Request&, httplib::Response& res) {
+    json j = metrics.to_json();
+    j["models"] = json::object();
+    for (const auto& m : models) j["models"][m->name] = m->metrics.to_json();
+    reply(res, 200, j);
+  });
   server.Post("/detect", [&](const httplib::Request& req, httplib::Response& res) {
     const auto t0 = std::chrono::steady_clock::now();
     metrics.count("received");
@@ -209,9 +255,22 @@ int serve_http(Inspector& inspector, const std::string& model, const std::string
       metrics.count("bad_request");
       return reply(res, 400, {{"id", id}, {"error", "empty body: POST the image file's bytes"}});
     }
+    std::string error;
+    Served* model = pick(models, req.has_param("model") ? req.get_param_value("model") : "", error);
+    if (!model) {
+      metrics.count("bad_request");
+      return reply(res, 400, {{"id", id}, {"error", error}});
+    }
+    if (req.has_param("name") && !safe_name(req.get_param_value("name"))) {
+      metrics.count("bad_request");
+      return reply(res, 400, {{"id", id}, {"error", "name must be a relative path without . or .."}});
+    }
+    model->metrics.count("received");
+    TicketQueue& queue = *model->queue;
     const std::optional<std::uint64_t> ticket = queue.enter();
     if (!ticket) {
       metrics.count("rejected_busy");
+      model->metrics.count("rejected_busy");
       res.set_header("Retry-After", "1");
       return reply(res, 503, {{"id", id}, {"error", "busy: the queue is full, retry later"}});
     }
@@ -221,11 +280,7 @@ int serve_http(Inspector& inspector, const std::string& model, const std::string
     } leave{queue};
     queue.wait_turn(*ticket);
     const std::string name = req.has_param("name") ? req.get_param_value("name") : "request-" + std::to_string(*ticket);
-    if (!safe_name(name)) {
-      metrics.count("bad_request");
-      return reply(res, 400, {{"id", id}, {"error", "name must be a relative path without . or .."}});
-    }
-    const fs::path file = scratch / ("request-" + std::to_string(*ticket) + extension_of(req.body));
+    const fs::path file = scratch / (model->name + "-" + std::to_string(*ticket) + extension_of(req.body));
     json out = {{"id", id}};
     struct Remove {
       fs::path file;
@@ -240,18 +295,18 @@ int serve_http(Inspector& inspector, const std::string& model, const std::string
         f.write(req.body.data(), std::streamsize(req.body.size()));
         if (!f.flush()) throw Error(file.string() + ": cannot write the posted image");
       }
-      const Inspection r = inspector.detect(file, name);
+      const Inspection r = model->inspector->detect(file, name);
       const json result = json::parse(r.json);
       for (const auto& [key, value] : result.items()) out[key] = value;
       if (r.scored) {
-        metrics.record(r, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
-        metrics.count("scored");
+        const double wall = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+        for (Metrics* m : {&metrics, &model->metrics}) m->record(r, wall), m->count("scored");
         return reply(res, 200, out);
       }
-      metrics.count("not_scored");
+      for (Metrics* m : {&metrics, &model->metrics}) m->count("not_scored");
       return reply(res, 422, out);
     } catch (const Error& e) {
-      metrics.count("not_scored");
+      for (Metrics* m : {&metrics, &model->metrics}) m->count("not_scored");
       out["error"] = e.what();
       return reply(res, 422, out);
     }
@@ -276,7 +331,8 @@ int serve_http(Inspector& inspector, const std::string& model, const std::string
 
 static void add_serve_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
-    std::string model, listen;
+    std::vector<std::string> models;
+    std::string listen;
     InspectorOptions inspector;
     std::string out, weights;
     int queue = 16;
@@ -284,7 +340,9 @@ static void add_serve_verb(CLI::App& app, const GlobalOptions& global, Action& a
   auto o = std::make_shared<Opts>();
   auto* cmd = app.add_subcommand(
       "serve", "Keep a model warm and answer requests: one JSON line per request on stdin, one result line on stdout");
-  cmd->add_option("--model", o->model, "model directory written by train")->required();
+  cmd->add_option("--model", o->models, "model directory written by train; repeat for several (a request names its "
+                                        "model by the folder's name)")
+      ->required();
   cmd->add_option("--out", o->out, "where per-image files go (maps/, masks/, heatmaps/, overlays/, panels/, renders/); "
                                    "default: none");
   cmd->add_option("--threshold", o->inspector.threshold, "raw anomaly-map threshold (default: the model's)")
@@ -296,26 +354,37 @@ static void add_serve_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_option("--queue", o->queue, "HTTP requests that may wait behind the one in progress; more get 503")
       ->check(CLI::Range(1, 1000));
   cmd->footer(
-      "Request:  {\"image\": \"PATH\", \"id\": ANY, \"name\": \"NAME\"}   (id and name optional)\n"
+      "Request:  {\"image\": \"PATH\", \"id\": ANY, \"name\": \"NAME\", \"model\": \"MODEL\"}   (all but image\n"
+      "          optional; model, the folder name of a --model, is needed when there are several)\n"
       "Response: {\"id\": ANY, ...one results.json entry of detect...} or {\"id\": ANY, \"error\": \"...\"}\n"
       "A bad request gets an error line and the service goes on; end of input, SIGTERM or SIGINT end it\n"
       "after the request in progress (exit 0).\n"
-      "HTTP (--listen): POST /detect answers 200 with the same fields, 422 when the image could not be\n"
-      "scored, 400 without a body, 503 when the queue is full; requests are scored in arrival order.");
+      "HTTP (--listen): POST /detect?id=&name=&model= answers 200 with the same fields, 422 when the\n"
+      "image could not be scored, 400 for a bad request, 503 when that model's queue is full; requests\n"
+      "to one model are scored in arrival order.");
   cmd->callback([o, &global, &action] {
     action = [o, &global] {
       o->inspector.device = global.device;
       o->inspector.weights = o->weights;
       o->inspector.out_dir = o->out;
-      Inspector inspector(o->model, o->inspector);
-      if (!o->listen.empty()) return serve_http(inspector, o->model, o->listen, o->queue);
+      std::vector<std::unique_ptr<Served>> models;
+      for (const std::string& dir : o->models) {
+        auto m = std::make_unique<Served>();
+        m->name = fs::absolute(dir).lexically_normal().filename().string();
+        if (m->name.empty()) m->name = fs::absolute(dir).lexically_normal().parent_path().filename().string();
+        std::string ignored;
+        if (pick(models, m->name, ignored)) throw Error(dir + ": a second model named '" + m->name + "' (models are named by their folder)");
+        m->inspector = std::make_unique<Inspector>(dir, o->inspector);
+        models.push_back(std::move(m));
+      }
+      if (!o->listen.empty()) return serve_http(models, o->listen, o->queue);
       install_stop_handlers();
-      spdlog::info("serve: {} ready, one JSON request per line on stdin", o->model);
+      spdlog::info("serve: {} model(s) ready, one JSON request per line on stdin", models.size());
       long number = 0, answered = 0;
       const auto handle = [&](const std::string& line) {
         ++number;
         if (line.find_first_not_of(" \t\r") == std::string::npos) return;
-        std::cout << json_text(answer(inspector, line, number), -1) << std::flush;
+        std::cout << json_text(answer(models, line, number), -1) << std::flush;
         ++answered;
       };
       // Lines are read with poll() and read(): a stop signal that arrives while the service

@@ -701,6 +701,30 @@ TEST_F(Pipeline, ServeAnswersLikeDetectAndSurvivesBadRequests) {
     for (const char* key : {"pred_score", "raw_score", "pred_label"})
       EXPECT_EQ(served[key], detected[key]) << key << ": " << served.dump() << " vs " << detected.dump();
 
+  // Two models: a request names one by its folder; without a name it is refused.
+  fs::copy(model(), dir / "second", fs::copy_options::recursive);
+  {
+    std::ofstream req(dir / "two.txt");
+    req << nlohmann::json{{"image", good.string()}, {"id", 1}, {"model", "second"}}.dump() << "\n"
+        << nlohmann::json{{"image", good.string()}, {"id", 2}}.dump() << "\n"
+        << nlohmann::json{{"image", good.string()}, {"id", 3}, {"model", "third"}}.dump() << "\n";
+  }
+  const std::string two = "timeout 300 '" + cli + "' --quiet serve --model '" + model().string() + "' --model '" +
+                          (dir / "second").string() + "' < '" + (dir / "two.txt").string() + "' > '" +
+                          (dir / "two.out").string() + "' 2>&1";
+  ASSERT_EQ(std::system(two.c_str()), 0) << read_text_file(dir / "two.out");
+  std::vector<nlohmann::json> answers;
+  {
+    std::ifstream in(dir / "two.out");
+    for (std::string line; std::getline(in, line);) answers.push_back(nlohmann::json::parse(line));
+  }
+  ASSERT_EQ(answers.size(), 3u);
+  EXPECT_EQ(answers[0]["raw_score"], lines[0]["raw_score"]) << "the copy scores as the model";
+  EXPECT_NE(answers[1]["error"].get<std::string>().find("holds 2 models"), std::string::npos) << answers[1].dump();
+  EXPECT_NE(answers[2]["error"].get<std::string>().find("no model named 'third' (models: model, second)"),
+            std::string::npos)
+      << answers[2].dump();
+
   // SIGTERM while waiting for the next request: the answered ones are all there, exit 0.
   // (stdin stays open: the service is waiting, not at end of input.)
   write_text_atomically(dir / "term.sh",
@@ -760,6 +784,7 @@ TEST_F(Pipeline, ServeOverHttpOnLocalhost) {
   ASSERT_TRUE(health) << "no answer";
   EXPECT_EQ(health->status, 200);
   EXPECT_EQ(nlohmann::json::parse(health->body)["status"], "ok");
+  EXPECT_TRUE(nlohmann::json::parse(health->body)["models"].contains("model")) << health->body;
 
   const fs::path image = obj() / "test" / "Missing" / "1.png";
   auto res = client.Post("/detect?id=7&name=Missing/1.png", read_text_file(image), "image/png");
@@ -781,6 +806,7 @@ TEST_F(Pipeline, ServeOverHttpOnLocalhost) {
   EXPECT_EQ(m["requests"]["received"], 3) << m.dump();
   EXPECT_EQ(m["requests"]["scored"], 1) << m.dump();
   EXPECT_EQ(m["latency_ms"]["request"]["count"], 1) << m.dump();
+  EXPECT_EQ(m["models"]["model"]["requests"]["received"], 2) << "the empty body never reached a model: " << m.dump();
 
   ::kill(pid, SIGTERM);
   int status = 0;
