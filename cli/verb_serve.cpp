@@ -57,6 +57,66 @@ bool safe_name(const std::string& name) {
   return true;
 }
 
+// Posted and base64 images pass through a private folder (mode 0700) that goes when the
+// service does.
+class ScratchFolder {
+ public:
+  ScratchFolder() {
+    std::string name = (fs::temp_directory_path() / "splatpose-serve-XXXXXX").string();
+    if (!::mkdtemp(name.data())) throw Error(name + ": cannot create a scratch folder");
+    dir_ = name;
+  }
+  ~ScratchFolder() {
+    std::error_code ec;
+    fs::remove_all(dir_, ec);
+  }
+  ScratchFolder(const ScratchFolder&) = delete;
+  ScratchFolder& operator=(const ScratchFolder&) = delete;
+  const fs::path& dir() const { return dir_; }
+
+ private:
+  fs::path dir_;
+};
+
+// A file written for one request and removed when it is answered, whatever happens.
+struct RequestFile {
+  fs::path path;
+  RequestFile(fs::path p, const std::string& bytes) : path(std::move(p)) {
+    std::ofstream f(path, std::ios::binary);
+    f.write(bytes.data(), std::streamsize(bytes.size()));
+    if (!f.flush()) throw Error(path.string() + ": cannot write the request's image");
+  }
+  ~RequestFile() {
+    std::error_code ec;
+    fs::remove(path, ec);
+  }
+};
+
+// RFC 4648 base64 (padding optional, whitespace ignored); nullopt on any other character.
+std::optional<std::string> decode_base64(const std::string& text) {
+  std::string out;
+  std::uint32_t bits = 0;
+  int count = 0;
+  for (const char c : text) {
+    int v;
+    if (c >= 'A' && c <= 'Z') v = c - 'A';
+    else if (c >= 'a' && c <= 'z') v = c - 'a' + 26;
+    else if (c >= '0' && c <= '9') v = c - '0' + 52;
+    else if (c == '+') v = 62;
+    else if (c == '/') v = 63;
+    else if (c == '=' || c == '\n' || c == '\r' || c == ' ') continue;
+    else return std::nullopt;
+    bits = (bits << 6) | std::uint32_t(v);
+    if ((count += 6) >= 8) {
+      count -= 8;
+      out.push_back(char((bits >> count) & 0xff));
+    }
+  }
+  return out;
+}
+
+std::string extension_of(const std::string& bytes);
+
 // HTTP requests reach the one Inspector in arrival order (tickets); at most `capacity` wait
 // behind the one in progress, the rest are turned away (503) so a burst cannot pile up.
 class TicketQueue;
@@ -68,7 +128,8 @@ Served* pick(const std::vector<std::unique_ptr<Served>>& models, const std::stri
 Inspector& inspector_of(Served& m);
 
 // One request line -> one response line; never throws for a bad request.
-json answer(const std::vector<std::unique_ptr<Served>>& models, const std::string& line, long number) {
+json answer(const std::vector<std::unique_ptr<Served>>& models, const ScratchFolder& scratch, const std::string& line,
+            long number) {
   json request;
   try {
     request = json::parse(line);
@@ -76,10 +137,26 @@ json answer(const std::vector<std::unique_ptr<Served>>& models, const std::strin
     return {{"id", nullptr}, {"error", "request " + std::to_string(number) + ": not JSON (" + e.what() + ")"}};
   }
   const json id = request.is_object() && request.contains("id") ? request["id"] : json(nullptr);
-  if (!request.is_object() || !request.contains("image") || !request["image"].is_string())
-    return {{"id", id}, {"error", "request " + std::to_string(number) + ": needs \"image\": \"PATH\""}};
-  const std::string image = request["image"].get<std::string>();
-  const std::string name = request.contains("name") && request["name"].is_string() ? request["name"].get<std::string>() : "";
+  const bool path = request.is_object() && request.contains("image") && request["image"].is_string();
+  const bool inline_image = request.is_object() && request.contains("image_base64") && request["image_base64"].is_string();
+  if (path == inline_image)
+    return {{"id", id},
+            {"error", "request " + std::to_string(number) + ": needs \"image\": \"PATH\" or \"image_base64\": \"...\""}};
+  std::optional<RequestFile> file;
+  if (inline_image) {
+    const std::optional<std::string> bytes = decode_base64(request["image_base64"].get<std::string>());
+    if (!bytes || bytes->empty())
+      return {{"id", id}, {"error", "request " + std::to_string(number) + ": \"image_base64\" is not base64"}};
+    try {
+      file.emplace(scratch.dir() / ("line-" + std::to_string(number) + extension_of(*bytes)), *bytes);
+    } catch (const Error& e) {
+      return {{"id", id}, {"error", e.what()}};
+    }
+  }
+  const std::string image = file ? file->path.string() : request["image"].get<std::string>();
+  const std::string name = request.contains("name") && request["name"].is_string() ? request["name"].get<std::string>()
+                           : file ? "request-" + std::to_string(number)
+                                  : "";
   if (!name.empty() && !safe_name(name))
     return {{"id", id}, {"error", "request " + std::to_string(number) + ": \"name\" must be a relative path without . or .."}};
   std::string error;
@@ -207,17 +284,7 @@ int serve_http(const std::vector<std::unique_ptr<Served>>& models, const std::st
   if (port < 0 || port > 65535) throw Error("serve --listen: '" + listen + "' is not HOST:PORT");
   const std::string host = listen.substr(0, colon);
 
-  // Posted images pass through a private folder (mode 0700) that goes when the service does.
-  std::string scratch_template = (fs::temp_directory_path() / "splatpose-serve-XXXXXX").string();
-  if (!::mkdtemp(scratch_template.data())) throw Error(scratch_template + ": cannot create a scratch folder");
-  const fs::path scratch = scratch_template;
-  struct Cleanup {
-    fs::path dir;
-    ~Cleanup() {
-      std::error_code ec;
-      fs::remove_all(dir, ec);
-    }
-  } cleanup{scratch};
+  const ScratchFolder scratch;
 
   for (const auto& m : models) m->queue = std::make_unique<TicketQueue>(queue_capacity);
   Metrics metrics;  // over all models
@@ -280,22 +347,11 @@ int serve_http(const std::vector<std::unique_ptr<Served>>& models, const std::st
     } leave{queue};
     queue.wait_turn(*ticket);
     const std::string name = req.has_param("name") ? req.get_param_value("name") : "request-" + std::to_string(*ticket);
-    const fs::path file = scratch / (model->name + "-" + std::to_string(*ticket) + extension_of(req.body));
     json out = {{"id", id}};
-    struct Remove {
-      fs::path file;
-      ~Remove() {
-        std::error_code ec;
-        fs::remove(file, ec);
-      }
-    } remove{file};
     try {
-      {
-        std::ofstream f(file, std::ios::binary);
-        f.write(req.body.data(), std::streamsize(req.body.size()));
-        if (!f.flush()) throw Error(file.string() + ": cannot write the posted image");
-      }
-      const Inspection r = model->inspector->detect(file, name);
+      const RequestFile file(scratch.dir() / (model->name + "-" + std::to_string(*ticket) + extension_of(req.body)),
+                             req.body);
+      const Inspection r = model->inspector->detect(file.path, name);
       const json result = json::parse(r.json);
       for (const auto& [key, value] : result.items()) out[key] = value;
       if (r.scored) {
@@ -354,8 +410,9 @@ static void add_serve_verb(CLI::App& app, const GlobalOptions& global, Action& a
   cmd->add_option("--queue", o->queue, "HTTP requests that may wait behind the one in progress; more get 503")
       ->check(CLI::Range(1, 1000));
   cmd->footer(
-      "Request:  {\"image\": \"PATH\", \"id\": ANY, \"name\": \"NAME\", \"model\": \"MODEL\"}   (all but image\n"
-      "          optional; model, the folder name of a --model, is needed when there are several)\n"
+      "Request:  {\"image\": \"PATH\" or \"image_base64\": \"...file bytes...\", \"id\": ANY, \"name\": \"NAME\",\n"
+      "          \"model\": \"MODEL\"}   (all but the image optional; model, the folder name of a --model,\n"
+      "          is needed when there are several)\n"
       "Response: {\"id\": ANY, ...one results.json entry of detect...} or {\"id\": ANY, \"error\": \"...\"}\n"
       "A bad request gets an error line and the service goes on; end of input, SIGTERM or SIGINT end it\n"
       "after the request in progress (exit 0).\n"
@@ -378,13 +435,14 @@ static void add_serve_verb(CLI::App& app, const GlobalOptions& global, Action& a
         models.push_back(std::move(m));
       }
       if (!o->listen.empty()) return serve_http(models, o->listen, o->queue);
+      const ScratchFolder scratch;
       install_stop_handlers();
       spdlog::info("serve: {} model(s) ready, one JSON request per line on stdin", models.size());
       long number = 0, answered = 0;
       const auto handle = [&](const std::string& line) {
         ++number;
         if (line.find_first_not_of(" \t\r") == std::string::npos) return;
-        std::cout << json_text(answer(models, line, number), -1) << std::flush;
+        std::cout << json_text(answer(models, scratch, line, number), -1) << std::flush;
         ++answered;
       };
       // Lines are read with poll() and read(): a stop signal that arrives while the service

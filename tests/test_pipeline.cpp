@@ -40,6 +40,19 @@ nlohmann::json read_json(const fs::path& p) {
   return nlohmann::json::parse(in);
 }
 
+// RFC 4648 base64 with padding, for requests that carry their image inline.
+std::string base64(const std::string& bytes) {
+  static const char* digits = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  std::string out;
+  for (std::size_t i = 0; i < bytes.size(); i += 3) {
+    const std::size_t n = std::min<std::size_t>(3, bytes.size() - i);
+    std::uint32_t v = 0;
+    for (std::size_t k = 0; k < 3; ++k) v = (v << 8) | (k < n ? std::uint8_t(bytes[i + k]) : 0u);
+    for (std::size_t k = 0; k < 4; ++k) out += k <= n ? digits[(v >> (18 - 6 * k)) & 63] : '=';
+  }
+  return out;
+}
+
 // Mann-Whitney count with ties 1/2: the AUROC definition, independent of metrics/.
 double brute_auroc(const std::vector<double>& s, const std::vector<int>& l) {
   double wins = 0, pairs = 0;
@@ -670,7 +683,9 @@ TEST_F(Pipeline, ServeAnswersLikeDetectAndSurvivesBadRequests) {
         << nlohmann::json{{"id", "no image"}}.dump() << "\n"
         << nlohmann::json{{"image", (dir / "missing.png").string()}, {"id", 3}}.dump() << "\n"
         << nlohmann::json{{"image", (dir / "corrupt.png").string()}, {"id", 4}}.dump() << "\n"
-        << nlohmann::json{{"image", burr.string()}, {"id", 5}, {"name", "Burrs/2.png"}}.dump() << "\n";
+        << nlohmann::json{{"image", burr.string()}, {"id", 5}, {"name", "Burrs/2.png"}}.dump() << "\n"
+        << nlohmann::json{{"image_base64", base64(read_text_file(good))}, {"id", 6}}.dump() << "\n"
+        << nlohmann::json{{"image_base64", "not*base64"}, {"id", 7}}.dump() << "\n";
   }
   const std::string cli = SPLATPOSE_CLI;
   const std::string cmd = "timeout 300 '" + cli + "' --quiet serve --model '" + model().string() + "' < '" +
@@ -682,7 +697,7 @@ TEST_F(Pipeline, ServeAnswersLikeDetectAndSurvivesBadRequests) {
     std::ifstream out(dir / "out.txt");
     for (std::string line; std::getline(out, line);) lines.push_back(nlohmann::json::parse(line));
   }
-  ASSERT_EQ(lines.size(), 6u) << "one line per request, the blank line skipped";
+  ASSERT_EQ(lines.size(), 8u) << "one line per request, the blank line skipped";
   EXPECT_EQ(lines[0]["id"], 1);
   EXPECT_TRUE(lines[0]["pred_score"].is_number()) << lines[0].dump();
   EXPECT_TRUE(lines[1]["id"].is_null());
@@ -692,6 +707,8 @@ TEST_F(Pipeline, ServeAnswersLikeDetectAndSurvivesBadRequests) {
   EXPECT_NE(lines[3]["error"].get<std::string>().find("missing.png"), std::string::npos) << lines[3].dump();
   EXPECT_NE(lines[4]["error"].get<std::string>().find("corrupt.png"), std::string::npos) << lines[4].dump();
   EXPECT_EQ(lines[5]["name"], "Burrs/2.png");
+  EXPECT_EQ(lines[6]["raw_score"], lines[0]["raw_score"]) << "the image inline, as base64, scores as its file";
+  EXPECT_NE(lines[7]["error"].get<std::string>().find("is not base64"), std::string::npos) << lines[7].dump();
 
   auto r = run_cli({"--quiet", "detect", "--model", model().string(), "--images", good.string(), burr.string(), "--out",
                     (dir / "detect").string()}, 300);
