@@ -11,6 +11,7 @@
 #include <string_view>
 #include <utility>
 #include <condition_variable>
+#include <deque>
 #include <csignal>
 #include <fstream>
 #include <iostream>
@@ -212,8 +213,8 @@ class Metrics {
     const std::pair<const char*, double> stages[] = {{"localize", r.localize_ms}, {"render", r.render_ms},
                                                      {"score", r.score_ms}, {"request", wall_ms}};
     for (const auto& [stage, ms] : stages) {
-      std::vector<double>& v = samples_[stage];
-      if (v.size() == kKept) v.erase(v.begin());
+      std::deque<double>& v = samples_[stage];
+      if (v.size() == kKept) v.pop_front();
       v.push_back(ms);
     }
   }
@@ -222,7 +223,7 @@ class Metrics {
     json j = {{"requests", json::object()}, {"latency_ms", json::object()}};
     for (const auto& [what, n] : counts_) j["requests"][what] = n;
     for (const auto& [stage, v] : samples_) {
-      std::vector<double> sorted = v;
+      std::vector<double> sorted(v.begin(), v.end());
       std::sort(sorted.begin(), sorted.end());
       // Nearest rank, as bench and load_serve.py: the smallest value with at least q of the samples at or below it.
       const auto at = [&](double q) {
@@ -238,7 +239,7 @@ class Metrics {
   static constexpr std::size_t kKept = 10000;
   mutable std::mutex mutex_;
   std::map<std::string, long> counts_;
-  std::map<std::string, std::vector<double>> samples_;
+  std::map<std::string, std::deque<double>> samples_;
 };
 
 struct Served {

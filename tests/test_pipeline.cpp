@@ -6,6 +6,7 @@
 #include <sys/wait.h>
 
 #include <algorithm>
+#include <latch>
 #include <thread>
 #include <atomic>
 #include <fstream>
@@ -761,39 +762,63 @@ TEST_F(Pipeline, ServeAnswersLikeDetectAndSurvivesBadRequests) {
   EXPECT_EQ(nlohmann::json::parse(answered)["id"], 1) << answered;
 }
 
+// `splatpose serve --listen 127.0.0.1:0` as our own child (so its exit status can be read),
+// stdout and stderr in DIR/out.txt and DIR/err.txt; killed if a test ends without stop().
+class ServeProcess {
+ public:
+  ServeProcess(const fs::path& model, const fs::path& dir, std::vector<std::string> extra) : dir_(dir) {
+    const std::string cli = SPLATPOSE_CLI, out = (dir / "out.txt").string(), err = (dir / "err.txt").string();
+    posix_spawn_file_actions_t files;
+    posix_spawn_file_actions_init(&files);
+    posix_spawn_file_actions_addopen(&files, 1, out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    posix_spawn_file_actions_addopen(&files, 2, err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    std::vector<std::string> args{cli, "serve", "--model", model.string(), "--listen", "127.0.0.1:0"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    std::vector<char*> argv;
+    for (std::string& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    if (posix_spawn(&pid_, cli.c_str(), &files, nullptr, argv.data(), environ) != 0) pid_ = 0;
+    posix_spawn_file_actions_destroy(&files);
+  }
+  ~ServeProcess() {
+    if (pid_ > 0) ::kill(pid_, SIGKILL), ::waitpid(pid_, nullptr, 0);
+  }
+  // The port it listens on, once it says so (up to 5 min: a loaded machine starts slowly); 0 if never.
+  int port() const {
+    for (int i = 0; i < 3000 && pid_ > 0; ++i) {
+      const std::string out = fs::exists(dir_ / "out.txt") ? read_text_file(dir_ / "out.txt") : "";
+      const std::size_t at = out.find("listening on http://127.0.0.1:");
+      if (at != std::string::npos && out.find('\n', at) != std::string::npos) return std::stoi(out.substr(at + 30));
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    return 0;
+  }
+  // SIGTERM, then its wait status; -1 if it is still running 30 s later.
+  int stop() {
+    ::kill(pid_, SIGTERM);
+    int status = 0;
+    for (int i = 0; i < 300; ++i) {
+      if (::waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = 0;
+        return status;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    return -1;
+  }
+
+ private:
+  fs::path dir_;
+  pid_t pid_ = 0;
+};
+
 // serve --listen: /health, POST /detect with an image's bytes (the same scores as detect; a
 // corrupt image 422, an empty body 400), /metrics counting them; SIGTERM exits 0.
 TEST_F(Pipeline, ServeOverHttpOnLocalhost) {
   ASSERT_EQ(train_->exit_code, 0) << train_->output;
   const fs::path dir = testkit::temp_dir("serve_http");
-  // Our own child, so that its exit status can be read.
-  const std::string cli = SPLATPOSE_CLI, model_dir = model().string();
-  const std::string out_file = (dir / "out.txt").string(), err_file = (dir / "err.txt").string();
-  posix_spawn_file_actions_t files;
-  posix_spawn_file_actions_init(&files);
-  posix_spawn_file_actions_addopen(&files, 1, out_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  posix_spawn_file_actions_addopen(&files, 2, err_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  std::vector<std::string> args{cli, "serve", "--model", model_dir, "--listen", "127.0.0.1:0"};
-  std::vector<char*> argv;
-  for (std::string& a : args) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  pid_t pid = 0;
-  ASSERT_EQ(posix_spawn(&pid, cli.c_str(), &files, nullptr, argv.data(), environ), 0);
-  posix_spawn_file_actions_destroy(&files);
-  struct Reaper {  // a failed assertion must not leave the service running
-    pid_t pid;
-    bool reaped = false;
-    ~Reaper() {
-      if (!reaped) ::kill(pid, SIGKILL), ::waitpid(pid, nullptr, 0);
-    }
-  } reaper{pid};
-  int port = 0;
-  for (int i = 0; i < 3000 && port == 0; ++i) {  // up to 5 min: a loaded machine starts slowly
-    const std::string out = fs::exists(dir / "out.txt") ? read_text_file(dir / "out.txt") : "";
-    const std::size_t at = out.find("listening on http://127.0.0.1:");
-    if (at != std::string::npos && out.find('\n', at) != std::string::npos) port = std::stoi(out.substr(at + 30));
-    else std::this_thread::sleep_for(std::chrono::milliseconds(100));
-  }
+  ServeProcess service(model(), dir, {});
+  const int port = service.port();
   ASSERT_GT(port, 0) << read_text_file(dir / "err.txt");
   httplib::Client client("127.0.0.1", port);
   client.set_read_timeout(120);
@@ -825,13 +850,8 @@ TEST_F(Pipeline, ServeOverHttpOnLocalhost) {
   EXPECT_EQ(m["latency_ms"]["request"]["count"], 1) << m.dump();
   EXPECT_EQ(m["models"]["model"]["requests"]["received"], 2) << "the empty body never reached a model: " << m.dump();
 
-  ::kill(pid, SIGTERM);
-  int status = 0;
-  pid_t done = 0;
-  for (int i = 0; i < 300 && (done = ::waitpid(pid, &status, WNOHANG)) == 0; ++i)
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-  reaper.reaped = done == pid;
-  ASSERT_EQ(done, pid) << "still running 30 s after SIGTERM";
+  const int status = service.stop();
+  ASSERT_GE(status, 0) << "still running 30 s after SIGTERM";
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << status;
   EXPECT_NE(read_text_file(dir / "err.txt").find("serve: stopped"), std::string::npos) << read_text_file(dir / "err.txt");
 
@@ -863,6 +883,47 @@ TEST_F(Pipeline, OverlappedLocalisationGivesTheSameResults) {
     EXPECT_EQ(runs[0][i].pose.status, runs[1][i].pose.status) << names[i];
     EXPECT_EQ(runs[0][i].map.score, runs[1][i].map.score) << names[i];
   }
+}
+
+// A burst larger than the queue: with --queue 1 at most two requests are in the service (one
+// scored, one waiting); the others are turned away at once with 503 and Retry-After, and
+// every request gets an answer.
+TEST_F(Pipeline, ServeTurnsAwayWhatItsQueueCannotHold) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  const fs::path dir = testkit::temp_dir("serve_busy");
+  ServeProcess service(model(), dir, {"--queue", "1"});
+  const int port = service.port();
+  ASSERT_GT(port, 0) << read_text_file(dir / "err.txt");
+  const std::string png = read_text_file(obj() / "test" / "good" / "2.png");
+  constexpr int kClients = 8;
+  std::vector<int> status(kClients, 0);
+  std::vector<bool> retry_after(kClients, false);
+  std::latch start(kClients);
+  std::vector<std::thread> clients;
+  for (int c = 0; c < kClients; ++c)
+    clients.emplace_back([&, c] {
+      httplib::Client client("127.0.0.1", port);
+      client.set_read_timeout(300);
+      start.arrive_and_wait();
+      if (auto res = client.Post("/detect?id=" + std::to_string(c), png, "image/png")) {
+        status[std::size_t(c)] = res->status;
+        retry_after[std::size_t(c)] = res->has_header("Retry-After");
+      }
+    });
+  for (std::thread& t : clients) t.join();
+  int ok = 0, busy = 0;
+  for (int c = 0; c < kClients; ++c) {
+    EXPECT_TRUE(status[std::size_t(c)] == 200 || status[std::size_t(c)] == 503) << c << ": " << status[std::size_t(c)];
+    ok += status[std::size_t(c)] == 200;
+    if (status[std::size_t(c)] == 503) {
+      ++busy;
+      EXPECT_TRUE(retry_after[std::size_t(c)]) << c;
+    }
+  }
+  EXPECT_GE(ok, 1);
+  EXPECT_GE(busy, 1) << "8 simultaneous requests, room for 2";
+  EXPECT_EQ(ok + busy, kClients) << "a request got no answer";
+  EXPECT_EQ(service.stop(), 0);
 }
 
 TEST(Verdict, ThresholdMapsToOneHalfAndClampsTheScore) {
