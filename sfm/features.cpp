@@ -1,5 +1,9 @@
 #include "sfm/features.hpp"
 
+#include <mutex>
+#include <numeric>
+#include <tuple>
+
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -47,12 +51,23 @@ Features extract_features(const Image& rgb, int max_features) {
   cv::Mat desc;
   sift->detectAndCompute(grey_u8(rgb), cv::noArray(), kps, desc);
   if (kps.empty()) return f;
+  // OpenCV finds keypoints on several threads, so their order (and which of equal responses
+  // survive the cap) varies from run to run, and RANSAC samples by index: order them by
+  // response, then position, scale and angle, so the same image gives the same features.
+  std::vector<int> order(kps.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](int a, int b) {
+    const cv::KeyPoint &p = kps[std::size_t(a)], &q = kps[std::size_t(b)];
+    return std::tie(q.response, p.pt.y, p.pt.x, p.size, p.angle, p.octave) <
+           std::tie(p.response, q.pt.y, q.pt.x, q.size, q.angle, q.octave);
+  });
   // nfeatures can keep a few more on ties; cap exactly.
   const int n = max_features > 0 ? std::min<int>(int(kps.size()), max_features) : int(kps.size());
   f.descriptors.create(n, 128, CV_8U);
   f.xy.reserve(n);
-  for (int i = 0; i < n; ++i) {
-    const cv::KeyPoint& k = kps[i];
+  for (int r = 0; r < n; ++r) {
+    const int i = order[std::size_t(r)];
+    const cv::KeyPoint& k = kps[std::size_t(i)];
     const float u = k.pt.x + kOpenCvSiftOffset, v = k.pt.y + kOpenCvSiftOffset;
     f.xy.emplace_back(u, v);
     f.scale.push_back(0.5f * k.size);
@@ -61,7 +76,7 @@ Features extract_features(const Image& rgb, int max_features) {
     const float* d = desc.ptr<float>(i);
     double l1 = 0;
     for (int j = 0; j < 128; ++j) l1 += std::abs(d[j]);
-    unsigned char* out = f.descriptors.ptr<unsigned char>(i);
+    unsigned char* out = f.descriptors.ptr<unsigned char>(r);
     for (int j = 0; j < 128; ++j) {
       const double root = l1 > 0 ? std::sqrt(std::abs(d[j]) / l1) : 0.0;
       out[j] = cv::saturate_cast<unsigned char>(std::lround(512.0 * root));
@@ -105,8 +120,15 @@ std::vector<float> global_descriptor(const Image& rgb) {
 }
 
 DescriptorIndex::DescriptorIndex(cv::Mat float_descriptors, int trees) : data_(std::move(float_descriptors)) {
-  if (data_.rows >= 2)
-    index_ = std::make_unique<cv::flann::Index>(data_, cv::flann::KDTreeIndexParams(trees), cvflann::FLANN_DIST_L2);
+  if (data_.rows < 2) return;
+  // FLANN picks its tree splits with the process-wide rand(): seeded here, the same
+  // descriptors give the same trees (and matches) whatever ran before in the process, so a
+  // query scores the same in eval, in detect and in a long-running serve. (Indices built on
+  // several threads at once, as SfM does, still share the one sequence.)
+  static std::mutex seeding;
+  std::lock_guard lock(seeding);
+  cvflann::seed_random(0x5eed);
+  index_ = std::make_unique<cv::flann::Index>(data_, cv::flann::KDTreeIndexParams(trees), cvflann::FLANN_DIST_L2);
 }
 
 void DescriptorIndex::knn(const cv::Mat& queries, int k, cv::Mat& indices, cv::Mat& dists, int checks) const {

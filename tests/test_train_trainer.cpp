@@ -5,6 +5,8 @@
 #include <cmath>
 #include <random>
 
+#include <nlohmann/json.hpp>
+
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
 #include "engine/render/renderer.hpp"
@@ -179,6 +181,21 @@ TEST_F(TrainTrainer, StopCheckpointAndResumeContinueTheRun) {
     ADD_FAILURE() << "a string sh_degree was accepted";
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("checkpoint.json"), std::string::npos) << e.what();
+  }
+  // So is a count that is not an integer that fits: a float past int (a cast with undefined
+  // behaviour if taken as it is) or a fraction.
+  for (const std::string bad : {"2e90", "1.5", "-3e9"}) {
+    nlohmann::json j = nlohmann::json::parse(read_text_file(json_path));
+    j["sh_degree"] = 3;
+    j["adam_steps"][0] = nlohmann::json::parse(bad);
+    write_text_atomically(json_path, j.dump());
+    try {
+      read_checkpoint(a.checkpoint_dir);
+      ADD_FAILURE() << "adam_steps " << bad << " was accepted";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("checkpoint.json: adam_steps[0] is not an integer"), std::string::npos)
+          << e.what();
+    }
   }
 }
 

@@ -3,6 +3,7 @@
 #include <nlohmann/json.hpp>
 
 #include "engine/core/error.hpp"
+#include "engine/core/json_number.hpp"
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/json_text.hpp"
 #include "cli/pipeline/verdict.hpp"
@@ -59,15 +60,15 @@ ModelInfo read_model_info(const fs::path& model_dir) {
     info.object = j.at("object").get<std::string>();
     info.data = j.at("data").get<std::string>();
     const auto& c = j.at("camera");
-    info.camera.width = c.at("width").get<int>();
-    info.camera.height = c.at("height").get<int>();
+    info.camera.width = json_integer<int>(c.at("width"), path, "camera width");
+    info.camera.height = json_integer<int>(c.at("height"), path, "camera height");
     info.camera.fx = c.at("fx").get<double>();
     info.camera.fy = c.at("fy").get<double>();
     info.camera.cx = c.at("cx").get<double>();
     info.camera.cy = c.at("cy").get<double>();
-    info.iterations = j.at("iterations").get<int>();
+    info.iterations = json_integer<int>(j.at("iterations"), path, "iterations");
     info.ref_fraction = j.at("ref_fraction").get<double>();
-    info.seed = j.at("seed").get<std::uint64_t>();
+    info.seed = json_integer<std::uint64_t>(j.at("seed"), path, "seed");
     info.sfm_references = j.at("sfm_references").get<std::vector<std::string>>();
     info.holdout_references = j.at("holdout_references").get<std::vector<std::string>>();
     if (!j.at("threshold").is_null()) info.threshold = j.at("threshold").get<double>();

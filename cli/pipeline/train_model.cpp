@@ -11,6 +11,7 @@
 #include "engine/core/error.hpp"
 #include "engine/core/json_text.hpp"
 #include "engine/core/folder_lock.hpp"
+#include "engine/core/json_number.hpp"
 #include "engine/dataset/madsim.hpp"
 #include "cli/pipeline/detector.hpp"
 #include "engine/splat/ply.hpp"
@@ -103,9 +104,9 @@ json sfm_report_json(const sfm::SfmReport& r) {
           {"match_ms", r.match_ms},      {"triangulate_ms", r.triangulate_ms}, {"total_ms", r.total_ms}};
 }
 
-sfm::SfmReport sfm_report_from_json(const json& j) {
+sfm::SfmReport sfm_report_from_json(const json& j, const fs::path& file) {
   sfm::SfmReport r;
-  r.points = j.at("points").get<std::size_t>();
+  r.points = json_integer<std::size_t>(j.at("points"), file, "report points");
   r.mean_reprojection_px = j.at("mean_reprojection_px").get<double>();
   r.mean_track_length = j.at("mean_track_length").get<double>();
   r.extract_ms = j.at("extract_ms").get<double>();
@@ -278,9 +279,15 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
       fail_file(sfm_marker, "the interrupted run was made with different " +
                                 (changed == "the file" ? std::string("data (unreadable record)") : changed) +
                                 "; --resume continues only the same data and options (drop --resume to start over)");
-    if (j.value("references", std::vector<std::string>{}) == sfm_names && j.contains("report")) {
-      result.sfm = sfm_report_from_json(j["report"]);
-      have_sfm = true;
+    try {
+      if (j.value("references", std::vector<std::string>{}) == sfm_names && j.contains("report")) {
+        result.sfm = sfm_report_from_json(j["report"], sfm_marker);
+        have_sfm = true;
+      }
+    } catch (const json::exception& e) {
+      fail_file(sfm_marker, std::string("missing or ill-typed field (") + e.what() + "); drop --resume to start over");
+    }
+    if (have_sfm) {
       spdlog::info("resume: reusing the SfM model in {}", sparse_dir(work).string());
     }
   }

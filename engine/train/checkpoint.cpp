@@ -8,6 +8,7 @@
 
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
+#include "engine/core/json_number.hpp"
 #include "engine/splat/ply.hpp"
 
 namespace splatpose::train {
@@ -75,12 +76,16 @@ Checkpoint read_checkpoint(const fs::path& dir) {
   std::optional<int> sh_degree;
   try {
     if (j.at("format").get<std::string>() != kFormat) fail_file(json_path, "not a splatpose training checkpoint");
-    c.iteration = j.at("iteration").get<int>();
-    c.seed = j.at("seed").get<std::uint64_t>();
-    c.adam_steps = j.at("adam_steps").get<std::array<int, kAttributes>>();
+    c.iteration = json_integer<int>(j.at("iteration"), json_path, "iteration");
+    c.seed = json_integer<std::uint64_t>(j.at("seed"), json_path, "seed");
+    const nlohmann::json& steps = j.at("adam_steps");
+    if (!steps.is_array() || steps.size() != std::size_t(kAttributes))
+      fail_file(json_path, "adam_steps must list " + std::to_string(kAttributes) + " step counts");
+    for (std::size_t a = 0; a < std::size_t(kAttributes); ++a)
+      c.adam_steps[a] = json_integer<int>(steps[a], json_path, "adam_steps[" + std::to_string(a) + "]");
     model_name = j.at("model").get<std::string>();
     state_name = j.at("state").get<std::string>();
-    if (j.contains("sh_degree")) sh_degree = j["sh_degree"].get<int>();
+    if (j.contains("sh_degree")) sh_degree = json_integer<int>(j["sh_degree"], json_path, "sh_degree");
   } catch (const nlohmann::json::exception& e) {
     fail_file(json_path, std::string("missing or ill-typed field (") + e.what() + ")");
   }
