@@ -123,8 +123,8 @@ DescriptorIndex::DescriptorIndex(cv::Mat float_descriptors, int trees) : data_(s
   if (data_.rows < 2) return;
   // FLANN picks its tree splits with the process-wide rand(): seeded here, the same
   // descriptors give the same trees (and matches) whatever ran before in the process, so a
-  // query scores the same in eval, in detect and in a long-running serve. (Indices built on
-  // several threads at once, as SfM does, still share the one sequence.)
+  // query scores the same in eval, in detect and in a long-running serve. The lock keeps
+  // indices built on several threads at once (SfM) from drawing from each other's sequence.
   static std::mutex seeding;
   std::lock_guard lock(seeding);
   cvflann::seed_random(0x5eed);
