@@ -14,6 +14,7 @@
 #include "engine/dataset/madsim.hpp"
 #include "engine/vk/device_info.hpp"
 #include "cli/pipeline/detector.hpp"
+#include "engine/core/percentile.hpp"
 #include "engine/core/stopwatch.hpp"
 #include "splatpose/inspector.hpp"
 
@@ -27,8 +28,7 @@ static json summary(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   double sum = 0;
   for (double x : v) sum += x;
-  const std::size_t p95 = std::min(v.size() - 1, std::size_t(std::ceil(0.95 * v.size())) - 1);
-  return {{"mean", sum / v.size()}, {"p95", v[p95]}, {"median", v[v.size() / 2]}, {"n", v.size()}};
+  return {{"mean", sum / v.size()}, {"p95", nearest_rank(v, 0.95)}, {"median", v[v.size() / 2]}, {"n", v.size()}};
 }
 
 // One value per query and pass name (a pass recorded several times in one call is summed).
@@ -86,12 +86,8 @@ static json warm_bench(const std::string& model, const std::string& data, const 
     json sj = summary(v);
     if (!v.empty()) {
       std::sort(v.begin(), v.end());
-      // Nearest rank, as summary()'s p95 and serve's /metrics.
-      const auto rank = [&](double q) {
-        return v[std::clamp<std::size_t>(std::size_t(std::ceil(q * double(v.size()))), 1, v.size()) - 1];
-      };
-      sj["p50"] = rank(0.5);
-      sj["p99"] = rank(0.99);
+      sj["p50"] = nearest_rank(v, 0.5);
+      sj["p99"] = nearest_rank(v, 0.99);
     }
     per_query[key] = sj;
   }

@@ -25,6 +25,7 @@
 #include "cli/verbs.hpp"
 #include "engine/core/error.hpp"
 #include "engine/core/json_text.hpp"
+#include "engine/core/percentile.hpp"
 // Last: <resolv.h>, which it includes, defines a macro `_res` that Eigen's headers use as a name.
 #include <httplib.h>
 
@@ -225,12 +226,10 @@ class Metrics {
     for (const auto& [stage, v] : samples_) {
       std::vector<double> sorted(v.begin(), v.end());
       std::sort(sorted.begin(), sorted.end());
-      // Nearest rank, as bench and load_serve.py: the smallest value with at least q of the samples at or below it.
-      const auto at = [&](double q) {
-        const auto rank = std::size_t(std::ceil(q * double(sorted.size())));
-        return sorted[std::clamp<std::size_t>(rank, 1, sorted.size()) - 1];
-      };
-      j["latency_ms"][stage] = {{"count", sorted.size()}, {"p50", at(0.5)}, {"p95", at(0.95)}, {"p99", at(0.99)}};
+      j["latency_ms"][stage] = {{"count", sorted.size()},
+                                {"p50", nearest_rank(sorted, 0.5)},
+                                {"p95", nearest_rank(sorted, 0.95)},
+                                {"p99", nearest_rank(sorted, 0.99)}};
     }
     return j;
   }

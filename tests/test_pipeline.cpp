@@ -41,6 +41,14 @@ nlohmann::json read_json(const fs::path& p) {
   return nlohmann::json::parse(in);
 }
 
+// One JSON value per line (serve's output).
+std::vector<nlohmann::json> read_json_lines(const fs::path& p) {
+  std::vector<nlohmann::json> out;
+  std::ifstream in(p);
+  for (std::string line; std::getline(in, line);) out.push_back(nlohmann::json::parse(line));
+  return out;
+}
+
 // RFC 4648 base64 with padding, for requests that carry their image inline.
 std::string base64(const std::string& bytes) {
   static const char* digits = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
@@ -693,11 +701,7 @@ TEST_F(Pipeline, ServeAnswersLikeDetectAndSurvivesBadRequests) {
                           (dir / "requests.txt").string() + "' > '" + (dir / "out.txt").string() + "' 2> '" +
                           (dir / "err.txt").string() + "'";
   ASSERT_EQ(std::system(cmd.c_str()), 0) << read_text_file(dir / "err.txt");
-  std::vector<nlohmann::json> lines;
-  {
-    std::ifstream out(dir / "out.txt");
-    for (std::string line; std::getline(out, line);) lines.push_back(nlohmann::json::parse(line));
-  }
+  std::vector<nlohmann::json> lines = read_json_lines(dir / "out.txt");
   ASSERT_EQ(lines.size(), 8u) << "one line per request, the blank line skipped";
   EXPECT_EQ(lines[0]["id"], 1);
   EXPECT_TRUE(lines[0]["pred_score"].is_number()) << lines[0].dump();
@@ -731,11 +735,7 @@ TEST_F(Pipeline, ServeAnswersLikeDetectAndSurvivesBadRequests) {
                           (dir / "second").string() + "' < '" + (dir / "two.txt").string() + "' > '" +
                           (dir / "two.out").string() + "' 2>&1";
   ASSERT_EQ(std::system(two.c_str()), 0) << read_text_file(dir / "two.out");
-  std::vector<nlohmann::json> answers;
-  {
-    std::ifstream in(dir / "two.out");
-    for (std::string line; std::getline(in, line);) answers.push_back(nlohmann::json::parse(line));
-  }
+  std::vector<nlohmann::json> answers = read_json_lines(dir / "two.out");
   ASSERT_EQ(answers.size(), 3u);
   EXPECT_EQ(answers[0]["raw_score"], lines[0]["raw_score"]) << "the copy scores as the model";
   EXPECT_NE(answers[1]["error"].get<std::string>().find("holds 2 models"), std::string::npos) << answers[1].dump();

@@ -58,7 +58,6 @@ Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const Det
 
 Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const ModelInfo& info, const DetectorOptions& options)
     : info_(info), options_(options), model_dir_(model_dir) {
-  threshold_ = options.threshold ? options.threshold : info_.threshold;
   if (options.threshold)
     scale_ = ScoreScale{*options.threshold, default_score_span(*options.threshold)};
   else if (info_.threshold)

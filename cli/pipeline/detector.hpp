@@ -64,7 +64,9 @@ class Detector {
            const DetectorOptions& options = {});
   ~Detector();
   const ModelInfo& model() const { return info_; }
-  std::optional<double> threshold() const { return threshold_; }
+  std::optional<double> threshold() const {
+    return scale_ ? std::optional<double>(scale_->threshold) : std::nullopt;
+  }
   // How raw scores become pred_score: the threshold in use at 0.5, with model.json's span,
   // or 2 x a --threshold given instead. Absent without a threshold.
   std::optional<ScoreScale> scale() const { return scale_; }
@@ -83,7 +85,6 @@ class Detector {
   void render_and_score(Detection& d);
   ModelInfo info_;
   DetectorOptions options_;
-  std::optional<double> threshold_;
   std::optional<ScoreScale> scale_;
   std::filesystem::path model_dir_, weights_path_;
   std::string weights_sha256_;

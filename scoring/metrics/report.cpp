@@ -220,6 +220,25 @@ std::string svg_rig(const std::vector<ReportData::Camera>& cameras) {
   return s.str();
 }
 
+// A report's image: relative to the report's folder and present there (write the images first).
+void check_image(const std::filesystem::path& report, const std::filesystem::path& image, const std::string& of) {
+  if (image.empty()) return;
+  if (image.is_absolute())
+    fail_file(report, "image path " + image.string() + " is absolute; the report needs paths relative to its folder");
+  if (!std::filesystem::is_regular_file(report.parent_path() / image))
+    fail_file(report, "image " + image.string() + " (of " + of + ") does not exist beside the report");
+}
+
+// The page up to <body> and its <h1>: one look for every report; `css` adds the page's own rules.
+std::string page_head(const std::string& title, const char* css) {
+  return "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>" + escape(title) +
+         "</title>\n<style>\n"
+         "body{font-family:sans-serif;margin:1.5em;color:#222}table{border-collapse:collapse;margin:.5em 0}"
+         "td,th{border:1px solid #ccc;padding:4px 8px;text-align:left;vertical-align:top}"
+         "th{background:#f3f3f3}td.num{text-align:right;font-variant-numeric:tabular-nums}" +
+         std::string(css) + "\n</style>\n</head>\n<body>\n<h1>" + escape(title) + "</h1>\n";
+}
+
 std::string worst_table(const std::vector<const ReportImage*>& rows, double threshold) {
   if (rows.empty()) return "<p>none</p>\n";
   std::ostringstream s;
@@ -248,15 +267,9 @@ std::string worst_table(const std::vector<const ReportImage*>& rows, double thre
 void write_report_html(const std::filesystem::path& path, const ReportData& data) {
   check_curve(path, "ROC", data.roc);
   check_curve(path, "PRO", data.pro);
-  const auto folder = path.parent_path();
   for (const ReportImage& im : data.images)
-    for (const auto* p : {&im.query_png, &im.render_png, &im.heatmap_png, &im.overlay_png, &im.panel_png}) {
-      if (p->empty()) continue;
-      if (p->is_absolute())
-        fail_file(path, "image path " + p->string() + " is absolute; the report needs paths relative to its folder");
-      if (!std::filesystem::is_regular_file(folder / *p))
-        fail_file(path, "image " + p->string() + " (of " + im.name + ") does not exist beside the report");
-    }
+    for (const auto* p : {&im.query_png, &im.render_png, &im.heatmap_png, &im.overlay_png, &im.panel_png})
+      check_image(path, *p, im.name);
 
   std::vector<const ReportImage*> good, defective;
   for (const ReportImage& im : data.images) (im.label != 0 ? defective : good).push_back(&im);
@@ -276,15 +289,9 @@ void write_report_html(const std::filesystem::path& path, const ReportData& data
 
   std::ostringstream h;
   const std::string title = "splatpose report: " + data.object;
-  h << "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>" << escape(title)
-    << "</title>\n<style>\n"
-       "body{font-family:sans-serif;margin:1.5em;color:#222}table{border-collapse:collapse;margin:.5em 0}"
-       "td,th{border:1px solid #ccc;padding:4px 8px;text-align:left;vertical-align:top}"
-       "th{background:#f3f3f3}td.num{text-align:right;font-variant-numeric:tabular-nums}"
-       "td.wrong{color:#c0392b;font-weight:bold}td.none{color:#999;text-align:center}"
-       ".plots svg{margin-right:1.5em;font-family:sans-serif}\n"
-       "</style>\n</head>\n<body>\n";
-  h << "<h1>" << escape(title) << "</h1>\n";
+  h << page_head(title,
+                 "td.wrong{color:#c0392b;font-weight:bold}td.none{color:#999;text-align:center}"
+                 ".plots svg{margin-right:1.5em;font-family:sans-serif}");
   h << "<p>" << data.images.size() << " test images: " << good.size() << " good, " << defective.size()
     << " defective.";
   if (std::isnan(data.threshold)) {
@@ -383,14 +390,7 @@ void write_series_svg(const std::filesystem::path& path, const std::string& titl
 }
 
 void write_batch_report_html(const std::filesystem::path& path, const BatchReport& data) {
-  const auto folder = path.parent_path();
-  for (const BatchImage& im : data.images) {
-    if (im.panel_png.empty()) continue;
-    if (im.panel_png.is_absolute())
-      fail_file(path, "image path " + im.panel_png.string() + " is absolute; the report needs paths relative to its folder");
-    if (!std::filesystem::is_regular_file(folder / im.panel_png))
-      fail_file(path, "image " + im.panel_png.string() + " (of " + im.name + ") does not exist beside the report");
-  }
+  for (const BatchImage& im : data.images) check_image(path, im.panel_png, im.name);
   std::vector<const BatchImage*> order;
   std::vector<ReportImage> scored;  // for the histogram: label 1 = flagged
   std::size_t flagged = 0, failed = 0;
@@ -415,11 +415,7 @@ void write_batch_report_html(const std::filesystem::path& path, const BatchRepor
   });
   std::ostringstream h;
   const std::string title = "splatpose detect: " + data.model;
-  h << "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>" << escape(title)
-    << "</title>\n<style>\nbody{font-family:sans-serif;margin:1.5em;color:#222}table{border-collapse:collapse}"
-       "td,th{border:1px solid #ccc;padding:4px 8px;text-align:left;vertical-align:top}th{background:#f3f3f3}"
-       "td.flag{color:#c0392b;font-weight:bold}td.num{text-align:right}\n</style>\n</head>\n<body>\n<h1>"
-    << escape(title) << "</h1>\n<p>" << data.images.size() << " images: " << flagged << " anomalous, "
+  h << page_head(title, "td.flag{color:#c0392b;font-weight:bold}") << "<p>" << data.images.size() << " images: " << flagged << " anomalous, "
     << scored.size() - flagged << " good, " << failed << " not scored.";
   if (std::isnan(data.threshold))
     h << " No threshold: no verdicts.";
