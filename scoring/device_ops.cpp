@@ -113,22 +113,14 @@ DeviceOps::DeviceOps(const gpu::Context& ctx, Choice choice)
     : ctx_(&ctx),
       wg_(std::min<std::uint32_t>(256, std::max<std::uint32_t>(ctx.info().max_workgroup_invocations, 64))),
       weights_(choice.weights.value_or(default_weights_path(ctx.info()))),
-      depthwise_x4_(choice.depthwise_x4.value_or(ctx.info().prefers_texel_reads())) {
+      depthwise_x4_(choice.depthwise_x4.value_or(ctx.info().prefers_texel_reads())),
+      kernels_(ctx) {
   if (!supports(ctx.info(), weights_)) throw Error(ctx.info().name + ": uniform-buffer weights not supported");
 }
 
-const gpu::Kernel& DeviceOps::kernel(const std::string& name, std::span<const std::uint32_t> spirv,
-                                     std::uint32_t buffers, std::uint32_t push_bytes, std::vector<std::uint32_t> spec,
-                                     std::uint32_t uniform_bindings, std::uint32_t texel_bindings,
-                                     std::uint32_t float_texel_bindings) {
-  std::string key = name;
-  for (std::uint32_t s : spec) key += "/" + std::to_string(s);
-  auto it = kernels_.find(key);
-  if (it == kernels_.end())
-    it = kernels_.emplace(key, std::make_unique<gpu::Kernel>(*ctx_, gpu::KernelDesc{name, spirv, buffers, push_bytes, spec, uniform_bindings, texel_bindings, 0, float_texel_bindings}))
-             .first;
-  last_kernel_ = name;
-  return *it->second;
+const gpu::Kernel& DeviceOps::kernel(gpu::KernelDesc desc) {
+  last_kernel_ = desc.name;
+  return kernels_.get(std::move(desc));
 }
 
 gpu::Groups DeviceOps::groups(std::uint64_t items, std::uint32_t wg) const {
@@ -137,6 +129,7 @@ gpu::Groups DeviceOps::groups(std::uint64_t items, std::uint32_t wg) const {
 
 void DeviceOps::conv(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& weights, const gpu::Buffer& bias,
                      const gpu::Buffer& in, Shape in_shape, int batch, const gpu::Buffer& out) {
+  using enum gpu::BindingKind;
   const bool dw = l.type == OpType::Depthwise;
   if (!dw && l.type != OpType::Conv2d) throw Error("layer '" + l.name + "': not a convolution");
   const int oh = conv_output_size(in_shape.height, l.kernel, l.stride, l.pad.top, l.pad.bottom);
@@ -144,12 +137,12 @@ void DeviceOps::conv(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& weig
   ConvPush p{u32(in_shape.channels), u32(in_shape.height), u32(in_shape.width), u32(batch), u32(oh), u32(ow),
              u32(l.stride),           act_code(l.activation), l.pad.top,        l.pad.left,  u32(l.out_channels)};
   // Dense: the weights through a uniform buffer on CPU drivers when they fit one block.
-  const bool uniform = weights_ == WeightsPath::Uniform && conv_takes_uniform_weights(l);
+  const bool uniform_weights = weights_ == WeightsPath::Uniform && conv_takes_uniform_weights(l);
   // x: pixel blocks; y: planes (depthwise) or image x block of output channels (dense).
   const std::uint64_t pixel_groups = gpu::ceil_div(std::uint64_t(oh) * ow, kConvWg);
   const std::uint64_t y =
       dw ? std::uint64_t(l.out_channels) * batch
-         : std::uint64_t(batch) * gpu::ceil_div(l.out_channels, uniform ? kConvUniformChannels : kConvChannels);
+         : std::uint64_t(batch) * gpu::ceil_div(l.out_channels, uniform_weights ? kConvUniformChannels : kConvChannels);
   const gpu::DeviceInfo& info = ctx_->info();
   if (pixel_groups > info.max_workgroup_count[0] || y > info.max_workgroup_count[1])
     throw Error("layer '" + l.name + "': feature map too large for one dispatch");
@@ -160,9 +153,11 @@ void DeviceOps::conv(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& weig
   if (dw && depthwise_x4_ && takes_depthwise_x4(info, in_shape.width, ow, l.pad.left, in_floats, weight_floats)) {
     const std::uint64_t quad_groups = gpu::ceil_div(std::uint64_t(oh) * ow / 4, kConvWg);
     // Texel reads of all three operands (vec4 input; float weights and bias).
-    const gpu::Kernel& k4 = kernel("depthwise_x4", spirv::scoring_depthwise_x4, 4, sizeof(ConvPush),
-                                   {kConvWg, u32(l.kernel), u32(l.stride), u32(l.pad.left)}, 0,
-                                   /*texel_bindings=*/0b111u, /*float_texel_bindings=*/0b110u);
+    const gpu::Kernel& k4 = kernel({.name = "depthwise_x4",
+                                    .spirv = spirv::scoring_depthwise_x4,
+                                    .bindings = {texel_vec4, texel_float, texel_float, storage},
+                                    .push_bytes = sizeof(ConvPush),
+                                    .spec = {kConvWg, u32(l.kernel), u32(l.stride), u32(l.pad.left)}});
     if (oh > 0 && in_floats > 0)
       cmd.dispatch(k4,
                    {gpu::Binding(in, 0, in_floats * 4), gpu::Binding(weights, 0, weight_floats * 4),
@@ -170,24 +165,35 @@ void DeviceOps::conv(gpu::Commands& cmd, const Layer& l, const gpu::Buffer& weig
                    p, gpu::Groups{u32(quad_groups), u32(y), 1});
     return;
   }
-  if (uniform) {
-    const gpu::Kernel& ku = kernel("conv2d_uniform", spirv::scoring_conv2d_uniform, 4, sizeof(ConvPush),
-                                   {kConvWg, u32(l.kernel)}, /*uniform_bindings=*/1u << 1);
+  if (uniform_weights) {
+    const gpu::Kernel& ku = kernel({.name = "conv2d_uniform",
+                                    .spirv = spirv::scoring_conv2d_uniform,
+                                    .bindings = {storage, uniform, storage, storage},
+                                    .push_bytes = sizeof(ConvPush),
+                                    .spec = {kConvWg, u32(l.kernel)}});
     const std::size_t range = std::min(kUniformWindowBytes, weights.size());
     if (oh > 0 && ow > 0)
       cmd.dispatch(ku, {&in, gpu::Binding(weights, 0, range), &bias, &out}, p, gpu::Groups{u32(pixel_groups), u32(y), 1});
     return;
   }
   const gpu::Kernel& k =
-      !dw ? kernel("conv2d", spirv::scoring_conv2d, 4, sizeof(ConvPush), {kConvWg, u32(l.kernel)})
-      : l.kernel == 3 ? kernel("depthwise3", spirv::scoring_depthwise3, 4, sizeof(ConvPush), {kConvWg})
-                      : kernel("depthwise5", spirv::scoring_depthwise5, 4, sizeof(ConvPush), {kConvWg});
+      !dw ? kernel({.name = "conv2d",
+                    .spirv = spirv::scoring_conv2d,
+                    .bindings = gpu::storage_buffers(4),
+                    .push_bytes = sizeof(ConvPush),
+                    .spec = {kConvWg, u32(l.kernel)}})
+          : kernel({.name = "depthwise" + std::to_string(l.kernel),
+                    .spirv = spirv::scoring_depthwise({.kernel_size = u32(l.kernel)}),
+                    .bindings = gpu::storage_buffers(4),
+                    .push_bytes = sizeof(ConvPush),
+                    .spec = {kConvWg}});
   if (oh > 0 && ow > 0) cmd.dispatch(k, {&in, &weights, &bias, &out}, p, gpu::Groups{u32(pixel_groups), u32(y), 1});
 }
 
 void DeviceOps::pointwise(gpu::Commands& cmd, int m, int n, int k, Activation act, const gpu::Buffer& weights,
                           const gpu::Buffer& bias, const gpu::Buffer& in, const gpu::Buffer* residual,
                           const gpu::Buffer& out) {
+  using enum gpu::BindingKind;
   const std::uint32_t tiles_n = u32(gpu::ceil_div(n, kPointwiseTn));
   // Without a residual the binding is never read; the input stands in for it.
   const gpu::Buffer& res = residual ? *residual : in;
@@ -200,13 +206,15 @@ void DeviceOps::pointwise(gpu::Commands& cmd, int m, int n, int k, Activation ac
     const std::size_t mk = std::size_t(m) * k, kn = std::size_t(k) * n, mn = std::size_t(m) * n;
     if (weights.size() < mk * 4 || bias.size() < std::size_t(m) * 4 || in.size() < kn * 4 || (residual && res.size() < mn * 4))
       throw Error("pointwise: an operand buffer is smaller than its shape");
-    cmd.dispatch(kernel("pointwise_texel", spirv::scoring_pointwise_texel, 5, sizeof(PointwisePush), {}, 0,
-                        /*texel_bindings=*/0b1111),
+    cmd.dispatch(kernel({.name = "pointwise_texel",
+                         .spirv = spirv::scoring_pointwise_texel,
+                         .bindings = {texel_vec4, texel_vec4, texel_vec4, texel_vec4, storage},
+                         .push_bytes = sizeof(PointwisePush)}),
                  {view(in, kn), view(weights, mk), view(bias, m), view(res, residual ? mn : 4), &out}, p, groups);
     return;
   }
   const WeightsPath v = weights_ == WeightsPath::Staged ? WeightsPath::Staged : WeightsPath::Direct;
-  cmd.dispatch(kernel("pointwise", spirv::scoring_pointwise, 5, sizeof(PointwisePush), {std::uint32_t(v)}),
+  cmd.dispatch(kernel({.name = "pointwise", .spirv = spirv::scoring_pointwise, .bindings = gpu::storage_buffers(5), .push_bytes = sizeof(PointwisePush), .spec = {std::uint32_t(v)}}),
                {&in, &weights, &bias, &res, &out}, p, groups);
 }
 
@@ -217,20 +225,20 @@ void DeviceOps::squeeze_excite(gpu::Commands& cmd, const Layer& l, const gpu::Bu
     throw Error("layer '" + l.name + "': squeeze-excitation wider than " + std::to_string(kMaxSqueezeChannels));
   const std::uint32_t planes = u32(std::size_t(shape.channels) * batch);
   const std::uint32_t hw = u32(std::size_t(shape.height) * shape.width);
-  cmd.dispatch(kernel("se_mean", spirv::scoring_se_mean, 2, sizeof(SeMeanPush), {64}), {&in, &means},
+  cmd.dispatch(kernel({.name = "se_mean", .spirv = spirv::scoring_se_mean, .bindings = gpu::storage_buffers(2), .push_bytes = sizeof(SeMeanPush), .spec = {64}}), {&in, &means},
                SeMeanPush{planes, hw}, gpu::groups_1d(planes, ctx_->info()));
-  cmd.dispatch(kernel("se_gate", spirv::scoring_se_gate, 3, sizeof(SeGatePush), {64, u32(kMaxSqueezeChannels)}),
+  cmd.dispatch(kernel({.name = "se_gate", .spirv = spirv::scoring_se_gate, .bindings = gpu::storage_buffers(3), .push_bytes = sizeof(SeGatePush), .spec = {64, u32(kMaxSqueezeChannels)}}),
                {&means, &packed, &gates},
                SeGatePush{u32(shape.channels), u32(l.se_channels), u32(batch), act_code(l.activation)},
                gpu::Groups{u32(batch), 1, 1});
   const std::size_t count = std::size_t(planes) * hw;
-  cmd.dispatch(kernel("scale_planes", spirv::scoring_scale_planes, 3, sizeof(ScalePush), {wg_}), {&in, &gates, &out},
+  cmd.dispatch(kernel({.name = "scale_planes", .spirv = spirv::scoring_scale_planes, .bindings = gpu::storage_buffers(3), .push_bytes = sizeof(ScalePush), .spec = {wg_}}), {&in, &gates, &out},
                ScalePush{hw, u32(count)}, groups(count, wg_));
 }
 
 void DeviceOps::eltwise(gpu::Commands& cmd, const gpu::Buffer& a, const gpu::Buffer* b, const gpu::Buffer& out,
                         std::size_t count, Activation act) {
-  cmd.dispatch(kernel("eltwise", spirv::scoring_eltwise, 3, sizeof(EltwisePush), {wg_}), {&a, b ? b : &a, &out},
+  cmd.dispatch(kernel({.name = "eltwise", .spirv = spirv::scoring_eltwise, .bindings = gpu::storage_buffers(3), .push_bytes = sizeof(EltwisePush), .spec = {wg_}}), {&a, b ? b : &a, &out},
                EltwisePush{u32(count), b ? 1u : 0u, act_code(act)}, groups(count, wg_));
 }
 
@@ -244,7 +252,7 @@ void DeviceOps::normalize(gpu::Commands& cmd, const gpu::Buffer& in, const gpu::
   p.plane_size = u32(plane_size);
   p.batch = u32(batch);
   p.count = u32(std::size_t(3) * batch * plane_size);
-  cmd.dispatch(kernel("normalize", spirv::scoring_normalize, 2, sizeof(NormalizePush), {wg_}), {&in, &out}, p,
+  cmd.dispatch(kernel({.name = "normalize", .spirv = spirv::scoring_normalize, .bindings = gpu::storage_buffers(2), .push_bytes = sizeof(NormalizePush), .spec = {wg_}}), {&in, &out}, p,
                groups(p.count, wg_));
 }
 
@@ -253,7 +261,7 @@ void DeviceOps::resize(gpu::Commands& cmd, const gpu::Buffer& in, PlaneLayout la
   if (in_h <= 0 || in_w <= 0 || out_h <= 0 || out_w <= 0 || planes <= 0) throw Error("resize: empty size");
   // Grid (columns / wg, rows, planes): see resize_axis.comp; Commands::dispatch checks it
   // against the device's workgroup-count limits.
-  const gpu::Kernel& k = kernel("resize_axis", spirv::scoring_resize_axis, 2, sizeof(ResizePush), {wg_});
+  const gpu::Kernel& k = kernel({.name = "resize_axis", .spirv = spirv::scoring_resize_axis, .bindings = gpu::storage_buffers(2), .push_bytes = sizeof(ResizePush), .spec = {wg_}});
   cmd.dispatch(k, {&in, &tmp}, ResizePush{u32(in_h), u32(in_w), u32(out_w), 0, layout.div, layout.s_q, layout.s_r,
                                           layout.sy, layout.sx, 0},
                gpu::Groups{u32(gpu::ceil_div(u32(out_w), wg_)), u32(in_h), u32(planes)});
@@ -267,14 +275,14 @@ void DeviceOps::squared_difference(gpu::Commands& cmd, const gpu::Buffer& pair, 
                                    const gpu::Buffer& out, bool accumulate, const float* rgb_weight) {
   SqdiffPush p{{1, 1, 1}, u32(channels), u32(plane_size), accumulate ? 1u : 0u};
   if (rgb_weight) std::copy(rgb_weight, rgb_weight + 3, p.weight);
-  cmd.dispatch(kernel("sqdiff", spirv::scoring_sqdiff, 2, sizeof(SqdiffPush), {wg_}), {&pair, &out}, p,
+  cmd.dispatch(kernel({.name = "sqdiff", .spirv = spirv::scoring_sqdiff, .bindings = gpu::storage_buffers(2), .push_bytes = sizeof(SqdiffPush), .spec = {wg_}}), {&pair, &out}, p,
                groups(plane_size, wg_));
 }
 
 void DeviceOps::lab_squared_difference(gpu::Commands& cmd, const gpu::Buffer& pair, int plane_size,
                                        const gpu::Buffer& out, bool accumulate, float weight) {
   LabSqdiffPush p{weight, u32(plane_size), accumulate ? 1u : 0u};
-  cmd.dispatch(kernel("lab_sqdiff", spirv::scoring_lab_sqdiff, 2, sizeof(LabSqdiffPush), {wg_}), {&pair, &out}, p,
+  cmd.dispatch(kernel({.name = "lab_sqdiff", .spirv = spirv::scoring_lab_sqdiff, .bindings = gpu::storage_buffers(2), .push_bytes = sizeof(LabSqdiffPush), .spec = {wg_}}), {&pair, &out}, p,
                groups(plane_size, wg_));
 }
 
@@ -284,7 +292,7 @@ void DeviceOps::blur(gpu::Commands& cmd, const gpu::Buffer& in, int h, int w, in
   const std::vector<float> kern = gaussian_kernel(taps, sigma);
   BlurPush p{u32(w), u32(h), 0, u32(taps / 2), u32(planes), {}};
   std::copy(kern.begin(), kern.end(), p.k);
-  const gpu::Kernel& k = kernel("blur_axis", spirv::scoring_blur_axis, 2, sizeof(BlurPush), {wg_});
+  const gpu::Kernel& k = kernel({.name = "blur_axis", .spirv = spirv::scoring_blur_axis, .bindings = gpu::storage_buffers(2), .push_bytes = sizeof(BlurPush), .spec = {wg_}});
   const std::size_t n = std::size_t(w) * h * planes;
   cmd.dispatch(k, {&in, &tmp}, p, groups(n, wg_));
   p.axis = 1;

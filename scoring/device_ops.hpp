@@ -95,18 +95,15 @@ class DeviceOps {
             const gpu::Buffer& out, int planes = 1);
 
  private:
-  // The cached kernel `name` with these specialisation constants; also sets last_kernel_.
-  const gpu::Kernel& kernel(const std::string& name, std::span<const std::uint32_t> spirv, std::uint32_t buffers,
-                            std::uint32_t push_bytes, std::vector<std::uint32_t> spec = {},
-                            std::uint32_t uniform_bindings = 0, std::uint32_t texel_bindings = 0,
-                            std::uint32_t float_texel_bindings = 0);
+  // The cached kernel of `desc`; also sets last_kernel_.
+  const gpu::Kernel& kernel(gpu::KernelDesc desc);
   gpu::Groups groups(std::uint64_t items, std::uint32_t wg) const;
 
   const gpu::Context* ctx_;
   std::uint32_t wg_;  // 1-D workgroup size of the elementwise kernels
   WeightsPath weights_;
   bool depthwise_x4_;
-  std::map<std::string, std::unique_ptr<gpu::Kernel>> kernels_;  // by name + variant
+  gpu::KernelCache kernels_;
   std::string last_kernel_;
 };
 

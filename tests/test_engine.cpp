@@ -50,23 +50,28 @@ TEST_F(Engine, ProbeReportsSaneCapabilities) {
 // the sort) declares none of them.
 TEST(EngineCapabilities, KernelsDeclareOnlyWhatTheDeviceReports) {
   const DeviceInfo bare;  // nothing optional reported
-  for (std::span<const std::uint32_t> k :
-       {spirv::render_composite, spirv::render_composite_backward_cas, spirv::render_composite_backward_cas_direct,
-        spirv::render_project, spirv::render_project_backward, spirv::render_depth_range, spirv::render_emit_keys,
-        spirv::primitives_radix_histogram, spirv::primitives_radix_scatter})
+  for (bool texels : {false, true})
+    for (std::span<const std::uint32_t> k :
+         {spirv::render_composite_backward({.texel_reads = texels}), spirv::render_project({.texel_reads = texels}),
+          spirv::render_project_backward({.texel_reads = texels}),
+          spirv::primitives_radix_histogram({.texel_reads = texels}),
+          spirv::primitives_radix_scatter({.texel_reads = texels}), spirv::train_adam({.texel_reads = texels})})
+      EXPECT_EQ(missing_capability(k, bare), "") << "texel reads " << texels;
+  for (std::span<const std::uint32_t> k : {spirv::render_composite, spirv::render_depth_range, spirv::render_emit_keys})
     EXPECT_EQ(missing_capability(k, bare), "");
-  EXPECT_EQ(missing_capability(spirv::render_composite_backward_cas_reduce, bare), "subgroup vote");
+  EXPECT_EQ(missing_capability(spirv::render_composite_backward({.reduce = true}), bare), "subgroup vote");
   EXPECT_EQ(missing_capability(spirv::render_composite_direct, bare), "subgroup arithmetic");
-  EXPECT_EQ(missing_capability(spirv::render_composite_backward, bare), "float atomic add");
+  EXPECT_EQ(missing_capability(spirv::render_composite_backward({.float_atomics = true}), bare), "float atomic add");
   DeviceInfo subgroups = bare;
   subgroups.subgroup_vote = subgroups.subgroup_arithmetic = true;
-  EXPECT_EQ(missing_capability(spirv::render_composite_backward_cas_reduce, subgroups), "");
-  EXPECT_EQ(missing_capability(spirv::render_composite_backward_reduce, subgroups), "float atomic add");
+  EXPECT_EQ(missing_capability(spirv::render_composite_backward({.reduce = true, .texel_reads = true}), subgroups), "");
+  EXPECT_EQ(missing_capability(spirv::render_composite_backward({.float_atomics = true, .reduce = true}), subgroups),
+            "float atomic add");
   const std::uint32_t not_spirv[6] = {1, 2, 3, 4, 5, 6};
   EXPECT_THROW(missing_capability(not_spirv, bare), Error);
 }
 
-TEST_F(Engine, DeviceSelection) {
+TEST_F(Engine, SelectsDevicesByIndexOrNameAndRejectsUnknownOnes) {
   auto devices = enumerate_devices();
   ASSERT_FALSE(devices.empty());
   EXPECT_EQ(select_device(devices, "0").index, 0u);
@@ -112,7 +117,11 @@ TEST_F(Engine, KernelPushAndSpecialisationConstants) {
   const float bias = 0.25f;
   std::uint32_t bias_bits;
   std::memcpy(&bias_bits, &bias, 4);
-  Kernel axpy(ctx(), {"axpy", spirv::testing_axpy, 2, sizeof(AxpyPush), {64, bias_bits}});
+  Kernel axpy(ctx(), {.name = "axpy",
+                      .spirv = spirv::testing_axpy,
+                      .bindings = storage_buffers(2),
+                      .push_bytes = sizeof(AxpyPush),
+                      .spec = {64, bias_bits}});
   // More workgroups than one dimension allows on lavapipe (65535), so groups_1d splits.
   const std::uint32_t n = 65536 * 64 + 77;
   std::vector<float> x(n), y(n);
@@ -138,14 +147,19 @@ TEST_F(Engine, KernelPushAndSpecialisationConstants) {
 }
 
 TEST_F(Engine, DispatchChecksItsArguments) {
-  Kernel axpy(ctx(), {"axpy", spirv::testing_axpy, 2, sizeof(AxpyPush), {64, 0}});
+  Kernel axpy(ctx(), {.name = "axpy",
+                      .spirv = spirv::testing_axpy,
+                      .bindings = storage_buffers(2),
+                      .push_bytes = sizeof(AxpyPush),
+                      .spec = {64, 0}});
   Buffer b(ctx(), 64, "b");
   Commands cmd(ctx());
   EXPECT_THROW(cmd.dispatch(axpy, {&b}, AxpyPush{1, 1}, {1, 1, 1}), Error);
   EXPECT_THROW(cmd.dispatch(axpy, {&b, &b}, std::uint32_t(1), {1, 1, 1}), Error);
   EXPECT_THROW(cmd.dispatch(axpy, {&b, &b}, AxpyPush{1, 1}, {ctx().info().max_workgroup_count[0] + 1, 1, 1}), Error);
-  EXPECT_THROW(Kernel(ctx(), {"empty", {}, 1, 0, {}}), Error);
-  EXPECT_THROW(Kernel(ctx(), {"odd push", spirv::testing_axpy, 2, 6, {}}), Error);
+  EXPECT_THROW(Kernel(ctx(), {.name = "empty", .bindings = storage_buffers(1)}), Error);
+  EXPECT_THROW(Kernel(ctx(), {.name = "odd push", .spirv = spirv::testing_axpy, .bindings = storage_buffers(2), .push_bytes = 6}),
+               Error);
 }
 
 // x[i] = i / 2: exact in float, distinct per element.
@@ -164,7 +178,10 @@ Buffer upload(const Context& c, const std::vector<float>& x, const std::string& 
 TEST_F(Engine, UniformBufferWindowBindingAndItsChecks) {
   // Binding 0 of uniform_window.comp is a uniform buffer: bound to a window of a larger
   // buffer, the kernel sees the window's floats from its start.
-  Kernel k(ctx(), {"uniform_window", spirv::testing_uniform_window, 2, 4, {}, /*uniform_bindings=*/1u});
+  Kernel k(ctx(), {.name = "uniform_window",
+                   .spirv = spirv::testing_uniform_window,
+                   .bindings = {BindingKind::uniform, BindingKind::storage},
+                   .push_bytes = 4});
   EXPECT_TRUE(k.is_uniform(0));
   EXPECT_FALSE(k.is_uniform(1));
   const std::vector<float> x = half_ramp(1024);
@@ -192,7 +209,10 @@ TEST_F(Engine, UniformBufferWindowBindingAndItsChecks) {
 TEST_F(Engine, TexelBufferWindowBindingAndItsChecks) {
   // Binding 0 of texel_window.comp is a uniform texel buffer of vec4: bound to a window of a
   // larger buffer, texel i is float 4 i of the window; the view holds whole texels only.
-  Kernel k(ctx(), {"texel_window", spirv::testing_texel_window, 2, 4, {}, 0, /*texel_bindings=*/1u});
+  Kernel k(ctx(), {.name = "texel_window",
+                   .spirv = spirv::testing_texel_window,
+                   .bindings = {BindingKind::texel_vec4, BindingKind::storage},
+                   .push_bytes = 4});
   EXPECT_TRUE(k.is_texel(0));
   EXPECT_FALSE(k.is_texel(1));
   EXPECT_EQ(k.descriptor_type(0), vk::DescriptorType::eUniformTexelBuffer);
@@ -215,10 +235,22 @@ TEST_F(Engine, TexelBufferWindowBindingAndItsChecks) {
     EXPECT_THROW(cmd.dispatch(k, {Binding(bx, 4, 1024), &by}, std::uint32_t(1), {1, 1, 1}), Error);
   }
   EXPECT_GE(ctx().info().max_texel_buffer_elements, 65536u);  // the Vulkan minimum
-  // The limit every texel twin checks before it is taken.
+  // The limit every texel-read variant checks before it is taken.
   EXPECT_TRUE(ctx().info().fits_texel_view(ctx().info().max_texel_buffer_elements));
   EXPECT_FALSE(ctx().info().fits_texel_view(std::uint64_t(ctx().info().max_texel_buffer_elements) + 1));
-  EXPECT_THROW(Kernel(ctx(), {"both", spirv::testing_texel_window, 2, 4, {}, 1u, 1u}), Error);
+  // Listed as what the shader does not declare: Error naming the binding.
+  try {
+    Kernel(ctx(), {.name = "as uniform",
+                   .spirv = spirv::testing_texel_window,
+                   .bindings = {BindingKind::uniform, BindingKind::storage},
+                   .push_bytes = 4});
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("binding 0 is declared as a vec4 texel buffer"), std::string::npos) << e.what();
+  }
+  // Fewer bindings than the shader declares: Error.
+  EXPECT_THROW(Kernel(ctx(), {.name = "short", .spirv = spirv::testing_texel_window, .bindings = {BindingKind::texel_vec4}, .push_bytes = 4}),
+               Error);
 }
 
 TEST_F(Engine, FloatTexelAndImageBindingsReadAndWriteLikeStorageBuffers) {
@@ -232,14 +264,18 @@ TEST_F(Engine, FloatTexelAndImageBindingsReadAndWriteLikeStorageBuffers) {
     KernelDesc desc;
     bool vec4;
   };
+  using enum BindingKind;
+  auto path = [](const char* name, std::span<const std::uint32_t> spirv, BindingKind in, BindingKind out, bool vec4) {
+    return Path{{.name = name, .spirv = spirv, .bindings = {in, out}, .push_bytes = 4}, vec4};
+  };
   const std::vector<Path> paths = {
-      {{"access_ssbo", spirv::testing_access_ssbo, 2, 4, {}}, false},
-      {{"access_texel", spirv::testing_access_texel, 2, 4, {}, 0, 1u, 0, 1u}, false},
-      {{"access_image", spirv::testing_access_image, 2, 4, {}, 0, 1u, 2u, 3u}, false},
-      {{"access4_ssbo", spirv::testing_access4_ssbo, 2, 4, {}}, true},
-      {{"access4_texel", spirv::testing_access4_texel, 2, 4, {}, 0, 1u}, true},
-      {{"access4_image", spirv::testing_access4_image, 2, 4, {}, 0, 1u, 2u}, true},
-      {{"access4_imageload", spirv::testing_access4_imageload, 2, 4, {}, 0, 0, 3u}, true}};
+      path("access_ssbo", spirv::testing_access_ssbo, storage, storage, false),
+      path("access_texel", spirv::testing_access_texel, texel_float, storage, false),
+      path("access_image", spirv::testing_access_image, texel_float, image_float, false),
+      path("access4_ssbo", spirv::testing_access4_ssbo, storage, storage, true),
+      path("access4_texel", spirv::testing_access4_texel, texel_vec4, storage, true),
+      path("access4_image", spirv::testing_access4_image, texel_vec4, image_vec4, true),
+      path("access4_imageload", spirv::testing_access4_imageload, image_vec4, image_vec4, true)};
   for (const Path& p : paths) {
     Kernel k(ctx(), p.desc);
     const std::uint32_t items = p.vec4 ? n / 4 : n, width = p.vec4 ? 4 : 1;
@@ -262,14 +298,21 @@ TEST_F(Engine, FloatTexelAndImageBindingsReadAndWriteLikeStorageBuffers) {
   EXPECT_EQ(image.descriptor_type(1), vk::DescriptorType::eStorageTexelBuffer);
   EXPECT_EQ(image.texel_format(0), vk::Format::eR32Sfloat);
   EXPECT_EQ(image.texel_bytes(0), 4u);
-  // A float-texel bit on a storage binding, or a binding both texel and image: Error.
-  EXPECT_THROW(Kernel(ctx(), {"bad", spirv::testing_access_ssbo, 2, 4, {}, 0, 0, 0, 1u}), Error);
-  EXPECT_THROW(Kernel(ctx(), {"bad", spirv::testing_access_image, 2, 4, {}, 0, 3u, 2u, 3u}), Error);
-  // uint texels (the compositors' sorted ids): R32_UINT, 4 bytes; not float and uint at once.
-  Kernel uints(ctx(), {"uints", spirv::testing_access_texel, 2, 4, {}, 0, 1u, 0, 0, 1u});
+  // A texel binding listed for a storage buffer, a texel for an image, an r32f image for
+  // an rgba32f one, or float texels for uint ones: Error, before Vulkan sees the mismatch.
+  auto mismatch = [&](std::span<const std::uint32_t> spirv, std::vector<BindingKind> bindings) {
+    return Kernel(ctx(), {.name = "bad", .spirv = spirv, .bindings = std::move(bindings), .push_bytes = 4});
+  };
+  EXPECT_THROW(mismatch(spirv::testing_access_ssbo, {texel_float, storage}), Error);
+  EXPECT_THROW(mismatch(spirv::testing_access_image, {texel_float, texel_float}), Error);
+  EXPECT_THROW(mismatch(spirv::testing_access4_image, {texel_vec4, image_float}), Error);
+  // uint texels (the sort's keys, the compositors' sorted ids): R32_UINT, 4 bytes.
+  const std::span<const std::uint32_t> histogram = spirv::primitives_radix_histogram({.texel_reads = true});
+  EXPECT_THROW(Kernel(ctx(), {.name = "bad", .spirv = histogram, .bindings = {texel_float, storage, storage}, .push_bytes = 32}),
+               Error);
+  Kernel uints(ctx(), {.name = "uints", .spirv = histogram, .bindings = {texel_uint, storage, storage}, .push_bytes = 32});
   EXPECT_EQ(uints.texel_format(0), vk::Format::eR32Uint);
   EXPECT_EQ(uints.texel_bytes(0), 4u);
-  EXPECT_THROW(Kernel(ctx(), {"bad", spirv::testing_access_texel, 2, 4, {}, 0, 1u, 0, 1u, 1u}), Error);
 }
 
 TEST_F(Engine, ManyTexelSetsInOneSubmissionSpillToTheNextPool) {
@@ -277,7 +320,11 @@ TEST_F(Engine, ManyTexelSetsInOneSubmissionSpillToTheNextPool) {
   // more than a pool's 512, though fewer sets than its 256. Commands must move to the next
   // pool by descriptor count, not only by set count (lavapipe does not enforce the counts,
   // so the pool count is what shows it); every dispatch must have run.
-  Kernel k(ctx(), {"texel_sum", spirv::testing_texel_sum, 5, 8, {}, 0, /*texel_bindings=*/0b1111});
+  using enum BindingKind;
+  Kernel k(ctx(), {.name = "texel_sum",
+                   .spirv = spirv::testing_texel_sum,
+                   .bindings = {texel_vec4, texel_vec4, texel_vec4, texel_vec4, storage},
+                   .push_bytes = 8});
   const std::vector<float> x = half_ramp(256);  // 64 texels
   Buffer bx = upload(ctx(), x, "x");
   const std::uint32_t dispatches = 200, texels = 64;
@@ -296,9 +343,13 @@ TEST_F(Engine, ManyTexelSetsInOneSubmissionSpillToTheNextPool) {
   EXPECT_EQ(bad, 0u);
 }
 
-TEST_F(Engine, StageTimestamps) {
+TEST_F(Engine, TimesEachNamedStage) {
   if (!ctx().info().timestamps) GTEST_SKIP() << "device has no timestamps";
-  Kernel axpy(ctx(), {"axpy", spirv::testing_axpy, 2, sizeof(AxpyPush), {64, 0}});
+  Kernel axpy(ctx(), {.name = "axpy",
+                      .spirv = spirv::testing_axpy,
+                      .bindings = storage_buffers(2),
+                      .push_bytes = sizeof(AxpyPush),
+                      .spec = {64, 0}});
   const std::uint32_t n = 1 << 20;
   Buffer bx(ctx(), n * 4, "x"), by(ctx(), n * 4, "y");
   Commands cmd(ctx());
@@ -372,7 +423,10 @@ TEST(EnginePipelineCache, ForeignOrCorruptFilesAreAnEmptyCache) {
     if (bytes != header) {
       EXPECT_EQ(c.pipeline_cache().loaded_bytes(), 0u) << "only a matching file loads";
     }
-    Kernel k(c, {"uniform_window", spirv::testing_uniform_window, 2, 4, {}, /*uniform_bindings=*/1u});
+    Kernel k(c, {.name = "uniform_window",
+                 .spirv = spirv::testing_uniform_window,
+                 .bindings = {BindingKind::uniform, BindingKind::storage},
+                 .push_bytes = 4});
     const std::vector<float> x(256, 1.5f);
     Buffer bx = upload(c, x, "x"), by(c, 256 * 4, "y");
     Commands cmd(c);

@@ -32,9 +32,9 @@ TEST_F(Render, MatchesReferenceOnRandomScenes) {
   render::DeviceModel model(ctx());
   // The staged compositor with storage-buffer projection reads (as on GPUs), the direct one
   // with the device's default (texel reads on CPU drivers).
-  render::Renderer staged(ctx(), true, false);
+  render::Renderer staged(ctx(), {.staged = true, .texel_reads = false});
   std::optional<render::Renderer> direct;
-  if (ctx().info().subgroup_arithmetic) direct.emplace(ctx(), false);
+  if (ctx().info().subgroup_arithmetic) direct.emplace(ctx(), render::RendererOptions{.staged = false});
   EXPECT_FALSE(staged.takes_texel_reads(50000));
   if (direct) {
     EXPECT_EQ(direct->takes_texel_reads(50000), ctx().info().type == gpu::DeviceType::cpu);

@@ -99,8 +99,9 @@ DeviceGradients device_backward(gpu::Context& ctx, render::Renderer& renderer, c
   gpu::Buffer grad_color(ctx, G.size() * sizeof(float), "dL/dcolour");
   grad_color.upload(G);
   render::Gradients grads(ctx);
+  render::Backward backward(ctx);
   gpu::Commands cmd(ctx);
-  renderer.record_backward(cmd, model, grad_color, grads, options);
+  backward.record(cmd, renderer, model, grad_color, grads, options);
   cmd.submit_and_wait();
   DeviceGradients out;
   const std::size_t n = model.size();
@@ -406,7 +407,7 @@ TEST_F(RenderBackward, AtomicAndCompareAndSwapAgree) {
   }
   // The projection kernels' two input paths (forward and backward): texel reads, the CPU
   // drivers' default, and storage-buffer reads, the GPUs'.
-  render::Renderer other_reads(ctx(), std::nullopt, !renderer.takes_texel_reads(model.size()));
+  render::Renderer other_reads(ctx(), {.texel_reads = !renderer.takes_texel_reads(model.size())});
   ASSERT_NE(other_reads.takes_texel_reads(model.size()), renderer.takes_texel_reads(model.size()));
   expect_same(device_backward(ctx(), other_reads, model, k, pose, G, variants[0]),
               other_reads.takes_texel_reads(model.size()) ? "texel reads" : "storage-buffer reads");
@@ -441,11 +442,12 @@ TEST_F(RenderBackward, ForwardBuffersAndExternalBinding) {
   render::Renderer fresh(ctx());
   EXPECT_THROW(fresh.color_buffer(), Error);
   render::Gradients grads(ctx());
+  render::Backward backward(ctx());
   gpu::Commands cmd(ctx());
   gpu::Buffer small(ctx(), 16, "too small");
-  EXPECT_THROW(fresh.record_backward(cmd, model, small, grads), Error);
+  EXPECT_THROW(backward.record(cmd, fresh, model, small, grads), Error);
   renderer.forward(model, k, o.camera);
-  EXPECT_THROW(renderer.record_backward(cmd, model, small, grads), Error);
+  EXPECT_THROW(backward.record(cmd, renderer, model, small, grads), Error);
 }
 
 }  // namespace

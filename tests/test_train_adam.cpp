@@ -15,7 +15,7 @@ namespace {
 
 class TrainAdam : public testkit::DeviceTest {};
 
-// Both kernels: storage-buffer reads (adam.comp) and texel reads (adam_texel.comp).
+// Both variants of adam.comp: storage-buffer reads and texel reads (TEXEL_READS).
 AdamSettings reads(bool texel) {
   AdamSettings s;
   s.texel_reads = texel;

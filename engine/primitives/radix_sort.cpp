@@ -22,24 +22,39 @@ static std::uint32_t pick_items(const Context& ctx, std::uint32_t wanted) {
 RadixSorter::RadixSorter(const Context& ctx, std::uint32_t items_per_thread, std::optional<bool> texel_reads)
     : ctx_(&ctx),
       items_(pick_items(ctx, items_per_thread)),
-      histogram_(ctx, {"radix_histogram", spirv::primitives_radix_histogram, 3, sizeof(RadixPush), {kThreads, items_}}),
-      scatter_(ctx, {"radix_scatter", spirv::primitives_radix_scatter, 6, sizeof(RadixPush), {kThreads, items_}}),
+      texel_reads_(texel_reads.value_or(ctx.info().prefers_texel_reads())),
+      kernels_(ctx),
       scan_(ctx),
       keys_tmp_(ctx, "radix ping-pong A"),
       values_tmp_(ctx, "radix ping-pong B"),
       hist_(ctx, "radix histogram"),
       thread_offsets_(ctx, "radix per-thread offsets") {
-  if (texel_reads.value_or(ctx.info().prefers_texel_reads())) {
-    // uint texels at bindings 0 (keys) and 1 (values; the scatter only).
-    histogram_texel_.emplace(ctx, KernelDesc{"radix_histogram_texel", spirv::primitives_radix_histogram_texel, 3,
-                                             sizeof(RadixPush), {kThreads, items_}, 0, 0b1u, 0, 0, 0b1u});
-    scatter_texel_.emplace(ctx, KernelDesc{"radix_scatter_texel", spirv::primitives_radix_scatter_texel, 6,
-                                           sizeof(RadixPush), {kThreads, items_}, 0, 0b11u, 0, 0, 0b11u});
-  }
+  histogram(texel_reads_);  // built now, so a missing capability shows at construction
+  scatter(texel_reads_);
+}
+
+// With texel reads, the keys (binding 0) and, in the scatter, the values (1) are uint texels.
+const Kernel& RadixSorter::histogram(bool texels) {
+  using enum BindingKind;
+  return kernels_.get({.name = texels ? "radix_histogram_texel" : "radix_histogram",
+                       .spirv = spirv::primitives_radix_histogram({.texel_reads = texels}),
+                       .bindings = {texels ? texel_uint : storage, storage, storage},
+                       .push_bytes = sizeof(RadixPush),
+                       .spec = {kThreads, items_}});
+}
+
+const Kernel& RadixSorter::scatter(bool texels) {
+  using enum BindingKind;
+  const BindingKind in = texels ? texel_uint : storage;
+  return kernels_.get({.name = texels ? "radix_scatter_texel" : "radix_scatter",
+                       .spirv = spirv::primitives_radix_scatter({.texel_reads = texels}),
+                       .bindings = {in, in, storage, storage, storage, storage},
+                       .push_bytes = sizeof(RadixPush),
+                       .spec = {kThreads, items_}});
 }
 
 bool RadixSorter::takes_texel_reads(std::uint32_t n, std::uint32_t stride) const {
-  return histogram_texel_ && ctx_->info().fits_texel_view(std::uint64_t(n) * stride);
+  return texel_reads_ && ctx_->info().fits_texel_view(std::uint64_t(n) * stride);
 }
 
 void RadixSorter::record(Commands& cmd, const Buffer& keys, const Buffer& values, std::uint32_t n,
@@ -79,9 +94,9 @@ void RadixSorter::record(Commands& cmd, const Buffer& keys, const Buffer& values
     // them is what takes_texel_reads() checked against the limit.
     const bool texels = takes_texel_reads(n, push.in_stride);
     const Binding keys_in(*in.keys, 0, std::size_t(n) * push.in_stride * 4), values_in(*in.values, 0, std::size_t(n) * 4);
-    cmd.dispatch(texels ? *histogram_texel_ : histogram_, {keys_in, &hist, &thread_offsets}, push, groups);
+    cmd.dispatch(histogram(texels), {keys_in, &hist, &thread_offsets}, push, groups);
     scan_.record(cmd, hist, hist, blocks * kRadix);
-    cmd.dispatch(texels ? *scatter_texel_ : scatter_, {keys_in, values_in, &hist, &thread_offsets, out.keys, out.values},
+    cmd.dispatch(scatter(texels), {keys_in, values_in, &hist, &thread_offsets, out.keys, out.values},
                  push, groups);
   };
   const Side user{&keys, &values, false};

@@ -31,8 +31,10 @@ class RadixSorter {
  private:
   const Context* ctx_;
   std::uint32_t items_;
-  Kernel histogram_, scatter_;
-  std::optional<Kernel> histogram_texel_, scatter_texel_;
+  bool texel_reads_;
+  KernelCache kernels_;  // histogram and scatter, with and without texel reads
+  const Kernel& histogram(bool texels);
+  const Kernel& scatter(bool texels);
   PrefixSum scan_;
   ScratchBuffer keys_tmp_, values_tmp_, hist_, thread_offsets_;
 };

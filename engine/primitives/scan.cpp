@@ -23,9 +23,9 @@ struct CompactPush {
 
 PrefixSum::PrefixSum(const Context& ctx)
     : ctx_(&ctx),
-      blocks_(ctx, {"scan_blocks", spirv::primitives_scan_blocks, 3, sizeof(ScanBlocksPush), {kWG, kItems, 0}}),
-      blocks_nonzero_(ctx, {"scan_blocks_nonzero", spirv::primitives_scan_blocks, 3, sizeof(ScanBlocksPush), {kWG, kItems, 1}}),
-      add_(ctx, {"scan_add", spirv::primitives_scan_add, 2, sizeof(ScanAddPush), {kWG, kItems}}),
+      blocks_(ctx, {.name = "scan_blocks", .spirv = spirv::primitives_scan_blocks, .bindings = storage_buffers(3), .push_bytes = sizeof(ScanBlocksPush), .spec = {kWG, kItems, 0}}),
+      blocks_nonzero_(ctx, {.name = "scan_blocks_nonzero", .spirv = spirv::primitives_scan_blocks, .bindings = storage_buffers(3), .push_bytes = sizeof(ScanBlocksPush), .spec = {kWG, kItems, 1}}),
+      add_(ctx, {.name = "scan_add", .spirv = spirv::primitives_scan_add, .bindings = storage_buffers(2), .push_bytes = sizeof(ScanAddPush), .spec = {kWG, kItems}}),
       sums_(ctx, "scan sums") {}
 
 void PrefixSum::record(Commands& cmd, const Buffer& in, const Buffer& out, std::uint32_t n, const Buffer* total,
@@ -72,7 +72,7 @@ void PrefixSum::record(Commands& cmd, const Buffer& in, const Buffer& out, std::
 StreamCompactor::StreamCompactor(const Context& ctx)
     : ctx_(&ctx),
       scan_(ctx),
-      scatter_(ctx, {"compact_scatter", spirv::primitives_compact_scatter, 4, sizeof(CompactPush), {kWG}}),
+      scatter_(ctx, {.name = "compact_scatter", .spirv = spirv::primitives_compact_scatter, .bindings = storage_buffers(4), .push_bytes = sizeof(CompactPush), .spec = {kWG}}),
       offsets_(ctx, "compaction offsets") {}
 
 void StreamCompactor::record(Commands& cmd, const Buffer& flags, std::uint32_t n, const Buffer& out,

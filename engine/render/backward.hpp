@@ -1,13 +1,16 @@
 #pragma once
 // Gradients of the device renderer (3DGS backward): compositing back to front per pixel,
-// then projection + SH per Gaussian. Recorded by Renderer::record_backward
-// (render/renderer.hpp) for the last Renderer::forward().
+// then projection + SH per Gaussian, for the last Renderer::forward()
+// (render/renderer.hpp).
 #include <array>
 #include <optional>
 
-#include "engine/vk/buffer.hpp"
-#include "engine/vk/device_info.hpp"
 #include "engine/render/device_model.hpp"
+#include "engine/render/renderer.hpp"
+#include "engine/vk/buffer.hpp"
+#include "engine/vk/commands.hpp"
+#include "engine/vk/device_info.hpp"
+#include "engine/vk/kernel.hpp"
 
 namespace splatpose::render {
 
@@ -55,6 +58,27 @@ struct BackwardOptions {
   // Gaussian is loaded, reduced and accumulated once for all of them; false: one pixel per
   // invocation. Default: true on CPU drivers, where that per-Gaussian work dominates.
   std::optional<bool> direct;
+};
+
+class Backward {
+ public:
+  explicit Backward(const gpu::Context& ctx);
+
+  // Records the backward pass of `renderer`'s last forward() into `cmd` (the caller
+  // submits). grad_color = dL/d(renderer.color_buffer()), same layout. `grads` is resized
+  // to model.size() and fully overwritten. `model` must be the one the forward rendered,
+  // unchanged, and the renderer must not render again before `cmd` has run.
+  // Stages (GPU timestamps): "backward composite", "backward project".
+  void record(gpu::Commands& cmd, const Renderer& renderer, const DeviceModel& model, const gpu::Buffer& grad_color,
+              Gradients& grads, const BackwardOptions& options = {});
+
+ private:
+  const gpu::Context* ctx_;
+  // Built on first use: the compositor by accumulation (float atomics only where the
+  // device has them: the capability must not even appear in a module otherwise),
+  // subgroup reduction and texel reads; the projection with and without texel reads.
+  gpu::KernelCache kernels_;
+  gpu::ScratchBuffer grad_projected_;  // per Gaussian: dL/d(mean2d, conic, opacity, colour)
 };
 
 }  // namespace splatpose::render

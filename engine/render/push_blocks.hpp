@@ -1,11 +1,14 @@
 #pragma once
 // Push blocks the forward and backward passes share, in the shaders' layout: the view of
-// the projection passes (project.glsl, project_backward.glsl) and the frame of the
-// compositing passes (composite.comp, composite_backward.glsl).
+// the projection passes (project.comp, project_backward.comp) and the frame of the
+// compositing passes (composite.comp, composite_backward.comp).
 #include <cstddef>
 #include <cstdint>
 
+#include <vector>
+
 #include "engine/dataset/camera.hpp"
+#include "engine/vk/kernel.hpp"
 
 namespace splatpose::render {
 
@@ -19,13 +22,19 @@ struct ViewPush {
 // Bytes of one Projected record (splat_common.glsl), per Gaussian.
 inline constexpr std::size_t kProjectedBytes = 64;
 
-// The texel twins of the projection kernels (project_texel.comp, project_backward_texel
-// .comp; project_common.glsl) read the model's bindings 0-7 as texels: float texels, except
-// the rotations (binding 2), one vec4 each.
-inline constexpr std::uint32_t kModelTexelBindings = 0xffu, kModelFloatTexelBindings = 0xfbu;
+// The model's bindings 0-7 of the projection kernels (project.comp, project_backward.comp;
+// project_common.glsl), DeviceModel's attributes in order. Their TEXEL_READS variants
+// read them as float texels, except the rotations (binding 2), one vec4 each. `bindings`
+// in all, those after the model's storage buffers.
+inline std::vector<gpu::BindingKind> model_bindings(bool texels, std::size_t bindings) {
+  std::vector<gpu::BindingKind> b = gpu::storage_buffers(bindings);
+  if (texels)
+    for (std::size_t i = 0; i < 8; ++i) b[i] = i == 2 ? gpu::BindingKind::texel_vec4 : gpu::BindingKind::texel_float;
+  return b;
+}
 
 // Pixels per invocation (a column of the 16x16 tile) of the CPU-driver compositing
-// kernels, forward (composite_direct.comp) and backward (composite_backward.glsl); their
+// kernels, forward (composite_direct.comp) and backward (composite_backward.comp); their
 // ROWS specialisation constant. 16 (the whole column, two subgroups of 8 per tile on
 // llvmpipe) halves the per-Gaussian loads, skips and reductions per pixel against 8;
 // bench_train measured the backward composite 6-30 % faster (render/README.md).

@@ -57,18 +57,43 @@ std::uint32_t packed_tile_key(const TileKeys& layout, std::uint32_t tile, float 
   return (tile << layout.tile_shift) | packed_depth_code(layout.tile_shift, depth, min_depth, max_depth);
 }
 
-Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged, std::optional<bool> texel_reads)
+// The staged compositor reads storage buffers; the direct one the Projected records as
+// vec4 texels and the sorted ids as uint texels (blend_inputs.glsl).
+static gpu::KernelDesc composite_desc(bool staged) {
+  using enum gpu::BindingKind;
+  if (staged)
+    return {.name = "composite",
+            .spirv = spirv::render_composite,
+            .bindings = gpu::storage_buffers(8),
+            .push_bytes = sizeof(CompositePush)};
+  return {.name = "composite_direct",
+          .spirv = spirv::render_composite_direct,
+          .bindings = {texel_vec4, texel_uint, storage, storage, storage, storage, storage, storage},
+          .push_bytes = sizeof(CompositePush),
+          .spec = {kDirectRows, 16 / kDirectRows}};
+}
+
+Renderer::Renderer(const gpu::Context& ctx, const RendererOptions& options)
     : ctx_(&ctx),
-      staged_(pick_staged(ctx, staged)),
-      texel_reads_(texel_reads.value_or(ctx.info().prefers_texel_reads())),
-      project_(ctx, {"project", spirv::render_project, 11, sizeof(ViewPush), {kProjectWG}}),
-      depth_range_(ctx, {"depth_range", spirv::render_depth_range, 2, sizeof(DepthRangePush), {kProjectWG, kDepthRangeRun}}),
-      emit_(ctx, {"emit_keys", spirv::render_emit_keys, 5, sizeof(EmitPush), {kProjectWG}}),
-      ranges_(ctx, {"tile_ranges", spirv::render_tile_ranges, 2, sizeof(RangesPush), {256}}),
-      composite_(ctx, staged_ ? gpu::KernelDesc{"composite", spirv::render_composite, 8, sizeof(CompositePush)}
-                              : gpu::KernelDesc{"composite_direct", spirv::render_composite_direct, 8,
-                                                sizeof(CompositePush), {kDirectRows, 16 / kDirectRows}, 0,
-                                                /*texel_bindings=*/0b11u, 0, 0, /*uint_texel_bindings=*/0b10u}),
+      staged_(pick_staged(ctx, options.staged)),
+      texel_reads_(options.texel_reads.value_or(ctx.info().prefers_texel_reads())),
+      kernels_(ctx),
+      depth_range_(ctx, {.name = "depth_range",
+                         .spirv = spirv::render_depth_range,
+                         .bindings = gpu::storage_buffers(2),
+                         .push_bytes = sizeof(DepthRangePush),
+                         .spec = {kProjectWG, kDepthRangeRun}}),
+      emit_(ctx, {.name = "emit_keys",
+                  .spirv = spirv::render_emit_keys,
+                  .bindings = gpu::storage_buffers(5),
+                  .push_bytes = sizeof(EmitPush),
+                  .spec = {kProjectWG}}),
+      ranges_(ctx, {.name = "tile_ranges",
+                    .spirv = spirv::render_tile_ranges,
+                    .bindings = gpu::storage_buffers(2),
+                    .push_bytes = sizeof(RangesPush),
+                    .spec = {256}}),
+      composite_(ctx, composite_desc(staged_)),
       scan_(ctx),
       sort_(ctx),
       projected_(ctx, "projected gaussians"),
@@ -85,11 +110,16 @@ Renderer::Renderer(const gpu::Context& ctx, std::optional<bool> staged, std::opt
       depth_(ctx, "rendered depth"),
       last_(ctx, "rendered walk length"),
       final_T_(ctx, "rendered final transmittance"),
-      cmd_(ctx),
-      grad_projected_(ctx, "projected gaussian gradients") {
-  if (texel_reads_)  // model bindings 0-7 as texels, the rotations (2) as vec4
-    project_texel_.emplace(ctx, gpu::KernelDesc{"project_texel", spirv::render_project_texel, 11, sizeof(ViewPush),
-                                                {kProjectWG}, 0, kModelTexelBindings, 0, kModelFloatTexelBindings});
+      cmd_(ctx) {
+  project(texel_reads_);  // built now, so a missing capability shows at construction
+}
+
+const gpu::Kernel& Renderer::project(bool texels) {
+  return kernels_.get({.name = texels ? "project_texel" : "project",
+                       .spirv = spirv::render_project({.texel_reads = texels}),
+                       .bindings = model_bindings(texels, 11),  // + projected, tiles, visible
+                       .push_bytes = sizeof(ViewPush),
+                       .spec = {kProjectWG}});
 }
 
 bool Renderer::takes_texel_reads(std::size_t gaussians) const {
@@ -162,7 +192,7 @@ void Renderer::forward(const DeviceModel& model, const Intrinsics& k, const Pose
     const ViewPush p = make_view_push(k, pose, options.near, n, model.sh_degree());
     using A = DeviceModel;
     cmd.stage("project");
-    cmd.dispatch(takes_texel_reads(n) ? *project_texel_ : project_,
+    cmd.dispatch(project(takes_texel_reads(n)),
                  {model.window(A::kPositions), model.window(A::kLogScales), model.window(A::kRotations),
                   model.window(A::kOpacity), model.window(A::kShDc), model.window(A::kShRestR),
                   model.window(A::kShRestG), model.window(A::kShRestB), &projected, &touched, &visible},

@@ -9,8 +9,8 @@
 #include "engine/dataset/image.hpp"
 #include "engine/vk/commands.hpp"
 #include "engine/primitives/radix_sort.hpp"
-#include "engine/render/backward.hpp"
 #include "engine/render/device_model.hpp"
+#include "engine/vk/kernel.hpp"
 
 namespace splatpose::render {
 
@@ -49,16 +49,34 @@ struct FrameStats {
   std::vector<gpu::StageTime> stages;  // GPU time per pass, ms
 };
 
+struct RendererOptions {
+  // Compositing: shared-memory staging on GPUs (shaders/render/composite.comp), direct
+  // reads, several pixels per invocation, on CPU drivers (composite_direct.comp).
+  // Default: by the device.
+  std::optional<bool> staged;
+  // The projection kernels, forward and backward, read the model through texel views
+  // (their TEXEL_READS variants) while the views fit maxTexelBufferElements. Default: on
+  // CPU drivers.
+  std::optional<bool> texel_reads;
+};
+
+// What the last Renderer::forward() left on the device for the backward pass
+// (render/backward.hpp): its sizes, view and intermediate buffers.
+struct ForwardFrame {
+  bool valid = false;
+  std::size_t gaussians = 0;
+  std::uint32_t width = 0, height = 0, grid_x = 0, grid_y = 0, intersections = 0;
+  Intrinsics camera;
+  Pose pose;
+  RenderOptions options;
+  const gpu::Buffer *projected = nullptr, *values = nullptr, *ranges = nullptr, *last = nullptr,
+                    *final_T = nullptr, *color = nullptr, *alpha = nullptr, *depth = nullptr, *tiles = nullptr,
+                    *visible = nullptr;
+};
+
 class Renderer {
  public:
-  // The compositing variant follows the device: shared-memory staging on GPUs
-  // (shaders/render/composite.comp), direct reads, several pixels per invocation, on CPU
-  // drivers (composite_direct.comp); `staged` overrides.
-  // The projection kernels, forward and backward, read the model through texel views on
-  // CPU drivers (shaders/render/project_texel.comp, project_backward_texel.comp) while
-  // the views fit maxTexelBufferElements; `texel_reads` overrides the device default.
-  explicit Renderer(const gpu::Context& ctx, std::optional<bool> staged = std::nullopt,
-                    std::optional<bool> texel_reads = std::nullopt);
+  explicit Renderer(const gpu::Context& ctx, const RendererOptions& options = {});
   bool staged() const { return staged_; }
   // Whether the projection of `gaussians` Gaussians, forward and backward, reads texels.
   bool takes_texel_reads(std::size_t gaussians) const;
@@ -67,7 +85,7 @@ class Renderer {
   RenderedImage render(const DeviceModel& model, const Intrinsics& camera, const Pose& cam_from_world,
                        const RenderOptions& options = {});
   // Renders and leaves the outputs on the device (submitted and finished when it
-  // returns), keeping every intermediate record_backward() needs until the next forward.
+  // returns), keeping every intermediate Backward::record() needs until the next forward.
   void forward(const DeviceModel& model, const Intrinsics& camera, const Pose& cam_from_world,
                const RenderOptions& options = {});
   // Outputs of the last forward(): H*W*3 float32 interleaved RGB with the background
@@ -83,13 +101,9 @@ class Renderer {
   // count views by it.
   const gpu::Buffer& visible_buffer() const;
 
-  // Records the backward pass of the last forward() into `cmd` (the caller submits).
-  // grad_color = dL/d(color_buffer()), same layout. `grads` is resized to model.size()
-  // and fully overwritten. `model` must be the one the forward rendered, unchanged.
-  // Stages (GPU timestamps): "backward composite", "backward project".
-  void record_backward(gpu::Commands& cmd, const DeviceModel& model, const gpu::Buffer& grad_color,
-                       Gradients& grads, const BackwardOptions& options = {});
   const FrameStats& last_stats() const { return stats_; }
+  // The last forward()'s record; valid is false before the first.
+  const ForwardFrame& last_frame() const { return frame_; }
 
   // Device scratch memory, for the memory report: per Gaussian (projection, tile counts,
   // offsets) and per tile intersection (keys, values and the sort's ping-pong pairs).
@@ -97,37 +111,19 @@ class Renderer {
   static constexpr std::size_t kBytesPerIntersection = 8 + 4 + 2 * 12;
 
  private:
-  // What record_backward needs to know about the last forward().
-  struct Frame {
-    bool valid = false;
-    std::size_t gaussians = 0;
-    std::uint32_t width = 0, height = 0, grid_x = 0, grid_y = 0, intersections = 0;
-    Intrinsics camera;
-    Pose pose;
-    RenderOptions options;
-    const gpu::Buffer *projected = nullptr, *values = nullptr, *ranges = nullptr, *last = nullptr,
-                      *final_T = nullptr, *color = nullptr, *alpha = nullptr, *depth = nullptr, *tiles = nullptr,
-                      *visible = nullptr;
-  };
-
   const gpu::Context* ctx_;
   bool staged_;
   bool texel_reads_;
-  gpu::Kernel project_, depth_range_, emit_, ranges_, composite_;
-  std::optional<gpu::Kernel> project_texel_;
+  gpu::KernelCache kernels_;  // the projection, with and without texel reads
+  const gpu::Kernel& project(bool texels);
+  gpu::Kernel depth_range_, emit_, ranges_, composite_;
   gpu::PrefixSum scan_;
   gpu::RadixSorter sort_;
   gpu::ScratchBuffer projected_, tiles_, visible_, offsets_, total_, depths_, keys_, values_, tile_ranges_;
   gpu::ScratchBuffer color_, alpha_, depth_, last_, final_T_;
   gpu::Commands cmd_;  // reused every frame
   FrameStats stats_;
-  // Backward kernels, built on first use: composite with float atomics (only where the
-  // device has them: the capability must not even appear in a module otherwise) and with
-  // compare-and-swap, each with and without the subgroup reduction (REDUCE, compiled in).
-  std::optional<gpu::Kernel> composite_bw_[2][2][2];  // [cas][subgroup reduce][direct]
-  std::optional<gpu::Kernel> project_bw_, project_bw_texel_;
-  gpu::ScratchBuffer grad_projected_;  // per Gaussian: dL/d(mean2d, conic, opacity, colour)
-  Frame frame_;
+  ForwardFrame frame_;
 };
 
 }  // namespace splatpose::render

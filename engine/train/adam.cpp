@@ -18,14 +18,29 @@ struct AdamPush {
 }  // namespace
 
 Adam::Adam(const gpu::Context& ctx, AdamSettings settings)
-    : ctx_(&ctx), settings_(settings), kernel_(ctx, {"adam", spirv::train_adam, 9, sizeof(AdamPush), {kWG}}) {
-  if (settings_.texel_reads.value_or(ctx.info().prefers_texel_reads()))
-    texel_kernel_.emplace(ctx, gpu::KernelDesc{"adam_texel", spirv::train_adam_texel, 12, sizeof(AdamPush), {kWG}, 0,
-                                               /*texel_bindings=*/0xFu});
+    : ctx_(&ctx),
+      settings_(settings),
+      texel_reads_(settings_.texel_reads.value_or(ctx.info().prefers_texel_reads())),
+      kernels_(ctx) {
+  kernel(texel_reads_);  // built now, so a missing capability shows at construction
+}
+
+// Storage reads: vec4 views (0-3), flags (4), float views (5-8) of the same buffers for
+// the tail. Texel reads: the vec4 views as texels (0-3), and vec4 storage views for the
+// writes (9-11).
+const gpu::Kernel& Adam::kernel(bool texels) const {
+  using enum gpu::BindingKind;
+  std::vector<gpu::BindingKind> bindings = gpu::storage_buffers(texels ? 12 : 9);
+  if (texels) std::fill_n(bindings.begin(), 4, texel_vec4);
+  return kernels_.get({.name = texels ? "adam_texel" : "adam",
+                       .spirv = spirv::train_adam({.texel_reads = texels}),
+                       .bindings = std::move(bindings),
+                       .push_bytes = sizeof(AdamPush),
+                       .spec = {kWG}});
 }
 
 bool Adam::takes_texel_reads(std::size_t count) const {
-  return texel_kernel_ && count >= 4 && ctx_->info().fits_texel_view(count / 4);
+  return texel_reads_ && count >= 4 && ctx_->info().fits_texel_view(count / 4);
 }
 
 void Adam::record(gpu::Commands& cmd, const gpu::Buffer& param, const gpu::Buffer& grad, const gpu::Buffer& m,
@@ -39,20 +54,19 @@ void Adam::record(gpu::Commands& cmd, const gpu::Buffer& param, const gpu::Buffe
   const double bc2 = 1 - std::pow(double(settings_.beta2), step);
   AdamPush p{std::uint32_t(count), flag_bit, float(lr / bc1), settings_.beta1, settings_.beta2, settings_.eps,
              float(std::sqrt(bc2))};
-  // adam.comp: vec4 views (0-3), then float views of the same buffers (5-8) for the tail;
-  // one invocation per whole vec4 plus one for the 1-3 floats left over.
+  // One invocation per whole vec4 plus one for the 1-3 floats left over.
   const std::size_t invocations = count / 4 + 1;
   const gpu::Groups groups = gpu::groups_1d(gpu::ceil_div(invocations, kWG), ctx_->info());
-  if (takes_texel_reads(count)) {  // adam_texel.comp: texel reads (0-3), vec4 storage writes (9-11)
+  if (takes_texel_reads(count)) {
     // Views of exactly the whole vec4s stepped: the buffers may be larger (they grow by
     // half again), and the check above is on `count`.
     const std::size_t bytes = count / 4 * 16;
-    cmd.dispatch(*texel_kernel_,
+    cmd.dispatch(kernel(true),
                  {gpu::Binding(param, 0, bytes), gpu::Binding(grad, 0, bytes), gpu::Binding(m, 0, bytes),
                   gpu::Binding(v, 0, bytes), &flags, &param, &grad, &m, &v, &param, &m, &v},
                  p, groups);
   } else {
-    cmd.dispatch(kernel_, {&param, &grad, &m, &v, &flags, &param, &grad, &m, &v}, p, groups);
+    cmd.dispatch(kernel(false), {&param, &grad, &m, &v, &flags, &param, &grad, &m, &v}, p, groups);
   }
 }
 

@@ -10,7 +10,7 @@ namespace splatpose::train {
 
 struct AdamSettings {
   float beta1 = 0.9f, beta2 = 0.999f, eps = 1e-15f;
-  // Read the operands through texel views (shaders/train/adam_texel.comp). Default: on CPU
+  // Read the operands through texel views (the TEXEL_READS variant of shaders/train/adam.comp). Default: on CPU
   // drivers. Either way a step over fewer than 4 floats, or more than the device's
   // texel-buffer size, uses the storage-buffer kernel.
   std::optional<bool> texel_reads;
@@ -32,8 +32,9 @@ class Adam {
  private:
   const gpu::Context* ctx_;
   AdamSettings settings_;
-  gpu::Kernel kernel_;
-  std::optional<gpu::Kernel> texel_kernel_;
+  bool texel_reads_;
+  mutable gpu::KernelCache kernels_;  // with and without texel reads
+  const gpu::Kernel& kernel(bool texels) const;
 };
 
 // Plain C++ reference (double arithmetic, float storage), same update.

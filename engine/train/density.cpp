@@ -53,11 +53,11 @@ Eigen::Vector3f split_normal_sample(std::uint64_t seed, int iteration, std::uint
 
 DensityControl::DensityControl(const gpu::Context& ctx)
     : ctx_(&ctx),
-      stats_(ctx, {"density_stats", spirv::train_density_stats, 4, sizeof(StatsPush), {kWG}}),
-      classify_(ctx, {"density_classify", spirv::train_density_classify, 6, sizeof(ClassifyPush), {kWG}}),
-      scatter_(ctx, {"density_scatter", spirv::train_density_scatter, 4, sizeof(ScatterPush), {kWG}}),
-      positions_(ctx, {"density_split_positions", spirv::train_density_split_positions, 6, sizeof(PositionsPush), {kWG}}),
-      reset_(ctx, {"opacity_reset", spirv::train_opacity_reset, 1, sizeof(ResetPush), {kWG}}),
+      stats_(ctx, {.name = "density_stats", .spirv = spirv::train_density_stats, .bindings = gpu::storage_buffers(4), .push_bytes = sizeof(StatsPush), .spec = {kWG}}),
+      classify_(ctx, {.name = "density_classify", .spirv = spirv::train_density_classify, .bindings = gpu::storage_buffers(6), .push_bytes = sizeof(ClassifyPush), .spec = {kWG}}),
+      scatter_(ctx, {.name = "density_scatter", .spirv = spirv::train_density_scatter, .bindings = gpu::storage_buffers(4), .push_bytes = sizeof(ScatterPush), .spec = {kWG}}),
+      positions_(ctx, {.name = "density_split_positions", .spirv = spirv::train_density_split_positions, .bindings = gpu::storage_buffers(6), .push_bytes = sizeof(PositionsPush), .spec = {kWG}}),
+      reset_(ctx, {.name = "opacity_reset", .spirv = spirv::train_opacity_reset, .bindings = gpu::storage_buffers(1), .push_bytes = sizeof(ResetPush), .spec = {kWG}}),
       scan_(ctx),
       codes_store_(ctx, "densification codes"),
       counts_store_(ctx, "densification slot counts"),

@@ -2,6 +2,7 @@
 
 #include <shaders/spirv.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <span>
 
@@ -21,12 +22,6 @@ struct LossPush {
 };
 static_assert(sizeof(LossPush) == 64);
 
-// A blur pass; `texel_inputs`: the bindings it reads as float texels (its _texel twin).
-gpu::Kernel blur_pass(const gpu::Context& ctx, const char* name, std::span<const std::uint32_t> spirv,
-                      std::uint32_t buffers, std::uint32_t texel_inputs = 0) {
-  return gpu::Kernel(ctx, {name, spirv, buffers, sizeof(LossPush), {kWG, kRun}, 0, texel_inputs, 0, texel_inputs});
-}
-
 struct ReducePush {
   std::uint32_t count;
   float inv_n, lambda;
@@ -45,26 +40,43 @@ std::array<float, 11> ssim_window() {
 ImageLoss::ImageLoss(const gpu::Context& ctx, float lambda_dssim, std::optional<bool> texel_reads)
     : ctx_(&ctx),
       lambda_(lambda_dssim),
-      storage_{blur_pass(ctx, "ssim_forward_h", spirv::train_ssim_forward_h, 3),
-               blur_pass(ctx, "ssim_forward_v", spirv::train_ssim_forward_v, 5),
-               blur_pass(ctx, "ssim_blur", spirv::train_ssim_blur, 2),
-               blur_pass(ctx, "loss_grad", spirv::train_loss_grad, 4)},
-      reduce_(ctx, {"loss_reduce", spirv::train_loss_reduce, 2, sizeof(ReducePush), {kWG}}),
+      texel_reads_(texel_reads.value_or(ctx.info().prefers_texel_reads())),
+      kernels_(ctx),
+      reduce_(ctx, {.name = "loss_reduce",
+                    .spirv = spirv::train_loss_reduce,
+                    .bindings = gpu::storage_buffers(2),
+                    .push_bytes = sizeof(ReducePush),
+                    .spec = {kWG}}),
       blurred_(ctx, "ssim blurred moments"),
       deriv_(ctx, "ssim derivatives"),
       deriv_blurred_(ctx, "ssim derivatives (blurred)"),
       partials_(ctx, "loss partial sums"),
       values_(ctx, 8 * sizeof(float), "loss values") {
-  if (texel_reads.value_or(ctx.info().prefers_texel_reads()))
-    texel_.emplace(Passes{blur_pass(ctx, "ssim_forward_h_texel", spirv::train_ssim_forward_h_texel, 3, 0b11u),
-                          blur_pass(ctx, "ssim_forward_v_texel", spirv::train_ssim_forward_v_texel, 5, 0b111u),
-                          blur_pass(ctx, "ssim_blur_texel", spirv::train_ssim_blur_texel, 2, 0b1u),
-                          blur_pass(ctx, "loss_grad_texel", spirv::train_loss_grad_texel, 4, 0b111u)});
+  passes(texel_reads_);  // built now, so a missing capability shows at construction
+}
+
+// Each pass reads its first `inputs` bindings, as float texels with texel reads, and
+// writes the rest.
+ImageLoss::Passes ImageLoss::passes(bool texels) {
+  auto pass = [&](const char* name, std::span<const std::uint32_t> spirv, std::size_t bindings,
+                  std::size_t inputs) -> const gpu::Kernel& {
+    std::vector<gpu::BindingKind> kinds = gpu::storage_buffers(bindings);
+    if (texels) std::fill_n(kinds.begin(), inputs, gpu::BindingKind::texel_float);
+    return kernels_.get({.name = std::string(name) + (texels ? "_texel" : ""),
+                         .spirv = spirv,
+                         .bindings = std::move(kinds),
+                         .push_bytes = sizeof(LossPush),
+                         .spec = {kWG, kRun}});
+  };
+  return {pass("ssim_forward_h", spirv::train_ssim_forward_h({.texel_reads = texels}), 3, 2),
+          pass("ssim_forward_v", spirv::train_ssim_forward_v({.texel_reads = texels}), 5, 3),
+          pass("ssim_blur", spirv::train_ssim_blur({.texel_reads = texels}), 2, 1),
+          pass("loss_grad", spirv::train_loss_grad({.texel_reads = texels}), 4, 3)};
 }
 
 bool ImageLoss::takes_texel_reads(int width, int height) const {
   // The largest view is the 15 blurred planes.
-  return texel_ && ctx_->info().fits_texel_view(15 * std::uint64_t(width) * std::uint64_t(height));
+  return texel_reads_ && ctx_->info().fits_texel_view(15 * std::uint64_t(width) * std::uint64_t(height));
 }
 
 void ImageLoss::record(gpu::Commands& cmd, const gpu::Buffer& render, const gpu::Buffer& target, int width,
@@ -97,7 +109,7 @@ void ImageLoss::record(gpu::Commands& cmd, const gpu::Buffer& render, const gpu:
   const gpu::Binding render_w(render, 0, n * sizeof(float)), target_w(target, 0, n * sizeof(float));
   const gpu::Binding blurred_w(blurred, 0, 15 * hw * sizeof(float));
   const gpu::Binding deriv_w(deriv, 0, 9 * hw * sizeof(float)), deriv_blurred_w(deriv_blurred, 0, 9 * hw * sizeof(float));
-  const Passes& k = takes_texel_reads(width, height) ? *texel_ : storage_;
+  const Passes k = passes(takes_texel_reads(width, height));
   cmd.dispatch(k.forward_h, {render_w, target_w, blurred_w}, p, gpu::groups_1d(gpu::ceil_div(3 * row_runs, kWG), info));
   cmd.dispatch(k.forward_v, {render_w, target_w, blurred_w, deriv_w, &partials}, p, gpu::groups_1d(groups, info));
   p.planes = 9;

@@ -38,13 +38,14 @@ class ImageLoss {
   bool takes_texel_reads(int width, int height) const;
 
  private:
-  struct Passes {  // the four blur passes, storage-buffer or texel reads
-    gpu::Kernel forward_h, forward_v, blur, grad;
+  struct Passes {  // the four blur passes
+    const gpu::Kernel &forward_h, &forward_v, &blur, &grad;
   };
   const gpu::Context* ctx_;
   float lambda_;
-  Passes storage_;
-  std::optional<Passes> texel_;
+  bool texel_reads_;
+  gpu::KernelCache kernels_;  // the passes with and without texel reads
+  Passes passes(bool texels);
   gpu::Kernel reduce_;
   gpu::ScratchBuffer blurred_, deriv_, deriv_blurred_, partials_;
   gpu::Buffer values_;

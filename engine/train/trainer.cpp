@@ -8,6 +8,8 @@
 #include <map>
 
 #include "engine/core/error.hpp"
+#include "engine/core/rng.hpp"
+#include "engine/render/backward.hpp"
 #include "engine/render/renderer.hpp"
 #include "engine/train/adam.hpp"
 #include "engine/train/checkpoint.hpp"
@@ -20,13 +22,6 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-std::uint64_t splitmix64(std::uint64_t& state) {
-  std::uint64_t z = (state += 0x9e3779b97f4a7c15ull);
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-  return z ^ (z >> 31);
-}
-
 // The view of iteration `it` (1-based): each epoch of V iterations visits every view once,
 // in a permutation that depends only on (seed, epoch), so a resumed run continues the order.
 class ViewOrder {
@@ -38,8 +33,8 @@ class ViewOrder {
       epoch_ = epoch;
       order_.resize(views_);
       for (std::size_t i = 0; i < views_; ++i) order_[i] = i;
-      std::uint64_t state = seed_ ^ (0xa0761d6478bd642full * (epoch + 1));
-      for (std::size_t i = views_ - 1; i > 0; --i) std::swap(order_[i], order_[splitmix64(state) % (i + 1)]);
+      Rng rng = Rng::sequence(seed_ ^ (0xa0761d6478bd642full * (epoch + 1)));
+      for (std::size_t i = views_ - 1; i > 0; --i) std::swap(order_[i], order_[rng.below(i + 1)]);
     }
     return order_[std::size_t(it - 1) % views_];
   }
@@ -93,6 +88,7 @@ TrainResult train_gaussians(const gpu::Context& ctx, const std::vector<TrainingV
   DeviceGaussians model(ctx);
   render::DeviceModel view_model(ctx);
   render::Renderer renderer(ctx);
+  render::Backward backward(ctx);
   render::Gradients grads(ctx);
   ImageLoss loss(ctx, o.lambda_dssim);
   Adam adam(ctx);
@@ -179,7 +175,7 @@ TrainResult train_gaussians(const gpu::Context& ctx, const std::vector<TrainingV
 
     cmd.stage("loss");
     loss.record(cmd, renderer.color_buffer(), target, int(W), int(H), grad_color);
-    renderer.record_backward(cmd, view_model, grad_color, grads);
+    backward.record(cmd, renderer, view_model, grad_color, grads);
     if (in_densify) {
       cmd.stage("densify stats");
       density.record_stats(cmd, model, renderer.visible_buffer(),

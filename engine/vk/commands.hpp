@@ -26,8 +26,8 @@ inline std::uint64_t ceil_div(std::uint64_t a, std::uint64_t b) { return (a + b 
 
 // One buffer binding of a dispatch: a whole buffer (implicit from a pointer), or a
 // window of it, which a uniform-buffer binding needs (at most max_uniform_buffer_range).
-// A texel or image binding (KernelDesc::texel_bindings, image_bindings) views the window
-// as whole texels (vec4, or float where KernelDesc::float_texel_bindings says so).
+// A texel or image binding (BindingKind::texel_*, image_*) views the window as whole
+// texels of its format.
 struct Binding {
   const Buffer* buffer = nullptr;
   std::size_t offset = 0, range = 0;  // range 0: to the end of the buffer

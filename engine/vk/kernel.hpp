@@ -1,37 +1,43 @@
 #pragma once
 // A compute pipeline built from embedded SPIR-V. Its interface is deliberately uniform:
-// bindings 0..N-1 of set 0 are storage buffers (or uniform buffers where the desc says so),
-// plus one push-constant block, plus
-// specialisation constants with ids 0..K-1 (workgroup size, tile size, variants).
+// bindings 0..N-1 of set 0 (each a kind of buffer, KernelDesc::bindings), one push-constant
+// block, and specialisation constants with ids 0..K-1 (workgroup size, tile size).
 #include <cstdint>
+#include <map>
+#include <memory>
 #include <span>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "engine/vk/context.hpp"
 
 namespace splatpose::gpu {
 
+// What a binding of set 0 is, as the shader declares it. Texel buffers are bound through
+// a buffer view of the format named. Why texels: lavapipe turns each storage-buffer load
+// into a branchy loop over the SIMD lanes, a texel fetch into straight-line loads. Image
+// buffers (storage texel buffers) measured no cheaper to store to than storage buffers on
+// lavapipe (tests/bench/bench_engine.cpp), so the kernels still write storage buffers.
+enum class BindingKind : std::uint8_t {
+  storage,      // buffer Block { ... }
+  uniform,      // uniform Block { ... }
+  texel_vec4,   // uniform samplerBuffer, RGBA32F texels
+  texel_float,  // uniform samplerBuffer, R32F texels (data not laid out in fours)
+  texel_uint,   // uniform usamplerBuffer, R32UI texels
+  image_vec4,   // imageBuffer, layout(rgba32f)
+  image_float,  // imageBuffer, layout(r32f)
+};
+
+// n storage buffers, the common case.
+inline std::vector<BindingKind> storage_buffers(std::size_t n) { return std::vector<BindingKind>(n, BindingKind::storage); }
+
 struct KernelDesc {
   std::string name;                      // for errors and timings
   std::span<const std::uint32_t> spirv;  // from <shaders/spirv.hpp>
-  std::uint32_t buffers = 0;             // buffer bindings
+  std::vector<BindingKind> bindings;     // binding i of set 0
   std::uint32_t push_bytes = 0;          // size of the push-constant block (multiple of 4)
   std::vector<std::uint32_t> spec;       // specialisation constants, by id
-  std::uint32_t uniform_bindings = 0;    // bit i set: binding i is a uniform buffer, not a storage buffer
-  // Bit i set: binding i is a uniform texel buffer of vec4 (R32G32B32A32_SFLOAT; GLSL
-  // `uniform samplerBuffer`, read with texelFetch). Why: lavapipe turns each storage-buffer
-  // load into a branchy loop over the SIMD lanes, a texel fetch into straight-line loads.
-  std::uint32_t texel_bindings = 0;
-  // Bit i set: binding i is a storage texel buffer (GLSL `imageBuffer`, imageStore /
-  // imageLoad). On lavapipe an image store measured no cheaper than a storage-buffer store
-  // (tests/bench/bench_engine.cpp), so the kernels still write storage buffers.
-  std::uint32_t image_bindings = 0;
-  // Bit i set: the texel or image binding i holds float texels (R32_SFLOAT; `r32f`) instead
-  // of vec4s, for data that is not laid out in groups of four.
-  std::uint32_t float_texel_bindings = 0;
-  // Bit i set: the texel binding i holds uint texels (R32_UINT; `usamplerBuffer`).
-  std::uint32_t uint_texel_bindings = 0;
 };
 
 // The first capability `spirv` declares that `info` does not report (subgroup vote,
@@ -41,26 +47,38 @@ struct KernelDesc {
 // is invalid even where the code using it never runs, so Kernel() refuses it with an Error.
 std::string missing_capability(std::span<const std::uint32_t> spirv, const DeviceInfo& info);
 
+// The descriptor bindings `spirv` declares in set 0, by binding number, as the kinds
+// they can be bound as (a samplerBuffer is texel_vec4 or texel_float: SPIR-V does not
+// say which); Error for a binding outside set 0 or one of a kind no BindingKind has.
+std::map<std::uint32_t, std::vector<BindingKind>> declared_bindings(std::span<const std::uint32_t> spirv);
+
 class Kernel {
  public:
   Kernel(const Context& context, KernelDesc desc);
 
   const std::string& name() const { return desc_.name; }
-  std::uint32_t buffer_count() const { return desc_.buffers; }
-  bool is_uniform(std::uint32_t binding) const { return (desc_.uniform_bindings >> binding) & 1u; }
-  bool is_texel(std::uint32_t binding) const { return (desc_.texel_bindings >> binding) & 1u; }
-  bool is_image(std::uint32_t binding) const { return (desc_.image_bindings >> binding) & 1u; }
+  const KernelDesc& desc() const { return desc_; }
+  std::uint32_t buffer_count() const { return std::uint32_t(desc_.bindings.size()); }
+  BindingKind kind(std::uint32_t binding) const { return desc_.bindings.at(binding); }
+  bool is_uniform(std::uint32_t binding) const { return kind(binding) == BindingKind::uniform; }
+  bool is_texel(std::uint32_t binding) const {
+    const BindingKind k = kind(binding);
+    return k == BindingKind::texel_vec4 || k == BindingKind::texel_float || k == BindingKind::texel_uint;
+  }
+  bool is_image(std::uint32_t binding) const {
+    return kind(binding) == BindingKind::image_vec4 || kind(binding) == BindingKind::image_float;
+  }
   // Bound through a buffer view (texel or image binding).
   bool is_view(std::uint32_t binding) const { return is_texel(binding) || is_image(binding); }
   // Texel and image bindings are bound through a buffer view of this format.
   vk::Format texel_format(std::uint32_t binding) const {
-    return (desc_.float_texel_bindings >> binding) & 1u  ? vk::Format::eR32Sfloat
-           : (desc_.uint_texel_bindings >> binding) & 1u ? vk::Format::eR32Uint
-                                                          : vk::Format::eR32G32B32A32Sfloat;
+    switch (kind(binding)) {
+      case BindingKind::texel_float: case BindingKind::image_float: return vk::Format::eR32Sfloat;
+      case BindingKind::texel_uint: return vk::Format::eR32Uint;
+      default: return vk::Format::eR32G32B32A32Sfloat;
+    }
   }
-  std::size_t texel_bytes(std::uint32_t binding) const {
-    return ((desc_.float_texel_bindings | desc_.uint_texel_bindings) >> binding) & 1u ? 4 : 16;
-  }
+  std::size_t texel_bytes(std::uint32_t binding) const { return texel_format(binding) == vk::Format::eR32G32B32A32Sfloat ? 16 : 4; }
   vk::DescriptorType descriptor_type(std::uint32_t binding) const {
     return is_texel(binding)     ? vk::DescriptorType::eUniformTexelBuffer
            : is_image(binding)   ? vk::DescriptorType::eStorageTexelBuffer
@@ -78,6 +96,21 @@ class Kernel {
   vk::raii::PipelineLayout layout_{nullptr};
   vk::raii::ShaderModule module_{nullptr};
   vk::raii::Pipeline pipeline_{nullptr};
+};
+
+// Kernels built on first use and kept: one per SPIR-V module and specialisation constants.
+// For a pass whose variant (spirv::<name>(key)) is chosen per call rather than once.
+class KernelCache {
+ public:
+  explicit KernelCache(const Context& ctx) : ctx_(&ctx) {}
+  // The kernel of `desc`, built the first time its module and constants are asked for;
+  // Error if a later desc for them declares other bindings or another push block.
+  const Kernel& get(KernelDesc desc);
+  std::size_t size() const { return kernels_.size(); }
+
+ private:
+  const Context* ctx_;
+  std::map<std::pair<const std::uint32_t*, std::vector<std::uint32_t>>, std::unique_ptr<Kernel>> kernels_;
 };
 
 }  // namespace splatpose::gpu

@@ -23,11 +23,17 @@ uint div_small(uint a, uint b) {
   return q;
 }
 
-// A read-only input at binding B, read with READER(index). With TEXEL_INPUTS defined (the
-// `_texel` kernels for CPU drivers: loss, radix sort) a uniform texel buffer TEXELS of
-// floats or uints: on llvmpipe a texel fetch is a gather, a storage-buffer load a loop
-// over the SIMD lanes. Otherwise the storage buffer BLOCK { ARRAY[] }.
-#ifdef TEXEL_INPUTS
+// TEXEL_READS (0 or 1; a kernel variant switch, shaders/CMakeLists.txt): 1 in the
+// variants for CPU drivers, which read their inputs as uniform texel buffers: on llvmpipe
+// a texel fetch is a gather, a storage-buffer load a loop over the SIMD lanes. Kernels
+// compiled without the switch read storage buffers.
+#ifndef TEXEL_READS
+#define TEXEL_READS 0
+#endif
+
+// A read-only input at binding B, read with READER(index): with TEXEL_READS a uniform
+// texel buffer TEXELS of floats or uints, otherwise the storage buffer BLOCK { ARRAY[] }.
+#if TEXEL_READS
 #define FLOAT_INPUT(B, TEXELS, BLOCK, ARRAY, READER) \
   layout(binding = B) uniform samplerBuffer TEXELS; \
   float READER(uint i) { return texelFetch(TEXELS, int(i)).r; }

@@ -10,7 +10,7 @@
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 
-UINT_INPUT(0, keys_texels, KeysIn, keys_in, key_in)  // common.glsl; texels in the _texel kernels
+UINT_INPUT(0, keys_texels, KeysIn, keys_in, key_in)  // common.glsl; texels where TEXEL_READS
 
 layout(constant_id = 0) const uint WG = 32;
 layout(constant_id = 1) const uint ITEMS = 64;

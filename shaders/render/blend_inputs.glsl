@@ -1,11 +1,11 @@
 // How the compositing kernels read a Gaussian's blend inputs from the Projected records
 // at binding 0, and the tile-sorted Gaussian ids at binding 1 (sorted_id). With
-// PROJECTED_TEXELS defined (the CPU-driver kernels; KernelDesc::texel_bindings bits 0-1)
-// the records are a uniform texel buffer of vec4, 4 texels each, and the ids one of uint
-// (uint_texel_bindings bit 1): on llvmpipe a texel fetch is straight-line code, a
+// TEXEL_READS (the CPU-driver kernels) the records are a uniform texel buffer of vec4, 4
+// texels each, and the ids one of uint: on llvmpipe a texel fetch is straight-line code, a
 // storage-buffer load a branchy loop over the SIMD lanes. Otherwise storage buffers.
 #ifndef SPLATPOSE_BLEND_INPUTS_GLSL
 #define SPLATPOSE_BLEND_INPUTS_GLSL
+#include "common.glsl"
 #include "splat_common.glsl"
 
 struct BlendInputs {
@@ -16,7 +16,7 @@ struct BlendInputs {
   float reach;  // px: no pixel farther than this from mean in x or y gets alpha >= 1/255
 };
 
-#ifdef PROJECTED_TEXELS
+#if TEXEL_READS
 layout(binding = 0) uniform samplerBuffer projected_texels;
 BlendInputs read_blend_inputs(uint g) {
   const int at = 4 * int(g);  // Projected: mean.xy, depth, tiles | conic_opacity | color | rect
@@ -41,7 +41,7 @@ BlendInputs no_blend_inputs() { return BlendInputs(vec2(0), 0.0, vec4(0), vec3(0
 
 // Whether a Gaussian can reach any pixel of the box [lo, hi] (pixel coordinates,
 // inclusive): false only where splat_alpha is 0 at all of them (the same box as
-// project.glsl's tile cut, so no blended pixel is lost).
+// project.comp's tile cut, so no blended pixel is lost).
 bool reaches_box(BlendInputs p, vec2 lo, vec2 hi) {
   return p.mean.x + p.reach >= lo.x && p.mean.x - p.reach <= hi.x && p.mean.y + p.reach >= lo.y &&
          p.mean.y - p.reach <= hi.y;

@@ -9,8 +9,8 @@
 // Gaussian is loaded outside any branch (a masked load costs more on CPU drivers).
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_arithmetic : enable
+#define TEXEL_READS 1  // blend_inputs.glsl
 #include "common.glsl"
-#define PROJECTED_TEXELS  // blend_inputs.glsl
 layout(constant_id = 0) const uint ROWS = 16;        // render::kDirectRows
 layout(local_size_x = 16, local_size_y_id = 1) in;  // 16 / ROWS
 #include "composite_common.glsl"

@@ -1,7 +1,7 @@
-// What project.glsl and project_backward.glsl share: how they read the model's
+// What project.comp and project_backward.comp share: how they read the model's
 // parameters (bindings 0-7, render::DeviceModel's attributes in order), the view push
-// block (render::ViewPush), the SH constants and the rotation matrix. With TEXEL_INPUTS
-// defined (their _texel twins for CPU drivers) the parameters are uniform texel buffers,
+// block (render::ViewPush), the SH constants and the rotation matrix. With TEXEL_READS
+// (the variants for CPU drivers) the parameters are uniform texel buffers,
 // float texels except the vec4 rotations: on llvmpipe a texel fetch is one gather, a
 // storage-buffer load a loop over the SIMD lanes. Otherwise storage buffers.
 #ifndef SPLATPOSE_PROJECT_COMMON_GLSL
@@ -11,7 +11,7 @@
 
 FLOAT_INPUT(0, position_texels, Positions, positions, position_at)
 FLOAT_INPUT(1, log_scale_texels, LogScales, log_scales, log_scale_at)
-#ifdef TEXEL_INPUTS
+#if TEXEL_READS
 layout(binding = 2) uniform samplerBuffer rotation_texels;
 vec4 rotation(uint g) { return texelFetch(rotation_texels, int(g)); }  // w x y z
 #else

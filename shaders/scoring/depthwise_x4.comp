@@ -1,10 +1,10 @@
 #version 450
 // Depthwise KxK convolution, 4 consecutive outputs of a row per invocation, for CPU
 // drivers. llvmpipe turns each storage-buffer load into a loop over its 8 SIMD lanes, so
-// the one-output kernel (depthwise.glsl) pays that loop K*K times per output; here each
+// the one-output kernel (depthwise.comp) pays that loop K*K times per output; here each
 // input row of the 4 outputs' window is read as a few aligned vec4 blocks, and the K*K
 // weights are read once per 4 outputs. Needs in_w and out_w multiples of 4
-// (DeviceOps::conv falls back to depthwise.glsl otherwise). K, stride and the left padding
+// (DeviceOps::conv falls back to depthwise.comp otherwise). K, stride and the left padding
 // are specialisation constants, so every window index below is a compile-time constant.
 // All operands are read as texel buffers (vec4 input, float weights and bias): on
 // llvmpipe a texel fetch is straight-line code, a storage-buffer load a lane loop.

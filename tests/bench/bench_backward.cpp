@@ -12,6 +12,7 @@
 #include <string>
 
 #include "engine/core/stopwatch.hpp"
+#include "engine/render/backward.hpp"
 #include "engine/render/push_blocks.hpp"
 #include "engine/render/renderer.hpp"
 
@@ -64,6 +65,7 @@ int main(int argc, char** argv) {
   gpu::Buffer grad_color(ctx, G.size() * sizeof(float), "dL/dcolour");
   grad_color.upload(G);
   render::Gradients grads(ctx);
+  render::Backward backward(ctx);
   gpu::Commands cmd(ctx);
 
   struct Variant {
@@ -87,7 +89,7 @@ int main(int argc, char** argv) {
               "machine load hits them alike)\n", n, size, size, frames);
   for (Variant& v : variants) {  // warm-up: buffers grow, pipelines build
     renderer.forward(model, k, o.camera);
-    renderer.record_backward(cmd, model, grad_color, grads, v.options);
+    backward.record(cmd, renderer, model, grad_color, grads, v.options);
     cmd.submit_and_wait();
   }
   for (int f = 0; f < frames; ++f)
@@ -97,7 +99,7 @@ int main(int argc, char** argv) {
       v.wall_fwd += ms_since(t0);
       add_stages(v.stages, renderer.last_stats().stages, v.gpu_fwd);
       t0 = Clock::now();
-      renderer.record_backward(cmd, model, grad_color, grads, v.options);
+      backward.record(cmd, renderer, model, grad_color, grads, v.options);
       cmd.submit_and_wait();
       v.wall_bwd += ms_since(t0);
       add_stages(v.stages, cmd.stage_times(), v.gpu_bwd);

@@ -28,18 +28,18 @@ int main(int argc, char** argv) {
   };
   const std::uint32_t n4 = n / 4;
   std::vector<Path> paths;
-  paths.push_back({"float: storage -> storage", Kernel(ctx, {"access_ssbo", spirv::testing_access_ssbo, 2, 4, {}}), n});
-  paths.push_back({"float: texel -> storage",
-                   Kernel(ctx, {"access_texel", spirv::testing_access_texel, 2, 4, {}, 0, 1u, 0, 1u}), n});
-  paths.push_back({"float: texel -> image",
-                   Kernel(ctx, {"access_image", spirv::testing_access_image, 2, 4, {}, 0, 1u, 2u, 3u}), n});
-  paths.push_back({"vec4: storage -> storage", Kernel(ctx, {"access4_ssbo", spirv::testing_access4_ssbo, 2, 4, {}}), n4});
-  paths.push_back({"vec4: texel -> storage",
-                   Kernel(ctx, {"access4_texel", spirv::testing_access4_texel, 2, 4, {}, 0, 1u}), n4});
-  paths.push_back({"vec4: texel -> image",
-                   Kernel(ctx, {"access4_image", spirv::testing_access4_image, 2, 4, {}, 0, 1u, 2u}), n4});
-  paths.push_back({"vec4: image -> image",
-                   Kernel(ctx, {"access4_imageload", spirv::testing_access4_imageload, 2, 4, {}, 0, 0, 3u}), n4});
+  using enum BindingKind;
+  auto path = [&](const char* label, const char* name, std::span<const std::uint32_t> spirv, BindingKind in,
+                  BindingKind out, std::uint32_t elements) {
+    paths.push_back({label, Kernel(ctx, {.name = name, .spirv = spirv, .bindings = {in, out}, .push_bytes = 4}), elements});
+  };
+  path("float: storage -> storage", "access_ssbo", spirv::testing_access_ssbo, storage, storage, n);
+  path("float: texel -> storage", "access_texel", spirv::testing_access_texel, texel_float, storage, n);
+  path("float: texel -> image", "access_image", spirv::testing_access_image, texel_float, image_float, n);
+  path("vec4: storage -> storage", "access4_ssbo", spirv::testing_access4_ssbo, storage, storage, n4);
+  path("vec4: texel -> storage", "access4_texel", spirv::testing_access4_texel, texel_vec4, storage, n4);
+  path("vec4: texel -> image", "access4_image", spirv::testing_access4_image, texel_vec4, image_vec4, n4);
+  path("vec4: image -> image", "access4_imageload", spirv::testing_access4_imageload, image_vec4, image_vec4, n4);
   Buffer x(ctx, std::size_t(n) * 4, "x"), y(ctx, std::size_t(n) * 4, "y");
   x.upload(std::vector<float>(n, 1.0f));
   std::printf("access paths over %u floats (%u vec4s): 4 loads + 1 store per element (device: %s); GPU ms per pass\n",

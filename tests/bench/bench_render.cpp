@@ -76,7 +76,7 @@ int main(int argc, char** argv) try {
               render::DeviceModel::kBytesPerGaussian, render::Renderer::kScratchBytesPerGaussian,
               render::Renderer::kBytesPerIntersection);
   render::DeviceModel model(ctx);
-  render::Renderer renderer(ctx, staged);
+  render::Renderer renderer(ctx, {.staged = staged});
   std::printf("compositor: %s\n", renderer.staged() ? "staged through shared memory" : "direct reads");
   if (!model_path.empty()) {
     if (poses_path.empty()) throw Error("--model needs --poses TRANSFORMS.json");

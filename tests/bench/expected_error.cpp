@@ -24,6 +24,7 @@ splat::GaussianModel grey_copy(const splat::GaussianModel& model) {
 ExpectedErrorAccumulator::ExpectedErrorAccumulator(const gpu::Context& ctx, const splat::GaussianModel& model)
     : grey_(ctx),
       renderer_(ctx),
+      backward_(ctx),
       grads_(ctx),
       grad_color_(ctx, "expected error dL/dC"),
       cmd_(ctx, 8),
@@ -52,7 +53,7 @@ void ExpectedErrorAccumulator::add_view(const Intrinsics& camera, const Pose& ca
   }
   const gpu::Buffer& grad_buffer = grad_color_.at_least(grad.size() * sizeof(float));
   grad_buffer.upload(grad);
-  renderer_.record_backward(cmd_, grey_, grad_buffer, grads_);
+  backward_.record(cmd_, renderer_, grey_, grad_buffer, grads_);
   cmd_.submit_and_wait();
   const std::vector<float> dc = grads_.buffer(render::DeviceModel::kShDc).download<float>(3 * numerator_.size());
   for (std::size_t g = 0; g < numerator_.size(); ++g) {

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "engine/dataset/camera.hpp"
+#include "engine/render/backward.hpp"
 #include "engine/render/renderer.hpp"
 #include "engine/splat/model.hpp"
 #include "scoring/anomaly_map.hpp"
@@ -40,6 +41,7 @@ class ExpectedErrorAccumulator {
  private:
   render::DeviceModel grey_;
   render::Renderer renderer_;
+  render::Backward backward_;
   render::Gradients grads_;
   gpu::ScratchBuffer grad_color_;  // dL/dC of the current view, reused across views
   gpu::Commands cmd_;

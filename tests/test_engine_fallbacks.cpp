@@ -12,6 +12,7 @@
 #include <random>
 
 #include "engine/core/error.hpp"
+#include "engine/render/backward.hpp"
 #include "engine/render/renderer.hpp"
 #include "engine/splat/reference_rasterizer.hpp"
 #include "testkit/testkit.hpp"
@@ -25,7 +26,7 @@ namespace {
 using testkit::camera_for;
 using testkit::psnr;
 
-class CoreFeatures : public testkit::DeviceTest {
+class EngineFallbacks : public testkit::DeviceTest {
  protected:
   static gpu::Context& core() {
     static gpu::Context c([] {
@@ -58,7 +59,7 @@ splat::RandomSceneOptions scene_options(int w, int h) {
   return o;
 }
 
-TEST_F(CoreFeatures, ReportsNothingOptionalAndKernelRefusesModulesThatNeedIt) {
+TEST_F(EngineFallbacks, ReportsNothingOptionalAndKernelRefusesModulesThatNeedIt) {
   const gpu::DeviceInfo& info = core().info();
   EXPECT_TRUE(info.core_features_only);
   EXPECT_FALSE(ctx().info().core_features_only);
@@ -70,11 +71,11 @@ TEST_F(CoreFeatures, ReportsNothingOptionalAndKernelRefusesModulesThatNeedIt) {
   // Kernel() checks a module's capabilities against the probe before Vulkan sees it.
   const std::pair<const char*, std::span<const std::uint32_t>> needy[] = {
       {"subgroup arithmetic", spirv::render_composite_direct},
-      {"float atomic add", spirv::render_composite_backward},
-      {"subgroup vote", spirv::render_composite_backward_cas_reduce}};
+      {"float atomic add", spirv::render_composite_backward({.float_atomics = true})},
+      {"subgroup vote", spirv::render_composite_backward({.reduce = true})}};
   for (const auto& [capability, module] : needy) {
     try {
-      gpu::Kernel k(core(), gpu::KernelDesc{"needy", module, 8, 64});
+      gpu::Kernel k(core(), {.name = "needy", .spirv = module, .bindings = gpu::storage_buffers(8), .push_bytes = 32});
       ADD_FAILURE() << "a kernel that needs " << capability << " was built";
     } catch (const Error& e) {
       EXPECT_NE(std::string(e.what()).find(capability), std::string::npos) << e.what();
@@ -82,10 +83,10 @@ TEST_F(CoreFeatures, ReportsNothingOptionalAndKernelRefusesModulesThatNeedIt) {
     }
   }
   // The compositor that needs subgroup arithmetic cannot be asked for either.
-  EXPECT_THROW(render::Renderer(core(), false), Error);
+  EXPECT_THROW(render::Renderer(core(), {.staged = false}), Error);
 }
 
-TEST_F(CoreFeatures, RendererPicksTheStagedCompositorAndMatchesTheReference) {
+TEST_F(EngineFallbacks, RendererPicksTheStagedCompositorAndMatchesTheReference) {
   const int w = 96, h = 80;
   const splat::RandomSceneOptions o = scene_options(w, h);
   const splat::GaussianModel scene = splat::random_scene(21, 3000, 3, o);
@@ -114,8 +115,9 @@ Grads backward(gpu::Context& c, const splat::GaussianModel& scene, const Intrins
   gpu::Buffer grad_color(c, G.size() * sizeof(float), "dL/dcolour");
   grad_color.upload(G);
   render::Gradients grads(c);
+  render::Backward backward(c);
   gpu::Commands cmd(c);
-  renderer.record_backward(cmd, model, grad_color, grads);
+  backward.record(cmd, renderer, model, grad_color, grads);
   cmd.submit_and_wait();
   Grads out;
   for (int a = 0; a < A::kAttributes; ++a)
@@ -126,7 +128,7 @@ Grads backward(gpu::Context& c, const splat::GaussianModel& scene, const Intrins
 
 // The default backward here is compare-and-swap without the subgroup reduction; on the
 // full context it is float atomics with it (on lavapipe). Same sums, other order.
-TEST_F(CoreFeatures, BackwardFallbackMatchesTheFullFeaturedDevice) {
+TEST_F(EngineFallbacks, BackwardFallbackMatchesTheFullFeaturedDevice) {
   const int w = 64, h = 48;
   splat::RandomSceneOptions o = scene_options(w, h);
   o.log_scale_mean = -2.5;
@@ -151,7 +153,7 @@ TEST_F(CoreFeatures, BackwardFallbackMatchesTheFullFeaturedDevice) {
 
 // Training end to end (forward, loss, backward, Adam, densification, opacity reset) on the
 // fallbacks ends where the full-featured device does.
-TEST_F(CoreFeatures, TrainingOnTheFallbacksMatchesTheFullFeaturedDevice) {
+TEST_F(EngineFallbacks, TrainingOnTheFallbacksMatchesTheFullFeaturedDevice) {
   std::mt19937_64 rng(11);
   std::uniform_real_distribution<float> u(-1, 1);
   splat::GaussianModel truth;
@@ -192,7 +194,7 @@ TEST_F(CoreFeatures, TrainingOnTheFallbacksMatchesTheFullFeaturedDevice) {
   EXPECT_NEAR(fallback.final_psnr, full.final_psnr, 1.0);
 }
 
-TEST(CoreFeaturesCli, DevicesReportTheMask) {
+TEST(EngineFallbacksCli, DevicesReportTheMask) {
   const testkit::CliResult r = testkit::run_cli({"--core-features", "devices", "--json"});
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const nlohmann::json j = nlohmann::json::parse(r.output);

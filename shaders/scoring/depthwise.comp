@@ -1,5 +1,6 @@
-// Depthwise KxK convolution; depthwise3.comp / depthwise5.comp define K, so the window
-// loops unroll at compile time. Workgroup (x: pixel block, y: plane c*batch + b): the
+#version 450
+// Depthwise KxK convolution, K a variant switch (KERNEL_SIZE, shaders/CMakeLists.txt), so
+// the window loops unroll at compile time. Workgroup (x: pixel block, y: plane c*batch + b): the
 // channel's weights are uniform across the workgroup; one output value per thread.
 // No divergent control flow before the loads (out-of-range threads and padding read a
 // clamped address and weigh it 0): CPU drivers then load uniform weights once per
@@ -9,6 +10,7 @@
 #include "cnn_common.glsl"
 #include "common.glsl"
 
+const uint K = KERNEL_SIZE;
 layout(constant_id = 0) const uint WG = 64;
 layout(local_size_x_id = 0) in;
 

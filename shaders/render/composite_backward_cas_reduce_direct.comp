@@ -1,9 +1,0 @@
-#version 450
-// composite backward, accumulating with a compare-and-swap loop, for CPU drivers
-// (render::BackwardOptions::direct): the Projected records read as a texel buffer
-// (blend_inputs.glsl); each Gaussian's terms summed over the subgroup first (REDUCE)
-// (composite_backward.glsl).
-#define FLOAT_ATOMICS 0
-#define REDUCE 1
-#define PROJECTED_TEXELS
-#include "composite_backward.glsl"
