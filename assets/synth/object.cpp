@@ -6,7 +6,7 @@
 #include <set>
 
 #include "engine/core/error.hpp"
-#include "assets/synth/rng.hpp"
+#include "engine/core/rng.hpp"
 
 namespace splatpose::synth {
 namespace {
@@ -577,7 +577,7 @@ const std::vector<std::string>& shape_names() {
 
 LegoObject build_object(std::uint64_t seed, const std::string& shape_in) {
   const auto& names = shape_names();
-  Rng rng(stream_key({seed, 0x0b1ec7}));
+  Rng rng = Rng::stream(stream_key({seed, 0x0b1ec7}));
   std::string shape = shape_in;
   if (shape.empty()) shape = names[rng.range(0, int(names.size()) - 1)];
   if (std::find(names.begin(), names.end(), shape) == names.end()) {

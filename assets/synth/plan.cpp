@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "assets/synth/rng.hpp"
+#include "engine/core/rng.hpp"
 #include "engine/core/error.hpp"
 
 namespace splatpose::synth {
@@ -248,7 +248,7 @@ bool defect_size_ok(int mask_pixels, int size) {
 QueryPlan draw_query(const LegoObject& object, std::uint64_t seed, const std::string& type, int n, int attempt,
                      int size, const RigSpan& span) {
   const auto type_index = std::uint64_t(std::find(kQueryTypes.begin(), kQueryTypes.end(), type) - kQueryTypes.begin());
-  Rng rng(stream_key({seed, 0x9e5e7, type_index, std::uint64_t(n), std::uint64_t(attempt)}));
+  Rng rng = Rng::stream(stream_key({seed, 0x9e5e7, type_index, std::uint64_t(n), std::uint64_t(attempt)}));
   QueryPlan plan;
   plan.type = type;
   plan.index = n;

@@ -6,6 +6,7 @@
 #include <string>
 
 #include "engine/core/error.hpp"
+#include "engine/core/rng.hpp"
 
 namespace splatpose::splat {
 
@@ -50,36 +51,9 @@ void GaussianModel::validate() const {
   }
 }
 
-namespace {
-
-// splitmix64: tiny, good enough for test scenes, and identical everywhere.
-class Rng {
- public:
-  explicit Rng(std::uint64_t seed) : state_(seed) {}
-  std::uint64_t next() {
-    std::uint64_t z = (state_ += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return z ^ (z >> 31);
-  }
-  double uniform() { return static_cast<double>(next() >> 11) * 0x1.0p-53; }  // [0, 1)
-  double uniform(double lo, double hi) { return lo + (hi - lo) * uniform(); }
-  double normal() {  // Box-Muller
-    const double u1 = 1.0 - uniform();  // (0, 1]
-    const double u2 = uniform();
-    return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * std::numbers::pi * u2);
-  }
-  double sign() { return (next() & 1) ? 1.0 : -1.0; }
-
- private:
-  std::uint64_t state_;
-};
-
-}  // namespace
-
 GaussianModel random_scene(std::uint64_t seed, std::size_t n, int sh_degree, const RandomSceneOptions& o) {
   if (sh_degree < 0 || sh_degree > 3) throw Error("random_scene: SH degree must lie in 0..3");
-  Rng rng(seed);
+  Rng rng = Rng::sequence(seed);
   GaussianModel m;
   m.sh_degree = sh_degree;
   m.resize(n);

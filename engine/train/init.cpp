@@ -5,20 +5,13 @@
 #include <numeric>
 
 #include "engine/core/error.hpp"
+#include "engine/core/rng.hpp"
 #include "engine/train/trainer.hpp"
 
 namespace splatpose::train {
 
 namespace {
 constexpr double kC0 = splat::kShC0;
-
-std::uint64_t splitmix64(std::uint64_t& state) {
-  std::uint64_t z = (state += 0x9e3779b97f4a7c15ull);
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-  return z ^ (z >> 31);
-}
-double uniform01(std::uint64_t& state) { return double(splitmix64(state) >> 11) * (1.0 / 9007199254740992.0); }
 
 // Mean squared distance of every point to its 3 nearest others (fewer if there are fewer),
 // with a k-d tree (median splits on the widest axis): robust to clustered, flat and
@@ -139,16 +132,16 @@ splat::GaussianModel init_from_points(const std::vector<Eigen::Vector3f>& xyz, c
 splat::GaussianModel init_random(const Eigen::Vector3f& center, float radius, std::size_t count, std::uint64_t seed) {
   if (count == 0) throw Error("random initialisation: zero points requested");
   if (!(radius > 0) || !std::isfinite(radius)) throw Error("random initialisation: the radius must be positive");
-  std::uint64_t state = seed ^ 0x5eed5eed5eed5eedull;
+  Rng rng = Rng::sequence(seed ^ 0x5eed5eed5eed5eedull);
   std::vector<Eigen::Vector3f> xyz, rgb;
   xyz.reserve(count);
   rgb.reserve(count);
   while (xyz.size() < count) {
-    const Eigen::Vector3d u(2 * uniform01(state) - 1, 2 * uniform01(state) - 1, 2 * uniform01(state) - 1);
+    const Eigen::Vector3d u(2 * rng.uniform() - 1, 2 * rng.uniform() - 1, 2 * rng.uniform() - 1);
     if (u.squaredNorm() > 1) continue;  // rejection keeps the ball uniform
     xyz.push_back(center + (radius * u).cast<float>());
     Eigen::Vector3f c;
-    for (int k = 0; k < 3; ++k) c[k] = float(0.5 + kC0 * uniform01(state) / 255.0);
+    for (int k = 0; k < 3; ++k) c[k] = float(0.5 + kC0 * rng.uniform() / 255.0);
     rgb.push_back(c);
   }
   return init_from_points(xyz, rgb);
@@ -170,9 +163,9 @@ std::vector<int> choose_reference_subset(int count, double fraction, std::uint64
   const int k = std::clamp(int(std::lround(fraction * count)), 1, count);
   std::vector<int> all(static_cast<std::size_t>(count));
   std::iota(all.begin(), all.end(), 0);
-  std::uint64_t state = seed ^ 0x2ef5ac7e0ull;
+  Rng rng = Rng::sequence(seed ^ 0x2ef5ac7e0ull);
   for (int i = count - 1; i > 0; --i) {  // Fisher-Yates with our own generator: same on every platform
-    const int j = int(splitmix64(state) % std::uint64_t(i + 1));
+    const int j = int(rng.below(std::uint64_t(i + 1)));
     std::swap(all[std::size_t(i)], all[std::size_t(j)]);
   }
   all.resize(std::size_t(k));
