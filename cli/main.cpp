@@ -55,8 +55,7 @@ int main(int argc, char** argv) {
                "kernel takes its fallback, as on a minimal device; to rule out a driver's optional path");
 
   Action action;
-  add_registered_verbs(app, global, action);
-  add_pending_verbs(app, action);
+  add_verbs(app, global, action);
 
   try {
     app.parse(argc, argv);

@@ -98,7 +98,7 @@ static json warm_bench(const std::string& model, const std::string& data, const 
           {"per_query_ms", per_query}};
 }
 
-static void add_bench_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
+void add_bench_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
     std::string data, model, out, weights;
     int queries = 20;
@@ -184,7 +184,5 @@ static void add_bench_verb(CLI::App& app, const GlobalOptions& global, Action& a
     };
   });
 }
-
-static const VerbRegistration registration{"bench", add_bench_verb};
 
 }  // namespace splatpose::cli

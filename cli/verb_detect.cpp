@@ -18,7 +18,7 @@ namespace splatpose::cli {
 namespace fs = std::filesystem;
 using json = nlohmann::ordered_json;
 
-static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
+void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
     std::string model, out;
     std::vector<std::string> images;
@@ -114,7 +114,5 @@ static void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& 
     };
   });
 }
-
-static const VerbRegistration registration{"detect", add_detect_verb};
 
 }  // namespace splatpose::cli

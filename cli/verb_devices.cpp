@@ -6,7 +6,7 @@
 
 namespace splatpose::cli {
 
-static void add_devices_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
+void add_devices_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   auto* cmd = app.add_subcommand("devices", "List Vulkan devices and the capabilities the engine uses");
   auto json = std::make_shared<bool>(false);
   cmd->add_flag("--json", *json, "machine-readable output");
@@ -28,7 +28,5 @@ static void add_devices_verb(CLI::App& app, const GlobalOptions& global, Action&
     };
   });
 }
-
-static const VerbRegistration registration{"devices", add_devices_verb};
 
 }  // namespace splatpose::cli

@@ -14,7 +14,7 @@ namespace splatpose::cli {
 
 namespace fs = std::filesystem;
 
-static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
+void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
     std::string data, model, out, weights, poses, against;
     pipeline::EvalOptions eval;
@@ -79,7 +79,5 @@ static void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& ac
     };
   });
 }
-
-static const VerbRegistration registration{"eval", add_eval_verb};
 
 }  // namespace splatpose::cli

@@ -16,7 +16,7 @@ static scoring::NamedTensor named(const scoring::Tensor& t) {
   return {{t.channels, t.height, t.width}, t.data};
 }
 
-static void add_features_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
+void add_features_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
     std::string image, out, weights, backbone = "mobilenet_v2";
   };
@@ -54,7 +54,5 @@ static void add_features_verb(CLI::App& app, const GlobalOptions& global, Action
     };
   });
 }
-
-static const VerbRegistration registration{"features", add_features_verb};
 
 }  // namespace splatpose::cli

@@ -9,7 +9,7 @@
 
 namespace splatpose::cli {
 
-static void add_inspect_verb(CLI::App& app, const GlobalOptions&, Action& action) {
+void add_inspect_verb(CLI::App& app, const GlobalOptions&, Action& action) {
   struct Opts {
     std::string data;
     std::optional<int> size;
@@ -45,7 +45,5 @@ static void add_inspect_verb(CLI::App& app, const GlobalOptions&, Action& action
     };
   });
 }
-
-static const VerbRegistration registration{"inspect", add_inspect_verb};
 
 }  // namespace splatpose::cli

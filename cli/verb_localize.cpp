@@ -14,7 +14,7 @@ namespace splatpose::cli {
 
 namespace fs = std::filesystem;
 
-static void add_localize_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
+void add_localize_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
     std::string model, out, localizer = "inprocess";
     std::vector<std::string> images;
@@ -79,7 +79,5 @@ static void add_localize_verb(CLI::App& app, const GlobalOptions& global, Action
     };
   });
 }
-
-static const VerbRegistration registration{"localize", add_localize_verb};
 
 }  // namespace splatpose::cli

@@ -23,7 +23,7 @@ static fs::path model_ply_path(const fs::path& model) {
   return model;
 }
 
-static void add_render_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
+void add_render_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
     std::string model, transforms, out;
     std::optional<int> size;
@@ -86,7 +86,5 @@ static void add_render_verb(CLI::App& app, const GlobalOptions& global, Action& 
     };
   });
 }
-
-static const VerbRegistration registration{"render", add_render_verb};
 
 }  // namespace splatpose::cli

@@ -385,7 +385,7 @@ int serve_http(const std::vector<std::unique_ptr<Served>>& models, const std::st
 
 }  // namespace
 
-static void add_serve_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
+void add_serve_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   struct Opts {
     std::vector<std::string> models;
     std::string listen;
@@ -471,7 +471,5 @@ static void add_serve_verb(CLI::App& app, const GlobalOptions& global, Action& a
     };
   });
 }
-
-static const VerbRegistration registration{"serve", add_serve_verb};
 
 }  // namespace splatpose::cli

@@ -10,7 +10,7 @@
 
 namespace splatpose::cli {
 
-static void add_synth_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
+void add_synth_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   auto o = std::make_shared<synth::SynthOptions>();
   auto* cmd = app.add_subcommand("synth", "Generate a synthetic MAD-Sim-style object with ground truth");
   cmd->add_option("--out", o->out, "output object directory")->required();
@@ -54,7 +54,5 @@ static void add_synth_verb(CLI::App& app, const GlobalOptions& global, Action& a
     };
   });
 }
-
-static const VerbRegistration registration{"synth", add_synth_verb};
 
 }  // namespace splatpose::cli

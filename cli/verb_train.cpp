@@ -39,7 +39,7 @@ std::string duration(double seconds) {
 }
 }  // namespace
 
-static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
+void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   auto o = std::make_shared<pipeline::TrainModelOptions>();
   auto data = std::make_shared<std::string>(), out = std::make_shared<std::string>();
   o->train.checkpoint_every = 1000;  // the library's default is none; a CLI run should survive a crash
@@ -131,7 +131,5 @@ static void add_train_verb(CLI::App& app, const GlobalOptions& global, Action& a
     };
   });
 }
-
-static const VerbRegistration registration{"train", add_train_verb};
 
 }  // namespace splatpose::cli

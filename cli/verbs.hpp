@@ -1,5 +1,5 @@
 #pragma once
-// Each verb registers its sub-command and returns the action to run once parsing is done.
+// The verbs: each adds its sub-command and sets the action to run once parsing is done.
 #include <CLI/CLI.hpp>
 #include <functional>
 #include <string>
@@ -24,17 +24,13 @@ struct GlobalOptions {
 
 using Action = std::function<int()>;  // exit code
 
-// A verb is one file cli/verb_<name>.cpp that registers itself at static-init time:
-//   static const VerbRegistration reg{"name", add_name_verb};
-// main() adds the registered verbs in the order of cli.md, so adding a verb touches
-// nothing but its own file.
-using VerbAdder = void (*)(CLI::App& app, const GlobalOptions& global, Action& action);
-struct VerbRegistration {
-  VerbRegistration(const char* name, VerbAdder adder);
-};
-void add_registered_verbs(CLI::App& app, const GlobalOptions& global, Action& action);
+// A verb's adder: adds its sub-command to `app` and, when that is parsed, sets `action`.
+using AddVerb = void(CLI::App& app, const GlobalOptions& global, Action& action);
+// One per verb, each defined in its own file, cli/verb_<name>.cpp.
+AddVerb add_devices_verb, add_synth_verb, add_train_verb, add_render_verb, add_localize_verb, add_detect_verb,
+    add_eval_verb, add_features_verb, add_bench_verb, add_serve_verb, add_inspect_verb;
 
-// Verbs of the contract that no file registered: they say they are not built and fail.
-void add_pending_verbs(CLI::App& app, Action& action);
+// All of them, in the order of the CLI contract (cli/verbs.cpp).
+void add_verbs(CLI::App& app, const GlobalOptions& global, Action& action);
 
 }  // namespace splatpose::cli

@@ -85,23 +85,20 @@ TEST(Cli, UnknownDeviceIsOneLineError) {
   EXPECT_EQ(count_lines(r.output), 1) << r.output;
 }
 
-// Every verb of the contract exists; those `--help` marks as not built fail with one line.
-TEST(Cli, PendingVerbsSayTheyAreNotBuilt) {
+// Every verb of the contract is in --help, in the contract's order, and takes --help.
+TEST(Cli, HelpListsEveryVerbInTheContractsOrder) {
   const std::string help = run_cli({"--help"}).output;
-  int pending = 0;
-  for (const char* verb :
-       {"devices", "synth", "train", "render", "localize", "detect", "eval", "features", "bench"}) {
+  std::size_t last = 0;
+  for (const char* verb : {"devices", "synth", "train", "render", "localize", "detect", "eval", "features", "bench",
+                           "serve", "inspect"}) {
     const std::size_t at = help.find(std::string("  ") + verb + " ");
     ASSERT_NE(at, std::string::npos) << verb << " missing from --help:\n" << help;
-    const std::string line = help.substr(at, help.find('\n', at) - at);
-    if (line.find("not implemented") == std::string::npos) continue;
-    ++pending;
-    auto r = run_cli({verb});
-    EXPECT_EQ(r.exit_code, 1) << verb;
-    EXPECT_NE(r.output.find("'" + std::string(verb) + "' is not implemented yet"), std::string::npos) << r.output;
-    EXPECT_EQ(count_lines(r.output), 1) << r.output;
+    EXPECT_GT(at, last) << verb << " out of order in --help:\n" << help;
+    last = at;
+    const auto r = run_cli({verb, "--help"});
+    EXPECT_EQ(r.exit_code, 0) << verb << ": " << r.output;
+    EXPECT_NE(r.output.find("Usage"), std::string::npos) << verb << ": " << r.output;
   }
-  std::printf("[cli] %d verbs not built yet\n", pending);
 }
 
 TEST(Cli, InspectReportsBadInputInOneLine) {
