@@ -103,6 +103,10 @@ std::array<int, 2> same_padding(int in, int kernel, int stride);
 void fold_batch_norm(Layer& conv, const std::vector<float>& gamma, const std::vector<float>& beta,
                      const std::vector<float>& mean, const std::vector<float>& var, float eps = 1e-3f);
 
+// Drops layers no tap depends on and renumbers the rest, so a network ends at its last
+// tap: the builders' last step.
+void prune_to_taps(Network& net);
+
 // --- Keras MobileNetV2 (alpha 1.0) from ci/fetch-weights.sh's file ---
 //
 // Built from the Keras topology stored in the file's __metadata__ (keras_model_config),
