@@ -268,7 +268,7 @@ TEST(Aupro, LimitBetweenVerticesInterpolatesATiedVertex) {
   EXPECT_NEAR(c.y[2], 0.8, 1e-15);
 }
 
-TEST(Aupro, PerfectAndInverseMaps) {
+TEST(Aupro, IsOneForAPerfectMapAndZeroForItsInverse) {
   // Every defect pixel above every normal pixel: PRO reaches 1 at FPR 0 -> AUPRO 1.
   MapSet s = one_image(3, 3, {0.9f, 0.8f, 0.1f, 0.2f, 0.3f, 0.1f, 0.2f, 0.3f, 0.95f}, {1, 1, 0, 0, 0, 0, 0, 0, 1});
   EXPECT_DOUBLE_EQ(aupro(s), 1.0);

@@ -67,7 +67,7 @@ TEST_F(Primitives, ExclusiveScanSaturatesInsteadOfWrapping) {
   }
 }
 
-TEST_F(Primitives, ExclusiveScanInPlace) {
+TEST_F(Primitives, ExclusiveScanInPlaceMatchesTheHostSum) {
   PrefixSum scan(ctx());
   const std::uint32_t n = 70001;
   auto in = random_u32(n, 7, 3);

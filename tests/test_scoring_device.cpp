@@ -318,7 +318,7 @@ TEST_F(ScoringDevice, ResidualAddFusedAndStandaloneAndActivation) {
   expect_network_matches(plain, random_tensor(6, 11, 5, 302, 4.0f), 1e-5, "standalone add + activation");
 }
 
-TEST_F(ScoringDevice, SqueezeExcitation) {
+TEST_F(ScoringDevice, SqueezeExcitationMatchesTheReference) {
   for (int channels : {5, 70}) {
     Layer se;
     se.name = "se";
@@ -380,7 +380,7 @@ TEST_F(ScoringDevice, ResizeShrinksAntialiasedGrowsBilinear) {
     }
 }
 
-TEST(ScoringResize, ReferenceFilters) {
+TEST(ScoringResize, AntialiasedResizeMatchesHandComputedWeights) {
   // 4 -> 2: antialiased triangle of width 2 px: weights 1/8, 3/8, 3/8, 1/8 over the pair
   // neighbourhood, renormalised at the border ([1,3,5,9] -> (1*3+3*3+5*1)/7 at x=0).
   const auto down = resize_linear({1, 3, 5, 9}, 1, 4, 1, 2);

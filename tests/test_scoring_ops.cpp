@@ -49,7 +49,7 @@ float sigmoid(double x) { return static_cast<float>(1.0 / (1.0 + std::exp(-x)));
 
 }  // namespace
 
-TEST(ScoringOps, ConvStride1Pad1) {
+TEST(ScoringOps, ConvWithStride1AndPadding1SumsTheWindow) {
   const Layer l = conv_layer(OpType::Conv2d, 1, 1, 3, 1, {1, 1, 1, 1}, std::vector<float>(9, 1.0f), {0.5f});
   const Tensor out = run(l, ramp(3));
   ASSERT_EQ(out.height, 3);
@@ -97,7 +97,7 @@ TEST(ScoringOps, ConvStride2KerasAndSymmetricPadding) {
   EXPECT_FLOAT_EQ(b.at(0, 1, 1), 90);
 }
 
-TEST(ScoringOps, PaddingArithmetic) {
+TEST(ScoringOps, OutputSizesAndSamePaddingMatchTensorFlow) {
   EXPECT_EQ(conv_output_size(224, 3, 2, 0, 1), 112);
   EXPECT_EQ(conv_output_size(56, 5, 2, 2, 2), 28);
   EXPECT_EQ(conv_output_size(2, 5, 1, 0, 0), 0);
@@ -130,7 +130,7 @@ TEST(ScoringOps, Depthwise3x3AndStride2_5x5) {
   EXPECT_FLOAT_EQ(b.at(0, 2, 2), 171);
 }
 
-TEST(ScoringOps, Pointwise) {
+TEST(ScoringOps, PointwiseMixesChannelsPerPixel) {
   Tensor in(2, 2, 3);
   for (float& v : std::span(in.plane(0), 6)) v = 1.0f;
   for (float& v : std::span(in.plane(1), 6)) v = 2.0f;
@@ -144,7 +144,7 @@ TEST(ScoringOps, Pointwise) {
   }
 }
 
-TEST(ScoringOps, BatchNormFolding) {
+TEST(ScoringOps, BatchNormFoldsIntoWeightsAndBias) {
   // By hand: w 2, gamma 3, beta 1, mean 0.5, var 4 - eps -> scale 1.5, w' 3, b' 0.25.
   Layer one = conv_layer(OpType::Pointwise, 1, 1, 1, 1, {}, {2.0f});
   fold_batch_norm(one, {3.0f}, {1.0f}, {0.5f}, {4.0f - 1e-3f}, 1e-3f);
@@ -173,7 +173,7 @@ TEST(ScoringOps, BatchNormFolding) {
   EXPECT_THROW(fold_batch_norm(wrong, {1.0f}, {0.0f}, {0.0f}, {1.0f}), Error);
 }
 
-TEST(ScoringOps, Relu6AndSwish) {
+TEST(ScoringOps, Relu6AndSwishMatchHandValues) {
   EXPECT_EQ(apply_activation(Activation::Relu6, -1.0f), 0.0f);
   EXPECT_EQ(apply_activation(Activation::Relu6, 3.0f), 3.0f);
   EXPECT_EQ(apply_activation(Activation::Relu6, 7.0f), 6.0f);
@@ -196,7 +196,7 @@ TEST(ScoringOps, Relu6AndSwish) {
   for (int i = 0; i < 4; ++i) EXPECT_FLOAT_EQ(s.data[i], in.data[i] * sigmoid(in.data[i]));
 }
 
-TEST(ScoringOps, SqueezeExcite) {
+TEST(ScoringOps, SqueezeExciteGatesEachChannel) {
   Tensor in(2, 1, 2);
   in.data = {1.0f, 3.0f, 2.0f, 2.0f};  // channel means 2 and 2
   Layer l;
@@ -337,7 +337,7 @@ TEST(ScoringOps, GaussianKernelAndReflectBlur) {
   EXPECT_THROW(gaussian_kernel(8, 4.0f), Error);
 }
 
-TEST(ScoringOps, SquaredDifference) {
+TEST(ScoringOps, SquaredDifferenceSumsOverChannels) {
   Tensor a(2, 1, 2), b(2, 1, 2);
   a.data = {1, 2, 3, 4};
   b.data = {0, 2, 1, 7};

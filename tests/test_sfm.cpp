@@ -138,7 +138,7 @@ MadSimObject* Sfm::object_ = nullptr;
 sfm::SfmReport* Sfm::report_ = nullptr;
 std::map<std::string, Pose>* Sfm::truth_ = nullptr;
 
-TEST_F(Sfm, ModelLayoutAndReport) {
+TEST_F(Sfm, WritesTheModelLayoutAndItsReport) {
   for (const char* f : {"database.db", "model/cameras.txt", "model/images.txt", "model/points3D.txt", "references.bin",
                         "pairs.txt", "report.json", "colmap.log"})
     EXPECT_TRUE(fs::is_regular_file(sparse() / f)) << f;
@@ -636,7 +636,7 @@ TEST_F(Sfm, PairsComeFromTheKnownPoses) {
 
 // --- CLI --------------------------------------------------------------------------------
 
-TEST_F(Sfm, LocalizeVerb) {
+TEST_F(Sfm, LocalizeVerbWritesPosesForFoldersAndFiles) {
   const fs::path out = testkit::temp_dir("cli") / "poses.json";
   const fs::path good = *root_ / "obj" / "test" / "good";
   // A folder and a file given directly (a copy elsewhere: the same file twice is listed once).

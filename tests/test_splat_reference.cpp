@@ -3,7 +3,6 @@
 // invariances (index order, rigid motion of scene and camera), and its speed.
 #include <gtest/gtest.h>
 
-#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -628,15 +627,12 @@ TEST(SplatReference, RejectsBadInput) {
   EXPECT_THROW(render_reference(random_scene(1, 3, 0), k, Pose{}, s), Error);
 }
 
-TEST(SplatReference, FiftyThousandGaussiansAtSmallSizeTakeSeconds) {
+// Its speed is bench_render's output (the reference beside the device renderer).
+TEST(SplatReference, FiftyThousandHardCaseGaussiansCoverTheFrame) {
   const Intrinsics k = camera(100, 75, 90);
   const Pose cam = look_at({0, 0, -1}, {0, 0, 3});
   const GaussianModel m = random_scene(2024, 50000, 3, hard_cases(k, cam));
-  const auto t0 = std::chrono::steady_clock::now();
   const RenderResult r = render_reference(m, k, cam);
-  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  std::printf("reference: 50000 Gaussians (SH 3, hard cases) at 100x75: %.3f s\n", seconds);
-  EXPECT_LT(seconds, 10.0);
   double mean_alpha = 0;
   for (float v : r.alpha.pixels) mean_alpha += v;
   EXPECT_GT(mean_alpha / r.alpha.pixels.size(), 0.9);

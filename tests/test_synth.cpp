@@ -485,7 +485,6 @@ TEST(SynthPresets, TinyIsTheDefault) {
   EXPECT_EQ(obj.references.size(), 40u);
   EXPECT_EQ(obj.queries.size(), 32u);
   EXPECT_EQ(s.size, 96);
-  EXPECT_LT(s.seconds, 60.0);
   EXPECT_EQ(synth_presets(), (std::vector<std::string>{"tiny", "madsim"}));
 }
 

@@ -108,7 +108,7 @@ TEST(TrainInit, SceneExtentIs1point1TimesTheLargestDistance) {
   EXPECT_THROW(scene_extent({}), Error);
 }
 
-TEST(TrainInit, ReferenceSubset) {
+TEST(TrainInit, ReferenceSubsetIsRepeatableSortedAndDistinct) {
   const std::vector<int> a = choose_reference_subset(210, 0.25, 3), b = choose_reference_subset(210, 0.25, 3);
   EXPECT_EQ(a, b);
   EXPECT_EQ(a.size(), 53u);  // round(52.5)

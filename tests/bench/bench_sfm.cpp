@@ -90,7 +90,8 @@ int main(int argc, char** argv) {
       o.preset = "madsim";
       o.size = 400;
       o.threads = threads;
-      synth::generate_object(o);
+      const synth::SynthSummary s = synth::generate_object(o);
+      std::printf("synth: %.1f s for %d references and %d queries at %d px\n", s.seconds, s.references, s.queries, s.size);
     }
     MadSimObject object = open_madsim(obj_dir);
     if (int(object.queries.size()) > max_queries) {  // an even spread over the types
