@@ -175,13 +175,15 @@ Buffer upload(const Context& c, const std::vector<float>& x, const std::string& 
   return b;
 }
 
+// The window kernels: binding 0 read as `in`, binding 1 written, a uint count pushed.
+Kernel window_kernel(const Context& c, const char* name, std::span<const std::uint32_t> spirv, BindingKind in) {
+  return Kernel(c, {.name = name, .spirv = spirv, .bindings = {in, BindingKind::storage}, .push_bytes = 4});
+}
+
 TEST_F(Engine, UniformBufferWindowBindingAndItsChecks) {
   // Binding 0 of uniform_window.comp is a uniform buffer: bound to a window of a larger
   // buffer, the kernel sees the window's floats from its start.
-  Kernel k(ctx(), {.name = "uniform_window",
-                   .spirv = spirv::testing_uniform_window,
-                   .bindings = {BindingKind::uniform, BindingKind::storage},
-                   .push_bytes = 4});
+  Kernel k = window_kernel(ctx(), "uniform_window", spirv::testing_uniform_window, BindingKind::uniform);
   EXPECT_TRUE(k.is_uniform(0));
   EXPECT_FALSE(k.is_uniform(1));
   const std::vector<float> x = half_ramp(1024);
@@ -209,10 +211,7 @@ TEST_F(Engine, UniformBufferWindowBindingAndItsChecks) {
 TEST_F(Engine, TexelBufferWindowBindingAndItsChecks) {
   // Binding 0 of texel_window.comp is a uniform texel buffer of vec4: bound to a window of a
   // larger buffer, texel i is float 4 i of the window; the view holds whole texels only.
-  Kernel k(ctx(), {.name = "texel_window",
-                   .spirv = spirv::testing_texel_window,
-                   .bindings = {BindingKind::texel_vec4, BindingKind::storage},
-                   .push_bytes = 4});
+  Kernel k = window_kernel(ctx(), "texel_window", spirv::testing_texel_window, BindingKind::texel_vec4);
   EXPECT_TRUE(k.is_texel(0));
   EXPECT_FALSE(k.is_texel(1));
   EXPECT_EQ(k.descriptor_type(0), vk::DescriptorType::eUniformTexelBuffer);
@@ -423,10 +422,7 @@ TEST(EnginePipelineCache, ForeignOrCorruptFilesAreAnEmptyCache) {
     if (bytes != header) {
       EXPECT_EQ(c.pipeline_cache().loaded_bytes(), 0u) << "only a matching file loads";
     }
-    Kernel k(c, {.name = "uniform_window",
-                 .spirv = spirv::testing_uniform_window,
-                 .bindings = {BindingKind::uniform, BindingKind::storage},
-                 .push_bytes = 4});
+    Kernel k = window_kernel(c, "uniform_window", spirv::testing_uniform_window, BindingKind::uniform);
     const std::vector<float> x(256, 1.5f);
     Buffer bx = upload(c, x, "x"), by(c, 256 * 4, "y");
     Commands cmd(c);
