@@ -55,9 +55,6 @@ pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)  # serve 
 # Tools and helpers shared by the subdirectories.
 include(shaders/EmbedShaders.cmake)
 
-# Every module library adds itself here, so tests, benchmarks and the CLI link one target.
-add_library(splatpose_libs INTERFACE)
-
 add_subdirectory(shaders)
 add_subdirectory(engine)
 add_subdirectory(assets)

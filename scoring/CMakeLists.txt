@@ -14,4 +14,3 @@ target_compile_definitions(splatpose_scoring PRIVATE SPLATPOSE_SCORING_SOURCE_DI
 # The fetched weights (ci/fetch-weights.sh) go with an install when they are there.
 install(FILES ${PROJECT_SOURCE_DIR}/assets/weights/mobilenet_v2.safetensors
         DESTINATION ${CMAKE_INSTALL_DATADIR}/splatpose OPTIONAL)
-target_link_libraries(splatpose_libs INTERFACE splatpose_scoring)

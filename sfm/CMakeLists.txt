@@ -5,4 +5,3 @@ add_library(splatpose_sfm STATIC features.cpp colmap.cpp index.cpp reference_mod
             localize_colmap.cpp)
 target_link_libraries(splatpose_sfm PUBLIC splatpose_dataset Eigen3::Eigen ${OpenCV_LIBS} opencv_flann
                       PRIVATE SQLite::SQLite3 nlohmann_json::nlohmann_json Threads::Threads)
-target_link_libraries(splatpose_libs INTERFACE splatpose_sfm)

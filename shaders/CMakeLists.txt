@@ -23,4 +23,3 @@ set(shader_variants
     "scoring/depthwise.comp KERNEL_SIZE=3,5")
 splatpose_embed_shaders(TARGET splatpose_shaders SOURCES ${shader_sources} VARIANTS ${shader_variants}
                         INCLUDE_DIRS ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(splatpose_libs INTERFACE splatpose_shaders)

@@ -15,6 +15,7 @@
 #include "engine/render/backward.hpp"
 #include "engine/render/renderer.hpp"
 #include "engine/splat/reference_rasterizer.hpp"
+#include "testkit/orbit_views.hpp"
 #include "testkit/testkit.hpp"
 #include "engine/train/trainer.hpp"
 

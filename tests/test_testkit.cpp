@@ -6,6 +6,7 @@
 #include <stdexcept>
 #include <vector>
 
+#include "testkit/orbit_views.hpp"
 #include "testkit/testkit.hpp"
 
 using namespace splatpose;

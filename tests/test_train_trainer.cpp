@@ -10,6 +10,7 @@
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
 #include "engine/render/renderer.hpp"
+#include "testkit/orbit_views.hpp"
 #include "testkit/testkit.hpp"
 #include "engine/train/checkpoint.hpp"
 #include "engine/train/trainer.hpp"

@@ -4,4 +4,3 @@ target_link_libraries(splatpose_synth PUBLIC splatpose_dataset Eigen3::Eigen Thr
                       PRIVATE nlohmann_json::nlohmann_json)
 # The SIFT test (tests/test_synth_sift.cpp) needs OpenCV features2d; the library does not.
 target_link_libraries(splatpose_synth INTERFACE ${OpenCV_LIBS})
-target_link_libraries(splatpose_libs INTERFACE splatpose_synth)

@@ -3,6 +3,5 @@ add_library(splatpose_pipeline STATIC model_dir.cpp detector.cpp results_json.cp
 target_link_libraries(splatpose_pipeline PUBLIC splatpose_sfm splatpose_train splatpose_scoring splatpose_render
                       splatpose_metrics splatpose_dataset splatpose_core nlohmann_json::nlohmann_json spdlog::spdlog
                       ${OpenCV_LIBS})
-target_link_libraries(splatpose_libs INTERFACE splatpose_pipeline)
 # model.json records the version that trained a model.
 target_compile_definitions(splatpose_pipeline PRIVATE SPLATPOSE_VERSION="${PROJECT_VERSION}")

@@ -1,3 +1,2 @@
 add_library(splatpose_primitives STATIC scan.cpp radix_sort.cpp)
 target_link_libraries(splatpose_primitives PUBLIC splatpose_engine PRIVATE splatpose_shaders)
-target_link_libraries(splatpose_libs INTERFACE splatpose_primitives)

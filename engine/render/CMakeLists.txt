@@ -1,4 +1,3 @@
 add_library(splatpose_render STATIC backward.cpp device_model.cpp renderer.cpp)
 target_link_libraries(splatpose_render PUBLIC splatpose_primitives splatpose_splat splatpose_dataset
                       PRIVATE splatpose_shaders)
-target_link_libraries(splatpose_libs INTERFACE splatpose_render)

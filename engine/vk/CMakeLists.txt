@@ -3,4 +3,3 @@ target_link_libraries(splatpose_engine PUBLIC splatpose_core Vulkan::Vulkan nloh
                       PRIVATE spdlog::spdlog)
 # vulkan.hpp's dispatch loader is the raii one; keep exceptions on (the engine turns them into Error).
 target_compile_definitions(splatpose_engine PUBLIC VULKAN_HPP_NO_SPACESHIP_OPERATOR)
-target_link_libraries(splatpose_libs INTERFACE splatpose_engine)

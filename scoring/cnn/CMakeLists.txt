@@ -3,4 +3,3 @@ add_library(splatpose_cnn STATIC safetensors.cpp network.cpp keras.cpp efficient
             resize.cpp)
 target_link_libraries(splatpose_cnn PUBLIC splatpose_dataset splatpose_engine nlohmann_json::nlohmann_json
                       PRIVATE splatpose_shaders)
-target_link_libraries(splatpose_libs INTERFACE splatpose_cnn)

@@ -12,8 +12,6 @@
 
 #include "engine/dataset/camera.hpp"
 #include "engine/vk/context.hpp"
-#include "engine/splat/model.hpp"
-#include "engine/train/trainer.hpp"
 
 namespace splatpose::testkit {
 
@@ -73,11 +71,5 @@ double psnr(const std::vector<float>& a, const std::vector<float>& b);
 // The render tests' pinhole: principal point centred, half width at tan 0.55 (their random
 // scenes fill tan 0.5-0.6, so some Gaussians sit at and beyond the border).
 Intrinsics camera_for(int width, int height);
-
-// `count` square views of `model`, rendered on `ctx`: cameras 3 units from the origin and
-// looking at it, spread in azimuth, alternately 0.4 rad above and 0.2 below the equator,
-// focal length 1.3 x size. The training tests' target images.
-std::vector<train::TrainingView> orbit_views(const gpu::Context& ctx, const splat::GaussianModel& model, int count,
-                                             int size);
 
 }  // namespace splatpose::testkit
