@@ -8,6 +8,7 @@
 #include "cli/verbs.hpp"
 #include "engine/core/error.hpp"
 #include "engine/dataset/image.hpp"
+#include "cli/pipeline/results_json.hpp"
 #include "sfm/localizer.hpp"
 
 namespace splatpose::cli {
@@ -61,7 +62,7 @@ void add_localize_verb(CLI::App& app, const GlobalOptions& global, Action& actio
       }
       std::vector<std::string> names;
       for (const fs::path& p : paths) names.push_back(p.string());
-      sfm::write_poses_json(o->out, names, results);
+      pipeline::write_poses_json(o->out, names, results);
       int pnp = 0, fallback = 0, failed = 0;
       std::vector<double> ms;
       for (const sfm::Localization& l : results) {

@@ -11,13 +11,11 @@
 #include <atomic>
 #include <chrono>
 #include <map>
-#include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
 
 #include "engine/core/stopwatch.hpp"
 #include "engine/core/atomic_file.hpp"
-#include "engine/core/json_text.hpp"
 #include "engine/core/error.hpp"
 #include "sfm/colmap.hpp"
 #include "sfm/features.hpp"
@@ -244,42 +242,6 @@ Localization Localizer::localize(const Image& input) const {
     // Bad content must not throw (e.g. OpenCV rejecting a degenerate image).
     return fail(std::string("localisation error: ") + e.what());
   }
-}
-
-// ---------------------------------------------------------------------------------------
-
-nlohmann::json localization_json(const Localization& l) {
-  nlohmann::json e;
-  e["status"] = l.status;
-  e["inliers"] = l.inliers;
-  if (l.status == "failed") {
-    e["cam_from_world"] = nullptr;
-    e["transform_matrix"] = nullptr;
-  } else {
-    const Eigen::Quaterniond q = l.cam_from_world.quaternion().normalized();
-    e["cam_from_world"] = {{"q", {q.w(), q.x(), q.y(), q.z()}},
-                           {"t", {l.cam_from_world.t.x(), l.cam_from_world.t.y(), l.cam_from_world.t.z()}}};
-    const Eigen::Matrix4d c2w = blender_c2w_from_pose(l.cam_from_world);
-    nlohmann::json m = nlohmann::json::array();
-    for (int r = 0; r < 4; ++r) m.push_back({c2w(r, 0), c2w(r, 1), c2w(r, 2), c2w(r, 3)});
-    e["transform_matrix"] = m;
-  }
-  e["ms"] = l.ms;
-  if (!l.message.empty()) e["message"] = l.message;
-  return e;
-}
-
-void write_poses_json(const fs::path& path, const std::vector<std::string>& names,
-                      const std::vector<Localization>& results) {
-  if (names.size() != results.size()) throw Error(path.string() + ": " + std::to_string(names.size()) + " names for " +
-                                                  std::to_string(results.size()) + " results");
-  nlohmann::json list = nlohmann::json::array();
-  for (size_t i = 0; i < names.size(); ++i) {
-    nlohmann::json e = {{"name", names[i]}};
-    e.update(localization_json(results[i]));
-    list.push_back(e);
-  }
-  write_text_atomically(path, json_text(nlohmann::json{{"images", list}}, 1));
 }
 
 }  // namespace splatpose::sfm

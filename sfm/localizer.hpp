@@ -9,7 +9,6 @@
 //                            `colmap image_registrator` (the reference path).
 #include <filesystem>
 #include <memory>
-#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
@@ -71,14 +70,5 @@ class Localizer {
 std::vector<Localization> localize_with_colmap(const std::filesystem::path& sparse_dir,
                                                const std::vector<std::filesystem::path>& images,
                                                const LocalizerOptions& options = {});
-
-// poses.json of cli.md (names as given; transform_matrix = Blender c2w; atomic write). A failed
-// image has null cam_from_world and transform_matrix; fallback and failed carry "message".
-// One image's entry of poses.json without its name: status, inliers, cam_from_world
-// (OpenCV), transform_matrix (Blender c2w), ms, message; poses are null when failed.
-nlohmann::json localization_json(const Localization& result);
-
-void write_poses_json(const std::filesystem::path& path, const std::vector<std::string>& names,
-                      const std::vector<Localization>& results);
 
 }  // namespace splatpose::sfm

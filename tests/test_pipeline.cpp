@@ -11,6 +11,7 @@
 #include <atomic>
 #include <fstream>
 #include <map>
+#include <Eigen/Geometry>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
@@ -19,8 +20,10 @@
 #include "engine/core/folder_lock.hpp"
 #include "engine/core/sha256.hpp"
 #include "engine/dataset/image.hpp"
+#include "engine/dataset/transforms.hpp"
 #include "cli/pipeline/detector.hpp"
 #include "cli/pipeline/model_dir.hpp"
+#include "cli/pipeline/results_json.hpp"
 #include "cli/pipeline/train_model.hpp"
 #include "cli/pipeline/verdict.hpp"
 #include "scoring/scorer.hpp"
@@ -1164,6 +1167,40 @@ TEST(PipelineInit, TooFewSfmPointsStartFromRandomPoints) {
     }
     EXPECT_EQ(reports["train"]["iterations"], 20);
   }
+}
+
+TEST(ResultsJson, PosesJsonUsesBlenderCameraToWorld) {
+  Transforms gt;
+  Pose truth;
+  truth.R = Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, -0.5).normalized()).toRotationMatrix();
+  truth.t = Eigen::Vector3d(0.3, -0.2, 4.0);
+  gt.frames.push_back({"test/good/3.png", blender_c2w_from_pose(truth)});
+  sfm::Localization l;
+  l.status = "pnp";
+  l.inliers = 42;
+  l.cam_from_world = gt.frames[0].pose();
+  sfm::Localization bad;
+  bad.status = "failed";
+  bad.message = "blank image";
+  const fs::path out = testkit::temp_dir("poses") / "poses.json";
+  pipeline::write_poses_json(out, {gt.frames[0].file_path, "x.png"}, {l, bad});
+  const auto j = nlohmann::json::parse(read_text_file(out));
+  ASSERT_EQ(j["images"].size(), 2u);
+  const auto& e = j["images"][0];
+  EXPECT_EQ(e["name"], gt.frames[0].file_path);
+  EXPECT_EQ(e["status"], "pnp");
+  EXPECT_EQ(e["inliers"], 42);
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) EXPECT_NEAR(e["transform_matrix"][r][c].get<double>(), gt.frames[0].c2w_blender(r, c), 1e-9);
+  const Eigen::Quaterniond q(e["cam_from_world"]["q"][0].get<double>(), e["cam_from_world"]["q"][1].get<double>(),
+                             e["cam_from_world"]["q"][2].get<double>(), e["cam_from_world"]["q"][3].get<double>());
+  Pose p;
+  p.R = q.toRotationMatrix();
+  EXPECT_LT(rotation_error_deg(p, l.cam_from_world), 1e-6);
+  EXPECT_NEAR(e["cam_from_world"]["t"][2].get<double>(), l.cam_from_world.t.z(), 1e-9);
+  EXPECT_EQ(j["images"][1]["status"], "failed");
+  EXPECT_TRUE(j["images"][1]["transform_matrix"].is_null());
+  EXPECT_EQ(j["images"][1]["message"], "blank image");
 }
 
 }  // namespace

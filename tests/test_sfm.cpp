@@ -277,36 +277,6 @@ TEST_F(Sfm, ColmapModelKeepsKnownPosesAndCamera) {
 }
 
 // poses.json: q/t in OpenCV axes, transform_matrix = the Blender c2w of transforms.json.
-TEST_F(Sfm, PosesJsonUsesBlenderCameraToWorld) {
-  const Transforms gt = read_transforms(*root_ / "obj" / "ground_truth" / "query_poses.json");
-  sfm::Localization l;
-  l.status = "pnp";
-  l.inliers = 42;
-  l.cam_from_world = gt.frames[0].pose();
-  sfm::Localization bad;
-  bad.status = "failed";
-  bad.message = "blank image";
-  const fs::path out = testkit::temp_dir("poses") / "poses.json";
-  sfm::write_poses_json(out, {gt.frames[0].file_path, "x.png"}, {l, bad});
-  const auto j = nlohmann::json::parse(read_text_file(out));
-  ASSERT_EQ(j["images"].size(), 2u);
-  const auto& e = j["images"][0];
-  EXPECT_EQ(e["name"], gt.frames[0].file_path);
-  EXPECT_EQ(e["status"], "pnp");
-  EXPECT_EQ(e["inliers"], 42);
-  for (int r = 0; r < 4; ++r)
-    for (int c = 0; c < 4; ++c) EXPECT_NEAR(e["transform_matrix"][r][c].get<double>(), gt.frames[0].c2w_blender(r, c), 1e-9);
-  const Eigen::Quaterniond q(e["cam_from_world"]["q"][0].get<double>(), e["cam_from_world"]["q"][1].get<double>(),
-                             e["cam_from_world"]["q"][2].get<double>(), e["cam_from_world"]["q"][3].get<double>());
-  Pose p;
-  p.R = q.toRotationMatrix();
-  EXPECT_LT(rotation_error_deg(p, l.cam_from_world), 1e-6);
-  EXPECT_NEAR(e["cam_from_world"]["t"][2].get<double>(), l.cam_from_world.t.z(), 1e-9);
-  EXPECT_EQ(j["images"][1]["status"], "failed");
-  EXPECT_TRUE(j["images"][1]["transform_matrix"].is_null());
-  EXPECT_EQ(j["images"][1]["message"], "blank image");
-}
-
 // --- Localisation -----------------------------------------------------------------------
 
 TEST_F(Sfm, InProcessLocalisationMatchesTruePoses) {
