@@ -3,14 +3,14 @@
 # (default 30) from its seed corpus, with every dictionary-free mutation libFuzzer makes.
 # A crash, a sanitizer report or an exception other than splatpose::Error fails the run;
 # the input that did it is left as build-fuzz/findings/<target>/crash-*.
-#   ci/fuzz.sh [SECONDS] [TARGET...]   targets: transforms png ply safetensors model checkpoint
+#   ci/fuzz.sh [SECONDS] [TARGET...]   targets: transforms png ply safetensors model checkpoint colmap
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$repo"
 seconds=${1:-30}
 shift || true
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(transforms png ply safetensors model checkpoint)
+[ ${#targets[@]} -gt 0 ] || targets=(transforms png ply safetensors model checkpoint colmap)
 
 bash ci/install-deps.sh --fuzz
 cmake -S . -B build-fuzz -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=Fuzz -DSPLATPOSE_FUZZ=ON \

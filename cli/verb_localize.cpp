@@ -7,7 +7,9 @@
 
 #include "cli/verbs.hpp"
 #include "engine/core/error.hpp"
+#include "engine/dataset/distortion.hpp"
 #include "engine/dataset/image.hpp"
+#include "cli/pipeline/model_dir.hpp"
 #include "cli/pipeline/results_json.hpp"
 #include "sfm/localizer.hpp"
 
@@ -43,7 +45,14 @@ void add_localize_verb(CLI::App& app, const GlobalOptions& global, Action& actio
       lo.retrieval_top_k = o->top_k;
       lo.ransac_px = o->ransac_px;
       lo.method = o->localizer;
+      // A model directory says whether its camera has lens distortion; the queries are
+      // undistorted as its references were. A bare sparse directory is a pinhole camera.
+      Distortion distortion;
+      if (fs::exists(pipeline::model_json_path(model))) distortion = pipeline::read_model_info(model).distortion;
       std::vector<sfm::Localization> results;
+      if (o->localizer == "colmap" && distortion.any())
+        throw Error("--localizer colmap hands COLMAP the image files as they are, and this model's camera has lens "
+                    "distortion: localise in process (the default)");
       if (o->localizer == "colmap") {
         results = sfm::localize_with_colmap(sparse, paths, lo);
       } else {
@@ -51,7 +60,10 @@ void add_localize_verb(CLI::App& app, const GlobalOptions& global, Action& actio
         for (const fs::path& p : paths) {
           sfm::Localization l;
           try {
-            l = localizer.localize(read_image(p));
+            Image query = read_image(p);
+            if (distortion.any())
+              query = undistort(to_rgb_over(query), localizer.intrinsics().scaled_to(query.width, query.height), distortion);
+            l = localizer.localize(query);
           } catch (const Error& e) {
             l.status = "failed";
             l.message = e.what();

@@ -5,7 +5,8 @@ include(GoogleTest)
 # dirs, the CLI runner); orbit_views renders training targets, so it needs the renderer.
 add_library(splatpose_testing STATIC testkit/testkit.cpp)
 target_include_directories(splatpose_testing PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(splatpose_testing PUBLIC splatpose_engine splatpose_dataset GTest::gtest)
+target_link_libraries(splatpose_testing PUBLIC splatpose_engine splatpose_dataset GTest::gtest opencv_core
+                      PRIVATE opencv_imgproc opencv_calib3d)
 target_compile_definitions(splatpose_testing PRIVATE SPLATPOSE_BINARY_DIR="${PROJECT_BINARY_DIR}"
                           SPLATPOSE_CLI="$<TARGET_FILE:splatpose>")
 add_library(splatpose_testing_views STATIC testkit/orbit_views.cpp)
@@ -20,7 +21,7 @@ add_subdirectory(shaders)
 set(test_modules
     cli               splatpose_dataset
     core_sha256       splatpose_core
-    dataset           splatpose_dataset
+    dataset           splatpose_dataset,opencv_imgproc,opencv_calib3d
     engine            splatpose_engine,splatpose_shaders,splatpose_test_shaders
     engine_fallbacks  splatpose_testing_views,splatpose_shaders
     metrics           splatpose_metrics

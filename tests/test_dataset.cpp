@@ -3,12 +3,22 @@
 
 #include <OpenImageIO/imageio.h>
 
+#include <Eigen/Geometry>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cstring>
 #include <fstream>
+#include <sstream>
+#include <tuple>
 #include <set>
 #include <nlohmann/json.hpp>
 
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
+#include "engine/dataset/colmap_model.hpp"
+#include "engine/dataset/distortion.hpp"
 #include "engine/dataset/image.hpp"
 #include "engine/dataset/madsim.hpp"
 #include "engine/dataset/transforms.hpp"
@@ -353,7 +363,7 @@ TEST(Dataset, CameraInPixelsAsNerfstudioWritesIt) {
   doc["frames"][2]["fl_x"] = 40.0;
   doc["frames"][1]["k1"] = -0.05;
   write_text_atomically(root / "transforms.json", doc.dump());
-  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "frames[1]: lens distortion ('k1') is not supported");
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "frames[1]: its lens distortion (k1, k2, k3, p1, p2) differs");
   doc["frames"][1]["k1"] = 0.0;  // explicit zeros are an undistorted camera
   for (auto& f : doc["frames"]) f["cx"] = 40.0;
   write_text_atomically(root / "transforms.json", doc.dump());
@@ -361,6 +371,161 @@ TEST(Dataset, CameraInPixelsAsNerfstudioWritesIt) {
   for (auto& f : doc["frames"]) f["fl_x"] = -3.0;
   write_text_atomically(root / "transforms.json", doc.dump());
   expect_error_naming([&] { open_madsim(root); }, "transforms.json", "'fl_x' must be a positive number");
+}
+
+// A COLMAP sparse model (sparse/0, text or binary, as `colmap mapper` writes it) poses the
+// references in images/ as transforms.json does: the same poses and camera.
+TEST(Dataset, LoadsReferencesPosedByAColmapSparseModel) {
+  const fs::path root = write_object(testkit::temp_dir("colmap"));
+  const MadSimObject truth = open_madsim(root);
+  fs::remove(root / "transforms.json");
+  const Intrinsics& k = truth.intrinsics;
+  for (bool binary : {false, true})
+    for (const auto& [model, id, params] :
+         {std::tuple<std::string, int, std::vector<double>>{"PINHOLE", 1, {k.fx, k.fy, k.cx, k.cy}},
+          {"SIMPLE_RADIAL", 2, {k.fx, k.cx, k.cy, 0.0}},
+          {"OPENCV", 4, {k.fx, k.fy, k.cx, k.cy, 0, 0, 0, 0}}}) {
+      const std::string what = model + (binary ? " binary" : " text");
+      testkit::write_colmap_model(truth, root / "sparse" / "0", model, id, params, binary);
+      const MadSimObject obj = open_madsim(root);
+      EXPECT_EQ(obj.poses_file.filename(), binary ? "images.bin" : "images.txt") << what;
+      ASSERT_EQ(obj.references.size(), truth.references.size()) << what;
+      for (std::size_t i = 0; i < obj.references.size(); ++i) {
+        EXPECT_EQ(obj.references[i].name, "images/" + truth.references[i].image_path.filename().string()) << what;
+        EXPECT_LT((obj.references[i].cam_from_world.R - truth.references[i].cam_from_world.R).norm(), 1e-12) << what;
+        EXPECT_LT((obj.references[i].cam_from_world.t - truth.references[i].cam_from_world.t).norm(), 1e-12) << what;
+      }
+      EXPECT_NEAR(obj.intrinsics.fx, k.fx, 1e-12) << what;
+      EXPECT_NEAR(obj.intrinsics.fy, k.fy, 1e-12) << what;
+      EXPECT_EQ(obj.intrinsics.cx, k.cx) << what;
+      EXPECT_EQ(obj.intrinsics.cy, k.cy) << what;
+      EXPECT_EQ(obj.queries.size(), truth.queries.size()) << what;
+    }
+}
+
+// What a COLMAP model cannot give splatpose is one line naming the file: lens distortion,
+// a fisheye model, a size other than the images', truncation, an unknown camera.
+TEST(DatasetBadInput, ColmapModelProblemsNameTheFile) {
+  const fs::path root = write_object(testkit::temp_dir("colmap_bad"));
+  const MadSimObject truth = open_madsim(root);
+  fs::remove(root / "transforms.json");
+  const Intrinsics& k = truth.intrinsics;
+  const fs::path dir = root / "sparse" / "0";
+  testkit::write_colmap_model(truth, dir, "OPENCV", 4, {k.fx, k.fy, k.cx, k.cy, -0.05, 0, 0, 0}, false);
+  expect_error_naming([&] { open_madsim(root); }, "images.txt", "has lens distortion; undistort the images first");
+  testkit::write_colmap_model(truth, dir, "OPENCV_FISHEYE", 5, {k.fx, k.fy, k.cx, k.cy, 0, 0, 0, 0}, true);
+  expect_error_naming([&] { open_madsim(root); }, "images.bin", "OPENCV_FISHEYE, a fisheye or FOV model");
+  testkit::write_colmap_model(truth, dir, "PINHOLE", 1, {k.fx, k.fy, k.cx}, false);
+  expect_error_naming([&] { open_madsim(root); }, "cameras.txt", "PINHOLE takes 4 parameters, not 3");
+  testkit::write_colmap_model(truth, dir, "PINHOLE", 1, {k.fx, k.fy, k.cx, k.cy}, true);
+  const std::string whole = read_text_file(dir / "images.bin");
+  write_text_atomically(dir / "images.bin", whole.substr(0, whole.size() - 5));
+  expect_error_naming([&] { open_madsim(root); }, "images.bin", "truncated");
+  testkit::write_colmap_model(truth, dir, "PINHOLE", 1, {k.fx, k.fy, k.cx, k.cy}, false);
+  std::string text = read_text_file(dir / "images.txt");
+  text.replace(text.find(" 1 0.png"), 8, " 7 0.png");
+  write_text_atomically(dir / "images.txt", text);
+  expect_error_naming([&] { open_madsim(root); }, "images.txt", "names camera 7, which cameras does not list");
+  testkit::write_colmap_model(truth, dir, "PINHOLE", 1, {k.fx * 2, k.fy, k.cx, k.cy}, false);
+  std::string cams = read_text_file(dir / "cameras.txt");
+  cams.replace(cams.find(" " + std::to_string(truth.file_width) + " "), 4, " 64 ");
+  write_text_atomically(dir / "cameras.txt", cams);
+  expect_error_naming([&] { open_madsim(root); }, "cameras.txt", "the camera is 64x32, the images are 32x32");
+}
+
+// A smooth test pattern, so bilinear sampling is near exact.
+Image pattern(int w, int h) {
+  Image img(w, h, 3);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x)
+      for (int c = 0; c < 3; ++c)
+        img.at(x, y, c) = float(0.5 + 0.4 * std::sin(0.11 * x + 0.7 * c) * std::cos(0.07 * y - 0.3 * c));
+  return img;
+}
+
+// undistort() is OpenCV's initUndistortRectifyMap + remap onto the same camera (the
+// independent reference), and undoes what OpenCV's inverse of the model did.
+TEST(Distortion, UndistortMatchesOpenCvAndUndoesTheLens) {
+  const Intrinsics k{120, 90, 100, 104, 61, 44};
+  for (const Distortion& d : {Distortion{-0.12, 0.03, 0.0, 0.001, -0.002}, Distortion{0.08, -0.01, 0.002, 0, 0}}) {
+    EXPECT_EQ(distortion_problem(d, k), "");
+    const Image in = pattern(k.width, k.height);
+    const Image ours = undistort(in, k, d);
+    cv::Mat map_x, map_y;
+    cv::initUndistortRectifyMap(testkit::opencv_camera(k), testkit::opencv_coefficients(d), cv::noArray(), testkit::opencv_camera(k),
+                                cv::Size(k.width, k.height), CV_32FC1, map_x, map_y);
+    cv::Mat src(in.height, in.width, CV_32FC3, const_cast<float*>(in.pixels.data())), theirs;
+    cv::remap(src, theirs, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+    double worst = 0;
+    for (int y = 0; y < k.height; ++y)
+      for (int x = 0; x < k.width; ++x)
+        for (int c = 0; c < 3; ++c)
+          worst = std::max(worst, double(std::abs(ours.at(x, y, c) - theirs.at<cv::Vec3f>(y, x)[c])));
+    EXPECT_LT(worst, 2e-3) << "k1 " << d.k1;  // remap's fixed-point weights (1/32 px)
+    // Lens applied by OpenCV's inverse, then undone: the pinhole image again, away from
+    // the border (what the lens pushed out of the frame cannot come back).
+    const Image back = undistort(testkit::distort_with_opencv(in, k, d), k, d);
+    double inner = 0;
+    for (int y = 15; y < k.height - 15; ++y)
+      for (int x = 15; x < k.width - 15; ++x)
+        for (int c = 0; c < 3; ++c) inner = std::max(inner, double(std::abs(back.at(x, y, c) - in.at(x, y, c))));
+    EXPECT_LT(inner, 5e-3) << "k1 " << d.k1;
+  }
+  // A lens whose radial map folds back inside the image cannot be undone.
+  EXPECT_NE(distortion_problem(Distortion{-0.9, 0, 0, 0, 0}, k).find("folds back"), std::string::npos);
+  EXPECT_NE(distortion_problem(Distortion{0, 0, 0, 0.3, 0}, k).find("tangential"), std::string::npos);
+}
+
+// transforms.json's k1 k2 k3 p1 p2 (nerfstudio's OPENCV camera): the references load
+// undistorted onto the same pinhole camera, masks too; a lens that cannot be undone, a
+// fisheye coefficient and frames that disagree are one line naming the file and frame.
+TEST(Dataset, LensDistortionIsUndoneWhereImagesAreRead) {
+  const fs::path root = write_object(testkit::temp_dir("lens"), 96);
+  nlohmann::json doc = nlohmann::json::parse(read_text_file(root / "transforms.json"));
+  const MadSimObject pinhole = open_madsim(root);
+  const Distortion d{-0.1, 0.02, 0, 0.001, 0};
+  const Image truth = pattern(96, 96);
+  write_png(root / "train/good/0.png", testkit::distort_with_opencv(truth, pinhole.intrinsics, d));
+  Image mask(96, 96, 1, 0.0f);
+  for (int y = 60; y < 80; ++y)
+    for (int x = 60; x < 80; ++x) mask.at(x, y, 0) = 1.0f;
+  write_png(root / "ground_truth/Burrs/0_mask.png", testkit::distort_with_opencv(mask, pinhole.intrinsics, d));
+  doc.update({{"k1", d.k1}, {"k2", d.k2}, {"p1", d.p1}});
+  write_text_atomically(root / "transforms.json", doc.dump());
+  const MadSimObject lens = open_madsim(root);
+  EXPECT_EQ(lens.distortion, d);
+  const Image rgb = load_rgb(lens, lens.references[0].image_path);
+  double inner = 0;
+  for (int y = 12; y < 84; ++y)
+    for (int x = 12; x < 84; ++x)
+      for (int c = 0; c < 3; ++c) inner = std::max(inner, double(std::abs(rgb.at(x, y, c) - truth.at(x, y, c))));
+  EXPECT_LT(inner, 0.01);  // 8-bit PNG between
+  const auto burrs = std::find_if(lens.queries.begin(), lens.queries.end(), [](const QueryImage& q) { return q.mask_path; });
+  ASSERT_NE(burrs, lens.queries.end());
+  const Image m = load_mask(lens, *burrs);
+  int wrong = 0;
+  for (int y = 0; y < 96; ++y)
+    for (int x = 0; x < 96; ++x) wrong += (m.at(x, y, 0) > 0.5f) != (mask.at(x, y, 0) > 0.5f);
+  EXPECT_LE(wrong, 80) << "the square's edge may move by a pixel";  // its perimeter
+  const Transforms round = read_transforms(root / "transforms.json");
+  write_transforms(root / "round.json", round);
+  EXPECT_EQ(read_transforms(root / "round.json").distortion, d);
+
+  doc["k1"] = -2.0;  // the slope of the radial map turns negative 0.41 focal lengths out
+  write_text_atomically(root / "transforms.json", doc.dump());
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "folds back");
+  doc["k1"] = d.k1;
+  doc["frames"][2]["k2"] = 0.05;
+  write_text_atomically(root / "transforms.json", doc.dump());
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "frames[2]: its lens distortion (k1, k2, k3, p1, p2) differs");
+  doc["frames"][2].erase("k2");
+  doc["k4"] = 0.01;
+  write_text_atomically(root / "transforms.json", doc.dump());
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "'k4' is a fisheye coefficient");
+  doc.erase("k4");
+  doc["p2"] = "x";
+  write_text_atomically(root / "transforms.json", doc.dump());
+  expect_error_naming([&] { open_madsim(root); }, "transforms.json", "'p2' must be a finite number");
 }
 
 TEST(AtomicWrite, FailureLeavesNothingBehind) {

@@ -20,6 +20,7 @@
 #include "engine/core/folder_lock.hpp"
 #include "engine/core/sha256.hpp"
 #include "engine/dataset/image.hpp"
+#include "engine/dataset/madsim.hpp"
 #include "engine/dataset/transforms.hpp"
 #include "cli/pipeline/detector.hpp"
 #include "cli/pipeline/model_dir.hpp"
@@ -1130,6 +1131,64 @@ TEST(PipelineInit, TrainsFromTransformsTrainJson) {
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const nlohmann::json run = read_json(dir / "model" / "sfm_done.json")["run"];
   EXPECT_TRUE(run.contains("transforms_train.json")) << run.dump();
+}
+
+// A COLMAP sparse model (sparse/0, as colmap mapper writes it) poses the references in
+// images/: train reads it and records images.txt as the run's poses file, and the model's
+// camera is the one transforms.json gave.
+TEST(PipelineInit, TrainsFromAColmapSparseModel) {
+  const fs::path dir = testkit::temp_dir("colmap_input");
+  auto s = run_cli({"--quiet", "synth", "--out", (dir / "obj").string(), "--preset", "tiny", "--queries", "0"}, 300);
+  ASSERT_EQ(s.exit_code, 0) << s.output;
+  const MadSimObject truth = open_madsim(dir / "obj");
+  const Intrinsics& k = truth.intrinsics;
+  testkit::write_colmap_model(truth, dir / "obj" / "sparse" / "0", "PINHOLE", 1, {k.fx, k.fy, k.cx, k.cy}, true);
+  fs::remove(dir / "obj" / "transforms.json");
+  fs::remove_all(dir / "obj" / "train");
+  auto r = run_cli({"--quiet", "train", "--data", (dir / "obj").string(), "--out", (dir / "model").string(), "--iterations",
+                    "10"}, 600);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const nlohmann::json run = read_json(dir / "model" / "sfm_done.json")["run"];
+  EXPECT_TRUE(run.contains("images.bin")) << run.dump();
+  const nlohmann::json camera = read_json(dir / "model" / "model.json")["camera"];
+  EXPECT_NEAR(camera["fx"].get<double>() / camera["width"].get<double>(), k.fx / k.width, 1e-9) << camera.dump();
+  EXPECT_NEAR(camera["cx"].get<double>() / camera["width"].get<double>(), k.cx / k.width, 1e-9) << camera.dump();
+}
+
+// A camera with lens distortion (transforms.json's k1 k2 p1, nerfstudio's OPENCV camera):
+// train undoes it on the references and records it in model.json; detect and localize
+// undo it on the queries.
+TEST(PipelineInit, TrainsAndDetectsThroughALensDistortion) {
+  const fs::path dir = testkit::temp_dir("lens_input");
+  auto s = run_cli({"--quiet", "synth", "--out", (dir / "obj").string(), "--preset", "tiny", "--queries", "1"}, 300);
+  ASSERT_EQ(s.exit_code, 0) << s.output;
+  const MadSimObject pinhole = open_madsim(dir / "obj");
+  const Distortion lens{-0.08, 0.01, 0, 0.001, 0};
+  for (const ReferenceView& v : pinhole.references)
+    write_png(v.image_path, testkit::distort_with_opencv(read_image(v.image_path), pinhole.intrinsics, lens));
+  for (const QueryImage& q : pinhole.queries)
+    write_png(q.image_path, testkit::distort_with_opencv(to_rgb_over(read_image(q.image_path)), pinhole.intrinsics, lens));
+  nlohmann::json doc = read_json(dir / "obj" / "transforms.json");
+  doc.update({{"k1", lens.k1}, {"k2", lens.k2}, {"p1", lens.p1}});
+  write_text_atomically(dir / "obj" / "transforms.json", doc.dump());
+  auto r = run_cli({"--quiet", "train", "--data", (dir / "obj").string(), "--out", (dir / "model").string(), "--iterations",
+                    "10"}, 600);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const nlohmann::json camera = read_json(dir / "model" / "model.json")["camera"];
+  ASSERT_TRUE(camera.contains("distortion")) << camera.dump();
+  EXPECT_EQ(camera["distortion"]["k1"].get<double>(), lens.k1);
+  EXPECT_EQ(pipeline::read_model_info(dir / "model").distortion, lens);
+  const std::string query = pinhole.queries.front().image_path.string();
+  auto d = run_cli({"--quiet", "detect", "--model", (dir / "model").string(), "--images", query, "--out",
+                    (dir / "detect").string()}, 300);
+  EXPECT_EQ(d.exit_code, 0) << d.output;
+  auto l = run_cli({"--quiet", "localize", "--model", (dir / "model").string(), "--images", query, "--out",
+                    (dir / "poses.json").string()}, 300);
+  EXPECT_EQ(l.exit_code, 0) << l.output;
+  auto c = run_cli({"--quiet", "localize", "--model", (dir / "model").string(), "--images", query, "--out",
+                    (dir / "poses2.json").string(), "--localizer", "colmap"}, 300);
+  EXPECT_EQ(c.exit_code, 1) << c.output;
+  EXPECT_NE(c.output.find("lens distortion: localise in process"), std::string::npos) << c.output;
 }
 
 // The tiny preset at its 96 px gives SIFT a few dozen keypoints per view: SfM triangulates a

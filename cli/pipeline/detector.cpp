@@ -92,15 +92,16 @@ Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const Mod
 
 Detector::~Detector() = default;
 
-// RGB over white at the file's size (localisation works at the SfM model's resolution);
-// a different aspect ratio cannot be the same camera.
-static Image load_query(const fs::path& path, const Intrinsics& camera) {
+// RGB over white at the file's size (localisation works at the SfM model's resolution),
+// undistorted as the references were; a different aspect ratio cannot be the same camera.
+static Image load_query(const fs::path& path, const Intrinsics& camera, const Distortion& distortion) {
   Image rgb = to_rgb_over(read_image(path));
   const double aspect = double(rgb.width) / rgb.height, model_aspect = double(camera.width) / camera.height;
   if (std::abs(aspect - model_aspect) > 0.01 * model_aspect)
     fail_file(path, "is " + std::to_string(rgb.width) + "x" + std::to_string(rgb.height) +
                         ", not the model's aspect ratio (" + std::to_string(camera.width) + "x" +
                         std::to_string(camera.height) + ")");
+  if (distortion.any()) rgb = undistort(rgb, camera.scaled_to(rgb.width, rgb.height), distortion);
   return rgb;
 }
 
@@ -118,7 +119,7 @@ void Detector::render_and_score(Detection& d) {
     // eval names queries test/<type>/<n>.png; the twin is DIR/<type>/<n>.png.
     fs::path rel(d.name);
     if (!rel.empty() && *rel.begin() == "test") rel = rel.lexically_relative("test");
-    d.render = at_size(load_query(options_.against / rel, info_.camera), info_.camera);
+    d.render = at_size(load_query(options_.against / rel, info_.camera, {}), info_.camera);
   } else {
     d.render = stages_->renderer.render(stages_->model, info_.camera, d.pose.cam_from_world).rgb;
     d.render_gpu = stages_->renderer.last_stats().stages;
@@ -144,7 +145,7 @@ std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, con
     d.image_path = images[i];
     const auto t0 = Clock::now();
     try {
-      d.query = load_query(images[i], info_.camera);
+      d.query = load_query(images[i], info_.camera, info_.distortion);
       readable.push_back(i);
     } catch (const Error& e) {
       d.pose.status = "failed";
@@ -156,6 +157,9 @@ std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, con
   const bool against = !options_.against.empty();
   const bool given = !options_.given_poses.empty() || against;
   if (!given && options_.localizer.method == "colmap") {
+    if (info_.distortion.any())
+      throw Error("--localizer colmap hands COLMAP the image files as they are, and this model's camera has lens "
+                  "distortion: localise in process (the default)");
     std::vector<fs::path> paths;
     for (std::size_t i : readable) paths.push_back(images[i]);
     const auto t0 = Clock::now();

@@ -12,6 +12,8 @@
 #include <numeric>
 #include <sstream>
 
+#include "engine/dataset/colmap_model.hpp"
+#include "engine/dataset/distortion.hpp"
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/json_text.hpp"
 #include "engine/core/error.hpp"
@@ -27,14 +29,22 @@ using json = nlohmann::ordered_json;
 
 bool is_single_object(const fs::path& data) {
   std::error_code ec;
-  return fs::exists(data / "transforms.json", ec) || fs::exists(data / "transforms_train.json", ec);
+  return fs::exists(data / "transforms.json", ec) || fs::exists(data / "transforms_train.json", ec) ||
+         find_colmap_model(data).has_value();
+}
+
+// The ground-truth mask at the file's size, undistorted as the query is.
+static Image truth_mask(const MadSimObject& object, const QueryImage& q) {
+  if (!q.mask_path) return Image();
+  const Image m = read_image(*q.mask_path);
+  if (!object.distortion.any()) return m;
+  return undistort(m, object.intrinsics.scaled_to(m.width, m.height), object.distortion, /*nearest=*/true);
 }
 
 // Ground truth at 224 px, nearest neighbour (PyTorch "nearest": src = floor(dst * in / out)), > 0.
-std::vector<std::uint8_t> mask_224(const QueryImage& q) {
+static std::vector<std::uint8_t> mask_224_of(const Image& m) {
   std::vector<std::uint8_t> out(std::size_t(kMapSize) * kMapSize, 0);
-  if (!q.mask_path) return out;
-  const Image m = read_image(*q.mask_path);
+  if (m.empty()) return out;
   for (int y = 0; y < kMapSize; ++y)
     for (int x = 0; x < kMapSize; ++x) {
       const int sx = std::min(m.width - 1, int(std::floor(double(x) * m.width / kMapSize)));
@@ -42,6 +52,10 @@ std::vector<std::uint8_t> mask_224(const QueryImage& q) {
       out[std::size_t(y) * kMapSize + x] = m.at(sx, sy, 0) > 0.0f ? 1 : 0;
     }
   return out;
+}
+
+std::vector<std::uint8_t> mask_224(const MadSimObject& object, const QueryImage& q) {
+  return mask_224_of(truth_mask(object, q));
 }
 
 namespace {
@@ -159,12 +173,12 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     t_total.push_back(d.total_ms);
     Scored s{d.name, queries[i].type, queries[i].type == "good" ? 0 : 1, scale ? scale->pred_score(d.map.score) : d.map.score,
              d.map.score, set.maps.size(), {}};
-    const Image truth = queries[i].mask_path ? read_image(*queries[i].mask_path) : Image();
+    const Image truth = truth_mask(object, queries[i]);
     s.files = write_detection_images(options.out, d, scale, truth.empty() ? nullptr : &truth);
     // The metrics see the maps eval writes (maps/<name>.exr): pred_score units, one affine
     // function of the raw map for every image, so pixel AUROC and AUPRO are the raw map's.
     set.maps.push_back(map_in_output_units(d.map, scale));
-    set.masks.push_back(mask_224(queries[i]));
+    set.masks.push_back(mask_224_of(truth));
     scored.push_back(s);
     // The full-size images are written; keep only the map in memory.
     d.query = Image();

@@ -31,9 +31,9 @@ struct EvalSummary {
   std::filesystem::path metrics_json, report_html;
 };
 
-// A query's ground-truth mask at kMapSize x kMapSize (nearest neighbour, > 0 = defect);
-// all zero for a good query.
-std::vector<std::uint8_t> mask_224(const QueryImage& q);
+// A query's ground-truth mask at kMapSize x kMapSize (undistorted as its image is, nearest
+// neighbour, > 0 = defect); all zero for a good query.
+std::vector<std::uint8_t> mask_224(const MadSimObject& object, const QueryImage& q);
 
 // OUT/metrics.json, OUT/scores.csv, OUT/maps/<name>.exr (normalised 224x224 maps),
 // OUT/{heatmaps,overlays,masks,renders}/<name>.png, OUT/report.html.

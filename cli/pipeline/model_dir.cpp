@@ -24,6 +24,9 @@ void write_model_info(const fs::path& model_dir, const ModelInfo& info) {
   j["data"] = info.data.string();
   j["camera"] = {{"width", info.camera.width}, {"height", info.camera.height}, {"fx", info.camera.fx},
                  {"fy", info.camera.fy},       {"cx", info.camera.cx},         {"cy", info.camera.cy}};
+  if (info.distortion.any())
+    j["camera"]["distortion"] = {{"k1", info.distortion.k1}, {"k2", info.distortion.k2}, {"k3", info.distortion.k3},
+                                 {"p1", info.distortion.p1}, {"p2", info.distortion.p2}};
   j["iterations"] = info.iterations;
   j["ref_fraction"] = info.ref_fraction;
   j["seed"] = info.seed;
@@ -66,6 +69,13 @@ ModelInfo read_model_info(const fs::path& model_dir) {
     info.camera.fy = c.at("fy").get<double>();
     info.camera.cx = c.at("cx").get<double>();
     info.camera.cy = c.at("cy").get<double>();
+    if (c.contains("distortion")) {
+      const auto& d = c.at("distortion");
+      info.distortion = {d.at("k1").get<double>(), d.at("k2").get<double>(), d.at("k3").get<double>(),
+                         d.at("p1").get<double>(), d.at("p2").get<double>()};
+      if (const std::string problem = distortion_problem(info.distortion, info.camera); !problem.empty())
+        fail_file(path, problem);
+    }
     info.iterations = json_integer<int>(j.at("iterations"), path, "iterations");
     info.ref_fraction = j.at("ref_fraction").get<double>();
     info.seed = json_integer<std::uint64_t>(j.at("seed"), path, "seed");

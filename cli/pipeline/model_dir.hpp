@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "engine/dataset/camera.hpp"
+#include "engine/dataset/distortion.hpp"
 #include "scoring/anomaly_map.hpp"
 
 namespace splatpose::pipeline {
@@ -17,6 +18,7 @@ struct ModelInfo {
   std::string object;                  // object folder name
   std::filesystem::path data;          // where it was trained from (absolute)
   Intrinsics camera;                   // the image size the model works at
+  Distortion distortion;               // the references' lens, undone on every query image
   int iterations = 0;                  // 3DGS iterations run
   double ref_fraction = 1.0;
   std::uint64_t seed = 0;

@@ -352,6 +352,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   info.object = object.object_name;
   info.data = fs::absolute(options.data);
   info.camera = object.intrinsics;
+  info.distortion = object.distortion;
   info.iterations = result.train.iterations_done;
   info.ref_fraction = options.ref_fraction;
   info.seed = options.train.seed;

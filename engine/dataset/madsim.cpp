@@ -5,6 +5,7 @@
 
 #include "engine/core/error.hpp"
 #include "engine/dataset/image.hpp"
+#include "engine/dataset/colmap_model.hpp"
 #include "engine/dataset/transforms.hpp"
 
 namespace splatpose {
@@ -44,10 +45,21 @@ MadSimObject open_madsim(const fs::path& root_in, const LoadOptions& options) {
   obj.root = fs::absolute(root_in).lexically_normal();
   obj.object_name = (obj.root.filename().empty() ? obj.root.parent_path() : obj.root).filename().string();
 
+  // The poses: transforms.json, NeRF-synthetic's transforms_train.json, or a COLMAP sparse
+  // model (sparse/0 or sparse, its images in images/).
   fs::path tf_path = obj.root / options.transforms_file;
   if (!fs::exists(tf_path, ec) && fs::exists(obj.root / "transforms_train.json", ec))
     tf_path = obj.root / "transforms_train.json";
-  Transforms tf = read_transforms(tf_path);
+  Transforms tf;
+  std::optional<fs::path> colmap_cameras;  // where the camera's size came from, for a COLMAP model
+  if (const std::optional<fs::path> sparse = find_colmap_model(obj.root); sparse && !fs::exists(tf_path, ec)) {
+    const ColmapModel model = read_colmap_model(*sparse);
+    tf = transforms_from_colmap(model);
+    tf_path = model.images_file;
+    colmap_cameras = model.cameras_file;
+  } else {
+    tf = read_transforms(tf_path);
+  }
   obj.poses_file = tf_path;
 
   for (size_t i = 0; i < tf.frames.size(); ++i) {
@@ -103,6 +115,10 @@ MadSimObject open_madsim(const fs::path& root_in, const LoadOptions& options) {
     }
   }
 
+  if (colmap_cameras && (*tf.width != obj.file_width || *tf.height != obj.file_height))
+    fail_file(*colmap_cameras, "the camera is " + std::to_string(*tf.width) + "x" + std::to_string(*tf.height) +
+                                   ", the images are " + std::to_string(obj.file_width) + "x" +
+                                   std::to_string(obj.file_height));
   if (tf.width && *tf.width != obj.file_width)
     fail_file(tf_path, "'w' is " + std::to_string(*tf.width) + " but the images are " + std::to_string(obj.file_width) + " px wide");
   if (tf.height && *tf.height != obj.file_height)
@@ -112,6 +128,9 @@ MadSimObject open_madsim(const fs::path& root_in, const LoadOptions& options) {
   if (obj.intrinsics.cx >= obj.file_width || obj.intrinsics.cy >= obj.file_height)
     fail_file(tf_path, "the principal point (cx, cy) lies outside the " + std::to_string(obj.file_width) + "x" +
                            std::to_string(obj.file_height) + " images");
+  obj.distortion = tf.distortion;
+  if (const std::string problem = distortion_problem(obj.distortion, obj.intrinsics); !problem.empty())
+    fail_file(tf_path, problem);
   return at_load_size(std::move(obj), options.size);
 }
 
@@ -133,6 +152,8 @@ Image load_rgb(const MadSimObject& object, const fs::path& image_path) {
     fail_file(image_path, "image is " + std::to_string(img.width) + "x" + std::to_string(img.height) +
                               ", expected " + std::to_string(object.file_width) + "x" + std::to_string(object.file_height));
   img = to_rgb_over(img, 1.0f);
+  if (object.distortion.any())
+    img = undistort(img, object.intrinsics.scaled_to(object.file_width, object.file_height), object.distortion);
   return resize_image(img, object.intrinsics.width, object.intrinsics.height);
 }
 
@@ -141,6 +162,8 @@ Image load_mask(const MadSimObject& object, const QueryImage& query) {
   Image out(w, h, 1, 0.0f);
   if (!query.mask_path) return out;
   Image m = read_image(*query.mask_path);
+  if (object.distortion.any() && m.width == object.file_width && m.height == object.file_height)
+    m = undistort(m, object.intrinsics.scaled_to(m.width, m.height), object.distortion, /*nearest=*/true);
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x) {
       int sx = std::min(m.width - 1, int((x + 0.5) * m.width / w));

@@ -2,13 +2,15 @@
 // The MAD-Sim object layout (see README "Dataset layout"):
 //   OBJ/transforms.json, OBJ/train/good/{i}.png (frame i), OBJ/test/<type>/{n}.png,
 //   OBJ/ground_truth/<type>/{n}_mask.png (none for "good").
-// NeRF-synthetic folders (transforms_train.json, RGBA images) load through the same reader.
+// NeRF-synthetic folders (transforms_train.json, RGBA images) load through the same reader,
+// and so do references posed by a COLMAP sparse model (OBJ/sparse/0, OBJ/images/).
 #include <filesystem>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "engine/dataset/camera.hpp"
+#include "engine/dataset/distortion.hpp"
 #include "engine/dataset/image.hpp"
 
 namespace splatpose {
@@ -31,6 +33,7 @@ struct MadSimObject {
   std::filesystem::path poses_file;  // where the reference poses came from (transforms.json, transforms_train.json)
   std::string object_name;
   Intrinsics intrinsics;            // at the size images are loaded at
+  Distortion distortion;            // the lens's; load_rgb and load_mask undo it
   int file_width = 0, file_height = 0;  // size on disk
   std::vector<ReferenceView> references;
   std::vector<QueryImage> queries;  // empty when OBJ/test is absent
@@ -48,7 +51,7 @@ MadSimObject open_madsim(const std::filesystem::path& root, const LoadOptions& o
 // The same object loaded at another size (`size` as LoadOptions::size; none = the files').
 MadSimObject at_load_size(MadSimObject object, std::optional<int> size);
 
-// Decodes a reference or query image as RGB over white at the object's load size.
+// Decodes a reference or query image as RGB over white, undistorted, at the object's load size.
 Image load_rgb(const MadSimObject& object, const std::filesystem::path& image_path);
 // Binary mask (1 where the file is > 0) at the object's load size, nearest-neighbour resize;
 // all zeros for a query without a mask.

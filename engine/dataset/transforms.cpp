@@ -39,17 +39,30 @@ json camera_keys(const json& file, const json& frame) {
   return c;
 }
 
-// Lens distortion is not modelled: the images must be undistorted already. A fisheye
-// projection is not a pinhole even with zero coefficients.
-void reject_distortion(const fs::path& path, const json& j, const std::string& where) {
-  if (j.contains("camera_model") && j["camera_model"].is_string() &&
-      j["camera_model"].get<std::string>().find("FISHEYE") != std::string::npos)
-    fail_file(path, where + "camera_model " + j["camera_model"].get<std::string>() +
-                        " is not supported: splatpose takes pinhole images (undistort them first)");
-  for (const char* key : {"k1", "k2", "k3", "k4", "p1", "p2"})
-    if (j.contains(key) && !(j[key].is_number() && j[key].get<double>() == 0))
-      fail_file(path, where + "lens distortion ('" + key + "') is not supported: undistort the images first (e.g. "
-                              "colmap image_undistorter) and give the pinhole camera it reports");
+// A frame's lens distortion (OpenCV's k1 k2 k3 p1 p2), its own keys over the file's. A
+// fisheye projection is not a pinhole even with zero coefficients, and k4 belongs to one.
+Distortion read_distortion(const fs::path& path, const json& file, const json& frame, const std::string& where) {
+  for (const json* j : {&file, &frame})
+    if (j->contains("camera_model") && (*j)["camera_model"].is_string() &&
+        (*j)["camera_model"].get<std::string>().find("FISHEYE") != std::string::npos)
+      fail_file(path, where + "camera_model " + (*j)["camera_model"].get<std::string>() +
+                          " is not supported: splatpose takes pinhole cameras with OpenCV's distortion (k1, k2, k3, "
+                          "p1, p2)");
+  Distortion d;
+  for (const auto& [key, value] : {std::pair<const char*, double*>{"k1", &d.k1}, {"k2", &d.k2}, {"k3", &d.k3},
+                                   {"p1", &d.p1}, {"p2", &d.p2}, {"k4", nullptr}}) {
+    const json* j = frame.is_object() && frame.contains(key) ? &frame : file.contains(key) ? &file : nullptr;
+    if (!j) continue;
+    const json& v = (*j)[key];
+    if (!v.is_number() || !std::isfinite(v.get<double>())) fail_file(path, where + "'" + key + "' must be a finite number");
+    if (!value) {
+      if (v.get<double>() != 0) fail_file(path, where + "'k4' is a fisheye coefficient: splatpose takes OpenCV's pinhole "
+                                                        "distortion (k1, k2, k3, p1, p2)");
+      continue;
+    }
+    *value = v.get<double>();
+  }
+  return d;
 }
 }  // namespace
 
@@ -79,7 +92,7 @@ Transforms read_transforms(const fs::path& path) {
     t.camera_angle_x = doc["camera_angle_x"].get<double>();
     if (!(t.camera_angle_x > 0 && t.camera_angle_x < M_PI)) fail_file(path, "'camera_angle_x' must lie in (0, pi)");
   }
-  reject_distortion(path, doc, "");
+  t.distortion = read_distortion(path, doc, doc["frames"].empty() ? json::object() : doc["frames"][0], "");
   for (const char* key : {"w", "h"}) {
     if (!doc.contains(key)) continue;
     if (!doc[key].is_number() || !(doc[key].get<double>() >= 1))
@@ -96,7 +109,9 @@ Transforms read_transforms(const fs::path& path) {
       fail_file(path, where + ": missing string 'file_path'");
     if (!f.contains("transform_matrix") || !f["transform_matrix"].is_array() || f["transform_matrix"].size() != 4)
       fail_file(path, where + ": 'transform_matrix' must be a 4x4 array");
-    reject_distortion(path, f, where + ": ");
+    if (read_distortion(path, doc, f, where + ": ") != t.distortion)
+      fail_file(path, where + ": its lens distortion (k1, k2, k3, p1, p2) differs from the others'; splatpose takes "
+                              "one camera for all frames");
     if (f.contains("fl_x") || f.contains("fl_y") || f.contains("cx") || f.contains("cy")) {
       const PixelCamera own = pixel_camera(path, camera_keys(doc, f), where + ": ");
       if (!t.pixels || own.fx != t.pixels->fx || own.fy != t.pixels->fy || own.cx != t.pixels->cx || own.cy != t.pixels->cy)
@@ -137,6 +152,10 @@ void write_transforms(const fs::path& path, const Transforms& t) {
   } else {
     doc["camera_angle_x"] = t.camera_angle_x;
   }
+  if (t.distortion.any())
+    for (const auto& [key, value] : {std::pair<const char*, double>{"k1", t.distortion.k1}, {"k2", t.distortion.k2},
+                                     {"k3", t.distortion.k3}, {"p1", t.distortion.p1}, {"p2", t.distortion.p2}})
+      doc[key] = value;
   if (t.width) doc["w"] = *t.width;
   if (t.height) doc["h"] = *t.height;
   doc["frames"] = json::array();

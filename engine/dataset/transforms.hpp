@@ -2,13 +2,15 @@
 // transforms.json (NeRF-synthetic / MAD-Sim schema): camera_angle_x, optional w/h, and
 // frames of {file_path, transform_matrix (Blender camera-to-world)}. The camera may instead
 // be given in pixels as nerfstudio and instant-ngp write it: fl_x, fl_y, cx, cy, at the
-// top level or repeated per frame (then the same in every frame: one camera).
+// top level or repeated per frame (then the same in every frame: one camera), with OpenCV's
+// lens distortion k1 k2 k3 p1 p2 beside it.
 #include <filesystem>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "engine/dataset/camera.hpp"
+#include "engine/dataset/distortion.hpp"
 
 namespace splatpose {
 
@@ -28,6 +30,7 @@ struct Transforms {
   double camera_angle_x = 0;          // 0 when `pixels` gives the camera
   std::optional<PixelCamera> pixels;  // fl_x ...: takes the place of camera_angle_x
   std::optional<int> width, height;  // "w", "h" when present
+  Distortion distortion;             // k1 k2 k3 p1 p2 (OpenCV's), top level or the same in every frame
   std::vector<TransformsFrame> frames;
 };
 

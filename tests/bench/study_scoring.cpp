@@ -453,7 +453,7 @@ int main(int argc, char** argv) {
     for (const QueryImage& qi : object.queries) {
       fs::path render_path = eval_dir / "renders" / qi.name;
       if (!fs::exists(render_path)) throw Error(render_path.string() + ": no render (run eval first)");
-      Pair p{qi.name, qi.type, {}, to_rgb_over(read_image(render_path)), {}, pipeline::mask_224(qi)};
+      Pair p{qi.name, qi.type, {}, to_rgb_over(read_image(render_path)), {}, pipeline::mask_224(object, qi)};
       p.query = resize_image(load_rgb(object, qi.image_path), p.render.width, p.render.height);
       p.render_features = scorer.features(p.render);
       pairs.push_back(std::move(p));

@@ -10,7 +10,12 @@
 #include <string>
 #include <vector>
 
+#include <opencv2/core.hpp>
+
 #include "engine/dataset/camera.hpp"
+#include "engine/dataset/distortion.hpp"
+#include "engine/dataset/image.hpp"
+#include "engine/dataset/madsim.hpp"
 #include "engine/vk/context.hpp"
 
 namespace splatpose::testkit {
@@ -71,5 +76,20 @@ double psnr(const std::vector<float>& a, const std::vector<float>& b);
 // The render tests' pinhole: principal point centred, half width at tan 0.55 (their random
 // scenes fill tan 0.5-0.6, so some Gaussians sit at and beyond the border).
 Intrinsics camera_for(int width, int height);
+
+// `object`'s references written as a COLMAP sparse model in `dir` (as colmap writes it,
+// text or binary, with one 2D point per image), their images copied to root/images:
+// camera `model` (COLMAP's name and model id) with `params`.
+void write_colmap_model(const MadSimObject& object, const std::filesystem::path& dir, const std::string& model,
+                        int model_id, const std::vector<double>& params, bool binary);
+
+// OpenCV's camera matrix for `k` (its pixel centres sit at integers, ours at +0.5) and
+// its coefficient vector (k1 k2 p1 p2 k3) for `d`.
+cv::Mat opencv_camera(const Intrinsics& k);
+cv::Mat opencv_coefficients(const Distortion& d);
+// What the lens `d` makes of the pinhole image `in` of camera `k`: each distorted pixel
+// takes the pinhole point OpenCV's undistortPoints finds for it (the inverse of the
+// model), bilinear. The independent reference the undistortion is tested against.
+Image distort_with_opencv(const Image& in, const Intrinsics& k, const Distortion& d);
 
 }  // namespace splatpose::testkit
