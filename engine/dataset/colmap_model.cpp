@@ -139,11 +139,18 @@ std::vector<ColmapImage> read_images_text(const fs::path& path) {
   return images;
 }
 
-std::vector<ColmapCamera> read_cameras_binary(const fs::path& path) {
+// A binary model file: a uint64 count, then that many records, each read by `one`.
+template <class T, class F>
+std::vector<T> read_binary_records(const fs::path& path, F&& one) {
   Reader r(path);
   const std::uint64_t n = r.get<std::uint64_t>();
-  std::vector<ColmapCamera> cameras;
-  for (std::uint64_t i = 0; i < n; ++i) {
+  std::vector<T> out;
+  for (std::uint64_t i = 0; i < n; ++i) out.push_back(one(r));
+  return out;
+}
+
+std::vector<ColmapCamera> read_cameras_binary(const fs::path& path) {
+  return read_binary_records<ColmapCamera>(path, [&](Reader& r) {
     ColmapCamera c;
     c.id = int(r.get<std::uint32_t>());
     const int model_id = r.get<std::int32_t>();
@@ -155,16 +162,12 @@ std::vector<ColmapCamera> read_cameras_binary(const fs::path& path) {
     c.height = h > (1u << 20) ? -1 : int(h);
     for (int p = 0; p < m->params; ++p) c.params.push_back(r.get<double>());
     check_camera(path, c);
-    cameras.push_back(std::move(c));
-  }
-  return cameras;
+    return c;
+  });
 }
 
 std::vector<ColmapImage> read_images_binary(const fs::path& path) {
-  Reader r(path);
-  const std::uint64_t n = r.get<std::uint64_t>();
-  std::vector<ColmapImage> images;
-  for (std::uint64_t i = 0; i < n; ++i) {
+  return read_binary_records<ColmapImage>(path, [&](Reader& r) {
     ColmapImage im;
     im.id = int(r.get<std::uint32_t>());
     double q[4], t[3];
@@ -177,9 +180,8 @@ std::vector<ColmapImage> read_images_binary(const fs::path& path) {
     const std::uint64_t points = r.get<std::uint64_t>();
     if (points > (std::uint64_t(1) << 40)) fail_file(path, "image " + im.name + ": implausible point count");
     r.skip(points * 24);  // x, y (double) and the 3D point's id (int64)
-    images.push_back(std::move(im));
-  }
-  return images;
+    return im;
+  });
 }
 
 }  // namespace
