@@ -60,10 +60,7 @@ void add_localize_verb(CLI::App& app, const GlobalOptions& global, Action& actio
         for (const fs::path& p : paths) {
           sfm::Localization l;
           try {
-            Image query = read_image(p);
-            if (distortion.any())
-              query = undistort(to_rgb_over(query), localizer.intrinsics().scaled_to(query.width, query.height), distortion);
-            l = localizer.localize(query);
+            l = localizer.localize(pinhole_image(to_rgb_over(read_image(p)), localizer.intrinsics(), distortion));
           } catch (const Error& e) {
             l.status = "failed";
             l.message = e.what();

@@ -252,6 +252,24 @@ TEST_F(Engine, TexelBufferWindowBindingAndItsChecks) {
                Error);
 }
 
+// The cache builds a kernel once per module and specialisation constants, and refuses a
+// second description of them that binds differently.
+TEST_F(Engine, KernelCacheBuildsOncePerModuleAndConstants) {
+  KernelCache cache(ctx());
+  auto desc = [](std::uint32_t bias_bits, std::size_t bindings) {
+    return KernelDesc{.name = "axpy",
+                      .spirv = spirv::testing_axpy,
+                      .bindings = storage_buffers(bindings),
+                      .push_bytes = sizeof(AxpyPush),
+                      .spec = {64, bias_bits}};
+  };
+  const Kernel& a = cache.get(desc(0, 2));
+  EXPECT_EQ(&cache.get(desc(0, 2)), &a);
+  EXPECT_NE(&cache.get(desc(1, 2)), &a);
+  EXPECT_EQ(cache.size(), 2u);
+  EXPECT_THROW(cache.get(desc(0, 3)), Error);
+}
+
 TEST_F(Engine, FloatTexelAndImageBindingsReadAndWriteLikeStorageBuffers) {
   // One computation, y[i] = x[i] + ... + x[min(i + 3, n - 1)], through every access path the
   // engine binds (shaders/testing/access_*.comp, the kernels of bench_engine): float and

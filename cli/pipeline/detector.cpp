@@ -101,8 +101,7 @@ static Image load_query(const fs::path& path, const Intrinsics& camera, const Di
     fail_file(path, "is " + std::to_string(rgb.width) + "x" + std::to_string(rgb.height) +
                         ", not the model's aspect ratio (" + std::to_string(camera.width) + "x" +
                         std::to_string(camera.height) + ")");
-  if (distortion.any()) rgb = undistort(rgb, camera.scaled_to(rgb.width, rgb.height), distortion);
-  return rgb;
+  return pinhole_image(rgb, camera, distortion);
 }
 
 static Image at_size(const Image& rgb, const Intrinsics& camera) {

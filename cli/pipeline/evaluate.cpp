@@ -12,8 +12,6 @@
 #include <numeric>
 #include <sstream>
 
-#include "engine/dataset/colmap_model.hpp"
-#include "engine/dataset/distortion.hpp"
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/json_text.hpp"
 #include "engine/core/error.hpp"
@@ -27,19 +25,7 @@ namespace splatpose::pipeline {
 namespace fs = std::filesystem;
 using json = nlohmann::ordered_json;
 
-bool is_single_object(const fs::path& data) {
-  std::error_code ec;
-  return fs::exists(data / "transforms.json", ec) || fs::exists(data / "transforms_train.json", ec) ||
-         find_colmap_model(data).has_value();
-}
-
-// The ground-truth mask at the file's size, undistorted as the query is.
-static Image truth_mask(const MadSimObject& object, const QueryImage& q) {
-  if (!q.mask_path) return Image();
-  const Image m = read_image(*q.mask_path);
-  if (!object.distortion.any()) return m;
-  return undistort(m, object.intrinsics.scaled_to(m.width, m.height), object.distortion, /*nearest=*/true);
-}
+bool is_single_object(const fs::path& data) { return poses_source(data).has_value(); }
 
 // Ground truth at 224 px, nearest neighbour (PyTorch "nearest": src = floor(dst * in / out)), > 0.
 static std::vector<std::uint8_t> mask_224_of(const Image& m) {
@@ -55,7 +41,7 @@ static std::vector<std::uint8_t> mask_224_of(const Image& m) {
 }
 
 std::vector<std::uint8_t> mask_224(const MadSimObject& object, const QueryImage& q) {
-  return mask_224_of(truth_mask(object, q));
+  return mask_224_of(read_mask(object, q));
 }
 
 namespace {
@@ -173,7 +159,7 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
     t_total.push_back(d.total_ms);
     Scored s{d.name, queries[i].type, queries[i].type == "good" ? 0 : 1, scale ? scale->pred_score(d.map.score) : d.map.score,
              d.map.score, set.maps.size(), {}};
-    const Image truth = truth_mask(object, queries[i]);
+    const Image truth = read_mask(object, queries[i]);
     s.files = write_detection_images(options.out, d, scale, truth.empty() ? nullptr : &truth);
     // The metrics see the maps eval writes (maps/<name>.exr): pred_score units, one affine
     // function of the raw map for every image, so pixel AUROC and AUPRO are the raw map's.

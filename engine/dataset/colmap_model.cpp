@@ -5,10 +5,9 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
-#include <fstream>
-#include <iterator>
 #include <sstream>
 
+#include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
 
 namespace splatpose {
@@ -40,16 +39,10 @@ const ModelInfo* model_by_id(int id) {
   return nullptr;
 }
 
-std::string read_file(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) fail_file(path, "cannot be read");
-  return std::string(std::istreambuf_iterator<char>(in), {});
-}
-
 // Little-endian fields of a binary model file, each read checked against its end.
 class Reader {
  public:
-  explicit Reader(const fs::path& path) : path_(path), data_(read_file(path)) {}
+  explicit Reader(const fs::path& path) : path_(path), data_(read_text_file(path)) {}
   template <class T>
   T get() {
     if (data_.size() - at_ < sizeof(T)) fail_file(path_, "truncated at byte " + std::to_string(at_));
@@ -103,7 +96,7 @@ void check_camera(const fs::path& path, const ColmapCamera& c) {
 }
 
 std::vector<ColmapCamera> read_cameras_text(const fs::path& path) {
-  std::istringstream in(read_file(path));
+  std::istringstream in(read_text_file(path));
   std::vector<ColmapCamera> cameras;
   std::string line;
   while (std::getline(in, line)) {
@@ -119,7 +112,7 @@ std::vector<ColmapCamera> read_cameras_text(const fs::path& path) {
 }
 
 std::vector<ColmapImage> read_images_text(const fs::path& path) {
-  std::istringstream in(read_file(path));
+  std::istringstream in(read_text_file(path));
   std::vector<ColmapImage> images;
   std::string line, points;
   while (std::getline(in, line)) {

@@ -63,4 +63,8 @@ Image undistort(const Image& in, const Intrinsics& k, const Distortion& d, bool 
   return out;
 }
 
+Image pinhole_image(const Image& in, const Intrinsics& k, const Distortion& d) {
+  return d.any() ? undistort(in, k.scaled_to(in.width, in.height), d) : in;
+}
+
 }  // namespace splatpose

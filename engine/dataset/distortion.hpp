@@ -30,4 +30,8 @@ std::string distortion_problem(const Distortion& d, const Intrinsics& k);
 // (nearest for masks), clamped at the border.
 Image undistort(const Image& in, const Intrinsics& k, const Distortion& d, bool nearest = false);
 
+// A query photo of the camera `k` (at any size of its aspect ratio) as the pinhole image:
+// undistorted with `k` scaled to its size; unchanged when `d` is none.
+Image pinhole_image(const Image& in, const Intrinsics& k, const Distortion& d);
+
 }  // namespace splatpose

@@ -38,6 +38,13 @@ static bool natural_less(const fs::path& a, const fs::path& b) {
   return key(a) < key(b);
 }
 
+std::optional<fs::path> poses_source(const fs::path& root, const std::string& transforms_file) {
+  std::error_code ec;
+  for (const fs::path& f : {root / transforms_file, root / "transforms_train.json"})
+    if (fs::exists(f, ec)) return f;
+  return find_colmap_model(root);
+}
+
 MadSimObject open_madsim(const fs::path& root_in, const LoadOptions& options) {
   std::error_code ec;
   if (!fs::is_directory(root_in, ec)) fail_file(root_in, "object directory not found");
@@ -45,15 +52,13 @@ MadSimObject open_madsim(const fs::path& root_in, const LoadOptions& options) {
   obj.root = fs::absolute(root_in).lexically_normal();
   obj.object_name = (obj.root.filename().empty() ? obj.root.parent_path() : obj.root).filename().string();
 
-  // The poses: transforms.json, NeRF-synthetic's transforms_train.json, or a COLMAP sparse
-  // model (sparse/0 or sparse, its images in images/).
-  fs::path tf_path = obj.root / options.transforms_file;
-  if (!fs::exists(tf_path, ec) && fs::exists(obj.root / "transforms_train.json", ec))
-    tf_path = obj.root / "transforms_train.json";
+  const std::optional<fs::path> source = poses_source(obj.root, options.transforms_file);
+  // None: read_transforms says the transforms file is missing.
+  fs::path tf_path = source.value_or(obj.root / options.transforms_file);
   Transforms tf;
   std::optional<fs::path> colmap_cameras;  // where the camera's size came from, for a COLMAP model
-  if (const std::optional<fs::path> sparse = find_colmap_model(obj.root); sparse && !fs::exists(tf_path, ec)) {
-    const ColmapModel model = read_colmap_model(*sparse);
+  if (fs::is_directory(tf_path, ec)) {
+    const ColmapModel model = read_colmap_model(tf_path);
     tf = transforms_from_colmap(model);
     tf_path = model.images_file;
     colmap_cameras = model.cameras_file;
@@ -157,13 +162,18 @@ Image load_rgb(const MadSimObject& object, const fs::path& image_path) {
   return resize_image(img, object.intrinsics.width, object.intrinsics.height);
 }
 
+Image read_mask(const MadSimObject& object, const QueryImage& query) {
+  if (!query.mask_path) return Image();
+  const Image m = read_image(*query.mask_path);
+  if (!object.distortion.any()) return m;
+  return undistort(m, object.intrinsics.scaled_to(m.width, m.height), object.distortion, /*nearest=*/true);
+}
+
 Image load_mask(const MadSimObject& object, const QueryImage& query) {
   const int w = object.intrinsics.width, h = object.intrinsics.height;
   Image out(w, h, 1, 0.0f);
   if (!query.mask_path) return out;
-  Image m = read_image(*query.mask_path);
-  if (object.distortion.any() && m.width == object.file_width && m.height == object.file_height)
-    m = undistort(m, object.intrinsics.scaled_to(m.width, m.height), object.distortion, /*nearest=*/true);
+  const Image m = read_mask(object, query);
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x) {
       int sx = std::min(m.width - 1, int((x + 0.5) * m.width / w));

@@ -44,6 +44,12 @@ struct LoadOptions {
   std::string transforms_file = "transforms.json";
 };
 
+// Where `root`'s reference poses come from: `transforms_file`, NeRF-synthetic's
+// transforms_train.json, or the folder of a COLMAP sparse model (sparse/0 or sparse, its
+// images in images/), in that order; none when it has none of them.
+std::optional<std::filesystem::path> poses_source(const std::filesystem::path& root,
+                                                  const std::string& transforms_file = "transforms.json");
+
 // Checks the layout and every image header (existence, readability, equal sizes) without
 // decoding pixels. Throws Error("<file>: <problem>").
 MadSimObject open_madsim(const std::filesystem::path& root, const LoadOptions& options = {});
@@ -53,6 +59,9 @@ MadSimObject at_load_size(MadSimObject object, std::optional<int> size);
 
 // Decodes a reference or query image as RGB over white, undistorted, at the object's load size.
 Image load_rgb(const MadSimObject& object, const std::filesystem::path& image_path);
+// A query's mask file at its own size, undistorted (nearest) as its image is; empty for a
+// query without a mask.
+Image read_mask(const MadSimObject& object, const QueryImage& query);
 // Binary mask (1 where the file is > 0) at the object's load size, nearest-neighbour resize;
 // all zeros for a query without a mask.
 Image load_mask(const MadSimObject& object, const QueryImage& query);
