@@ -115,6 +115,7 @@ void add_bench_verb(CLI::App& app, const GlobalOptions& global, Action& action) 
   cmd->add_option("--warmup", o->warmup, "untimed queries first (default 2)")->check(CLI::NonNegativeNumber);
   cmd->add_option("--localizer", o->detector.localizer.method, "inprocess (default) or colmap")
       ->check(CLI::IsMember({"inprocess", "colmap"}));
+  add_refine_option(cmd, o->detector.refine);
   cmd->add_option("--weights", o->weights, "CNN weights");
   cmd->add_flag("--warm", o->warm,
                 "time through splatpose::Inspector: the cold start (open the model, first query) beside warm "
@@ -158,12 +159,13 @@ void add_bench_verb(CLI::App& app, const GlobalOptions& global, Action& action) 
         t["localize.matching"].push_back(d.pose.matching_ms);
         t["localize.pnp"].push_back(d.pose.pnp_ms);
         t["localize.refine"].push_back(d.pose.refine_ms);
+        t["localize.photometric"].push_back(d.pose.photometric_ms);
         add_gpu_passes(t, "render.gpu.", d.render_gpu);
         add_gpu_passes(t, "score.gpu.", d.score_gpu);
       }
       json per_query = json::object();
       for (const char* key : {"localize", "render", "score", "total", "localize.features", "localize.retrieval",
-                              "localize.matching", "localize.pnp", "localize.refine"})
+                              "localize.matching", "localize.pnp", "localize.refine", "localize.photometric"})
         per_query[key] = summary(t[key]);
       for (const auto& [key, values] : t)
         if (key.find(".gpu.") != std::string::npos) per_query[key] = summary(values);

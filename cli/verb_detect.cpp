@@ -36,6 +36,7 @@ void add_detect_verb(CLI::App& app, const GlobalOptions& global, Action& action)
       ->check(CLI::PositiveNumber);
   cmd->add_option("--localizer", o->detector.localizer.method, "inprocess (default) or colmap")
       ->check(CLI::IsMember({"inprocess", "colmap"}));
+  add_refine_option(cmd, o->detector.refine);
   cmd->add_option("--top-k", o->detector.localizer.retrieval_top_k, "references retrieved per query")->check(CLI::Range(1, 1000));
   cmd->add_option("--ransac-px", o->detector.localizer.ransac_px, "PnP RANSAC threshold in px")->check(CLI::PositiveNumber);
   cmd->add_option("--weights", o->weights, "CNN weights file (default: mobilenet_v2.safetensors in $SPLATPOSE_WEIGHTS_DIR, the XDG data folder, share/splatpose, or the source tree; see --version)");

@@ -28,6 +28,7 @@ void add_eval_verb(CLI::App& app, const GlobalOptions& global, Action& action) {
   cmd->add_option("--limit-per-type", o->eval.limit_per_type, "only the first N queries of each type")->check(CLI::PositiveNumber);
   cmd->add_option("--localizer", o->eval.detector.localizer.method, "inprocess (default) or colmap")
       ->check(CLI::IsMember({"inprocess", "colmap"}));
+  add_refine_option(cmd, o->eval.detector.refine);
   cmd->add_option("--threshold", o->eval.detector.threshold, "raw anomaly-map threshold; pred_score maps it to 0.5 (default: the model's)")
       ->check(CLI::PositiveNumber);
   cmd->add_option("--poses", o->poses,

@@ -404,6 +404,9 @@ void add_serve_verb(CLI::App& app, const GlobalOptions& global, Action& action) 
   cmd->add_option("--threshold", o->inspector.threshold, "raw anomaly-map threshold (default: the model's)")
       ->check(CLI::PositiveNumber);
   cmd->add_option("--weights", o->weights, "CNN weights file (default: see --version)");
+  cmd->add_option("--refine", o->inspector.refine,
+                  "photometric pose refinement: auto (where PnP fails or keeps few inliers), always or never")
+      ->check(CLI::IsMember({"auto", "always", "never"}));
   cmd->add_option("--listen", o->listen,
                   "serve HTTP on HOST:PORT instead of stdin (port 0: any free one, printed): POST /detect with the "
                   "image's bytes (?id=&name=), GET /health, GET /metrics");

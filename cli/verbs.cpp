@@ -1,6 +1,10 @@
 // The verbs of the command line, in the order of the CLI contract (and of `--help`).
 #include "cli/verbs.hpp"
 
+#include <map>
+
+#include "cli/pipeline/pose_refinement.hpp"
+
 namespace splatpose::cli {
 
 void add_verbs(CLI::App& app, const GlobalOptions& global, Action& action) {
@@ -8,6 +12,18 @@ void add_verbs(CLI::App& app, const GlobalOptions& global, Action& action) {
                         add_detect_verb, add_eval_verb, add_features_verb, add_bench_verb, add_serve_verb,
                         add_inspect_verb})
     add(app, global, action);
+}
+
+CLI::Option* add_refine_option(CLI::App* cmd, pipeline::RefineMode& mode) {
+  static const std::map<std::string, pipeline::RefineMode> modes{{"auto", pipeline::RefineMode::automatic},
+                                                                 {"always", pipeline::RefineMode::always},
+                                                                 {"never", pipeline::RefineMode::never}};
+  return cmd
+      ->add_option("--refine", mode,
+                   "photometric pose refinement through the renderer: auto (where PnP fails or keeps fewer than " +
+                       std::to_string(pipeline::kFewInliers) + " inliers), always or never")
+      ->transform(CLI::CheckedTransformer(modes))
+      ->default_str("auto");
 }
 
 }  // namespace splatpose::cli

@@ -96,6 +96,7 @@ std::vector<Localization> localize_with_colmap(const fs::path& sparse_dir, const
     const std::vector<int> retrieved = retrieve_references(index, global, options.retrieval_top_k);
     top1[q] = retrieved[0];
     out.top_reference = index.references[top1[q]].name;
+    for (int r : retrieved) out.retrieved.push_back(index.references[r].cam_from_world);
     query_id[q] = max_id + 1 + int(q);
     const std::string name = "query/" + std::to_string(q) + ".png";
     db.add_image(query_id[q], name, 1);

@@ -178,6 +178,7 @@ Localization Localizer::localize(const Image& input) const {
     out.retrieval_ms = ms_since(t0);
     const IndexedReference& top1 = m.index.references[top[0]];
     out.top_reference = top1.name;
+    for (int r : top) out.retrieved.push_back(m.index.references[r].cam_from_world);
     auto fallback = [&](const std::string& why) {
       out.status = "fallback";
       out.cam_from_world = top1.cam_from_world;

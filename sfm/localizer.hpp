@@ -30,7 +30,8 @@ struct LocalizerOptions {
 };
 
 struct Localization {
-  std::string status;                // "pnp" | "fallback" | "failed"
+  std::string status;                // "pnp" | "refined" | "fallback" | "failed" ("refined": set by
+                                     // photometric refinement after this, never by the localiser)
   int inliers = 0;
   Pose cam_from_world;               // OpenCV axes (valid unless failed)
   std::string message;               // why fallback/failed, empty otherwise
@@ -39,6 +40,8 @@ struct Localization {
   // Beyond the contract:
   int correspondences = 0;           // 2D-3D candidates given to RANSAC
   std::string top_reference;         // name of the top-1 retrieved reference
+  std::vector<Pose> retrieved;       // the retrieved references' poses, most similar first
+  double photometric_ms = 0;         // photometric refinement, where it ran (not here: pose/refiner.hpp)
 };
 
 struct ReferenceIndex;

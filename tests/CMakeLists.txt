@@ -27,6 +27,7 @@ set(test_modules
     metrics           splatpose_metrics
     metrics_report    splatpose_metrics,splatpose_dataset
     pipeline          splatpose_pipeline,PkgConfig::HTTPLIB
+    pose              splatpose_pose
     primitives        splatpose_primitives
     render            splatpose_render
     render_backward   splatpose_render

@@ -63,11 +63,14 @@ set(env "${CMAKE_COMMAND}" -E env --unset=SPLATPOSE_WEIGHTS_DIR "XDG_DATA_HOME=$
 run(${env} "${PREFIX}/bin/splatpose" --quiet synth --out "${work}/obj" --preset tiny --queries 1 --seed 2)
 run(${env} "${PREFIX}/bin/splatpose" --quiet train --data "${work}/obj" --out "${work}/model" --iterations 30)
 set(image "${work}/obj/test/Burrs/0.png")
-run(${env} "${PREFIX}/bin/splatpose" --quiet detect --model "${work}/model" --images "${image}" --out "${work}/detect")
+# Poses unrefined on both sides, so the scores repeat bit for bit (refined poses do not:
+# the device sums their gradients in no fixed order).
+run(${env} "${PREFIX}/bin/splatpose" --quiet detect --model "${work}/model" --images "${image}" --out "${work}/detect"
+    --refine never)
 file(READ "${work}/detect/results.json" results)
 string(JSON cli_score GET "${results}" images 0 pred_score)
 foreach(consumer "${work}/build/consumer" "${work}/consumer-pc")
-  run(${env} "${consumer}" "${work}/model" "${image}")
+  run(${env} "${consumer}" --refine never "${work}/model" "${image}")
   string(REGEX MATCH "\n({[^\n]*})" line "${out}")
   string(JSON lib_score GET "${CMAKE_MATCH_1}" pred_score)
   if(NOT lib_score STREQUAL cli_score)

@@ -46,6 +46,22 @@ nlohmann::json read_json(const fs::path& p) {
 }
 
 // One JSON value per line (serve's output).
+// Two scorings of one image (results.json or serve entries) agree exactly, except where
+// its pose was refined photometrically: the device sums the refinement's gradients with
+// atomics in no fixed order, so a refined pose, and the score at it, repeats only to about
+// 1e-6 relative on this model (more where the loss is flat along some direction).
+void expect_same_score(const nlohmann::json& a, const nlohmann::json& b, const std::string& what) {
+  const bool refined = a["pose"]["status"] == "refined" || b["pose"]["status"] == "refined";
+  for (const char* key : {"pred_score", "raw_score"}) {
+    if (refined)
+      EXPECT_NEAR(a[key].get<double>(), b[key].get<double>(), 1e-3 * std::max(1.0, std::abs(b[key].get<double>())))
+          << key << ", " << what;
+    else
+      EXPECT_EQ(a[key], b[key]) << key << ", " << what << ": " << a.dump() << " vs " << b.dump();
+  }
+  EXPECT_EQ(a["pred_label"], b["pred_label"]) << what;
+}
+
 std::vector<nlohmann::json> read_json_lines(const fs::path& p) {
   std::vector<nlohmann::json> out;
   std::ifstream in(p);
@@ -268,7 +284,14 @@ TEST_F(Pipeline, EvalMetricsAgreeWithScoresCsv) {
   EXPECT_EQ(m["num_images"].get<int>(), 16);
   for (const char* type : {"Burrs", "Missing", "Stains"}) EXPECT_TRUE(m["per_type"].contains(type)) << type;
   const auto& loc = m["localization"];
-  EXPECT_EQ(loc["pnp"].get<int>() + loc["fallback"].get<int>() + loc["failed"].get<int>(), 16);
+  EXPECT_EQ(loc["pnp"].get<int>() + loc["refined"].get<int>() + loc["fallback"].get<int>() + loc["failed"].get<int>(),
+            16);
+  // synth wrote the queries' true poses: eval says how close localisation came.
+  ASSERT_TRUE(loc.contains("accuracy")) << loc.dump();
+  EXPECT_EQ(loc["accuracy"]["queries"].get<int>(), 16);
+  EXPECT_GE(loc["accuracy"]["within_2deg_2pct"].get<double>(), 0.0);
+  EXPECT_LE(loc["accuracy"]["within_2deg_2pct"].get<double>(), 1.0);
+  EXPECT_GE(loc["accuracy"]["median_rotation_deg"].get<double>(), 0.0);
 
   // pred_score is the raw score rescaled so that the model's threshold is 0.5; the maps eval
   // writes are in the same units, unclamped; pred_label is raw >= threshold.
@@ -397,6 +420,66 @@ TEST_F(Pipeline, EvalAtGivenPosesSkipsLocalisation) {
 
 // COLMAP's registration reads the SfM database train left in MODEL/sparse: the
 // localize, detect and eval verbs with --localizer colmap on a model made by train.
+// Where feature matching cannot place a query (this small model's SfM has few points, so
+// most queries fall back to a reference's pose), localize refines photometrically by
+// default: those poses come much closer to the truth than the references' poses they
+// started from; with --refine never they stay put.
+TEST_F(Pipeline, LocalizeRefinesWhatFeatureMatchingCannotPlace) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  const fs::path out = *root_ / "refine";
+  fs::remove_all(out);
+  fs::create_directories(out);
+  const fs::path test = obj() / "test";
+  auto r = run_cli({"localize", "--model", model().string(), "--images", test.string(), "--out",
+                    (out / "auto.json").string()}, 600);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  r = run_cli({"localize", "--model", model().string(), "--images", test.string(), "--out",
+               (out / "never.json").string(), "--refine", "never"}, 300);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const std::map<std::string, Pose> truth = pipeline::load_given_poses(obj() / "ground_truth" / "query_poses.json");
+  const auto refined = read_json(out / "auto.json")["images"], plain = read_json(out / "never.json")["images"];
+  ASSERT_EQ(refined.size(), 16u);
+  ASSERT_EQ(plain.size(), 16u);
+  auto pose_of = [](const nlohmann::json& im) {
+    Eigen::Matrix4d c2w;
+    for (int i = 0; i < 4; ++i)
+      for (int j = 0; j < 4; ++j) c2w(i, j) = im["transform_matrix"][i][j].get<double>();
+    return pose_from_blender_c2w(c2w);
+  };
+  std::vector<double> before, after;
+  for (std::size_t i = 0; i < 16; ++i) {
+    const std::string name = plain[i]["name"].get<std::string>();
+    ASSERT_EQ(refined[i]["name"].get<std::string>(), name);
+    EXPECT_NE(plain[i]["status"].get<std::string>(), "refined") << name;
+    const Pose& t = truth.at(fs::path(name).lexically_relative(obj()).generic_string());
+    const std::string status = refined[i]["status"].get<std::string>();
+    if (plain[i]["status"].get<std::string>() == "pnp" && status == "pnp") {
+      EXPECT_EQ(pose_of(refined[i]).t, pose_of(plain[i]).t) << name << ": PnP's pose was refined without need";
+    }
+    if (plain[i]["status"].get<std::string>() != "fallback") continue;
+    EXPECT_EQ(status, "refined") << refined[i].dump();
+    before.push_back(rotation_error_deg(pose_of(plain[i]), t));
+    after.push_back(rotation_error_deg(pose_of(refined[i]), t));
+  }
+  ASSERT_GE(before.size(), 4u) << "the model's SfM places most queries: this test needs fallbacks";
+  std::sort(before.begin(), before.end());
+  std::sort(after.begin(), after.end());
+  EXPECT_LT(after[after.size() / 2], 0.25 * before[before.size() / 2])
+      << "median rotation error " << before[before.size() / 2] << " deg at the references' poses";
+
+  r = run_cli({"localize", "--model", model().string(), "--images", test.string(), "--out",
+               (out / "bad.json").string(), "--refine", "sometimes"});
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("--refine"), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(out / "bad.json"));
+  // A bare sparse folder has no 3DGS model to refine with.
+  r = run_cli({"localize", "--model", (model() / "sparse").string(), "--images", test.string(), "--out",
+               (out / "bare.json").string(), "--refine", "always"});
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+  EXPECT_NE(r.output.find("point_cloud.ply"), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(out / "bare.json"));
+}
+
 TEST_F(Pipeline, ColmapLocalizerWorksOnATrainedModel) {
   ASSERT_EQ(train_->exit_code, 0) << train_->output;
   // Every connection to the database was closed before the model moved into place: its
@@ -418,8 +501,9 @@ TEST_F(Pipeline, ColmapLocalizerWorksOnATrainedModel) {
   r = run_cli({"detect", "--model", model().string(), "--images", q0, q1, "--out", (out / "detect").string(),
                "--localizer", "colmap"}, 300);
   ASSERT_EQ(r.exit_code, 0) << r.output;
+  // COLMAP's own registrations, as they are: refinement would take over the ones with few inliers.
   r = run_cli({"eval", "--data", obj().string(), "--model", model().string(), "--out", (out / "eval").string(),
-               "--localizer", "colmap", "--limit-per-type", "1"}, 600);
+               "--localizer", "colmap", "--limit-per-type", "1", "--refine", "never"}, 600);
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const auto m = read_json(out / "eval" / "metrics.json");
   EXPECT_GT(m["localization"]["pnp"].get<int>(), 0) << m.dump();
@@ -584,9 +668,11 @@ TEST_F(Pipeline, DetectWritesResultsAndSurvivesBadImages) {
     EXPECT_EQ(j["pose"]["status"], "failed") << name;
     EXPECT_NE(j["error"].get<std::string>().find(name), std::string::npos) << j.dump();
   }
-  // An unrelated image has no 2D-3D matches: it falls back to the top-1 reference pose
+  // An unrelated image has no 2D-3D matches: it falls back to the top-1 reference pose,
+  // which photometric refinement may move to one that matches the noise a little better
   // (how high it scores depends on the model's quality, which this short run does not reach).
-  EXPECT_EQ(by_name["noise.png"]["pose"]["status"], "fallback");
+  const std::string noise_status = by_name["noise.png"]["pose"]["status"];
+  EXPECT_TRUE(noise_status == "fallback" || noise_status == "refined") << by_name["noise.png"].dump();
 }
 
 // anomalib's convention: the threshold maps to 0.5, and detect and eval give one image one
@@ -627,11 +713,13 @@ TEST_F(Pipeline, DetectAndEvalGiveAnImageTheSamePredScore) {
   for (const auto& j : res["images"]) {
     anomalous += j["pred_label"].get<bool>();
     if (j["raw_score"].get<double>() > highest_raw) highest_raw = j["raw_score"], highest = j["name"];
+    const bool refined = j["pose"]["status"] == "refined";  // see expect_same_score
     const auto it = eval_scores.find("test/" + j["name"].get<std::string>());
     if (it == eval_scores.end()) continue;
     ++compared;
-    EXPECT_NEAR(j["raw_score"].get<double>(), it->second.second, 1e-6 * std::max(1.0, it->second.second)) << it->first;
-    EXPECT_NEAR(j["pred_score"].get<double>(), it->second.first, 1e-7) << it->first;
+    const double tolerance = refined ? 1e-3 : 1e-6;
+    EXPECT_NEAR(j["raw_score"].get<double>(), it->second.second, tolerance * std::max(1.0, it->second.second)) << it->first;
+    EXPECT_NEAR(j["pred_score"].get<double>(), it->second.first, refined ? 1e-3 : 1e-7) << it->first;
   }
   EXPECT_EQ(compared, 4);
   EXPECT_EQ(summary["anomalous"].get<int>(), anomalous);
@@ -646,20 +734,26 @@ TEST_F(Pipeline, DetectAndEvalGiveAnImageTheSamePredScore) {
   ASSERT_NE(first_row, std::string::npos);
   EXPECT_EQ(html.substr(first_row + 8, highest.size() + 5), highest + "</td>") << "the highest-scored image first";
 
+  // The threshold arithmetic needs a score that repeats exactly: the image at its pose
+  // unrefined (see expect_same_score).
   const fs::path one = obj() / "test" / highest;
+  r = run_cli({"detect", "--model", model().string(), "--images", one.string(), "--out", (out / "base").string(),
+               "--refine", "never", "--quiet"}, 300);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const double base_raw = read_json(out / "base" / "results.json")["images"][0]["raw_score"].get<double>();
   char threshold[64];
-  std::snprintf(threshold, sizeof threshold, "%.17g", highest_raw);
+  std::snprintf(threshold, sizeof threshold, "%.17g", base_raw);
   r = run_cli({"detect", "--model", model().string(), "--images", one.string(), "--out", (out / "at").string(),
-               "--threshold", threshold, "--fail-on-anomaly", "--quiet"}, 300);
+               "--threshold", threshold, "--fail-on-anomaly", "--quiet", "--refine", "never"}, 300);
   EXPECT_EQ(r.exit_code, 3) << r.output;
   const auto at = read_json(out / "at" / "results.json")["images"][0];
   EXPECT_NEAR(at["pred_score"].get<double>(), 0.5, 1e-12) << at.dump();
   EXPECT_TRUE(at["pred_label"].get<bool>()) << at.dump();
-  EXPECT_DOUBLE_EQ(read_json(out / "at" / "results.json")["score_normalization"]["span"].get<double>(),
-                   2.0 * highest_raw)
+  EXPECT_DOUBLE_EQ(read_json(out / "at" / "results.json")["score_normalization"]["span"].get<double>(), 2.0 * base_raw)
       << "a --threshold gets the span train gives its own";
   r = run_cli({"detect", "--model", model().string(), "--images", one.string(), "--out", (out / "above").string(),
-               "--threshold", std::to_string(highest_raw * 4 + 1), "--fail-on-anomaly", "--quiet"}, 300);
+               "--threshold", std::to_string(base_raw * 4 + 1), "--fail-on-anomaly", "--quiet", "--refine", "never"},
+              300);
   EXPECT_EQ(r.exit_code, 0) << r.output;
   EXPECT_FALSE(read_json(out / "above" / "results.json")["images"][0]["pred_label"].get<bool>());
 }
@@ -716,7 +810,7 @@ TEST_F(Pipeline, ServeAnswersLikeDetectAndSurvivesBadRequests) {
   EXPECT_NE(lines[3]["error"].get<std::string>().find("missing.png"), std::string::npos) << lines[3].dump();
   EXPECT_NE(lines[4]["error"].get<std::string>().find("corrupt.png"), std::string::npos) << lines[4].dump();
   EXPECT_EQ(lines[5]["name"], "Burrs/2.png");
-  EXPECT_EQ(lines[6]["raw_score"], lines[0]["raw_score"]) << "the image inline, as base64, scores as its file";
+  expect_same_score(lines[6], lines[0], "the image inline, as base64, scores as its file");
   EXPECT_NE(lines[7]["error"].get<std::string>().find("is not base64"), std::string::npos) << lines[7].dump();
 
   auto r = run_cli({"--quiet", "detect", "--model", model().string(), "--images", good.string(), burr.string(), "--out",
@@ -724,8 +818,7 @@ TEST_F(Pipeline, ServeAnswersLikeDetectAndSurvivesBadRequests) {
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const auto res = read_json(dir / "detect" / "results.json");
   for (const auto& [served, detected] : {std::pair(lines[0], res["images"][0]), std::pair(lines[5], res["images"][1])})
-    for (const char* key : {"pred_score", "raw_score", "pred_label"})
-      EXPECT_EQ(served[key], detected[key]) << key << ": " << served.dump() << " vs " << detected.dump();
+    expect_same_score(served, detected, "served and detected");
 
   // Two models: a request names one by its folder; without a name it is refused.
   fs::copy(model(), dir / "second", fs::copy_options::recursive);
@@ -741,7 +834,7 @@ TEST_F(Pipeline, ServeAnswersLikeDetectAndSurvivesBadRequests) {
   ASSERT_EQ(std::system(two.c_str()), 0) << read_text_file(dir / "two.out");
   std::vector<nlohmann::json> answers = read_json_lines(dir / "two.out");
   ASSERT_EQ(answers.size(), 3u);
-  EXPECT_EQ(answers[0]["raw_score"], lines[0]["raw_score"]) << "the copy scores as the model";
+  expect_same_score(answers[0], lines[0], "the copy scores as the model");
   EXPECT_NE(answers[1]["error"].get<std::string>().find("holds 2 models"), std::string::npos) << answers[1].dump();
   EXPECT_NE(answers[2]["error"].get<std::string>().find("no model named 'third' (models: model, second)"),
             std::string::npos)
@@ -863,7 +956,7 @@ TEST_F(Pipeline, ServeOverHttpOnLocalhost) {
                           (dir / "detect").string()}, 300);
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const auto detected = read_json(dir / "detect" / "results.json")["images"][0];
-  for (const char* key : {"pred_score", "raw_score", "pred_label"}) EXPECT_EQ(served[key], detected[key]) << key;
+  expect_same_score(served, detected, "served over HTTP and detected");
 }
 
 // Localising the next query while the current one is scored gives the same results.
@@ -885,7 +978,10 @@ TEST_F(Pipeline, OverlappedLocalisationGivesTheSameResults) {
   for (std::size_t i = 0; i < paths.size(); ++i) {
     ASSERT_TRUE(runs[0][i].scored && runs[1][i].scored) << names[i];
     EXPECT_EQ(runs[0][i].pose.status, runs[1][i].pose.status) << names[i];
-    EXPECT_EQ(runs[0][i].map.score, runs[1][i].map.score) << names[i];
+    if (runs[0][i].pose.status == "refined")  // see expect_same_score
+      EXPECT_NEAR(runs[0][i].map.score, runs[1][i].map.score, 1e-3 * runs[1][i].map.score) << names[i];
+    else
+      EXPECT_EQ(runs[0][i].map.score, runs[1][i].map.score) << names[i];
   }
 }
 

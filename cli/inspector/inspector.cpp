@@ -5,6 +5,7 @@
 
 #include "cli/pipeline/detector.hpp"
 #include "cli/pipeline/results_json.hpp"
+#include "engine/core/error.hpp"
 #include "engine/core/json_text.hpp"
 #include "engine/vk/context.hpp"
 
@@ -33,6 +34,9 @@ struct Inspector::Impl {
     pipeline::DetectorOptions d;
     d.weights = o.weights;
     d.threshold = o.threshold;
+    const auto mode = pipeline::parse_refine_mode(o.refine);
+    if (!mode) throw splatpose::Error("InspectorOptions::refine is '" + o.refine + "' (auto, always or never)");
+    d.refine = *mode;
     return d;
   }
 

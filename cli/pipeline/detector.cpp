@@ -30,6 +30,7 @@ struct Detector::Stages {
   render::DeviceModel model;
   render::Renderer renderer;
   scoring::Scorer scorer;
+  std::optional<pose::PoseRefiner> refiner;  // absent with RefineMode::never
 };
 
 std::map<std::string, Pose> load_given_poses(const fs::path& transforms_json) {
@@ -87,7 +88,9 @@ Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const Mod
     stage_options.weights = weights_path_;
   }
   stages_ = std::make_unique<Stages>(ctx, model_dir, info_, stage_options);
-  stages_->model.upload(splat::read_ply(point_cloud_path(model_dir)));
+  const splat::GaussianModel gaussians = splat::read_ply(point_cloud_path(model_dir));
+  stages_->model.upload(gaussians);
+  if (options.refine != RefineMode::never) stages_->refiner.emplace(ctx, gaussians);
 }
 
 Detector::~Detector() = default;
@@ -193,10 +196,15 @@ std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, con
       std::tie(d.pose, d.localize_ms) = overlap ? next.get() : localize(readable[k]);
       if (overlap && k + 1 < readable.size()) next = std::async(std::launch::async, localize, readable[k + 1]);
     }
+    const double matched_ms = d.localize_ms;
     const auto t1 = Clock::now();
-    d.query = at_size(d.query, info_.camera);  // render and score at the 3DGS model's size
+    d.query = at_size(d.query, info_.camera);  // refine, render and score at the 3DGS model's size
+    if (!against && stages_->refiner && wants_refinement(d.pose, options_.refine)) {
+      refine_localization(d.pose, *stages_->refiner, stages_->renderer, stages_->model, info_.camera, d.query);
+      d.localize_ms += d.pose.photometric_ms;  // part of localisation, on the device
+    }
     render_and_score(d);
-    d.total_ms += d.localize_ms + ms_since(t1);
+    d.total_ms += matched_ms + ms_since(t1);
     spdlog::debug("{}: {} ({} inliers), score {:.4g}, {:.0f} ms", d.name, d.pose.status, d.pose.inliers,
                   d.scored ? d.map.score : NAN, d.total_ms);
     if (options_.on_progress) options_.on_progress(++done, readable.size());

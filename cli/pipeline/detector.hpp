@@ -13,6 +13,7 @@
 #include "engine/vk/commands.hpp"
 #include "engine/vk/context.hpp"
 #include "cli/pipeline/model_dir.hpp"
+#include "cli/pipeline/pose_refinement.hpp"
 #include "cli/pipeline/verdict.hpp"
 #include "scoring/anomaly_map.hpp"
 #include "sfm/localizer.hpp"
@@ -21,6 +22,9 @@ namespace splatpose::pipeline {
 
 struct DetectorOptions {
   sfm::LocalizerOptions localizer;     // method "inprocess" (default) or "colmap"
+  // Photometric refinement of the localised pose before the render (pose_refinement.hpp);
+  // not for given poses or --against.
+  RefineMode refine = RefineMode::automatic;
   std::filesystem::path weights;       // CNN weights (empty: the default file)
   std::optional<double> threshold;     // overrides model.json's
   // Score at these poses instead of localising (status "given"), by query name; a name

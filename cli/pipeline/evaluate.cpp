@@ -107,6 +107,32 @@ SubsetMetrics metrics_of(const std::vector<Scored>& all, const metrics::MapSet& 
   return m;
 }
 
+// How close the poses came to the true ones of OBJ/ground_truth/query_poses.json (synth
+// writes it): the share within 2 deg and 2 % of the camera's distance from the origin
+// (a query without a pose, or without a true one, counts as a miss), and the medians.
+json pose_accuracy(const std::vector<Detection>& detections, const std::map<std::string, Pose>& truth) {
+  std::vector<double> rot, centre;
+  int within = 0;
+  for (const Detection& d : detections) {
+    const auto it = truth.find(d.name);
+    if (it == truth.end() || d.pose.status == "failed") continue;
+    const double r = rotation_error_deg(d.pose.cam_from_world, it->second);
+    const double c = 100 * (d.pose.cam_from_world.center() - it->second.center()).norm() / it->second.center().norm();
+    rot.push_back(r);
+    centre.push_back(c);
+    within += r <= 2 && c <= 2;
+  }
+  auto median = [](std::vector<double> v) {
+    if (v.empty()) return json(nullptr);
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return json(v[v.size() / 2]);
+  };
+  return {{"queries", detections.size()},
+          {"within_2deg_2pct", detections.empty() ? 0.0 : double(within) / double(detections.size())},
+          {"median_rotation_deg", median(rot)},
+          {"median_centre_pct", median(centre)}};
+}
+
 }  // namespace
 
 EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options) {
@@ -143,7 +169,7 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
   metrics::MapSet set;
   set.width = set.height = kMapSize;
   std::vector<Scored> scored;
-  std::map<std::string, int> status_count{{"pnp", 0}, {"fallback", 0}, {"failed", 0}};
+  std::map<std::string, int> status_count{{"pnp", 0}, {"refined", 0}, {"fallback", 0}, {"failed", 0}};
   std::vector<double> t_loc, t_render, t_score, t_total;
   for (std::size_t i = 0; i < detections.size(); ++i) {
     Detection& d = detections[i];
@@ -226,8 +252,18 @@ EvalSummary evaluate_object(const gpu::Context& ctx, const EvalOptions& options)
   j["per_type"] = pt;
   j["timing_ms"] = {{"localize", mean_of(t_loc)}, {"render", mean_of(t_render)}, {"score", mean_of(t_score)},
                     {"total", mean_of(t_total)}};
-  j["localization"] = {{"pnp", status_count["pnp"]}, {"fallback", status_count["fallback"]}, {"failed", status_count["failed"]}};
+  j["localization"] = {{"pnp", status_count["pnp"]},
+                       {"refined", status_count["refined"]},
+                       {"fallback", status_count["fallback"]},
+                       {"failed", status_count["failed"]}};
   if (status_count["given"] > 0) j["localization"]["given"] = status_count["given"];
+  const fs::path truth_poses = options.data / "ground_truth" / "query_poses.json";
+  if (status_count["given"] == 0 && fs::is_regular_file(truth_poses)) {
+    const json accuracy = pose_accuracy(detections, load_given_poses(truth_poses));
+    j["localization"]["accuracy"] = accuracy;
+    spdlog::info("eval: {:.0f} % of the queries localised within 2 deg / 2 % of their true poses ({})",
+                 100 * accuracy["within_2deg_2pct"].get<double>(), truth_poses.string());
+  }
   j["not_scored"] = int(detections.size()) - summary.num_images;
   j["threshold"] = scale ? json(scale->threshold) : json(nullptr);
   if (scale) {

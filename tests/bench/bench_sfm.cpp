@@ -159,6 +159,10 @@ int main(int argc, char** argv) {
                 " + refinement %.2f (medians); %.0f correspondences, %.0f inliers (medians)\n",
                 median(ms), pct(ms, 0.9), median(fe), median(re), median(ma), median(pn), median(rf), median(corr),
                 median(inl));
+    const auto below = [&](double n) { return std::count_if(inl.begin(), inl.end(), [n](double v) { return v < n; }); };
+    std::printf("inprocess inliers: p5 %.0f, p10 %.0f; %td queries below 30, %td below 40 (photometric refinement's"
+                " trigger in detect)\n",
+                pct(inl, 0.05), pct(inl, 0.1), below(30), below(40));
 
     if (colmap_path) {
       const auto t0 = std::chrono::steady_clock::now();

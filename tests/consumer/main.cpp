@@ -1,17 +1,25 @@
-// consumer MODEL [IMAGE...]: one results.json entry per image, through splatpose::Inspector.
+// consumer [--refine MODE] MODEL [IMAGE...]: one results.json entry per image, through
+// splatpose::Inspector.
 #include <splatpose/inspector.hpp>
 
 #include <iostream>
+#include <string>
 
 int main(int argc, char** argv) {
-  if (argc < 2) {
-    std::cerr << "usage: consumer MODEL [IMAGE...]\n";
+  splatpose::InspectorOptions options;
+  int first = 1;
+  if (argc > 2 && std::string(argv[1]) == "--refine") {
+    options.refine = argv[2];
+    first = 3;
+  }
+  if (argc <= first) {
+    std::cerr << "usage: consumer [--refine MODE] MODEL [IMAGE...]\n";
     return 2;
   }
   try {
-    splatpose::Inspector inspector(argv[1]);
+    splatpose::Inspector inspector(argv[first], options);
     std::cout << "splatpose " << splatpose::Inspector::version() << "\n";
-    for (int i = 2; i < argc; ++i) std::cout << inspector.detect(argv[i]).json << "\n";
+    for (int i = first + 1; i < argc; ++i) std::cout << inspector.detect(argv[i]).json << "\n";
   } catch (const std::exception& e) {
     std::cout << "error: " << e.what() << "\n";
     return 1;

@@ -32,6 +32,10 @@ struct InspectorOptions {
   // Where detect() writes the per-image files (maps/, masks/, heatmaps/, overlays/,
   // panels/, renders/, as the detect verb does); empty: no files.
   std::filesystem::path out_dir;
+  // Photometric pose refinement, as detect's --refine: "auto" (where feature matching
+  // fails or keeps few inliers), "always" or "never". Refined poses are not bit-for-bit
+  // repeatable (the device sums gradients in no fixed order); "never" is.
+  std::string refine = "auto";
 };
 
 struct Inspection {
@@ -41,7 +45,7 @@ struct Inspection {
   double raw_score = 0;               // the anomaly map's maximum
   std::optional<double> pred_score;   // 0..1, the threshold at 0.5; absent without a threshold
   std::optional<bool> pred_label;     // raw_score >= threshold
-  std::string pose_status;            // "pnp", "fallback" or "failed"
+  std::string pose_status;            // "pnp", "refined", "fallback" or "failed"
   std::array<double, 16> cam_from_world{};  // row-major 4x4, OpenCV/COLMAP axes
   int map_width = 0, map_height = 0;
   std::vector<float> anomaly_map;     // row-major; pred_score units (0.5 = threshold) or raw without one

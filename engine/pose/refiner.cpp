@@ -1,0 +1,155 @@
+#include "engine/pose/refiner.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "engine/core/error.hpp"
+#include "engine/core/stopwatch.hpp"
+
+namespace splatpose::pose {
+
+PoseRefiner::PoseRefiner(const gpu::Context& ctx, const splat::GaussianModel& model, const RefineOptions& options)
+    : ctx_(&ctx),
+      options_(options),
+      positions_(model.positions),
+      rotations_(model.rotations),
+      centre_(object_centre(model.positions)),
+      backward_(ctx),
+      grads_(ctx),
+      loss_(ctx, options.lambda_dssim),
+      cmd_(ctx),
+      target_(ctx, "pose refinement target"),
+      grad_color_(ctx, "pose refinement d loss / d colour") {
+}
+
+std::vector<std::pair<int, int>> pyramid_levels(const Intrinsics& camera, const RefineOptions& options) {
+  int w = camera.width, h = camera.height;
+  while (std::max(w, h) > options.max_side && std::min(w, h) / 2 >= options.coarse_side) w /= 2, h /= 2;
+  std::vector<std::pair<int, int>> out{{w, h}};
+  while (std::min(w, h) / 2 >= options.coarse_side) {
+    w /= 2, h /= 2;
+    out.emplace_back(w, h);
+  }
+  std::reverse(out.begin(), out.end());
+  return out;
+}
+
+double PoseRefiner::evaluate(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
+                             const Image& query, const Pose& pose, Vector6d* gradient) {
+  if (model.size() != positions_.size() / 3)
+    throw Error("pose refinement: the device model has " + std::to_string(model.size()) + " Gaussians, the host copy " +
+                std::to_string(positions_.size() / 3));
+  const Image target = query.width == camera.width && query.height == camera.height
+                           ? query
+                           : resize_image(query, camera.width, camera.height);
+  const std::size_t bytes = std::size_t(camera.width) * camera.height * 3 * sizeof(float);
+  const gpu::Buffer& target_buffer = target_.at_least(bytes);
+  const gpu::Buffer& grad_color = grad_color_.at_least(bytes);
+  target_buffer.upload(target.pixels);
+  renderer.forward(model, camera, pose);
+  loss_.record(cmd_, renderer.color_buffer(), target_buffer, camera.width, camera.height, grad_color);
+  if (gradient) backward_.record(cmd_, renderer, model, grad_color, grads_);
+  cmd_.submit_and_wait();
+  const double loss = loss_.read_values().loss;
+  if (gradient) {
+    const std::size_t n = model.size();
+    const auto gp = grads_.buffer(render::DeviceModel::kPositions).download<float>(3 * n);
+    const auto gq = grads_.buffer(render::DeviceModel::kRotations).download<float>(4 * n);
+    *gradient = twist_gradient(pose, object_frame(pose, centre_), positions_, rotations_, gp, gq);
+  }
+  return loss;
+}
+
+namespace {
+
+// Adam on the 6 step coordinates; each step is taken from the current pose (the moments
+// carry over as in iNeRF: the tangent spaces of nearby poses nearly agree).
+struct PoseAdam {
+  Vector6d m = Vector6d::Zero(), v = Vector6d::Zero();
+  int t = 0;
+  Vector6d step(const Vector6d& g, const Vector6d& lr) {
+    constexpr double b1 = 0.9, b2 = 0.999, eps = 1e-12;
+    ++t;
+    m = b1 * m + (1 - b1) * g;
+    v = b2 * v + (1 - b2) * g.cwiseProduct(g);
+    const double c1 = 1 - std::pow(b1, t), c2 = 1 - std::pow(b2, t);
+    Vector6d out;
+    for (int i = 0; i < 6; ++i) out[i] = -lr[i] * (m[i] / c1) / (std::sqrt(v[i] / c2) + eps);
+    return out;
+  }
+};
+
+}  // namespace
+
+Refinement PoseRefiner::refine(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
+                               const Image& query, const std::vector<Pose>& starts) {
+  if (starts.empty()) throw Error("pose refinement: no start pose");
+  const auto t0 = Clock::now();
+  const auto sizes = pyramid_levels(camera, options_);
+  Refinement r;
+
+  struct Descent {
+    Pose pose, best;
+    double best_loss = std::numeric_limits<double>::infinity();
+    PoseAdam adam;
+  };
+  // `count` steps of `d` at pyramid level `level`, keeping the lowest-loss pose seen.
+  auto descend = [&](Descent& d, std::size_t level, const Image& target, const Intrinsics& cam, int count) {
+    const double scale = std::ldexp(1.0, -int(level));
+    for (int i = 0, stale = 0; i < count && stale < options_.patience; ++i) {
+      Vector6d g;
+      const double loss = evaluate(renderer, model, cam, target, d.pose, &g);
+      ++r.iterations;
+      if (loss < d.best_loss * (1 - 1e-4)) stale = 0; else ++stale;
+      if (loss < d.best_loss) d.best_loss = loss, d.best = d.pose;
+      const double decay = std::pow(0.2, double(i) / std::max(1, count - 1));
+      Vector6d lr;
+      lr << Eigen::Vector3d::Constant(options_.rotation_step * scale * decay),
+          Eigen::Vector3d::Constant(options_.translation_step * scale * decay);
+      d.pose = apply_twist(d.pose, object_frame(d.pose, centre_), d.adam.step(g, lr));
+    }
+  };
+  auto level_view = [&](std::size_t level) {
+    const auto [w, h] = sizes[level];
+    return std::pair{camera.scaled_to(w, h), resize_image(query, w, h)};
+  };
+
+  // The starts race at the coarsest level; the lowest loss goes on.
+  std::size_t chosen = 0;
+  Descent best;
+  {
+    const auto [cam, target] = level_view(0);
+    for (std::size_t s = 0; s < starts.size(); ++s) {
+      Descent d;
+      d.pose = d.best = starts[s];
+      descend(d, 0, target, cam, starts.size() > 1 ? options_.start_iterations : 0);
+      if (s == 0 || d.best_loss < best.best_loss) best = d, chosen = s;
+    }
+    best.pose = best.best;
+    best.best_loss = std::numeric_limits<double>::infinity();
+    descend(best, 0, target, cam, options_.iterations);
+  }
+  for (std::size_t level = 1; level < sizes.size(); ++level) {
+    const auto [cam, target] = level_view(level);
+    best.pose = best.best;
+    best.best_loss = std::numeric_limits<double>::infinity();
+    best.adam = {};  // the gradient's scale changes with the image size
+    descend(best, level, target, cam, options_.iterations);
+  }
+
+  // Judged at the finest level against the first start: the result must earn its place.
+  const auto [cam, target] = level_view(sizes.size() - 1);
+  r.width = cam.width;
+  r.height = cam.height;
+  r.initial_loss = evaluate(renderer, model, cam, target, starts[0]);
+  r.loss = evaluate(renderer, model, cam, target, best.best);
+  r.improved = r.loss < r.initial_loss;
+  r.cam_from_world = r.improved ? best.best : starts[0];
+  if (!r.improved) r.loss = r.initial_loss;
+  r.start = r.improved ? chosen : 0;
+  r.ms = ms_since(t0);
+  return r;
+}
+
+}  // namespace splatpose::pose

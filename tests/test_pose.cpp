@@ -1,0 +1,186 @@
+// Photometric pose refinement (engine/pose/): the step's algebra, the camera gradient
+// against central finite differences of the device loss, and recovery of known poses.
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <cmath>
+
+#include "engine/core/rng.hpp"
+#include "engine/pose/object_twist.hpp"
+#include "engine/pose/refiner.hpp"
+#include "engine/render/renderer.hpp"
+#include "engine/splat/model.hpp"
+#include "testkit/testkit.hpp"
+
+using namespace splatpose;
+
+namespace {
+
+class Pose6 : public testkit::DeviceTest {};
+
+// A camera 3 units from the origin looking at it from the direction `from`.
+Pose looking_at_origin(const Eigen::Vector3d& from) {
+  const Eigen::Vector3d z = -from.normalized();
+  const Eigen::Vector3d x = z.cross(Eigen::Vector3d::UnitY()).normalized();
+  const Eigen::Vector3d y = z.cross(x);
+  Pose p;
+  p.R.row(0) = x.transpose();
+  p.R.row(1) = y.transpose();
+  p.R.row(2) = z.transpose();
+  p.t = -p.R * (3.0 * from.normalized());
+  return p;
+}
+
+// A cloud of coloured Gaussians around the origin (the random renderer scene, placed in
+// front of a camera looking at the origin): an object to orbit.
+splat::GaussianModel object(std::uint64_t seed, int sh_degree) {
+  splat::RandomSceneOptions o;
+  o.camera = looking_at_origin({0, 0, 1});
+  o.depth_min = 2.3;
+  o.depth_max = 3.7;
+  o.tan_half_x = o.tan_half_y = 0.22;
+  o.log_scale_mean = -2.6;
+  return splat::random_scene(seed, 400, sh_degree, o);
+}
+
+Pose orbit(const Pose& p, const Eigen::Vector3d& axis, double degrees, const Eigen::Vector3d& shift) {
+  pose::ObjectFrame f;
+  f.scale = 3;
+  pose::Vector6d xi;
+  xi << axis.normalized() * degrees * M_PI / 180, shift;
+  return pose::apply_twist(p, f, xi);
+}
+
+double centre_error_pct(const Pose& a, const Pose& b) {
+  return 100 * (a.center() - b.center()).norm() / b.center().norm();
+}
+
+}  // namespace
+
+TEST(ObjectTwist, RotatesAboutTheCentreAndTranslatesInItsUnit) {
+  const Pose p = looking_at_origin({0.3, 0.4, 1});
+  pose::ObjectFrame f{Eigen::Vector3d(0.1, -0.2, 0.05), 2.5};
+  const Eigen::Vector3d c = p.R * f.centre_world + p.t;
+  pose::Vector6d xi = pose::Vector6d::Zero();
+  const Pose same = pose::apply_twist(p, f, xi);
+  EXPECT_LT((same.R - p.R).norm(), 1e-12);
+  EXPECT_LT((same.t - p.t).norm(), 1e-12);
+  xi << 0.2, -0.1, 0.3, 0, 0, 0;
+  const Pose turned = pose::apply_twist(p, f, xi);
+  EXPECT_LT((turned.R * f.centre_world + turned.t - c).norm(), 1e-12);  // the centre stays put
+  EXPECT_NEAR(rotation_error_deg(turned, p), std::sqrt(0.14) * 180 / M_PI, 1e-6);
+  xi << 0, 0, 0, 0.1, 0.2, -0.3;
+  const Pose moved = pose::apply_twist(p, f, xi);
+  EXPECT_LT((moved.R * f.centre_world + moved.t - (c + 2.5 * Eigen::Vector3d(0.1, 0.2, -0.3))).norm(), 1e-12);
+}
+
+TEST(ObjectTwist, FrameIsTheMedianAndItsDistance) {
+  const std::vector<float> xyz = {0, 0, 0, 1, 5, -1, 2, 1, 1, 100, 2, 0, 3, 3, 3};
+  const Pose p = looking_at_origin({0, 0, 1});
+  const pose::ObjectFrame f = pose::object_frame(p, pose::object_centre(xyz));
+  EXPECT_EQ(f.centre_world, Eigen::Vector3d(2, 2, 0));
+  EXPECT_NEAR(f.scale, (p.R * Eigen::Vector3d(2, 2, 0) + p.t).norm(), 1e-12);
+}
+
+// The camera gradient (every Gaussian moved and turned by the inverse motion) against
+// central differences of the same device loss along each step coordinate, at SH degree 0
+// (where the two are the same function) and 3, a render 4 deg from the target's view.
+TEST_F(Pose6, GradientMatchesFiniteDifferencesOfTheLoss) {
+  for (int sh : {0, 3}) {
+    for (std::uint64_t seed : {1, 2, 3}) {
+      SCOPED_TRACE("seed " + std::to_string(seed) + ", SH degree " + std::to_string(sh));
+      const splat::GaussianModel m = object(seed, sh);
+      render::DeviceModel dm(ctx());
+      dm.upload(m);
+      render::Renderer renderer(ctx());
+      pose::PoseRefiner refiner(ctx(), m);
+      const Intrinsics cam = testkit::camera_for(64, 48);
+      const Pose truth = looking_at_origin({0.2, 0.1, 1});
+      const Image target = renderer.render(dm, cam, truth).rgb;
+      const Pose at = orbit(truth, {1, 2, 0.5}, 4, {0.01, -0.01, 0.02});
+      pose::Vector6d g;
+      refiner.evaluate(renderer, dm, cam, target, at, &g);
+      const pose::ObjectFrame f = pose::object_frame(at, pose::object_centre(m.positions));
+      pose::Vector6d fd;
+      for (int k = 0; k < 6; ++k) {
+        const double h = 1e-3;
+        pose::Vector6d e = pose::Vector6d::Zero();
+        e[k] = h;
+        const double up = refiner.evaluate(renderer, dm, cam, target, pose::apply_twist(at, f, e));
+        const double down = refiner.evaluate(renderer, dm, cam, target, pose::apply_twist(at, f, -e));
+        fd[k] = (up - down) / (2 * h);
+      }
+      const double cosine = g.dot(fd) / (g.norm() * fd.norm());
+      EXPECT_GT(cosine, sh == 0 ? 0.995 : 0.98) << "gradient " << g.transpose() << "\nfinite differences " << fd.transpose();
+      EXPECT_NEAR(g.norm() / fd.norm(), 1.0, sh == 0 ? 0.05 : 0.1);
+    }
+  }
+}
+
+// From views 10-25 deg away about random axes, with the centre off by up to 5 %, the
+// refinement lands within 0.5 deg / 0.5 % of the view the target was rendered from.
+TEST_F(Pose6, RecoversTheViewFromTensOfDegreesAway) {
+  const Intrinsics cam = testkit::camera_for(96, 96);
+  for (std::uint64_t seed : {1, 2, 3, 4}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    const splat::GaussianModel m = object(seed, 1);
+    render::DeviceModel dm(ctx());
+    dm.upload(m);
+    render::Renderer renderer(ctx());
+    pose::PoseRefiner refiner(ctx(), m);
+    Rng rng = Rng::sequence(seed);
+    const Pose truth = looking_at_origin({rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), 1});
+    const Image target = renderer.render(dm, cam, truth).rgb;
+    const Eigen::Vector3d axis(rng.normal(), rng.normal(), rng.normal());
+    const Eigen::Vector3d shift(rng.uniform(-0.03, 0.03), rng.uniform(-0.03, 0.03), rng.uniform(-0.03, 0.03));
+    const Pose start = orbit(truth, axis, rng.uniform(10, 25), shift);
+    const pose::Refinement r = refiner.refine(renderer, dm, cam, target, {start});
+    EXPECT_TRUE(r.improved);
+    EXPECT_LT(r.loss, r.initial_loss);
+    EXPECT_LT(rotation_error_deg(r.cam_from_world, truth), 0.5) << "from " << rotation_error_deg(start, truth);
+    EXPECT_LT(centre_error_pct(r.cam_from_world, truth), 0.5);
+  }
+}
+
+// Several starts race at the coarsest level: a near one beats a wrong one listed first.
+TEST_F(Pose6, TheBestOfSeveralStartsGoesOn) {
+  const Intrinsics cam = testkit::camera_for(96, 96);
+  const splat::GaussianModel m = object(5, 0);
+  render::DeviceModel dm(ctx());
+  dm.upload(m);
+  render::Renderer renderer(ctx());
+  pose::PoseRefiner refiner(ctx(), m);
+  const Pose truth = looking_at_origin({0.1, -0.2, 1});
+  const Image target = renderer.render(dm, cam, truth).rgb;
+  const Pose wrong = orbit(truth, {0, 1, 0}, 120, {0, 0, 0});
+  const Pose near = orbit(truth, {1, 0, 0}, 8, {0.01, 0, 0});
+  const pose::Refinement r = refiner.refine(renderer, dm, cam, target, {wrong, near});
+  EXPECT_EQ(r.start, 1u);
+  EXPECT_TRUE(r.improved);
+  EXPECT_LT(rotation_error_deg(r.cam_from_world, truth), 0.5);
+}
+
+// A start already at the target's view has nothing to gain: the first start comes back.
+TEST_F(Pose6, AnExactStartIsKept) {
+  const Intrinsics cam = testkit::camera_for(64, 64);
+  const splat::GaussianModel m = object(6, 0);
+  render::DeviceModel dm(ctx());
+  dm.upload(m);
+  render::Renderer renderer(ctx());
+  pose::PoseRefiner refiner(ctx(), m);
+  const Pose truth = looking_at_origin({0, 0.2, 1});
+  const Image target = renderer.render(dm, cam, truth).rgb;
+  const pose::Refinement r = refiner.refine(renderer, dm, cam, target, {truth});
+  EXPECT_LT(rotation_error_deg(r.cam_from_world, truth), 0.05);
+  EXPECT_LT(centre_error_pct(r.cam_from_world, truth), 0.05);
+  EXPECT_LE(r.loss, r.initial_loss);
+}
+
+TEST(PoseRefinerLevels, HalveToTheCapThenDownToTheCoarsestSide) {
+  const pose::RefineOptions o;  // max_side 200, coarse_side 40
+  using Sizes = std::vector<std::pair<int, int>>;
+  EXPECT_EQ(pose::pyramid_levels(testkit::camera_for(96, 96), o), (Sizes{{48, 48}, {96, 96}}));
+  EXPECT_EQ(pose::pyramid_levels(testkit::camera_for(400, 300), o), (Sizes{{100, 75}, {200, 150}}));
+  EXPECT_EQ(pose::pyramid_levels(testkit::camera_for(60, 45), o), (Sizes{{60, 45}}));
+  EXPECT_EQ(pose::pyramid_levels(testkit::camera_for(1600, 1200), o), (Sizes{{100, 75}, {200, 150}}));
+}
