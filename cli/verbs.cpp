@@ -1,8 +1,6 @@
 // The verbs of the command line, in the order of the CLI contract (and of `--help`).
 #include "cli/verbs.hpp"
 
-#include <map>
-
 #include "cli/pipeline/pose_refinement.hpp"
 
 namespace splatpose::cli {
@@ -15,14 +13,13 @@ void add_verbs(CLI::App& app, const GlobalOptions& global, Action& action) {
 }
 
 CLI::Option* add_refine_option(CLI::App* cmd, pipeline::RefineMode& mode) {
-  static const std::map<std::string, pipeline::RefineMode> modes{{"auto", pipeline::RefineMode::automatic},
-                                                                 {"always", pipeline::RefineMode::always},
-                                                                 {"never", pipeline::RefineMode::never}};
   return cmd
-      ->add_option("--refine", mode,
-                   "photometric pose refinement through the renderer: auto (where PnP fails or keeps fewer than " +
-                       std::to_string(pipeline::kFewInliers) + " inliers), always or never")
-      ->transform(CLI::CheckedTransformer(modes))
+      ->add_option_function<std::string>(
+          "--refine", [&mode](const std::string& name) { mode = *pipeline::parse_refine_mode(name); },
+          "photometric pose refinement through the renderer: auto (where PnP fails or keeps fewer than " +
+              std::to_string(pipeline::kFewInliers) + " inliers), always or never")
+      ->check(CLI::IsMember({"auto", "always", "never"}))
+      ->type_name("MODE")
       ->default_str("auto");
 }
 
