@@ -90,6 +90,18 @@ TEST(Camera, BlenderToOpenCvConvention) {
   EXPECT_NEAR((blender_c2w_from_pose(p) - look_at_origin_c2w(eye)).norm(), 0, 1e-12);
 }
 
+// Hand-computed: a camera 4 units from the origin, the estimate 0.1 units beside it and
+// turned 3 deg about its optical axis.
+TEST(Camera, PoseErrorsInDegreesAndPercentOfTheDistance) {
+  const Pose truth = pose_from_blender_c2w(look_at_origin_c2w(Eigen::Vector3d(0, -4, 0)));
+  Pose estimate;
+  estimate.R = Eigen::AngleAxisd(3 * M_PI / 180, Eigen::Vector3d::UnitZ()).toRotationMatrix() * truth.R;
+  estimate.t = -estimate.R * (truth.center() + Eigen::Vector3d(0.1, 0, 0));
+  EXPECT_NEAR(rotation_error_deg(estimate, truth), 3.0, 1e-9);
+  EXPECT_NEAR(centre_error_pct(estimate, truth), 2.5, 1e-9);
+  EXPECT_NEAR(centre_error_pct(truth, truth), 0.0, 1e-12);
+}
+
 TEST(Camera, IntrinsicsFromFieldOfView) {
   Intrinsics k = Intrinsics::from_fov_x(0.6911112070083618, 800, 800);
   EXPECT_NEAR(k.fx, 1111.111, 0.01);

@@ -453,9 +453,6 @@ TEST_F(Pipeline, LocalizeRefinesWhatFeatureMatchingCannotPlace) {
     EXPECT_NE(plain[i]["status"].get<std::string>(), "refined") << name;
     const Pose& t = truth.at(fs::path(name).lexically_relative(obj()).generic_string());
     const std::string status = refined[i]["status"].get<std::string>();
-    if (plain[i]["status"].get<std::string>() == "pnp" && status == "pnp") {
-      EXPECT_EQ(pose_of(refined[i]).t, pose_of(plain[i]).t) << name << ": PnP's pose was refined without need";
-    }
     if (plain[i]["status"].get<std::string>() != "fallback") continue;
     EXPECT_EQ(status, "refined") << refined[i].dump();
     before.push_back(rotation_error_deg(pose_of(plain[i]), t));
@@ -1079,6 +1076,29 @@ TEST_F(Pipeline, BenchPrintsStageTimings) {
   }
   EXPECT_TRUE(j["per_query_ms"].contains("render.gpu.composite"));
   EXPECT_TRUE(j["per_query_ms"].contains("score.gpu.pointwise"));
+}
+
+// Which localisations refinement takes on in each mode: auto only where PnP failed or kept
+// fewer than kFewInliers inliers; never a pose that failed, was given or is refined already.
+TEST(PoseRefinement, WhichPosesEachModeRefines) {
+  auto loc = [](const std::string& status, int inliers) {
+    sfm::Localization l;
+    l.status = status;
+    l.inliers = inliers;
+    return l;
+  };
+  using pipeline::RefineMode;
+  const int few = pipeline::kFewInliers;
+  EXPECT_TRUE(pipeline::wants_refinement(loc("fallback", 0), RefineMode::automatic));
+  EXPECT_TRUE(pipeline::wants_refinement(loc("pnp", few - 1), RefineMode::automatic));
+  EXPECT_FALSE(pipeline::wants_refinement(loc("pnp", few), RefineMode::automatic));
+  EXPECT_TRUE(pipeline::wants_refinement(loc("pnp", few), RefineMode::always));
+  for (const char* status : {"pnp", "fallback"}) EXPECT_FALSE(pipeline::wants_refinement(loc(status, 0), RefineMode::never));
+  for (RefineMode mode : {RefineMode::automatic, RefineMode::always})
+    for (const char* status : {"failed", "given", "refined"})
+      EXPECT_FALSE(pipeline::wants_refinement(loc(status, 0), mode)) << status;
+  EXPECT_EQ(pipeline::parse_refine_mode("always"), RefineMode::always);
+  EXPECT_EQ(pipeline::parse_refine_mode("sometimes"), std::nullopt);
 }
 
 TEST(PipelineErrors, ModelWithoutModelJsonIsOneLine) {

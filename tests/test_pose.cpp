@@ -43,16 +43,31 @@ splat::GaussianModel object(std::uint64_t seed, int sh_degree) {
   return splat::random_scene(seed, 400, sh_degree, o);
 }
 
+// object() on the device, with what renders it and a refiner for it.
+struct Scene {
+  Scene(const gpu::Context& ctx, std::uint64_t seed, int sh_degree)
+      : model(object(seed, sh_degree)), device(ctx), renderer(ctx), refiner(ctx, model) {
+    device.upload(model);
+  }
+  Image view(const Intrinsics& camera, const Pose& pose) { return renderer.render(device, camera, pose).rgb; }
+  pose::Refinement refine(const Intrinsics& camera, const Image& target, const std::vector<Pose>& starts) {
+    return refiner.refine(renderer, device, camera, target, starts);
+  }
+  double evaluate(const Intrinsics& camera, const Image& target, const Pose& pose, pose::Vector6d* gradient = nullptr) {
+    return refiner.evaluate(renderer, device, camera, target, pose, gradient);
+  }
+  splat::GaussianModel model;
+  render::DeviceModel device;
+  render::Renderer renderer;
+  pose::PoseRefiner refiner;
+};
+
 Pose orbit(const Pose& p, const Eigen::Vector3d& axis, double degrees, const Eigen::Vector3d& shift) {
   pose::ObjectFrame f;
   f.scale = 3;
   pose::Vector6d xi;
   xi << axis.normalized() * degrees * M_PI / 180, shift;
   return pose::apply_twist(p, f, xi);
-}
-
-double centre_error_pct(const Pose& a, const Pose& b) {
-  return 100 * (a.center() - b.center()).norm() / b.center().norm();
 }
 
 }  // namespace
@@ -89,25 +104,21 @@ TEST_F(Pose6, GradientMatchesFiniteDifferencesOfTheLoss) {
   for (int sh : {0, 3}) {
     for (std::uint64_t seed : {1, 2, 3}) {
       SCOPED_TRACE("seed " + std::to_string(seed) + ", SH degree " + std::to_string(sh));
-      const splat::GaussianModel m = object(seed, sh);
-      render::DeviceModel dm(ctx());
-      dm.upload(m);
-      render::Renderer renderer(ctx());
-      pose::PoseRefiner refiner(ctx(), m);
+      Scene scene(ctx(), seed, sh);
       const Intrinsics cam = testkit::camera_for(64, 48);
       const Pose truth = looking_at_origin({0.2, 0.1, 1});
-      const Image target = renderer.render(dm, cam, truth).rgb;
+      const Image target = scene.view(cam, truth);
       const Pose at = orbit(truth, {1, 2, 0.5}, 4, {0.01, -0.01, 0.02});
       pose::Vector6d g;
-      refiner.evaluate(renderer, dm, cam, target, at, &g);
-      const pose::ObjectFrame f = pose::object_frame(at, pose::object_centre(m.positions));
+      scene.evaluate(cam, target, at, &g);
+      const pose::ObjectFrame f = pose::object_frame(at, pose::object_centre(scene.model.positions));
       pose::Vector6d fd;
       for (int k = 0; k < 6; ++k) {
         const double h = 1e-3;
         pose::Vector6d e = pose::Vector6d::Zero();
         e[k] = h;
-        const double up = refiner.evaluate(renderer, dm, cam, target, pose::apply_twist(at, f, e));
-        const double down = refiner.evaluate(renderer, dm, cam, target, pose::apply_twist(at, f, -e));
+        const double up = scene.evaluate(cam, target, pose::apply_twist(at, f, e));
+        const double down = scene.evaluate(cam, target, pose::apply_twist(at, f, -e));
         fd[k] = (up - down) / (2 * h);
       }
       const double cosine = g.dot(fd) / (g.norm() * fd.norm());
@@ -123,20 +134,19 @@ TEST_F(Pose6, RecoversTheViewFromTensOfDegreesAway) {
   const Intrinsics cam = testkit::camera_for(96, 96);
   for (std::uint64_t seed : {1, 2, 3, 4}) {
     SCOPED_TRACE("seed " + std::to_string(seed));
-    const splat::GaussianModel m = object(seed, 1);
-    render::DeviceModel dm(ctx());
-    dm.upload(m);
-    render::Renderer renderer(ctx());
-    pose::PoseRefiner refiner(ctx(), m);
+    Scene scene(ctx(), seed, 1);
     Rng rng = Rng::sequence(seed);
     const Pose truth = looking_at_origin({rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), 1});
-    const Image target = renderer.render(dm, cam, truth).rgb;
+    const Image target = scene.view(cam, truth);
     const Eigen::Vector3d axis(rng.normal(), rng.normal(), rng.normal());
     const Eigen::Vector3d shift(rng.uniform(-0.03, 0.03), rng.uniform(-0.03, 0.03), rng.uniform(-0.03, 0.03));
     const Pose start = orbit(truth, axis, rng.uniform(10, 25), shift);
-    const pose::Refinement r = refiner.refine(renderer, dm, cam, target, {start});
+    const pose::Refinement r = scene.refine(cam, target, {start});
     EXPECT_TRUE(r.improved);
-    EXPECT_LT(r.loss, r.initial_loss);
+    // The losses reported are those of the result and the start at the finest level (here
+    // the camera's own size).
+    EXPECT_NEAR(r.loss, scene.evaluate(cam, target, r.cam_from_world), 1e-9);
+    EXPECT_NEAR(r.initial_loss, scene.evaluate(cam, target, start), 1e-9);
     EXPECT_LT(rotation_error_deg(r.cam_from_world, truth), 0.5) << "from " << rotation_error_deg(start, truth);
     EXPECT_LT(centre_error_pct(r.cam_from_world, truth), 0.5);
   }
@@ -145,16 +155,12 @@ TEST_F(Pose6, RecoversTheViewFromTensOfDegreesAway) {
 // Several starts race at the coarsest level: a near one beats a wrong one listed first.
 TEST_F(Pose6, TheBestOfSeveralStartsGoesOn) {
   const Intrinsics cam = testkit::camera_for(96, 96);
-  const splat::GaussianModel m = object(5, 0);
-  render::DeviceModel dm(ctx());
-  dm.upload(m);
-  render::Renderer renderer(ctx());
-  pose::PoseRefiner refiner(ctx(), m);
+  Scene scene(ctx(), 5, 0);
   const Pose truth = looking_at_origin({0.1, -0.2, 1});
-  const Image target = renderer.render(dm, cam, truth).rgb;
+  const Image target = scene.view(cam, truth);
   const Pose wrong = orbit(truth, {0, 1, 0}, 120, {0, 0, 0});
   const Pose near = orbit(truth, {1, 0, 0}, 8, {0.01, 0, 0});
-  const pose::Refinement r = refiner.refine(renderer, dm, cam, target, {wrong, near});
+  const pose::Refinement r = scene.refine(cam, target, {wrong, near});
   EXPECT_EQ(r.start, 1u);
   EXPECT_TRUE(r.improved);
   EXPECT_LT(rotation_error_deg(r.cam_from_world, truth), 0.5);
@@ -163,17 +169,13 @@ TEST_F(Pose6, TheBestOfSeveralStartsGoesOn) {
 // A start already at the target's view has nothing to gain: the first start comes back.
 TEST_F(Pose6, AnExactStartIsKept) {
   const Intrinsics cam = testkit::camera_for(64, 64);
-  const splat::GaussianModel m = object(6, 0);
-  render::DeviceModel dm(ctx());
-  dm.upload(m);
-  render::Renderer renderer(ctx());
-  pose::PoseRefiner refiner(ctx(), m);
+  Scene scene(ctx(), 6, 0);
   const Pose truth = looking_at_origin({0, 0.2, 1});
-  const Image target = renderer.render(dm, cam, truth).rgb;
-  const pose::Refinement r = refiner.refine(renderer, dm, cam, target, {truth});
+  const Image target = scene.view(cam, truth);
+  const pose::Refinement r = scene.refine(cam, target, {truth});
   EXPECT_LT(rotation_error_deg(r.cam_from_world, truth), 0.05);
   EXPECT_LT(centre_error_pct(r.cam_from_world, truth), 0.05);
-  EXPECT_LE(r.loss, r.initial_loss);
+  EXPECT_NEAR(r.initial_loss, scene.evaluate(cam, target, truth), 1e-9);
 }
 
 TEST(PoseRefinerLevels, HalveToTheCapThenDownToTheCoarsestSide) {

@@ -289,13 +289,13 @@ TEST_F(Sfm, InProcessLocalisationMatchesTruePoses) {
     const Pose& t = truth_->at(q.name);
     std::printf("%s: %s (%s), %d inliers, %.3f deg, %.3f %%, %.1f ms\n", q.name.c_str(), l.status.c_str(), l.message.c_str(), l.inliers,
                 rotation_error_deg(l.cam_from_world, t),
-                100 * (l.cam_from_world.center() - t.center()).norm() / t.center().norm(), l.ms);
+                centre_error_pct(l.cam_from_world, t), l.ms);
     if (l.status != "pnp") continue;
     ++pnp;
     EXPECT_GE(l.inliers, 15);
     EXPECT_TRUE(l.message.empty());
     rot.push_back(rotation_error_deg(l.cam_from_world, t));
-    centre.push_back(100 * (l.cam_from_world.center() - t.center()).norm() / t.center().norm());
+    centre.push_back(centre_error_pct(l.cam_from_world, t));
   }
   const int n = int(object_->queries.size());
   ASSERT_EQ(n, kQueries);

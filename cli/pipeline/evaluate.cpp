@@ -117,7 +117,7 @@ json pose_accuracy(const std::vector<Detection>& detections, const std::map<std:
     const auto it = truth.find(d.name);
     if (it == truth.end() || d.pose.status == "failed") continue;
     const double r = rotation_error_deg(d.pose.cam_from_world, it->second);
-    const double c = 100 * (d.pose.cam_from_world.center() - it->second.center()).norm() / it->second.center().norm();
+    const double c = centre_error_pct(d.pose.cam_from_world, it->second);
     rot.push_back(r);
     centre.push_back(c);
     within += r <= 2 && c <= 2;

@@ -58,4 +58,8 @@ double rotation_error_deg(const Pose& a, const Pose& b) {
   return std::acos(c) * 180.0 / M_PI;
 }
 
+double centre_error_pct(const Pose& estimate, const Pose& truth) {
+  return 100.0 * (estimate.center() - truth.center()).norm() / truth.center().norm();
+}
+
 }  // namespace splatpose

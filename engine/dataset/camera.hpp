@@ -38,5 +38,8 @@ Eigen::Matrix4d blender_c2w_from_pose(const Pose& cam_from_world);
 
 // Rotation angle between two poses' rotations, degrees.
 double rotation_error_deg(const Pose& a, const Pose& b);
+// Distance between the camera centres of `estimate` and `truth`, in percent of the true
+// centre's distance from the world origin (the part's centre in MAD-Sim-style rigs).
+double centre_error_pct(const Pose& estimate, const Pose& truth);
 
 }  // namespace splatpose

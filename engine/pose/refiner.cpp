@@ -10,8 +10,7 @@
 namespace splatpose::pose {
 
 PoseRefiner::PoseRefiner(const gpu::Context& ctx, const splat::GaussianModel& model, const RefineOptions& options)
-    : ctx_(&ctx),
-      options_(options),
+    : options_(options),
       positions_(model.positions),
       rotations_(model.rotations),
       centre_(object_centre(model.positions)),
@@ -35,20 +34,28 @@ std::vector<std::pair<int, int>> pyramid_levels(const Intrinsics& camera, const 
   return out;
 }
 
-double PoseRefiner::evaluate(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
-                             const Image& query, const Pose& pose, Vector6d* gradient) {
-  if (model.size() != positions_.size() / 3)
-    throw Error("pose refinement: the device model has " + std::to_string(model.size()) + " Gaussians, the host copy " +
-                std::to_string(positions_.size() / 3));
+const gpu::Buffer& PoseRefiner::upload_target(const Image& query, const Intrinsics& camera) {
   const Image target = query.width == camera.width && query.height == camera.height
                            ? query
                            : resize_image(query, camera.width, camera.height);
-  const std::size_t bytes = std::size_t(camera.width) * camera.height * 3 * sizeof(float);
-  const gpu::Buffer& target_buffer = target_.at_least(bytes);
-  const gpu::Buffer& grad_color = grad_color_.at_least(bytes);
-  target_buffer.upload(target.pixels);
+  const gpu::Buffer& buffer = target_.at_least(target.pixels.size() * sizeof(float));
+  buffer.upload(target.pixels);
+  return buffer;
+}
+
+double PoseRefiner::evaluate(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
+                             const Image& query, const Pose& pose, Vector6d* gradient) {
+  return loss_at(renderer, model, camera, upload_target(query, camera), pose, gradient);
+}
+
+double PoseRefiner::loss_at(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
+                            const gpu::Buffer& target, const Pose& pose, Vector6d* gradient) {
+  if (model.size() != positions_.size() / 3)
+    throw Error("pose refinement: the device model has " + std::to_string(model.size()) + " Gaussians, the host copy " +
+                std::to_string(positions_.size() / 3));
+  const gpu::Buffer& grad_color = grad_color_.at_least(std::size_t(camera.width) * camera.height * 3 * sizeof(float));
   renderer.forward(model, camera, pose);
-  loss_.record(cmd_, renderer.color_buffer(), target_buffer, camera.width, camera.height, grad_color);
+  loss_.record(cmd_, renderer.color_buffer(), target, camera.width, camera.height, grad_color);
   if (gradient) backward_.record(cmd_, renderer, model, grad_color, grads_);
   cmd_.submit_and_wait();
   const double loss = loss_.read_values().loss;
@@ -94,12 +101,13 @@ Refinement PoseRefiner::refine(render::Renderer& renderer, const render::DeviceM
     double best_loss = std::numeric_limits<double>::infinity();
     PoseAdam adam;
   };
-  // `count` steps of `d` at pyramid level `level`, keeping the lowest-loss pose seen.
-  auto descend = [&](Descent& d, std::size_t level, const Image& target, const Intrinsics& cam, int count) {
+  // `count` steps of `d` at pyramid level `level` against `target`, keeping the
+  // lowest-loss pose seen.
+  auto descend = [&](Descent& d, std::size_t level, const Intrinsics& cam, const gpu::Buffer& target, int count) {
     const double scale = std::ldexp(1.0, -int(level));
     for (int i = 0, stale = 0; i < count && stale < options_.patience; ++i) {
       Vector6d g;
-      const double loss = evaluate(renderer, model, cam, target, d.pose, &g);
+      const double loss = loss_at(renderer, model, cam, target, d.pose, &g);
       ++r.iterations;
       if (loss < d.best_loss * (1 - 1e-4)) stale = 0; else ++stale;
       if (loss < d.best_loss) d.best_loss = loss, d.best = d.pose;
@@ -110,43 +118,38 @@ Refinement PoseRefiner::refine(render::Renderer& renderer, const render::DeviceM
       d.pose = apply_twist(d.pose, object_frame(d.pose, centre_), d.adam.step(g, lr));
     }
   };
-  auto level_view = [&](std::size_t level) {
-    const auto [w, h] = sizes[level];
-    return std::pair{camera.scaled_to(w, h), resize_image(query, w, h)};
-  };
 
-  // The starts race at the coarsest level; the lowest loss goes on.
   std::size_t chosen = 0;
   Descent best;
-  {
-    const auto [cam, target] = level_view(0);
-    for (std::size_t s = 0; s < starts.size(); ++s) {
-      Descent d;
-      d.pose = d.best = starts[s];
-      descend(d, 0, target, cam, starts.size() > 1 ? options_.start_iterations : 0);
-      if (s == 0 || d.best_loss < best.best_loss) best = d, chosen = s;
+  Intrinsics cam;
+  const gpu::Buffer* target = nullptr;
+  for (std::size_t level = 0; level < sizes.size(); ++level) {
+    cam = camera.scaled_to(sizes[level].first, sizes[level].second);
+    target = &upload_target(query, cam);
+    if (level == 0) {
+      // The starts race at the coarsest level; the lowest loss goes on, with its moments.
+      for (std::size_t s = 0; s < starts.size(); ++s) {
+        Descent d;
+        d.pose = d.best = starts[s];
+        descend(d, 0, cam, *target, starts.size() > 1 ? options_.start_iterations : 0);
+        if (s == 0 || d.best_loss < best.best_loss) best = d, chosen = s;
+      }
+    } else {
+      best.adam = {};  // the gradient's scale changes with the image size
     }
     best.pose = best.best;
     best.best_loss = std::numeric_limits<double>::infinity();
-    descend(best, 0, target, cam, options_.iterations);
-  }
-  for (std::size_t level = 1; level < sizes.size(); ++level) {
-    const auto [cam, target] = level_view(level);
-    best.pose = best.best;
-    best.best_loss = std::numeric_limits<double>::infinity();
-    best.adam = {};  // the gradient's scale changes with the image size
-    descend(best, level, target, cam, options_.iterations);
+    descend(best, level, cam, *target, options_.iterations);
   }
 
   // Judged at the finest level against the first start: the result must earn its place.
-  const auto [cam, target] = level_view(sizes.size() - 1);
+  // best_loss is already the finest level's loss of best.best.
   r.width = cam.width;
   r.height = cam.height;
-  r.initial_loss = evaluate(renderer, model, cam, target, starts[0]);
-  r.loss = evaluate(renderer, model, cam, target, best.best);
-  r.improved = r.loss < r.initial_loss;
+  r.initial_loss = loss_at(renderer, model, cam, *target, starts[0], nullptr);
+  r.improved = best.best_loss < r.initial_loss;
+  r.loss = r.improved ? best.best_loss : r.initial_loss;
   r.cam_from_world = r.improved ? best.best : starts[0];
-  if (!r.improved) r.loss = r.initial_loss;
   r.start = r.improved ? chosen : 0;
   r.ms = ms_since(t0);
   return r;

@@ -67,7 +67,13 @@ class PoseRefiner {
                   const Image& query, const Pose& pose, Vector6d* gradient = nullptr);
 
  private:
-  const gpu::Context* ctx_;
+  // The target of the loss: `query` resized to `camera`, uploaded once for every step
+  // against it.
+  const gpu::Buffer& upload_target(const Image& query, const Intrinsics& camera);
+  // evaluate() against the target last uploaded (at `camera`'s size).
+  double loss_at(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
+                 const gpu::Buffer& target, const Pose& pose, Vector6d* gradient);
+
   RefineOptions options_;
   std::vector<float> positions_, rotations_;
   Eigen::Vector3d centre_;

@@ -89,7 +89,7 @@ int main(int argc, char** argv) {
       const Image rgb = load_rgb(object, q.image_path);
       sfm::Localization l = localizer.localize(rgb);
       auto errors = [&](const Pose& p) {
-        return std::pair{rotation_error_deg(p, t), 100 * (p.center() - t.center()).norm() / t.center().norm()};
+        return std::pair{rotation_error_deg(p, t), centre_error_pct(p, t)};
       };
       const auto [r0, c0] = errors(l.cam_from_world);
       const Image query = resize_image(rgb, info.camera.width, info.camera.height);

@@ -48,7 +48,7 @@ static Accuracy score(const std::vector<sfm::Localization>& results, const std::
     if (l.status == "pnp") {
       ++a.pnp;
       a.rot.push_back(rotation_error_deg(l.cam_from_world, truth[i]));
-      a.centre.push_back(100.0 * (l.cam_from_world.center() - truth[i].center()).norm() / truth[i].center().norm());
+      a.centre.push_back(centre_error_pct(l.cam_from_world, truth[i]));
     } else if (l.status == "fallback") {
       ++a.fallback;
     } else {
