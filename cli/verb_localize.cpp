@@ -56,7 +56,8 @@ static void refine_localizations(const fs::path& model, pipeline::RefineMode mod
   for (std::size_t i : todo) {
     try {
       Image query = pinhole_image(to_rgb_over(read_image(paths[i])), info.camera, distortion);
-      pipeline::refine_localization(results[i], refiner, renderer, device_model, info.camera, query);
+      pipeline::refine_localization(results[i], refiner, renderer, device_model, info.camera, query,
+                                    {.loss_limit = info.pose_loss_limit});
     } catch (const Error& e) {
       spdlog::warn("{}: not refined: {}", paths[i].string(), e.what());
     }

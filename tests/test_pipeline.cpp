@@ -27,6 +27,9 @@
 #include "cli/pipeline/results_json.hpp"
 #include "cli/pipeline/train_model.hpp"
 #include "cli/pipeline/verdict.hpp"
+#include "engine/pose/object_twist.hpp"
+#include "engine/render/renderer.hpp"
+#include "engine/splat/ply.hpp"
 #include "scoring/scorer.hpp"
 #include "testkit/testkit.hpp"
 // Last: <resolv.h>, which it includes, defines a macro `_res` that Eigen's headers use as a name.
@@ -138,6 +141,13 @@ TEST_F(Pipeline, TrainWritesACompleteModel) {
   ASSERT_TRUE(info.threshold.has_value());
   EXPECT_GT(*info.threshold, 0.0);
   EXPECT_EQ(info.holdout_scores.size(), info.holdout_references.size());
+  // How a right pose fits an unseen view, and the limit above which refinement tries more
+  // starts: twice the worst of them.
+  ASSERT_EQ(info.holdout_pose_losses.size(), info.holdout_references.size());
+  for (double l : info.holdout_pose_losses) EXPECT_TRUE(l > 0 && l < 1) << l;
+  ASSERT_TRUE(info.pose_loss_limit.has_value());
+  EXPECT_DOUBLE_EQ(*info.pose_loss_limit,
+                   2 * *std::max_element(info.holdout_pose_losses.begin(), info.holdout_pose_losses.end()));
   EXPECT_EQ(info.map, scoring::MapOptions{}) << "the threshold is calibrated with the default map";
   // What the threshold holds for: the scorer's backbone and weights, and the tool.
   EXPECT_DOUBLE_EQ(info.score_span, 2.0 * *info.threshold);
@@ -475,6 +485,56 @@ TEST_F(Pipeline, LocalizeRefinesWhatFeatureMatchingCannotPlace) {
   EXPECT_EQ(r.exit_code, 1) << r.output;
   EXPECT_NE(r.output.find("point_cloud.ply"), std::string::npos) << r.output;
   EXPECT_FALSE(fs::exists(out / "bare.json"));
+}
+
+// Every start of the first round looks at the part from the wrong side; only the fifth
+// retrieved pose is near. Above the loss limit (here 0: any loss) the second round screens
+// the rest of the retrieved poses and finds the right side; below it (or without a limit,
+// as for a model from before it was recorded) there is no second round.
+TEST_F(Pipeline, RefinementAboveTheLossLimitTriesTheOtherRetrievedPoses) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  const pipeline::ModelInfo info = pipeline::read_model_info(model());
+  gpu::Context& ctx = testkit::context();
+  const splat::GaussianModel gaussians = splat::read_ply(pipeline::point_cloud_path(model()));
+  render::DeviceModel device(ctx);
+  device.upload(gaussians);
+  render::Renderer renderer(ctx);
+  pose::PoseRefiner refiner(ctx, gaussians);
+  const MadSimObject object = open_madsim(obj());
+  const std::map<std::string, Pose> truth = pipeline::load_given_poses(obj() / "ground_truth" / "query_poses.json");
+  ASSERT_GE(object.queries.size(), 3u);
+  for (std::size_t i = 0; i < 3; ++i) {
+    const QueryImage& q = object.queries[i * (object.queries.size() / 3)];
+    SCOPED_TRACE(q.name);
+    const Pose& t = truth.at(q.name);
+    const Image query = resize_image(load_rgb(object, q.image_path), info.camera.width, info.camera.height);
+    const pose::ObjectFrame frame = pose::object_frame(t, pose::object_centre(gaussians.positions));
+    auto turned = [&](const Eigen::Vector3d& axis, double degrees) {
+      pose::Vector6d xi;
+      xi << axis.normalized() * degrees * M_PI / 180, Eigen::Vector3d::Zero();
+      return pose::apply_twist(t, frame, xi);
+    };
+    sfm::Localization wrong_side;
+    wrong_side.status = "fallback";
+    wrong_side.cam_from_world = turned({0, 1, 0}, 180);
+    wrong_side.retrieved = {turned({1, 0, 0}, 170), turned({1, 1, 0}, 160), turned({0, 1, 1}, 150),
+                            turned({1, 0, 1}, 175), turned({0, 1, 0.3}, 9)};
+    auto refined = [&](std::optional<double> limit) {
+      sfm::Localization l = wrong_side;
+      pipeline::refine_localization(l, refiner, renderer, device, info.camera, query, {.loss_limit = limit});
+      return l;
+    };
+    const sfm::Localization second = refined(0.0);
+    EXPECT_EQ(second.status, "refined");
+    EXPECT_NE(second.message.find("a second round of 3 more starts found a better pose"), std::string::npos)
+        << second.message;
+    EXPECT_LT(rotation_error_deg(second.cam_from_world, t), 2.0) << second.message;
+    for (std::optional<double> limit : {std::optional<double>(1.0), std::optional<double>()}) {
+      const sfm::Localization one = refined(limit);
+      EXPECT_EQ(one.message.find("second round"), std::string::npos) << one.message;
+      EXPECT_GT(rotation_error_deg(one.cam_from_world, t), 2.0) << "the first round alone found the right side";
+    }
+  }
 }
 
 TEST_F(Pipeline, ColmapLocalizerWorksOnATrainedModel) {
@@ -1099,6 +1159,10 @@ TEST(PoseRefinement, WhichPosesEachModeRefines) {
       EXPECT_FALSE(pipeline::wants_refinement(loc(status, 0), mode)) << status;
   EXPECT_EQ(pipeline::parse_refine_mode("always"), RefineMode::always);
   EXPECT_EQ(pipeline::parse_refine_mode("sometimes"), std::nullopt);
+  // The second round's limit: twice the worst held-out fit, none without held-out views.
+  EXPECT_EQ(pipeline::pose_loss_limit({}), std::nullopt);
+  EXPECT_DOUBLE_EQ(pipeline::pose_loss_limit({0.01, 0.03, 0.02}).value(), 0.06);
+  EXPECT_DOUBLE_EQ(pipeline::pose_loss_limit({0.01}, 3.0).value(), 0.03);
 }
 
 TEST(PipelineErrors, ModelWithoutModelJsonIsOneLine) {
@@ -1130,8 +1194,12 @@ TEST(PipelineErrors, ModelJsonRoundTripAndCorruption) {
   info.tool_version = "9.8.7";
   info.backbone = "efficientnet_b4";
   info.weights_sha256 = std::string(64, 'a');
+  info.holdout_pose_losses = {0.015};
+  info.pose_loss_limit = 0.03;
   pipeline::write_model_info(dir, info);
   const pipeline::ModelInfo back = pipeline::read_model_info(dir);
+  EXPECT_EQ(back.holdout_pose_losses, info.holdout_pose_losses);
+  EXPECT_EQ(back.pose_loss_limit, info.pose_loss_limit);
   EXPECT_DOUBLE_EQ(back.score_span, 0.7);
   EXPECT_EQ(back.tool_version, "9.8.7");
   EXPECT_EQ(back.backbone, "efficientnet_b4");
@@ -1156,8 +1224,11 @@ TEST(PipelineErrors, ModelJsonRoundTripAndCorruption) {
     nlohmann::json older = nlohmann::json::parse(old);
     older.erase("version");
     older.erase("score_span");
+    older.erase("pose_refinement");
     write_text_atomically(dir / "model.json", older.dump(2));
     const pipeline::ModelInfo o = pipeline::read_model_info(dir);
+    EXPECT_TRUE(o.holdout_pose_losses.empty());
+    EXPECT_FALSE(o.pose_loss_limit.has_value()) << "a model from before the limit refines in one round";
     EXPECT_EQ(o.backbone, "mobilenet_v2");
     EXPECT_TRUE(o.weights_sha256.empty());
     EXPECT_DOUBLE_EQ(o.score_span, 0.5);

@@ -166,6 +166,30 @@ TEST_F(Pose6, TheBestOfSeveralStartsGoesOn) {
   EXPECT_LT(rotation_error_deg(r.cam_from_world, truth), 0.5);
 }
 
+// Given more starts than race, one render each screens them: a near start listed last,
+// behind far ones of every side, still goes on.
+TEST_F(Pose6, ScreeningFindsTheNearStartAmongMany) {
+  const Intrinsics cam = testkit::camera_for(96, 96);
+  const pose::RefineOptions defaults;
+  for (std::uint64_t seed : {7, 8}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    Scene scene(ctx(), seed, 0);
+    Rng rng = Rng::sequence(seed);
+    const Pose truth = looking_at_origin({rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), 1});
+    const Image target = scene.view(cam, truth);
+    std::vector<Pose> starts;
+    for (int i = 0; i < 3 * defaults.race; ++i)
+      starts.push_back(orbit(truth, {rng.normal(), rng.normal(), rng.normal()}, rng.uniform(60, 170), {0, 0, 0}));
+    starts.push_back(orbit(truth, {rng.normal(), rng.normal(), rng.normal()}, 10, {0.01, 0, 0}));
+    const pose::Refinement r = scene.refine(cam, target, starts);
+    EXPECT_EQ(r.start, starts.size() - 1);
+    EXPECT_LT(rotation_error_deg(r.cam_from_world, truth), 0.5);
+    // Only `race` starts descended (the screen's renders are not steps).
+    const int levels = int(pose::pyramid_levels(cam, defaults).size());
+    EXPECT_LE(r.iterations, defaults.race * defaults.start_iterations + levels * defaults.iterations);
+  }
+}
+
 // A start already at the target's view has nothing to gain: the first start comes back.
 TEST_F(Pose6, AnExactStartIsKept) {
   const Intrinsics cam = testkit::camera_for(64, 64);

@@ -134,6 +134,12 @@ void Detector::render_and_score(Detection& d) {
   d.scored = true;
 }
 
+std::optional<double> Detector::fit_loss(const fs::path& image, const Pose& pose) {
+  if (!stages_->refiner) return std::nullopt;
+  const Image query = at_size(load_query(image, info_.camera, info_.distortion), info_.camera);
+  return stages_->refiner->fit_loss(stages_->renderer, stages_->model, info_.camera, query, pose);
+}
+
 Detection Detector::detect_one(const fs::path& image, const std::string& name) {
   return std::move(detect({image}, {name}).front());
 }
@@ -200,7 +206,8 @@ std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, con
     const auto t1 = Clock::now();
     d.query = at_size(d.query, info_.camera);  // refine, render and score at the 3DGS model's size
     if (!against && stages_->refiner && wants_refinement(d.pose, options_.refine)) {
-      refine_localization(d.pose, *stages_->refiner, stages_->renderer, stages_->model, info_.camera, d.query);
+      refine_localization(d.pose, *stages_->refiner, stages_->renderer, stages_->model, info_.camera, d.query,
+                          {.loss_limit = info_.pose_loss_limit});
       d.localize_ms += d.pose.photometric_ms;  // part of localisation, on the device
     }
     render_and_score(d);

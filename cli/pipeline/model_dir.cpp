@@ -41,6 +41,10 @@ void write_model_info(const fs::path& model_dir, const ModelInfo& info) {
                  {"colour_sigma", info.map.colour_sigma},
                  {"subtract_p90", info.map.subtract_p90}};
   j["holdout_scores"] = info.holdout_scores;
+  if (!info.holdout_pose_losses.empty() || info.pose_loss_limit)
+    j["pose_refinement"] = {{"holdout_losses", info.holdout_pose_losses},
+                            {"loss_limit", info.pose_loss_limit ? nlohmann::ordered_json(*info.pose_loss_limit)
+                                                                : nlohmann::ordered_json(nullptr)}};
   if (!info.json_extra.empty()) j["reports"] = nlohmann::ordered_json::parse(info.json_extra);
   write_text_atomically(model_json_path(model_dir), json_text(j));
 }
@@ -86,6 +90,11 @@ ModelInfo read_model_info(const fs::path& model_dir) {
     info.tool_version = j.value("version", "");
     if (info.threshold) info.score_span = j.value("score_span", default_score_span(*info.threshold));
     info.holdout_scores = j.at("holdout_scores").get<std::vector<double>>();
+    if (j.contains("pose_refinement")) {
+      const auto& p = j["pose_refinement"];
+      info.holdout_pose_losses = p.at("holdout_losses").get<std::vector<double>>();
+      if (!p.at("loss_limit").is_null()) info.pose_loss_limit = p.at("loss_limit").get<double>();
+    }
     if (j.contains("scorer")) {
       info.map.colour_weight = j["scorer"].at("colour_weight").get<float>();
       info.map.colour_sigma = j["scorer"].at("colour_sigma").get<float>();

@@ -41,6 +41,11 @@ struct ModelInfo {
   std::string backbone = "mobilenet_v2";
   std::string weights_sha256;
   std::vector<double> holdout_scores;
+  // Photometric refinement's loss at each held-out view's known pose (how well a right pose
+  // fits an unseen view) and the limit above which a refinement tries more starts
+  // (pose_refinement.hpp); empty / absent in a model from before they were recorded.
+  std::vector<double> holdout_pose_losses;
+  std::optional<double> pose_loss_limit;
   std::string json_extra;              // training/SfM reports, free-form JSON object text
 };
 

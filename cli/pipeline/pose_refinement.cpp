@@ -1,5 +1,6 @@
 #include "cli/pipeline/pose_refinement.hpp"
 
+#include <algorithm>
 #include <cstdio>
 
 namespace splatpose::pipeline {
@@ -16,26 +17,54 @@ bool wants_refinement(const sfm::Localization& l, RefineMode mode) {
   return mode == RefineMode::always || l.status != "pnp" || l.inliers < kFewInliers;
 }
 
+std::optional<double> pose_loss_limit(const std::vector<double>& holdout_losses, double margin) {
+  if (holdout_losses.empty()) return std::nullopt;
+  return margin * *std::max_element(holdout_losses.begin(), holdout_losses.end());
+}
+
 void refine_localization(sfm::Localization& l, pose::PoseRefiner& refiner, render::Renderer& renderer,
                          const render::DeviceModel& model, const Intrinsics& camera, const Image& query,
-                         std::size_t starts) {
+                         const RefineStarts& starts) {
   // PnP's pose first where there is one (the one to beat), then the retrieved references'.
-  std::vector<Pose> from{l.cam_from_world};
+  auto same = [](const Pose& a, const Pose& b) {
+    return rotation_error_deg(a, b) <= 1e-9 && (a.t - b.t).norm() <= 1e-12;
+  };
+  std::vector<Pose> from{l.cam_from_world}, rest;
   for (const Pose& p : l.retrieved) {
-    if (from.size() >= starts) break;
-    if (rotation_error_deg(p, l.cam_from_world) > 1e-9 || (p.t - l.cam_from_world.t).norm() > 1e-12) from.push_back(p);
+    if (same(p, l.cam_from_world)) continue;
+    (from.size() < starts.first_round ? from : rest).push_back(p);
   }
-  const pose::Refinement r = refiner.refine(renderer, model, camera, query, from);
-  l.photometric_ms = r.ms;
-  l.ms += r.ms;
-  if (!r.improved) return;
+  pose::Refinement r = refiner.refine(renderer, model, camera, query, from);
+  double ms = r.ms;
   const bool pnp = l.status == "pnp";
-  const std::string was = r.start != 0 ? "start " + std::to_string(r.start + 1) + " of " + std::to_string(from.size()) +
-                                             " (a retrieved reference's pose)"
-                          : pnp ? "PnP's pose (" + std::to_string(l.inliers) + " inliers)"
-                                : "the top-1 reference's pose";
+  std::string was = r.start != 0 ? "start " + std::to_string(r.start + 1) + " of " + std::to_string(from.size()) +
+                                       " (a retrieved reference's pose)"
+                    : pnp ? "PnP's pose (" + std::to_string(l.inliers) + " inliers)"
+                          : "the top-1 reference's pose";
+  const double initial_loss = r.initial_loss;
+  if (starts.loss_limit && r.loss > *starts.loss_limit && !rest.empty()) {
+    const double first_loss = r.loss;
+    std::vector<Pose> again{r.cam_from_world};
+    again.insert(again.end(), rest.begin(), rest.end());
+    const pose::Refinement second = refiner.refine(renderer, model, camera, query, again);
+    ms += second.ms;
+    const bool elsewhere = second.improved && second.start != 0;
+    char why[192];
+    std::snprintf(why, sizeof why,
+                  " (the first round ended at loss %.4f, above the limit %.4f; a second round of %zu more starts %s)",
+                  first_loss, *starts.loss_limit, rest.size(), elsewhere ? "found a better pose" : "found none better");
+    if (second.improved) {  // from elsewhere, or the first round's pose descended further
+      r.cam_from_world = second.cam_from_world;
+      r.loss = second.loss;
+      r.improved = true;
+    }
+    was = (elsewhere ? "a later retrieved reference's pose" : was) + why;
+  }
+  l.photometric_ms = ms;
+  l.ms += ms;
+  if (!r.improved) return;
   char loss[96];
-  std::snprintf(loss, sizeof loss, ": loss %.4f -> %.4f at %dx%d", r.initial_loss, r.loss, r.width, r.height);
+  std::snprintf(loss, sizeof loss, ": loss %.4f -> %.4f at %dx%d", initial_loss, r.loss, r.width, r.height);
   l.message = "photometric refinement from " + was + loss + (l.message.empty() ? "" : "; " + l.message);
   l.status = "refined";
   l.cam_from_world = r.cam_from_world;

@@ -3,6 +3,7 @@
 // what a refined localisation says.
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "engine/dataset/image.hpp"
 #include "engine/pose/refiner.hpp"
@@ -19,12 +20,28 @@ std::optional<RefineMode> parse_refine_mode(const std::string& name);
 
 bool wants_refinement(const sfm::Localization& l, RefineMode mode);
 
-// Refines `l` against `query` (RGB at `camera`'s aspect) from its own pose and the first
-// references it retrieved (at most `starts` poses in all): status "refined" where a pose
+// model.json's pose_refinement.loss_limit: `margin` times the highest of the held-out
+// views' losses at their known poses (PoseRefiner::fit_loss); nullopt without any.
+inline constexpr double kLossLimitMargin = 2.0;
+std::optional<double> pose_loss_limit(const std::vector<double>& holdout_losses, double margin = kLossLimitMargin);
+
+// Which poses refine_localization starts from.
+struct RefineStarts {
+  // The first round: the localisation's own pose (PnP's, or the fallback's top-1
+  // reference) and the next references it retrieved, this many poses in all.
+  std::size_t first_round = 3;
+  // A first round that ends above this loss has most likely stopped in a wrong minimum (a
+  // right pose fits about as well as the model fits held-out views: model.json's
+  // pose_loss_limit); a second round screens the rest of the retrieved references (see
+  // RefineOptions::race) and races the best of them against the first round's result.
+  std::optional<double> loss_limit;
+};
+
+// Refines `l` against `query` (RGB at `camera`'s aspect): status "refined" where a pose
 // with a lower photometric loss was found, the reason in message; the time in
 // photometric_ms, added to ms.
 void refine_localization(sfm::Localization& l, pose::PoseRefiner& refiner, render::Renderer& renderer,
                          const render::DeviceModel& model, const Intrinsics& camera, const Image& query,
-                         std::size_t starts = 3);
+                         const RefineStarts& starts = {});
 
 }  // namespace splatpose::pipeline

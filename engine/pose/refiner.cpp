@@ -48,6 +48,12 @@ double PoseRefiner::evaluate(render::Renderer& renderer, const render::DeviceMod
   return loss_at(renderer, model, camera, upload_target(query, camera), pose, gradient);
 }
 
+double PoseRefiner::fit_loss(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
+                             const Image& query, const Pose& pose) {
+  const auto finest = pyramid_levels(camera, options_).back();
+  return evaluate(renderer, model, camera.scaled_to(finest.first, finest.second), query, pose);
+}
+
 double PoseRefiner::loss_at(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
                             const gpu::Buffer& target, const Pose& pose, Vector6d* gradient) {
   if (model.size() != positions_.size() / 3)
@@ -66,6 +72,21 @@ double PoseRefiner::loss_at(render::Renderer& renderer, const render::DeviceMode
     *gradient = twist_gradient(pose, object_frame(pose, centre_), positions_, rotations_, gp, gq);
   }
   return loss;
+}
+
+std::vector<std::size_t> PoseRefiner::screen(render::Renderer& renderer, const render::DeviceModel& model,
+                                             const Intrinsics& camera, const gpu::Buffer& target,
+                                             const std::vector<Pose>& starts) {
+  std::vector<std::size_t> racing(starts.size());
+  for (std::size_t i = 0; i < racing.size(); ++i) racing[i] = i;
+  const std::size_t keep = std::size_t(std::max(1, options_.race));
+  if (starts.size() <= keep) return racing;
+  // One render each, forward only: a cheap look at which sides of the part match at all.
+  std::vector<double> loss(starts.size());
+  for (std::size_t i = 1; i < starts.size(); ++i) loss[i] = loss_at(renderer, model, camera, target, starts[i], nullptr);
+  std::stable_sort(racing.begin() + 1, racing.end(), [&](std::size_t a, std::size_t b) { return loss[a] < loss[b]; });
+  racing.resize(keep);
+  return racing;
 }
 
 namespace {
@@ -128,10 +149,11 @@ Refinement PoseRefiner::refine(render::Renderer& renderer, const render::DeviceM
     target = &upload_target(query, cam);
     if (level == 0) {
       // The starts race at the coarsest level; the lowest loss goes on, with its moments.
-      for (std::size_t s = 0; s < starts.size(); ++s) {
+      const std::vector<std::size_t> racing = screen(renderer, model, cam, *target, starts);
+      for (std::size_t s : racing) {
         Descent d;
         d.pose = d.best = starts[s];
-        descend(d, 0, cam, *target, starts.size() > 1 ? options_.start_iterations : 0);
+        descend(d, 0, cam, *target, racing.size() > 1 ? options_.start_iterations : 0);
         if (s == 0 || d.best_loss < best.best_loss) best = d, chosen = s;
       }
     } else {

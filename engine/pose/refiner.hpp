@@ -24,7 +24,11 @@ struct RefineOptions {
   // levels halve it while the shorter side stays at least coarse_side.
   int max_side = 200;
   int coarse_side = 40;
-  int start_iterations = 12;  // each start, at the coarsest level, before the best goes on
+  // Given more starts than `race`, each is screened by one render at the coarsest level and
+  // the first start plus the race - 1 lowest-loss others race: each takes start_iterations
+  // steps there, and the lowest loss goes on.
+  int race = 3;
+  int start_iterations = 12;
   int iterations = 40;        // at most, per level, for the start that goes on
   int patience = 20;          // a level ends after this many steps without a lower loss
   // Adam step sizes at the coarsest level (halved at each finer one, and decaying to a
@@ -38,7 +42,7 @@ struct RefineOptions {
 struct Refinement {
   Pose cam_from_world;       // the best pose found, or starts[0] when none beat it
   bool improved = false;     // a pose with a lower loss than starts[0]'s at the finest level
-  std::size_t start = 0;     // which start the result descends from
+  std::size_t start = 0;     // which start (index into starts) the result descends from
   double initial_loss = 0;   // starts[0]'s loss at the finest level
   double loss = 0;           // the result's
   int iterations = 0;        // forward + backward passes, all starts and levels
@@ -61,6 +65,10 @@ class PoseRefiner {
   Refinement refine(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
                     const Image& query, const std::vector<Pose>& starts);
 
+  // The loss refine() reports for `pose`: at the finest pyramid level of `camera`.
+  double fit_loss(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
+                  const Image& query, const Pose& pose);
+
   // One evaluation at `pose` against `query` at the camera's size: the loss, and its
   // gradient along object_twist.hpp's steps when `gradient` is given.
   double evaluate(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
@@ -70,6 +78,10 @@ class PoseRefiner {
   // The target of the loss: `query` resized to `camera`, uploaded once for every step
   // against it.
   const gpu::Buffer& upload_target(const Image& query, const Intrinsics& camera);
+  // Which starts race (indices, the first start always first): all of them, or the first
+  // and the race - 1 with the lowest loss at `camera` against `target`.
+  std::vector<std::size_t> screen(render::Renderer& renderer, const render::DeviceModel& model,
+                                  const Intrinsics& camera, const gpu::Buffer& target, const std::vector<Pose>& starts);
   // evaluate() against the target last uploaded (at `camera`'s size).
   double loss_at(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
                  const gpu::Buffer& target, const Pose& pose, Vector6d* gradient);

@@ -4,9 +4,12 @@
 // Prints per query the errors before and after, the losses at the result and at the true
 // pose (a result with a lower loss than the truth is the model's ambiguity, not the
 // optimiser's), and a summary.
-//   bench_pose OBJ MODEL [--queries N] [--mode auto|always] [--starts N] [--iterations N]
+//   bench_pose OBJ MODEL [--queries N] [--mode auto|always] [--starts N] [--race N] [--iterations N]
 //              [--start-iterations N] [--rotation-step R] [--translation-step T] [--max-side PX]
-//              [--coarse-side PX] [--patience N]
+//              [--coarse-side PX] [--patience N] [--margin M | --loss-limit L]
+// The second round's loss limit is model.json's pose_refinement.loss_limit, or the margin
+// (default the pipeline's) times the worst fit of the model's held-out views at their
+// known poses, computed here for models that predate it; --margin 0 turns it off.
 #include <algorithm>
 #include <cstdio>
 #include <map>
@@ -34,14 +37,18 @@ int main(int argc, char** argv) {
   std::vector<std::string> pos;
   pose::RefineOptions ro;
   int max_queries = 1 << 30;
-  std::size_t starts = 3;
+  pipeline::RefineStarts starts;
+  std::optional<double> margin, loss_limit;
   std::string mode_name = "auto";
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&] { return i + 1 < argc ? std::string(argv[++i]) : throw Error(a + " needs a value"); };
     if (a == "--queries") max_queries = std::stoi(next());
     else if (a == "--mode") mode_name = next();
-    else if (a == "--starts") starts = std::stoul(next());
+    else if (a == "--starts") starts.first_round = std::stoul(next());
+    else if (a == "--race") ro.race = std::stoi(next());
+    else if (a == "--margin") margin = std::stod(next());
+    else if (a == "--loss-limit") loss_limit = std::stod(next());
     else if (a == "--iterations") ro.iterations = std::stoi(next());
     else if (a == "--start-iterations") ro.start_iterations = std::stoi(next());
     else if (a == "--rotation-step") ro.rotation_step = std::stod(next());
@@ -80,6 +87,23 @@ int main(int argc, char** argv) {
     std::printf("%s: %zu queries, model %zu Gaussians at %dx%d, pyramid", obj_dir.c_str(), object.queries.size(),
                 gaussians.size(), info.camera.width, info.camera.height);
     for (const auto& [w, h] : pose::pyramid_levels(info.camera, ro)) std::printf(" %dx%d", w, h);
+    std::vector<double> holdout = info.holdout_pose_losses;
+    if (holdout.empty()) {
+      for (const ReferenceView& v : object.references)
+        if (std::find(info.holdout_references.begin(), info.holdout_references.end(), v.name) !=
+            info.holdout_references.end())
+          holdout.push_back(refiner.fit_loss(renderer, model, info.camera,
+                                             resize_image(load_rgb(object, v.image_path), info.camera.width,
+                                                          info.camera.height),
+                                             v.cam_from_world));
+    }
+    std::printf("\nheld-out views' loss at their known poses:");
+    for (double h : holdout) std::printf(" %.4f", h);
+    starts.loss_limit = loss_limit ? loss_limit
+                        : margin   ? (*margin > 0 ? pipeline::pose_loss_limit(holdout, *margin) : std::nullopt)
+                        : info.pose_loss_limit ? info.pose_loss_limit
+                                               : pipeline::pose_loss_limit(holdout);
+    if (starts.loss_limit) std::printf("; second round above loss %.4f", *starts.loss_limit);
     std::printf("\n%-22s %-8s %9s %9s %9s %9s %8s %8s %7s\n", "query", "status", "rot0 deg", "ctr0 %", "rot deg",
                 "ctr %", "loss", "at true", "ms");
     std::vector<double> rot0, rot1, ctr0, ctr1, ms;
@@ -97,10 +121,8 @@ int main(int argc, char** argv) {
       if (pipeline::wants_refinement(l, *mode)) {
         pipeline::refine_localization(l, refiner, renderer, model, info.camera, query, starts);
         ms.push_back(l.photometric_ms);
-        const auto sizes = pose::pyramid_levels(info.camera, ro);
-        const Intrinsics fine = info.camera.scaled_to(sizes.back().first, sizes.back().second);
-        loss = refiner.evaluate(renderer, model, fine, query, l.cam_from_world);
-        at_true = refiner.evaluate(renderer, model, fine, query, t);
+        loss = refiner.fit_loss(renderer, model, info.camera, query, l.cam_from_world);
+        at_true = refiner.fit_loss(renderer, model, info.camera, query, t);
         refined += l.status == "refined";
       }
       const auto [r1, c1] = errors(l.cam_from_world);
