@@ -134,9 +134,8 @@ void Detector::render_and_score(Detection& d) {
   d.scored = true;
 }
 
-std::optional<double> Detector::fit_loss(const fs::path& image, const Pose& pose) {
+std::optional<double> Detector::fit_loss(const Image& query, const Pose& pose) {
   if (!stages_->refiner) return std::nullopt;
-  const Image query = at_size(load_query(image, info_.camera, info_.distortion), info_.camera);
   return stages_->refiner->fit_loss(stages_->renderer, stages_->model, info_.camera, query, pose);
 }
 

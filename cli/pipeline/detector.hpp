@@ -83,10 +83,10 @@ class Detector {
   std::vector<Detection> detect(const std::vector<std::filesystem::path>& images,
                                 const std::vector<std::string>& names);
   Detection detect_one(const std::filesystem::path& image, const std::string& name);
-  // Photometric refinement's loss for `image`, loaded as detect loads a query, at `pose`
-  // (PoseRefiner::fit_loss); nullopt with RefineMode::never. Train records it for the
-  // held-out views (ModelInfo::holdout_pose_losses).
-  std::optional<double> fit_loss(const std::filesystem::path& image, const Pose& pose);
+  // Photometric refinement's loss for `query` (RGB at the model's size, as
+  // Detection::query holds it) at `pose` (PoseRefiner::fit_loss); nullopt with
+  // RefineMode::never. Train records it for the held-out views (holdout_pose_losses).
+  std::optional<double> fit_loss(const Image& query, const Pose& pose);
 
  private:
   struct Stages;

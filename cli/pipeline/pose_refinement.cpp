@@ -41,9 +41,7 @@ void refine_localization(sfm::Localization& l, pose::PoseRefiner& refiner, rende
                                        " (a retrieved reference's pose)"
                     : pnp ? "PnP's pose (" + std::to_string(l.inliers) + " inliers)"
                           : "the top-1 reference's pose";
-  const double initial_loss = r.initial_loss;
   if (starts.loss_limit && r.loss > *starts.loss_limit && !rest.empty()) {
-    const double first_loss = r.loss;
     std::vector<Pose> again{r.cam_from_world};
     again.insert(again.end(), rest.begin(), rest.end());
     const pose::Refinement second = refiner.refine(renderer, model, camera, query, again);
@@ -52,7 +50,7 @@ void refine_localization(sfm::Localization& l, pose::PoseRefiner& refiner, rende
     char why[192];
     std::snprintf(why, sizeof why,
                   " (the first round ended at loss %.4f, above the limit %.4f; a second round of %zu more starts %s)",
-                  first_loss, *starts.loss_limit, rest.size(), elsewhere ? "found a better pose" : "found none better");
+                  r.loss, *starts.loss_limit, rest.size(), elsewhere ? "found a better pose" : "found none better");
     if (second.improved) {  // from elsewhere, or the first round's pose descended further
       r.cam_from_world = second.cam_from_world;
       r.loss = second.loss;
@@ -64,7 +62,7 @@ void refine_localization(sfm::Localization& l, pose::PoseRefiner& refiner, rende
   l.ms += ms;
   if (!r.improved) return;
   char loss[96];
-  std::snprintf(loss, sizeof loss, ": loss %.4f -> %.4f at %dx%d", initial_loss, r.loss, r.width, r.height);
+  std::snprintf(loss, sizeof loss, ": loss %.4f -> %.4f at %dx%d", r.initial_loss, r.loss, r.width, r.height);
   l.message = "photometric refinement from " + was + loss + (l.message.empty() ? "" : "; " + l.message);
   l.status = "refined";
   l.cam_from_world = r.cam_from_world;

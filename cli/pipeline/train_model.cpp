@@ -391,7 +391,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
       }
       info.holdout_scores.push_back(d.map.score);
       highest = std::max(highest, double(d.map.score));
-      const std::optional<double> fit = detector.fit_loss(paths[v], object.references[split.holdout[v]].cam_from_world);
+      const std::optional<double> fit = detector.fit_loss(d.query, object.references[split.holdout[v]].cam_from_world);
       if (fit) info.holdout_pose_losses.push_back(*fit);
     }
     info.pose_loss_limit = pose_loss_limit(info.holdout_pose_losses);
