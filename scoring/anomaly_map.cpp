@@ -6,6 +6,8 @@
 #include <limits>
 #include <string>
 
+#include <Eigen/Dense>
+
 #include "engine/core/error.hpp"
 #include "engine/dataset/colour.hpp"
 #include "scoring/cnn/reference_cnn.hpp"
@@ -156,9 +158,21 @@ void validate(const MapOptions& o) {
   if (!(o.colour_sigma > 0.0f) || o.colour_sigma > kMaxColourSigma)
     throw Error("anomaly map: colour sigma must be in (0, " + std::to_string(kMaxColourSigma) + "], got " +
                 std::to_string(o.colour_sigma));
+  // Symmetric positive definite: symmetric, and every leading principal minor > 0.
+  const ColourMetric& m = o.colour_metric;
+  bool ok = std::all_of(m.begin(), m.end(), [](float v) { return std::isfinite(v); }) && m[1] == m[3] &&
+            m[2] == m[6] && m[5] == m[7];
+  if (ok) {
+    const double minor2 = double(m[0]) * m[4] - double(m[1]) * m[3];
+    const double det = m[0] * (double(m[4]) * m[8] - double(m[5]) * m[7]) -
+                       m[1] * (double(m[3]) * m[8] - double(m[5]) * m[6]) +
+                       m[2] * (double(m[3]) * m[7] - double(m[4]) * m[6]);
+    ok = m[0] > 0 && minor2 > 0 && det > 0;
+  }
+  if (!ok) throw Error("anomaly map: the colour metric must be a symmetric positive definite 3 x 3 matrix");
 }
 
-std::vector<float> colour_difference(const Tensor& query_rgb, const Tensor& render_rgb, float sigma) {
+Tensor lab_difference(const Tensor& query_rgb, const Tensor& render_rgb, float sigma) {
   if (query_rgb.channels != 3 || !query_rgb.same_shape(render_rgb))
     throw Error("colour difference: need two RGB tensors of the same size");
   const int h = query_rgb.height, w = query_rgb.width, taps = colour_blur_taps(sigma);
@@ -169,12 +183,54 @@ std::vector<float> colour_difference(const Tensor& query_rgb, const Tensor& rend
     r[c] = gaussian_blur(std::vector<float>(render_rgb.plane(c), render_rgb.plane(c) + n), h, w, taps, sigma);
   }
   auto clamp01 = [](float v) { return std::clamp(double(v), 0.0, 1.0); };
-  std::vector<float> out(query_rgb.plane_size());
-  for (std::size_t p = 0; p < out.size(); ++p) {
+  Tensor out(3, h, w);
+  for (std::size_t p = 0; p < out.plane_size(); ++p) {
     const Lab a = srgb_to_lab(clamp01(q[0][p]), clamp01(q[1][p]), clamp01(q[2][p]));
     const Lab b = srgb_to_lab(clamp01(r[0][p]), clamp01(r[1][p]), clamp01(r[2][p]));
-    out[p] = float((a.L - b.L) * (a.L - b.L) + (a.a - b.a) * (a.a - b.a) + (a.b - b.b) * (a.b - b.b));
+    out.plane(0)[p] = float(a.L - b.L);
+    out.plane(1)[p] = float(a.a - b.a);
+    out.plane(2)[p] = float(a.b - b.b);
   }
+  return out;
+}
+
+std::vector<float> colour_difference(const Tensor& query_rgb, const Tensor& render_rgb, float sigma,
+                                     const ColourMetric& m) {
+  const Tensor d = lab_difference(query_rgb, render_rgb, sigma);
+  std::vector<float> out(d.plane_size());
+  for (std::size_t p = 0; p < out.size(); ++p) {
+    const double x[3] = {d.plane(0)[p], d.plane(1)[p], d.plane(2)[p]};
+    double s = 0;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) s += x[i] * m[3 * i + j] * x[j];
+    out[p] = float(s);
+  }
+  return out;
+}
+
+void ColourErrorMoment::add(const Tensor& d) {
+  if (d.channels != 3) throw Error("colour error: need a 3-plane Lab difference");
+  for (std::size_t p = 0; p < d.plane_size(); ++p) {
+    const double x[3] = {d.plane(0)[p], d.plane(1)[p], d.plane(2)[p]};
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) sum_[3 * i + j] += x[i] * x[j];
+  }
+  pixels_ += long(d.plane_size());
+}
+
+ColourMetric ColourErrorMoment::whitening(double lambda) const {
+  if (pixels_ == 0) return kDeltaE76Metric;
+  Eigen::Matrix3d s;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) s(i, j) = sum_[3 * i + j] / double(pixels_);
+  const double trace = s.trace();
+  if (!(trace > 1e-12) || !std::isfinite(trace)) return kDeltaE76Metric;
+  Eigen::Matrix3d m = (s + lambda * trace / 3 * Eigen::Matrix3d::Identity()).inverse();
+  m = 0.5 * (m + m.transpose());
+  m *= trace / (m * s).trace();
+  ColourMetric out;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) out[3 * i + j] = float(m(i, j));
   return out;
 }
 
@@ -200,7 +256,8 @@ AnomalyMap anomaly_map_from_features(const Tensor& query_input, const Tensor& re
   std::vector<float> sum = squared_difference(query_input, render_input);
   if (options.colour_weight > 0.0f) {
     const std::vector<float> colour =
-        colour_difference(imagenet_to_rgb(query_input), imagenet_to_rgb(render_input), options.colour_sigma);
+        colour_difference(imagenet_to_rgb(query_input), imagenet_to_rgb(render_input), options.colour_sigma,
+                          options.colour_metric);
     for (size_t p = 0; p < sum.size(); ++p) sum[p] += options.colour_weight * colour[p];
   }
   for (size_t t = 0; t < query_taps.size(); ++t) {

@@ -2,7 +2,7 @@
 // The anomaly map, on the CPU: the reference the device version is tested against.
 //   map = sum_c (q_c - r_c)^2 over the ImageNet-normalised 224 px inputs
 //       + for each tap: upsample_224(sum_c (qtap_c - rtap_c)^2)   (bilinear, align_corners=false)
-//       + colour_weight * |Lab(blur(q)) - Lab(blur(r))|^2         (the colour term, below)
+//       + colour_weight * d^T M d, d = Lab(blur(q)) - Lab(blur(r))  (the colour term, below)
 //   map = gaussian_blur(map, 9 taps, sigma 4, reflect padding)
 //   map = map - p90(map)                                           (subtract_p90)
 //   score = max(map)
@@ -11,6 +11,7 @@
 // is mostly structure (edges, fine print, sheen): the colour term is what lets a stain
 // stand above it. Measured in scoring/README.md.
 // Min-max normalisation over a test set is eval's job; one pair is scored alone.
+#include <array>
 #include <vector>
 
 #include "engine/dataset/image.hpp"
@@ -31,11 +32,20 @@ struct AnomalyMap {
 inline constexpr int kBlurTaps = 9;
 inline constexpr float kBlurSigma = 4.0f;
 
+// A symmetric positive definite 3 x 3 metric on CIELAB differences, row-major.
+using ColourMetric = std::array<float, 9>;
+inline constexpr ColourMetric kDeltaE76Metric{1, 0, 0, 0, 1, 0, 0, 0, 1};
+
 // The colour term: both 224 px RGB inputs blurred (sigma in pixels, reflect padding), then
-// the squared CIELAB difference (Delta E 1976 squared) per pixel, times the weight.
+// the CIELAB difference d per pixel measured as d^T M d, times the weight. M = identity is
+// Delta E 1976 squared; train sets M to the whitening of the model's own colour error at
+// good views (colour_whitening), so that a colour change along the directions in which the
+// render is routinely off (blended part boundaries, sheen: mostly lightness and one hue
+// axis) counts less than one across them (a stain).
 struct MapOptions {
   float colour_weight = 5.0f;  // 0: no colour term (models trained before it, and the paper's map)
   float colour_sigma = 1.0f;   // at most kMaxColourSigma
+  ColourMetric colour_metric = kDeltaE76Metric;
   // Subtract the map's own 90th percentile (a per-image offset: whatever the whole image
   // shares, e.g. a render that is off everywhere, is not a defect). Image score and pixel
   // threshold stay on the same scale. false: models trained before it.
@@ -53,8 +63,32 @@ float percentile_90(const std::vector<float>& values);
 // and the device scorer (which runs it on the host after the download).
 void subtract_percentile_90(AnomalyMap& map);
 
-// |Lab(blur(q)) - Lab(blur(r))|^2 per pixel of two 3 x H x W sRGB tensors in [0, 1].
-std::vector<float> colour_difference(const Tensor& query_rgb, const Tensor& render_rgb, float sigma);
+// Lab(blur(q)) - Lab(blur(r)) per pixel of two 3 x H x W sRGB tensors in [0, 1] (each
+// blurred channel clamped to [0, 1] first): 3 planes, dL, da, db.
+Tensor lab_difference(const Tensor& query_rgb, const Tensor& render_rgb, float sigma);
+// d^T M d of lab_difference per pixel.
+std::vector<float> colour_difference(const Tensor& query_rgb, const Tensor& render_rgb, float sigma,
+                                     const ColourMetric& metric = kDeltaE76Metric);
+
+// The colour error of good views (photo against its render at the known pose), gathered
+// over every pixel: the second moment S = E[d d^T] of lab_difference.
+class ColourErrorMoment {
+ public:
+  void add(const Tensor& lab_difference);
+  long pixels() const { return pixels_; }
+  // M = (S + lambda tr(S)/3 I)^-1, scaled so that the mean of d^T M d over the gathered
+  // pixels equals that of |d|^2 (tr S): the colour term keeps its weight against the CNN
+  // terms and only its shape changes. lambda bounds how much a direction in which good
+  // views never differ can be amplified: at most 1 + 3 / lambda times Delta E 1976 (13 x),
+  // so that sensor noise in a hue a grey part never shows is not scored as a defect.
+  // Identity when nothing was gathered or the views match exactly.
+  ColourMetric whitening(double lambda = kColourWhiteningRidge) const;
+  static constexpr double kColourWhiteningRidge = 0.25;
+
+ private:
+  std::array<double, 9> sum_{};
+  long pixels_ = 0;
+};
 
 // sum over channels of (a - b)^2 -> one plane (a.height x a.width). Shapes must match.
 std::vector<float> squared_difference(const Tensor& a, const Tensor& b);

@@ -49,7 +49,7 @@ struct BlurPush {
   float k[kMaxBlurTaps];
 };
 struct LabSqdiffPush {
-  float weight;
+  float m[3][4];  // rows of weight * metric, xyz used
   std::uint32_t plane_size, accumulate;
 };
 
@@ -280,8 +280,11 @@ void DeviceOps::squared_difference(gpu::Commands& cmd, const gpu::Buffer& pair, 
 }
 
 void DeviceOps::lab_squared_difference(gpu::Commands& cmd, const gpu::Buffer& pair, int plane_size,
-                                       const gpu::Buffer& out, bool accumulate, float weight) {
-  LabSqdiffPush p{weight, u32(plane_size), accumulate ? 1u : 0u};
+                                       const gpu::Buffer& out, bool accumulate, float weight,
+                                       const ColourMetric& metric) {
+  LabSqdiffPush p{{}, u32(plane_size), accumulate ? 1u : 0u};
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) p.m[i][j] = weight * metric[3 * i + j];
   cmd.dispatch(kernel({.name = "lab_sqdiff", .spirv = spirv::scoring_lab_sqdiff, .bindings = gpu::storage_buffers(2), .push_bytes = sizeof(LabSqdiffPush), .spec = {wg_}}), {&pair, &out}, p,
                groups(plane_size, wg_));
 }

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "engine/vk/commands.hpp"
+#include "scoring/anomaly_map.hpp"
 #include "scoring/cnn/network.hpp"
 
 namespace splatpose::scoring {
@@ -85,10 +86,10 @@ class DeviceOps {
   // weight_c = rgb_weight[c] for c < 3 when given, else 1.
   void squared_difference(gpu::Commands& cmd, const gpu::Buffer& pair, int channels, int plane_size,
                           const gpu::Buffer& out, bool accumulate, const float* rgb_weight = nullptr);
-  // out (one plane) = / += weight * |Lab(q) - Lab(r)|^2 over a [3][2][plane] pair of sRGB
-  // planes in [0, 1] (CIELAB as srgb_to_lab).
+  // out (one plane) = / += weight * d^T metric d, d = Lab(q) - Lab(r), over a [3][2][plane]
+  // pair of sRGB planes in [0, 1] (CIELAB as srgb_to_lab).
   void lab_squared_difference(gpu::Commands& cmd, const gpu::Buffer& pair, int plane_size, const gpu::Buffer& out,
-                              bool accumulate, float weight);
+                              bool accumulate, float weight, const ColourMetric& metric = kDeltaE76Metric);
   // Separable Gaussian (gaussian_kernel(taps, sigma)), reflect padding, over `planes`
   // consecutive h x w planes: x into tmp, y into out (tmp and out hold all planes).
   void blur(gpu::Commands& cmd, const gpu::Buffer& in, int h, int w, int taps, float sigma, const gpu::Buffer& tmp,

@@ -300,7 +300,7 @@ AnomalyMap Scorer::anomaly_map(const Image& query, const Image& render) {
     const gpu::Buffer& blurred = m.colour.at_least(6 * plane * sizeof(float));
     m.ops.blur(m.cmd, rgb, s, s, colour_blur_taps(map_.colour_sigma), map_.colour_sigma,
                m.colour_tmp.at_least(6 * plane * sizeof(float)), blurred, 6);
-    m.ops.lab_squared_difference(m.cmd, blurred, int(plane), sum, true, map_.colour_weight);
+    m.ops.lab_squared_difference(m.cmd, blurred, int(plane), sum, true, map_.colour_weight, map_.colour_metric);
     m.cmd.stage("map");
   }
   const std::vector<Shape> shapes = net_.layer_shapes(s, s);

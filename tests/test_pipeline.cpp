@@ -148,7 +148,14 @@ TEST_F(Pipeline, TrainWritesACompleteModel) {
   ASSERT_TRUE(info.pose_loss_limit.has_value());
   EXPECT_DOUBLE_EQ(*info.pose_loss_limit,
                    2 * *std::max_element(info.holdout_pose_losses.begin(), info.holdout_pose_losses.end()));
-  EXPECT_EQ(info.map, scoring::MapOptions{}) << "the threshold is calibrated with the default map";
+  // The threshold is calibrated with the default map, whose colour metric is the whitening
+  // of this model's own colour error at good views: symmetric positive definite, not
+  // Delta E 1976 (the renders are not exact).
+  scoring::MapOptions default_map_with_metric;
+  default_map_with_metric.colour_metric = info.map.colour_metric;
+  EXPECT_EQ(info.map, default_map_with_metric);
+  EXPECT_NE(info.map.colour_metric, scoring::kDeltaE76Metric);
+  EXPECT_NO_THROW(scoring::validate(info.map));
   // What the threshold holds for: the scorer's backbone and weights, and the tool.
   EXPECT_DOUBLE_EQ(info.score_span, 2.0 * *info.threshold);
   EXPECT_EQ(info.backbone, "mobilenet_v2");
@@ -1196,6 +1203,7 @@ TEST(PipelineErrors, ModelJsonRoundTripAndCorruption) {
   info.weights_sha256 = std::string(64, 'a');
   info.holdout_pose_losses = {0.015};
   info.pose_loss_limit = 0.03;
+  info.map.colour_metric = {1.5f, 0.25f, -0.125f, 0.25f, 3.0f, 0.5f, -0.125f, 0.5f, 0.75f};
   pipeline::write_model_info(dir, info);
   const pipeline::ModelInfo back = pipeline::read_model_info(dir);
   EXPECT_EQ(back.holdout_pose_losses, info.holdout_pose_losses);
@@ -1208,7 +1216,7 @@ TEST(PipelineErrors, ModelJsonRoundTripAndCorruption) {
   EXPECT_DOUBLE_EQ(back.camera.fx, info.camera.fx);
   EXPECT_EQ(back.holdout_references, info.holdout_references);
   EXPECT_DOUBLE_EQ(*back.threshold, 0.25);
-  EXPECT_EQ(back.map, scoring::MapOptions{}) << "a new model records the current map";
+  EXPECT_EQ(back.map, info.map) << "a new model records the current map, its colour metric included";
 
   // A model.json from before the colour term reads with the map it was calibrated with.
   std::string text = read_text_file(dir / "model.json");
@@ -1227,6 +1235,20 @@ TEST(PipelineErrors, ModelJsonRoundTripAndCorruption) {
     older.erase("pose_refinement");
     write_text_atomically(dir / "model.json", older.dump(2));
     const pipeline::ModelInfo o = pipeline::read_model_info(dir);
+    nlohmann::json no_metric = nlohmann::json::parse(text);
+    no_metric["scorer"].erase("colour_metric");
+    write_text_atomically(dir / "model.json", no_metric.dump(2));
+    EXPECT_EQ(pipeline::read_model_info(dir).map.colour_metric, scoring::kDeltaE76Metric)
+        << "a model from before the colour metric is scored with Delta E 1976, as it was calibrated";
+    no_metric["scorer"]["colour_metric"] = {1, 0, 0, 0, -1, 0, 0, 0, 1};
+    write_text_atomically(dir / "model.json", no_metric.dump(2));
+    try {
+      pipeline::read_model_info(dir);
+      FAIL() << "indefinite colour metric accepted";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("model.json"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("colour metric"), std::string::npos) << e.what();
+    }
     EXPECT_TRUE(o.holdout_pose_losses.empty());
     EXPECT_FALSE(o.pose_loss_limit.has_value()) << "a model from before the limit refines in one round";
     EXPECT_EQ(o.backbone, "mobilenet_v2");

@@ -581,6 +581,16 @@ TEST_F(ScoringDevice, AnomalyMapMatchesReferenceOnTinyNetwork) {
   EXPECT_LE(relative_l2(got0.values, want0.values), 1e-5);
   EXPECT_LT(got0.score, got.score) << "the colour term adds to the planted patch";
   EXPECT_THROW(Scorer(ctx(), tiny_map_network(), {}, MapOptions{.colour_weight = -1.0f}), Error);
+
+  // A whitened colour metric (what train records) on the device as in the reference.
+  const MapOptions whitened{.colour_metric = {1.75f, 0.34f, 0.58f, 0.34f, 3.45f, 1.25f, 0.58f, 1.25f, 1.22f}};
+  Scorer with_metric(ctx(), tiny_map_network(), {}, whitened);
+  const AnomalyMap got_m = with_metric.anomaly_map(query, render);
+  const AnomalyMap want_m = anomaly_map_reference(with_metric.network(), query, render, whitened);
+  EXPECT_LE(relative_l2(got_m.values, want_m.values), 1e-5);
+  EXPECT_GT(relative_l2(want_m.values, want.values), 1e-3) << "the metric changes the map";
+  EXPECT_THROW(Scorer(ctx(), tiny_map_network(), {}, MapOptions{.colour_metric = {1, 0, 0, 0, -1, 0, 0, 0, 1}}),
+               Error);
 }
 
 TEST_F(ScoringDevice, AnomalyMapOnMobileNetV2) {

@@ -464,6 +464,81 @@ TEST(ScoringMap, MapOptionsAreValidated) {
   EXPECT_THROW(validate(MapOptions{.colour_weight = 1.0f, .colour_sigma = 3.0f}), Error);
   EXPECT_EQ(colour_blur_taps(1.0f), 7);
   EXPECT_LE(colour_blur_taps(kMaxColourSigma), 15);
+  // The colour metric must be symmetric positive definite.
+  EXPECT_NO_THROW(validate(MapOptions{.colour_metric = {2, 1, 0, 1, 2, 0, 0, 0, 1}}));
+  EXPECT_THROW(validate(MapOptions{.colour_metric = {2, 1, 0, 0, 2, 0, 0, 0, 1}}), Error);   // not symmetric
+  EXPECT_THROW(validate(MapOptions{.colour_metric = {1, 2, 0, 2, 1, 0, 0, 0, 1}}), Error);   // indefinite
+  EXPECT_THROW(validate(MapOptions{.colour_metric = {1, 0, 0, 0, 1, 0, 0, 0, 0}}), Error);   // singular
+  EXPECT_THROW(validate(MapOptions{.colour_metric = {1, 0, 0, 0, std::nanf(""), 0, 0, 0, 1}}), Error);
+}
+
+TEST(ScoringMap, ColourMetricMeasuresTheLabDifference) {
+  const int s = 9;
+  Tensor q(3, s, s), r(3, s, s);
+  for (int c = 0; c < 3; ++c)
+    for (std::size_t p = 0; p < q.plane_size(); ++p) {
+      q.plane(c)[p] = 0.2f + 0.07f * float((p * (c + 2)) % 9);
+      r.plane(c)[p] = 0.3f + 0.05f * float((p * (c + 1)) % 7);
+    }
+  const Tensor d = lab_difference(q, r, 1.0f);
+  ASSERT_EQ(d.channels, 3);
+  const ColourMetric m{2.0f, 0.5f, -0.25f, 0.5f, 3.0f, 0.75f, -0.25f, 0.75f, 1.5f};
+  const std::vector<float> plain = colour_difference(q, r, 1.0f), metric = colour_difference(q, r, 1.0f, m);
+  for (std::size_t p = 0; p < plain.size(); ++p) {
+    const double x = d.plane(0)[p], y = d.plane(1)[p], z = d.plane(2)[p];
+    EXPECT_NEAR(plain[p], x * x + y * y + z * z, 1e-3 * (1 + plain[p]));
+    const double want = 2 * x * x + 3 * y * y + 1.5 * z * z + 2 * (0.5 * x * y - 0.25 * x * z + 0.75 * y * z);
+    EXPECT_NEAR(metric[p], want, 1e-3 * (1 + std::abs(want))) << p;
+  }
+  EXPECT_GT(*std::max_element(plain.begin(), plain.end()), 1.0f) << "the inputs differ";
+}
+
+TEST(ScoringMap, ColourWhiteningFromGoodViewsByHand) {
+  // Three pixels, d = (2, 0, 0), (0, 1, 0), (0, 0, 1): S = diag(4, 1, 1) / 3, tr S = 2.
+  Tensor d(3, 1, 3, 0.0f);
+  d.plane(0)[0] = 2;
+  d.plane(1)[1] = 1;
+  d.plane(2)[2] = 1;
+  ColourErrorMoment moment;
+  EXPECT_EQ(moment.whitening(), kDeltaE76Metric) << "nothing gathered";
+  moment.add(d);
+  EXPECT_EQ(moment.pixels(), 3);
+  // lambda 0: M = c S^-1 with tr(M S) = tr S, so M = (2/3) diag(3/4, 3, 3) = diag(0.5, 2, 2).
+  const ColourMetric exact = moment.whitening(0.0);
+  const ColourMetric want0{0.5f, 0, 0, 0, 2, 0, 0, 0, 2};
+  for (int k = 0; k < 9; ++k) EXPECT_NEAR(exact[k], want0[k], 1e-6) << k;
+  // lambda 0.1: (S + 0.1 * 2/3 I)^-1 = diag(1/1.4, 2.5, 2.5), scaled by 2 / 2.6190476.
+  const ColourMetric ridge = moment.whitening(0.1);
+  const ColourMetric want1{0.5454545f, 0, 0, 0, 1.9090909f, 0, 0, 0, 1.9090909f};
+  for (int k = 0; k < 9; ++k) EXPECT_NEAR(ridge[k], want1[k], 1e-6) << k;
+  EXPECT_NO_THROW(validate(MapOptions{.colour_metric = ridge}));
+
+  // Correlated errors: with lambda 0 the metric whitens them, M S = (tr S / 3) I, and the
+  // mean of d^T M d over the gathered pixels stays tr S.
+  Tensor c(3, 1, 200);
+  double sum[3][3] = {};
+  for (int p = 0; p < 200; ++p) {
+    const double u = std::sin(0.37 * p), v = std::cos(1.3 * p + 0.2), w = std::sin(2.1 * p + 1.0);
+    const double x[3] = {3 * u + 0.5 * w, -2 * u + v, 0.3 * w - v};
+    for (int i = 0; i < 3; ++i) {
+      c.plane(i)[p] = float(x[i]);
+      for (int j = 0; j < 3; ++j) sum[i][j] += double(float(x[i])) * float(x[j]) / 200;
+    }
+  }
+  ColourErrorMoment correlated;
+  correlated.add(c);
+  const ColourMetric m = correlated.whitening(0.0);
+  const double trace = sum[0][0] + sum[1][1] + sum[2][2];
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) {
+      double ms = 0;
+      for (int k = 0; k < 3; ++k) ms += m[3 * i + k] * sum[k][j];
+      EXPECT_NEAR(ms, i == j ? trace / 3 : 0.0, 1e-4 * trace) << i << j;
+    }
+  ColourErrorMoment none;
+  none.add(Tensor(3, 1, 3, 0.0f));
+  EXPECT_EQ(none.whitening(), kDeltaE76Metric) << "views that match exactly leave Delta E 1976";
+  EXPECT_THROW(none.add(Tensor(2, 1, 3)), Error);
 }
 
 namespace {

@@ -39,6 +39,7 @@ void write_model_info(const fs::path& model_dir, const ModelInfo& info) {
                  {"weights_sha256", info.weights_sha256},
                  {"colour_weight", info.map.colour_weight},
                  {"colour_sigma", info.map.colour_sigma},
+                 {"colour_metric", info.map.colour_metric},
                  {"subtract_p90", info.map.subtract_p90}};
   j["holdout_scores"] = info.holdout_scores;
   if (!info.holdout_pose_losses.empty() || info.pose_loss_limit)
@@ -98,6 +99,9 @@ ModelInfo read_model_info(const fs::path& model_dir) {
     if (j.contains("scorer")) {
       info.map.colour_weight = j["scorer"].at("colour_weight").get<float>();
       info.map.colour_sigma = j["scorer"].at("colour_sigma").get<float>();
+      // Absent in a model from before the colour metric: Delta E 1976, as it was calibrated.
+      if (j["scorer"].contains("colour_metric"))
+        info.map.colour_metric = j["scorer"]["colour_metric"].get<scoring::ColourMetric>();
       info.map.subtract_p90 = j["scorer"].at("subtract_p90").get<bool>();
       info.backbone = j["scorer"].value("backbone", "mobilenet_v2");
       info.weights_sha256 = j["scorer"].value("weights_sha256", "");

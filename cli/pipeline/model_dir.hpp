@@ -29,7 +29,7 @@ struct ModelInfo {
   std::optional<double> threshold;
   // The anomaly map the threshold was calibrated with; detect scores with the same. A
   // model.json without it predates the colour term and the p90 and reads as
-  // colour_weight 0, subtract_p90 false.
+  // colour_weight 0, subtract_p90 false; one without colour_metric reads as Delta E 1976.
   scoring::MapOptions map;
   std::string threshold_rule;          // how it was chosen, in words
   // pred_score = clamp(0.5 + (raw - threshold) / score_span, 0, 1) (verdict.hpp); 0 when

@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <nlohmann/json.hpp>
@@ -14,6 +15,10 @@
 #include "engine/core/json_number.hpp"
 #include "engine/dataset/madsim.hpp"
 #include "cli/pipeline/detector.hpp"
+#include "cli/pipeline/evaluate.hpp"
+#include "engine/render/renderer.hpp"
+#include "scoring/anomaly_map.hpp"
+#include "scoring/cnn/reference_cnn.hpp"
 #include "engine/splat/ply.hpp"
 #include "engine/train/object_bound.hpp"
 #include "scoring/metrics/report.hpp"
@@ -132,6 +137,35 @@ struct InitialModel {
   splat::GaussianModel model;
   json record;  // model.json's reports.init: where the Gaussians came from
 };
+
+// The colour term's metric (scoring::ColourErrorMoment): the whitening of the model's own
+// colour error, photo against render at the known pose, over every 4th training view and
+// every held-out view. The held-out views alone (unseen views, 2..10 of them) are too few
+// for a stable estimate; the training views add the same error structure (blended part
+// boundaries, sheen) from many more directions. Measured in scoring/README.md.
+scoring::ColourMetric colour_metric_at_good_views(const gpu::Context& ctx, const splat::GaussianModel& model,
+                                                  const MadSimObject& object, const Split& split, float sigma) {
+  const auto start = std::chrono::steady_clock::now();
+  render::DeviceModel device_model(ctx);
+  device_model.upload(model);
+  render::Renderer renderer(ctx);
+  const scoring::InputSpec unit{kMapSize, {0, 0, 0}, {1, 1, 1}};  // RGB in [0, 1] at the map's size
+  scoring::ColourErrorMoment moment;
+  auto add = [&](int i) {
+    const ReferenceView& r = object.references[i];
+    const Image render = renderer.render(device_model, object.intrinsics, r.cam_from_world).rgb;
+    moment.add(scoring::lab_difference(scoring::prepare_input(load_rgb(object, r.image_path), unit),
+                                       scoring::prepare_input(render, unit), sigma));
+  };
+  int views = 0;
+  for (std::size_t k = 0; k < split.sfm.size(); k += 4, ++views) add(split.sfm[k]);
+  for (int i : split.holdout) add(i);
+  const scoring::ColourMetric metric = moment.whitening();
+  spdlog::info("colour metric from the model's error at {} training and {} held-out views in {:.1f} s", views,
+               split.holdout.size(),
+               std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  return metric;
+}
 
 // 3DGS from the SfM points, with two guards the reference's COLMAP input did not need:
 // points that most references do not frame (mis-triangulated, far from the part) are
@@ -360,6 +394,8 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   for (int i : split.holdout) info.holdout_references.push_back(object.references[i].name);
   info.tool_version = SPLATPOSE_VERSION;
   info.backbone = options.backbone;
+
+  info.map.colour_metric = colour_metric_at_good_views(ctx, result.train.model, object, split, info.map.colour_sigma);
 
   if (!split.holdout.empty()) {
     DetectorOptions dopt;

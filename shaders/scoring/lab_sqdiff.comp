@@ -1,6 +1,7 @@
 #version 450
-// The map's colour term: weight * |Lab(query) - Lab(render)|^2 per pixel of a
+// The map's colour term: d^T M d, d = Lab(query) - Lab(render), per pixel of a
 // [3][2][H*W] pair of sRGB planes in [0, 1] (query, render), written or added to `out`.
+// M (the colour metric times the weight) arrives as its three rows.
 // CIELAB under D65, as engine/dataset/colour.cpp (the reference) computes it.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
@@ -11,7 +12,7 @@ layout(local_size_x_id = 0) in;
 layout(std430, binding = 0) readonly buffer In { float f[]; };
 layout(std430, binding = 1) buffer Out { float dst[]; };
 layout(push_constant) uniform Push {
-  float weight;
+  vec4 m0, m1, m2;  // rows of M in xyz
   uint plane_size, accumulate;
 };
 
@@ -41,6 +42,6 @@ void main() {
     r[c] = f[(2u * c + 1u) * plane_size + p];
   }
   const vec3 d = lab(q) - lab(r);
-  const float s = weight * dot(d, d);
+  const float s = dot(d, vec3(dot(m0.xyz, d), dot(m1.xyz, d), dot(m2.xyz, d)));
   dst[p] = accumulate != 0u ? dst[p] + s : s;
 }

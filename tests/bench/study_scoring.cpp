@@ -1,5 +1,6 @@
 // Which terms of the anomaly map separate the defects from the render's own error?
-// study_scoring --object OBJ --eval EVAL_OUT [--weights FILE] [--inputs | --terms | --model MODEL [--memory]]
+// study_scoring --object OBJ --eval EVAL_OUT [--weights FILE] [--inputs | --terms |
+//               --model MODEL [--memory | --whiten | --whiten-colour | --colour-metric]]
 //
 // Reads the pseudo-references an `eval` run wrote (EVAL_OUT/renders/<name>.png, at the
 // model's size), recomputes for every query the five terms of SplatPose's map (the
@@ -19,6 +20,13 @@
 // at three blurs, each tap's cosine distance) alone, summed, and added to the reference
 // terms, at weights relative to the reference map's mean and at fixed weights, and the
 // default map with narrower final blurs (of the Lab term alone, or of the whole map).
+//
+// --whiten (with --model) weighs each channel of every term's difference, the colour
+// term's Lab difference included, by the model's own error in that channel at good views
+// (held-out or training views at their known poses): per-channel variance, or the full
+// covariance (Mahalanobis), before summing. It first prints the colour metric `train`
+// records for the model (--colour-metric: only that); --whiten-colour stops after the
+// colour rows.
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -30,6 +38,7 @@
 #include <map>
 #include <Eigen/Core>
 #include <numeric>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -423,16 +432,216 @@ void expected_error_study(const gpu::Context& ctx, scoring::Scorer& scorer, cons
   }
 }
 
+// Per-channel statistics of the photo-minus-render feature difference at good views (the
+// model's own error in feature space): for each of the five reference terms (RGB, tap0 ..
+// tap3) and the colour term's blurred CIELAB, the second moment E[d d^T] over every
+// position of the calibration views.
+constexpr int kWeighed = 6;
+struct Whitening {
+  std::array<Eigen::MatrixXd, kWeighed> moment;
+  std::array<long, kWeighed> count{};
+};
+
+const scoring::Tensor& term_tensor(const scoring::DeviceFeatures& f, const scoring::Tensor& rgb, int term) {
+  return term == 0 ? rgb : f.taps[term - 1];
+}
+
+void accumulate_moments(Whitening& w, const scoring::Tensor& a, const scoring::Tensor& b, int term) {
+  const int c = a.channels;
+  if (w.moment[term].size() == 0) w.moment[term] = Eigen::MatrixXd::Zero(c, c);
+  Eigen::MatrixXd d(c, Eigen::Index(a.plane_size()));
+  for (int k = 0; k < c; ++k)
+    for (std::size_t p = 0; p < a.plane_size(); ++p) d(k, Eigen::Index(p)) = double(a.plane(k)[p]) - b.plane(k)[p];
+  w.moment[term] += d * d.transpose();
+  w.count[term] += long(a.plane_size());
+}
+
+// How the difference is weighed per channel: kDiagonal divides each channel's squared
+// difference by its good-view variance raised to `power`; kFull is the Mahalanobis form
+// d^T (S + lambda tr(S)/C I)^-1 d. Both are rescaled so that their mean over the
+// calibration views equals the unweighted term's (the other terms keep their balance).
+enum class WhitenKind { kNone, kDiagonal, kFull };
+
+struct Weighing {
+  std::array<Eigen::MatrixXf, kWeighed> matrix;  // C x C (diagonal for kDiagonal)
+};
+
+Weighing make_weighing(const Whitening& w, WhitenKind kind, double power_or_lambda) {
+  Weighing out;
+  for (int t = 0; t < kWeighed; ++t) {
+    const Eigen::MatrixXd s = w.moment[t] / double(std::max(1L, w.count[t]));
+    const int c = int(s.rows());
+    const double trace = s.trace();
+    Eigen::MatrixXd m;
+    if (kind == WhitenKind::kDiagonal) {
+      m = Eigen::MatrixXd::Zero(c, c);
+      for (int k = 0; k < c; ++k) m(k, k) = std::pow(std::max(s(k, k), 1e-6 * trace / c), -power_or_lambda);
+    } else {
+      const Eigen::MatrixXd reg = s + power_or_lambda * trace / c * Eigen::MatrixXd::Identity(c, c);
+      m = reg.inverse();
+      m = 0.5 * (m + m.transpose());
+    }
+    // Calibration mean of d^T M d is tr(M S); scale it to tr(S), the unweighted mean.
+    m *= trace / std::max((m * s).trace(), 1e-30);
+    out.matrix[t] = m.cast<float>();
+  }
+  return out;
+}
+
+std::vector<float> weighed_difference(const scoring::Tensor& a, const scoring::Tensor& b, const Eigen::MatrixXf& m) {
+  const int c = a.channels;
+  Eigen::MatrixXf d(c, Eigen::Index(a.plane_size()));
+  for (int k = 0; k < c; ++k)
+    for (std::size_t p = 0; p < a.plane_size(); ++p) d(k, Eigen::Index(p)) = a.plane(k)[p] - b.plane(k)[p];
+  const Eigen::MatrixXf md = m * d;
+  std::vector<float> out(a.plane_size());
+  for (std::size_t p = 0; p < out.size(); ++p) out[p] = d.col(Eigen::Index(p)).dot(md.col(Eigen::Index(p)));
+  return out;
+}
+
+// Weighs each channel of the photo-minus-render difference by how much the model itself
+// gets it wrong at good views (calibrated on the held-out views, or on training views,
+// at their known poses), and scores the default map (colour term w 5, map - p90) with it.
+// How far whitening_study goes: the metric train records only, the colour rows, or
+// everything (the tap rows too).
+enum class WhitenRows { kMetric, kColour, kAll };
+
+void whitening_study(const gpu::Context& ctx, scoring::Scorer& scorer, const MadSimObject& object,
+                     const fs::path& model_dir, const std::vector<Pair>& pairs, WhitenRows rows) {
+  const pipeline::ModelInfo info = pipeline::read_model_info(model_dir);
+  const splat::GaussianModel model = splat::read_ply(pipeline::point_cloud_path(model_dir));
+  render::DeviceModel device_model(ctx);
+  device_model.upload(model);
+  render::Renderer renderer(ctx);
+  const MadSimObject at_model = at_load_size(object, std::max(info.camera.width, info.camera.height));
+  std::map<std::string, const ReferenceView*> by_name;
+  for (const ReferenceView& r : at_model.references) by_name[r.name] = &r;
+  const scoring::InputSpec rgb_spec = scoring::imagenet_input(kSize);
+  {
+    // What train records: scoring::ColourErrorMoment over every 4th training view and the
+    // held-out views, from the same inputs as the device map (antialiased resize to 224).
+    const scoring::InputSpec unit{kSize, {0, 0, 0}, {1, 1, 1}};
+    scoring::ColourErrorMoment moment;
+    std::vector<std::string> names;
+    for (std::size_t i = 0; i < info.sfm_references.size(); i += 4) names.push_back(info.sfm_references[i]);
+    names.insert(names.end(), info.holdout_references.begin(), info.holdout_references.end());
+    for (const std::string& n : names) {
+      const ReferenceView& r = *by_name.at(n);
+      const Image render = renderer.render(device_model, info.camera, r.cam_from_world).rgb;
+      moment.add(scoring::lab_difference(scoring::prepare_input(load_rgb(at_model, r.image_path), unit),
+                                         scoring::prepare_input(render, unit), 1.0f));
+    }
+    const scoring::ColourMetric m = moment.whitening();
+    std::printf("train's colour_metric: [");
+    for (int k = 0; k < 9; ++k) std::printf("%s%.9g", k ? ", " : "", m[k]);
+    std::printf("]\n");
+    if (rows == WhitenRows::kMetric) return;
+  }
+  auto calibrate = [&](const std::vector<std::string>& names) {
+    Whitening w;
+    for (const std::string& n : names) {
+      const ReferenceView& r = *by_name.at(n);
+      const Image image = load_rgb(at_model, r.image_path);
+      const Image render = renderer.render(device_model, info.camera, r.cam_from_world).rgb;
+      const scoring::DeviceFeatures fi = scorer.features(image), fr = scorer.features(render);
+      const scoring::Tensor ri = scoring::prepare_input(image, rgb_spec), rr = scoring::prepare_input(render, rgb_spec);
+      for (int t = 0; t < 5; ++t) accumulate_moments(w, term_tensor(fi, ri, t), term_tensor(fr, rr, t), t);
+      accumulate_moments(w, lab_tensor(image, 1.0f), lab_tensor(render, 1.0f), 5);
+    }
+    return w;
+  };
+  std::vector<std::string> some_training;
+  for (std::size_t i = 0; i < info.sfm_references.size(); i += 4) some_training.push_back(info.sfm_references[i]);
+  const Whitening held = calibrate(info.holdout_references);
+  const Whitening trained = calibrate(some_training);
+  std::printf("calibrated on %zu held-out and %zu training views\n", info.holdout_references.size(), some_training.size());
+
+  struct QueryFeatures {
+    scoring::DeviceFeatures f;
+    scoring::Tensor rgb, render_rgb, lab, render_lab;
+    std::vector<float> colour;
+  };
+  std::vector<QueryFeatures> qf;
+  for (const Pair& p : pairs)
+    qf.push_back({scorer.features(p.query), scoring::prepare_input(p.query, rgb_spec),
+                  scoring::prepare_input(p.render, rgb_spec), lab_tensor(p.query, 1.0f), lab_tensor(p.render, 1.0f),
+                  scoring::colour_difference(rgb_tensor_224(p.query), rgb_tensor_224(p.render), 1.0f)});
+  auto run = [&](const std::string& name, const Whitening* w, WhitenKind kind, double param, bool colour = false,
+                 bool taps = true, double colour_weight = 5) {
+    Weighing weighing;
+    if (w) weighing = make_weighing(*w, kind, param);
+    std::vector<Query> queries;
+    for (std::size_t i = 0; i < pairs.size(); ++i) {
+      const Pair& p = pairs[i];
+      Query q{p.name, p.type, {}, p.mask};
+      for (int t = 0; t < 5; ++t) {
+        const scoring::Tensor& a = term_tensor(qf[i].f, qf[i].rgb, t);
+        const scoring::Tensor& b = term_tensor(p.render_features, qf[i].render_rgb, t);
+        const std::vector<float> d =
+            w && taps ? weighed_difference(a, b, weighing.matrix[t]) : scoring::squared_difference(a, b);
+        q.terms[t] = t == 0 ? d : scoring::resize_bilinear(d, a.height, a.width, kSize, kSize);
+      }
+      q.terms[5] = w && colour ? weighed_difference(qf[i].lab, qf[i].render_lab, weighing.matrix[5]) : qf[i].colour;
+      for (int t = 6; t < kTerms; ++t) q.terms[t].assign(std::size_t(kSize) * kSize, 0.0f);
+      queries.push_back(std::move(q));
+    }
+    Variant ref{name + ", reference map", {1, 1, 1, 1, 1}};
+    evaluate(queries, ref);
+    Variant def{name + ", default map", {1, 1, 1, 1, 1, colour_weight}};
+    def.standardise = Standardise::kMinusP90;
+    evaluate(queries, def);
+  };
+  run("unweighed", nullptr, WhitenKind::kNone, 0);
+  const Whitening all_training = calibrate(info.sfm_references);
+  Whitening both = trained;
+  for (int t = 0; t < kWeighed; ++t) {
+    both.moment[t] += held.moment[t];
+    both.count[t] += held.count[t];
+  }
+  for (const auto& [label, cal] : {std::pair{"held-out", &held}, std::pair{"training/4", &trained},
+                                   std::pair{"all training", &all_training}, std::pair{"training/4 + held-out", static_cast<const Whitening*>(&both)}}) {
+    for (double cw : {5.0, 7.0})
+      for (double lambda : {0.0, 0.1, 0.25}) {
+        run(std::string("colour only, full lambda ") + std::to_string(lambda).substr(0, 4) + " " + label + ", w " +
+                std::to_string(int(cw)),
+            cal, WhitenKind::kFull, lambda, true, false, cw);
+      }
+    const Eigen::MatrixXd s = cal->moment[5] / double(cal->count[5]);
+    std::printf("Lab second moment (%s): [%.3f %.3f %.3f; %.3f %.3f %.3f; %.3f %.3f %.3f]\n", label, s(0, 0), s(0, 1),
+                s(0, 2), s(1, 0), s(1, 1), s(1, 2), s(2, 0), s(2, 1), s(2, 2));
+  }
+  if (rows == WhitenRows::kColour) return;
+  for (int t = 0; t < kWeighed; ++t) {
+    const Eigen::VectorXd v = held.moment[t].diagonal() / double(held.count[t]);
+    std::printf("term %d: %ld channels, held-out variance min %.3g median %.3g max %.3g\n", t, long(v.size()),
+                v.minCoeff(), [&] { std::vector<double> x(v.data(), v.data() + v.size()); std::nth_element(x.begin(), x.begin() + x.size() / 2, x.end()); return x[x.size() / 2]; }(),
+                v.maxCoeff());
+  }
+  for (double power : {0.5, 1.0}) {
+    run("diagonal^" + std::to_string(power).substr(0, 3) + " held-out", &held, WhitenKind::kDiagonal, power);
+    run("diagonal^" + std::to_string(power).substr(0, 3) + " training", &trained, WhitenKind::kDiagonal, power);
+  }
+  for (double lambda : {0.01, 0.1, 1.0}) {
+    run("full, lambda " + std::to_string(lambda).substr(0, 4) + " held-out", &held, WhitenKind::kFull, lambda);
+    run("full, lambda " + std::to_string(lambda).substr(0, 4) + " training", &trained, WhitenKind::kFull, lambda);
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   try {
     fs::path object_dir, eval_dir, weights, model_dir;
     bool inputs_study = false, memory = false, terms_study = false;
+    std::optional<WhitenRows> whiten;
     for (int i = 1; i < argc; ++i) {
       const std::string a = argv[i];
       if (a == "--inputs" || a == "--memory" || a == "--terms") {
         (a == "--inputs" ? inputs_study : a == "--memory" ? memory : terms_study) = true;
+        continue;
+      }
+      if (a == "--whiten" || a == "--whiten-colour" || a == "--colour-metric") {
+        whiten = a == "--whiten" ? WhitenRows::kAll : a == "--whiten-colour" ? WhitenRows::kColour : WhitenRows::kMetric;
         continue;
       }
       if (i + 1 >= argc) throw Error("option " + a + " needs a value");
@@ -487,6 +696,11 @@ int main(int argc, char** argv) {
       }
       return out;
     };
+    if (whiten) {
+      if (model_dir.empty()) throw Error("--whiten needs --model (its held-out views calibrate the weighing)");
+      whitening_study(ctx, scorer, object, model_dir, pairs, *whiten);
+      return 0;
+    }
     if (inputs_study) {
       const std::vector<Inputs> inputs{
           {"reference"},
