@@ -39,9 +39,9 @@ inline constexpr ColourMetric kDeltaE76Metric{1, 0, 0, 0, 1, 0, 0, 0, 1};
 // The colour term: both 224 px RGB inputs blurred (sigma in pixels, reflect padding), then
 // the CIELAB difference d per pixel measured as d^T M d, times the weight. M = identity is
 // Delta E 1976 squared; train sets M to the whitening of the model's own colour error at
-// good views (colour_whitening), so that a colour change along the directions in which the
-// render is routinely off (blended part boundaries, sheen: mostly lightness and one hue
-// axis) counts less than one across them (a stain).
+// good views (ColourErrorMoment::whitening), so that a colour change along the directions
+// in which the render is routinely off (on the demo's objects mostly one hue axis) counts
+// less than one across them (a stain).
 struct MapOptions {
   float colour_weight = 5.0f;  // 0: no colour term (models trained before it, and the paper's map)
   float colour_sigma = 1.0f;   // at most kMaxColourSigma

@@ -141,8 +141,8 @@ struct InitialModel {
 // The colour term's metric (scoring::ColourErrorMoment): the whitening of the model's own
 // colour error, photo against render at the known pose, over every 4th training view and
 // every held-out view. The held-out views alone (unseen views, 2..10 of them) are too few
-// for a stable estimate; the training views add the same error structure (blended part
-// boundaries, sheen) from many more directions. Measured in scoring/README.md.
+// for a stable estimate; the training views show the same error structure from many more
+// directions. Measured in scoring/README.md.
 scoring::ColourMetric colour_metric_at_good_views(const gpu::Context& ctx, const splat::GaussianModel& model,
                                                   const MadSimObject& object, const Split& split, float sigma) {
   const auto start = std::chrono::steady_clock::now();
