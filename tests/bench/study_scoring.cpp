@@ -366,18 +366,32 @@ void memory_study(scoring::Scorer& scorer, const MadSimObject& object, const fs:
   }
 }
 
+// A trained model as the studies use it: its record, its Gaussians on the device with a
+// renderer, and the object at the model's size with its reference views by name.
+struct StudyModel {
+  StudyModel(const gpu::Context& ctx, const MadSimObject& object, const fs::path& model_dir)
+      : info(pipeline::read_model_info(model_dir)),
+        model(splat::read_ply(pipeline::point_cloud_path(model_dir))),
+        device_model(ctx),
+        renderer(ctx),
+        at_model(at_load_size(object, std::max(info.camera.width, info.camera.height))) {
+    device_model.upload(model);
+    for (const ReferenceView& r : at_model.references) by_name[r.name] = &r;
+  }
+  const pipeline::ModelInfo info;
+  const splat::GaussianModel model;
+  render::DeviceModel device_model;
+  render::Renderer renderer;
+  const MadSimObject at_model;
+  std::map<std::string, const ReferenceView*> by_name;  // into at_model.references
+};
+
 // Calibrates the expected error on the model's reference views (training and held out, as
 // `train` would), renders it at each query's true pose, and compares standardisations.
 void expected_error_study(const gpu::Context& ctx, scoring::Scorer& scorer, const MadSimObject& object,
                           const fs::path& model_dir, std::vector<Query>& queries) {
-  const pipeline::ModelInfo info = pipeline::read_model_info(model_dir);
-  const splat::GaussianModel model = splat::read_ply(pipeline::point_cloud_path(model_dir));
-  render::DeviceModel device_model(ctx);
-  device_model.upload(model);
-  render::Renderer renderer(ctx);
-  const MadSimObject at_model = at_load_size(object, std::max(info.camera.width, info.camera.height));
-  std::map<std::string, const ReferenceView*> by_name;
-  for (const ReferenceView& r : at_model.references) by_name[r.name] = &r;
+  StudyModel study_model(ctx, object, model_dir);
+  auto& [info, model, device_model, renderer, at_model, by_name] = study_model;
   auto calibrate = [&](const std::vector<std::string>& names) {
     scoring::ExpectedErrorAccumulator acc(ctx, model);
     for (const std::string& n : names) {
@@ -508,14 +522,8 @@ enum class WhitenRows { kMetric, kColour, kAll };
 
 void whitening_study(const gpu::Context& ctx, scoring::Scorer& scorer, const MadSimObject& object,
                      const fs::path& model_dir, const std::vector<Pair>& pairs, WhitenRows rows) {
-  const pipeline::ModelInfo info = pipeline::read_model_info(model_dir);
-  const splat::GaussianModel model = splat::read_ply(pipeline::point_cloud_path(model_dir));
-  render::DeviceModel device_model(ctx);
-  device_model.upload(model);
-  render::Renderer renderer(ctx);
-  const MadSimObject at_model = at_load_size(object, std::max(info.camera.width, info.camera.height));
-  std::map<std::string, const ReferenceView*> by_name;
-  for (const ReferenceView& r : at_model.references) by_name[r.name] = &r;
+  StudyModel study_model(ctx, object, model_dir);
+  auto& [info, model, device_model, renderer, at_model, by_name] = study_model;
   const scoring::InputSpec rgb_spec = scoring::imagenet_input(kSize);
   {
     // What train records: scoring::ColourErrorMoment over every 4th training view and the
