@@ -110,6 +110,12 @@ struct PoseAdam {
 
 }  // namespace
 
+// The device sums the loss and its gradient with atomics in no fixed order, so one pose's loss
+// repeats only to about 1e-6 relative: a start that ties the incumbent within that would win or
+// lose by chance (two starts at one pose do), and the refined pose, and the score at it, would
+// differ between two runs on the same image. A challenger must be lower by more than that.
+static bool clearly_lower(double loss, double than) { return loss < than * (1 - 1e-5); }
+
 Refinement PoseRefiner::refine(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
                                const Image& query, const std::vector<Pose>& starts) {
   if (starts.empty()) throw Error("pose refinement: no start pose");
@@ -131,7 +137,7 @@ Refinement PoseRefiner::refine(render::Renderer& renderer, const render::DeviceM
       const double loss = loss_at(renderer, model, cam, target, d.pose, &g);
       ++r.iterations;
       if (loss < d.best_loss * (1 - 1e-4)) stale = 0; else ++stale;
-      if (loss < d.best_loss) d.best_loss = loss, d.best = d.pose;
+      if (clearly_lower(loss, d.best_loss)) d.best_loss = loss, d.best = d.pose;
       const double decay = std::pow(0.2, double(i) / std::max(1, count - 1));
       Vector6d lr;
       lr << Eigen::Vector3d::Constant(options_.rotation_step * scale * decay),
@@ -154,7 +160,7 @@ Refinement PoseRefiner::refine(render::Renderer& renderer, const render::DeviceM
         Descent d;
         d.pose = d.best = starts[s];
         descend(d, 0, cam, *target, racing.size() > 1 ? options_.start_iterations : 0);
-        if (s == 0 || d.best_loss < best.best_loss) best = d, chosen = s;
+        if (s == 0 || clearly_lower(d.best_loss, best.best_loss)) best = d, chosen = s;
       }
     } else {
       best.adam = {};  // the gradient's scale changes with the image size
@@ -169,7 +175,7 @@ Refinement PoseRefiner::refine(render::Renderer& renderer, const render::DeviceM
   r.width = cam.width;
   r.height = cam.height;
   r.initial_loss = loss_at(renderer, model, cam, *target, starts[0], nullptr);
-  r.improved = best.best_loss < r.initial_loss;
+  r.improved = clearly_lower(best.best_loss, r.initial_loss);
   r.loss = r.improved ? best.best_loss : r.initial_loss;
   r.cam_from_world = r.improved ? best.best : starts[0];
   r.start = r.improved ? chosen : 0;
