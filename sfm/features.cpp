@@ -23,6 +23,32 @@ static cv::Mat grey_u8(const Image& rgb) {
   return grey;
 }
 
+// The part of the image SIFT can find anything in: the bounding box of the pixels whose 3x3
+// neighbourhood is not flat, widened by kContentMargin and with its corner on a multiple of
+// kContentAlign. Within the margin the background is flat, so the pyramid's blur (which
+// reflects at the crop's edge) and the descriptor windows see the same values as in the whole
+// image, and the aligned corner keeps each octave's decimation grid: the features are those
+// of the whole image up to the coarsest octaves. An image that is nowhere flat (a textured
+// or noisy background) is searched whole.
+static constexpr int kContentMargin = 48, kContentAlign = 16;
+static cv::Rect content_box_of(const cv::Mat& grey) {
+  cv::Mat lo, hi;
+  cv::erode(grey, lo, cv::Mat());
+  cv::dilate(grey, hi, cv::Mat());
+  cv::Mat busy = (hi - lo) > 1;
+  std::vector<cv::Point> where;
+  cv::findNonZero(busy, where);
+  if (where.empty()) return {0, 0, grey.cols, grey.rows};
+  const cv::Rect b = cv::boundingRect(where);
+  const int x0 = std::max(0, (b.x - kContentMargin) / kContentAlign * kContentAlign);
+  const int y0 = std::max(0, (b.y - kContentMargin) / kContentAlign * kContentAlign);
+  const int x1 = std::min(grey.cols, b.x + b.width + kContentMargin);
+  const int y1 = std::min(grey.rows, b.y + b.height + kContentMargin);
+  return {x0, y0, x1 - x0, y1 - y0};
+}
+
+cv::Rect content_box(const Image& rgb) { return content_box_of(grey_u8(rgb)); }
+
 static Eigen::Vector3f sample_rgb(const Image& rgb, float u, float v) {
   // Nearest pixel to continuous (u, v): pixel i covers [i, i + 1).
   const int x = std::clamp(int(std::floor(u)), 0, rgb.width - 1);
@@ -36,20 +62,23 @@ static Eigen::Vector3f sample_rgb(const Image& rgb, float u, float v) {
 // the blob test in tests/test_sfm.cpp; OpenCV 4.8 changed the upsampling.)
 static constexpr float kOpenCvSiftOffset = 0.25f;
 
-Features extract_features(const Image& rgb, int max_features) {
+Features extract_features(const Image& rgb, int max_features, double contrast) {
   Features f;
   if (rgb.empty() || rgb.channels != 3) return f;
-  // contrastThreshold 0.02 (OpenCV's default is 0.04): synthetic prints have soft edges and the
-  // ranking by response keeps the best max_features anyway.
   thread_local cv::Ptr<cv::SIFT> sift;
   thread_local int sift_max = -1;
-  if (!sift || sift_max != max_features) {
-    sift = cv::SIFT::create(std::max(0, max_features), 3, 0.02, 10, 1.6);
+  thread_local double sift_contrast = -1;
+  if (!sift || sift_max != max_features || sift_contrast != contrast) {
+    sift = cv::SIFT::create(std::max(0, max_features), 3, contrast, 10, 1.6);
     sift_max = max_features;
+    sift_contrast = contrast;
   }
   std::vector<cv::KeyPoint> kps;
   cv::Mat desc;
-  sift->detectAndCompute(grey_u8(rgb), cv::noArray(), kps, desc);
+  const cv::Mat grey = grey_u8(rgb);
+  const cv::Rect box = content_box_of(grey);
+  sift->detectAndCompute(grey(box), cv::noArray(), kps, desc);
+  for (cv::KeyPoint& k : kps) k.pt += cv::Point2f(float(box.x), float(box.y));
   if (kps.empty()) return f;
   // OpenCV finds keypoints on several threads, so their order (and which of equal responses
   // survive the cap) varies from run to run, and RANSAC samples by index: order them by

@@ -26,7 +26,15 @@ struct Features {
   std::vector<Eigen::Vector3f> rgb; // image colour at each keypoint (for point colours)
   std::size_t size() const { return xy.size(); }
 };
-Features extract_features(const Image& rgb, int max_features);
+// SIFT's contrast threshold, on [0, 1] intensities. References use kReferenceContrast (OpenCV's
+// default is 0.04): synthetic prints have soft edges and the ranking by response keeps the best
+// max_features anyway. The localiser's first pass uses kQueryContrast: the keypoints between
+// the two rarely match, and skipping them is a third of SIFT's time.
+// Only the bounding box of the image's non-flat pixels is searched (see content_box in
+// features.cpp): the features are those of the whole image, found in less time.
+constexpr double kReferenceContrast = 0.02, kQueryContrast = 0.03;
+Features extract_features(const Image& rgb, int max_features, double contrast = kReferenceContrast);
+cv::Rect content_box(const Image& rgb);  // the region extract_features searches
 
 // uint8 RootSIFT -> float rows of unit L2 norm (for the FLANN matcher).
 cv::Mat descriptors_as_float(const cv::Mat& u8);

@@ -10,6 +10,8 @@
 #include <cerrno>
 #include <atomic>
 #include <chrono>
+#include <future>
+#include <optional>
 #include <map>
 #include <set>
 #include <sstream>
@@ -88,41 +90,54 @@ struct Localizer::Impl {
     return retrieve_references(index, global, options.retrieval_top_k);
   }
 
-  // 2D-3D candidates against the retrieved references' triangulated keypoints, searched in one
-  // combined index (one search per query keypoint instead of one per reference: ~k times
-  // cheaper). The ratio test compares the nearest descriptor with the nearest one of a
-  // *different* 3D point, since a point seen in several references has several close twins.
-  // Returns (query keypoint, point index).
-  std::vector<std::pair<int, int>> match_retrieved(const std::vector<int>& top, const cv::Mat& query_float) const {
+  // The retrieved references' triangulated keypoints in one descriptor index (one search per
+  // query keypoint instead of one per reference: ~k times cheaper), with each row's 3D point.
+  // Two randomised KD-trees: with one, the approximate search misses the second-nearest point
+  // often enough to let ambiguous matches of a symmetric part through the ratio test (one
+  // benchmark query localised 28 deg off with 237 consistent "inliers").
+  struct Candidates {
+    std::vector<int> point;
+    std::optional<DescriptorIndex> index;
+  };
+  Candidates candidates(const std::vector<int>& top) const {
     int total = 0;
     for (int r : top) total += floats[r].rows;
-    std::vector<std::pair<int, int>> out;
-    if (total < 2 || query_float.rows == 0) return out;
+    Candidates c;
+    if (total < 2) return c;
     cv::Mat data(total, 128, CV_32F);
-    std::vector<int> point(total);
+    c.point.resize(total);
     int row = 0;
     for (int r : top) {
       if (floats[r].rows == 0) continue;  // a reference without triangulated keypoints
       floats[r].copyTo(data.rowRange(row, row + floats[r].rows));
-      for (int i = 0; i < floats[r].rows; ++i) point[row + i] = index.references[r].point[i];
+      for (int i = 0; i < floats[r].rows; ++i) c.point[row + i] = index.references[r].point[i];
       row += floats[r].rows;
     }
-    const DescriptorIndex combined(data, 2);
+    c.index.emplace(data, 2);
+    return c;
+  }
+
+  // 2D-3D matches (query keypoint, point index). The ratio test compares the nearest descriptor
+  // with the nearest one of a *different* 3D point, since a point seen in several references
+  // has several close twins.
+  std::vector<std::pair<int, int>> match(const Candidates& c, const cv::Mat& query_float) const {
+    std::vector<std::pair<int, int>> out;
+    if (!c.index || query_float.rows == 0) return out;
     cv::Mat nn, d2;
     constexpr int kNeighbours = 8;
-    combined.knn(query_float, kNeighbours, nn, d2, 48);
+    c.index->knn(query_float, kNeighbours, nn, d2, 48);
     const float r2 = options.ratio * options.ratio;
     std::map<int, std::pair<float, int>> best;  // point -> (distance, query): one query keypoint per point
     for (int q = 0; q < nn.rows; ++q) {
       const int first = nn.at<int>(q, 0);
       if (first < 0) continue;
-      const int p = point[first];
+      const int p = c.point[first];
       const float d1 = d2.at<float>(q, 0);
       bool pass = true;
       for (int j = 1; j < nn.cols; ++j) {
         const int other = nn.at<int>(q, j);
         if (other < 0) break;
-        if (point[other] != p) {
+        if (c.point[other] != p) {
           pass = d1 < r2 * d2.at<float>(q, j);
           break;
         }
@@ -134,6 +149,84 @@ struct Localizer::Impl {
     for (const auto& [p, dq] : best) out.emplace_back(dq.second, p);
     return out;
   }
+
+  // One pass of SIFT at `contrast`, matching, P3P inside USAC and LM refinement.
+  struct Pass {
+    std::optional<Pose> pose;  // where PnP kept enough inliers; `why` otherwise
+    std::string why;
+    int correspondences = 0, inliers = 0;
+    double features_ms = 0, matching_ms = 0, pnp_ms = 0, refine_ms = 0;
+  };
+  Pass solve(const Image& rgb, double contrast, const std::shared_future<Candidates>& candidates) const {
+    Pass out;
+    auto t0 = Clock::now();
+    const Features f = extract_features(rgb, index.max_features, contrast);
+    const cv::Mat qf = descriptors_as_float(f.descriptors);
+    out.features_ms = ms_since(t0);
+    if (f.size() == 0) {
+      out.why = "no local features";
+      return out;
+    }
+
+    t0 = Clock::now();
+    std::vector<cv::Point3d> obj;
+    std::vector<cv::Point2d> img;
+    for (const auto& [q, point] : match(candidates.get(), qf)) {
+      const Eigen::Vector3d& X = index.xyz[point];
+      obj.emplace_back(X.x(), X.y(), X.z());
+      img.emplace_back(f.xy[q].x(), f.xy[q].y());
+    }
+    out.correspondences = int(obj.size());
+    out.matching_ms = ms_since(t0);
+    if (int(obj.size()) < std::max(4, options.min_inliers)) {
+      out.why = "too few 2D-3D matches (" + std::to_string(obj.size()) + ")";
+      return out;
+    }
+
+    // P3P inside USAC: uniform sampling, MSAC score, inner local optimisation.
+    t0 = Clock::now();
+    const Intrinsics& K = index.intrinsics;
+    const cv::Matx33d Km(K.fx, 0, K.cx, 0, K.fy, K.cy, 0, 0, 1);
+    cv::UsacParams usac;
+    usac.threshold = options.ransac_px;
+    usac.confidence = 0.9999;
+    usac.maxIterations = 10000;
+    usac.loMethod = cv::LOCAL_OPTIM_INNER_LO;
+    usac.loIterations = 10;
+    usac.loSampleSize = 14;
+    usac.score = cv::SCORE_METHOD_MSAC;
+    usac.sampler = cv::SAMPLING_UNIFORM;
+    usac.randomGeneratorState = 0x5eed;
+    usac.isParallel = false;
+    cv::Mat rvec, tvec;
+    std::vector<int> inliers;
+    bool found = false;
+    try {
+      found = cv::solvePnPRansac(obj, img, Km, cv::noArray(), rvec, tvec, inliers, usac);
+    } catch (const cv::Exception&) {
+      found = false;  // degenerate configurations
+    }
+    out.pnp_ms = ms_since(t0);
+    if (!found || int(inliers.size()) < options.min_inliers) {
+      out.why = "PnP found " + std::to_string(inliers.size()) + " inliers of " + std::to_string(obj.size()) +
+                " matches (needs " + std::to_string(options.min_inliers) + ")";
+      return out;
+    }
+
+    // Levenberg-Marquardt on the inliers with a shrinking threshold: at 12 px a wrong match to a
+    // neighbouring stud of a repeated texture is an "inlier" and pulls a least-squares fit.
+    t0 = Clock::now();
+    const Pose pose = refine(obj, img, inliers, Km, rvec, tvec, options.ransac_px, options.min_inliers);
+    out.inliers = int(count_inliers(obj, img, pose, K, options.ransac_px).size());
+    out.refine_ms = ms_since(t0);
+    if (out.inliers < options.min_inliers || !pose.R.allFinite() || !pose.t.allFinite()) {
+      out.why = "refined pose keeps " + std::to_string(out.inliers) + " inliers";
+      return out;
+    }
+    out.pose = pose;
+    return out;
+  }
+
   std::vector<cv::Mat> floats;  // per reference: float descriptors of its triangulated keypoints
 };
 
@@ -167,13 +260,8 @@ Localization Localizer::localize(const Image& input) const {
     auto t0 = Clock::now();
     const Prepared p = prepare(input, K);
     if (!p.ok) return fail(p.message);
-    const Features f = extract_features(p.rgb, m.index.max_features);
-    const cv::Mat qf = descriptors_as_float(f.descriptors);
     const std::vector<float> global = global_descriptor(p.rgb);
-    out.features_ms = ms_since(t0);
     if (is_uniform(global)) return fail("blank image: no features to localise");
-
-    t0 = Clock::now();
     const std::vector<int> top = m.retrieve(global);
     out.retrieval_ms = ms_since(t0);
     const IndexedReference& top1 = m.index.references[top[0]];
@@ -185,59 +273,33 @@ Localization Localizer::localize(const Image& input) const {
       out.message = why + "; pose of the top-1 reference " + top1.name;
       return finish(out);
     };
-    if (f.size() == 0) return fallback("no local features");
 
-    t0 = Clock::now();
-    std::vector<cv::Point3d> obj;
-    std::vector<cv::Point2d> img;
-    for (const auto& [q, point] : m.match_retrieved(top, qf)) {
-      const Eigen::Vector3d& X = m.index.xyz[point];
-      obj.emplace_back(X.x(), X.y(), X.z());
-      img.emplace_back(f.xy[q].x(), f.xy[q].y());
+    // The retrieved references' index is built on a second thread while SIFT runs on this one:
+    // the two take comparable time and neither needs the other.
+    const std::shared_future<Impl::Candidates> candidates =
+        std::async(std::launch::async, [&m, &top] { return m.candidates(top); }).share();
+    // A fast pass; where it leaves few inliers, a thorough one with the references' own
+    // contrast threshold, and the pose with more inliers.
+    Impl::Pass pass = m.solve(p.rgb, kQueryContrast, candidates);
+    out.feature_passes = 1;
+    auto add_times = [&out](const Impl::Pass& from) {
+      out.features_ms += from.features_ms;
+      out.matching_ms += from.matching_ms;
+      out.pnp_ms += from.pnp_ms;
+      out.refine_ms += from.refine_ms;
+    };
+    add_times(pass);
+    if (pass.inliers < m.options.thorough_below_inliers) {
+      Impl::Pass thorough = m.solve(p.rgb, kReferenceContrast, candidates);
+      ++out.feature_passes;
+      add_times(thorough);
+      if (thorough.pose ? (!pass.pose || thorough.inliers > pass.inliers) : !pass.pose) pass = std::move(thorough);
     }
-    out.correspondences = int(obj.size());
-    out.matching_ms = ms_since(t0);
-    if (int(obj.size()) < std::max(4, m.options.min_inliers))
-      return fallback("too few 2D-3D matches (" + std::to_string(obj.size()) + ")");
-
-    // P3P inside USAC: uniform sampling, MSAC score, inner local optimisation.
-    t0 = Clock::now();
-    const cv::Matx33d Km(K.fx, 0, K.cx, 0, K.fy, K.cy, 0, 0, 1);
-    cv::UsacParams usac;
-    usac.threshold = m.options.ransac_px;
-    usac.confidence = 0.9999;
-    usac.maxIterations = 10000;
-    usac.loMethod = cv::LOCAL_OPTIM_INNER_LO;
-    usac.loIterations = 10;
-    usac.loSampleSize = 14;
-    usac.score = cv::SCORE_METHOD_MSAC;
-    usac.sampler = cv::SAMPLING_UNIFORM;
-    usac.randomGeneratorState = 0x5eed;
-    usac.isParallel = false;
-    cv::Mat rvec, tvec;
-    std::vector<int> inliers;
-    bool found = false;
-    try {
-      found = cv::solvePnPRansac(obj, img, Km, cv::noArray(), rvec, tvec, inliers, usac);
-    } catch (const cv::Exception&) {
-      found = false;  // degenerate configurations
-    }
-    out.pnp_ms = ms_since(t0);
-    if (!found || int(inliers.size()) < m.options.min_inliers)
-      return fallback("PnP found " + std::to_string(inliers.size()) + " inliers of " + std::to_string(obj.size()) +
-                      " matches (needs " + std::to_string(m.options.min_inliers) + ")");
-
-    // Levenberg-Marquardt on the inliers with a shrinking threshold: at 12 px a wrong match to a
-    // neighbouring stud of a repeated texture is an "inlier" and pulls a least-squares fit.
-    t0 = Clock::now();
-    Pose pose = refine(obj, img, inliers, Km, rvec, tvec, m.options.ransac_px, m.options.min_inliers);
-    const int count = int(count_inliers(obj, img, pose, K, m.options.ransac_px).size());
-    out.refine_ms = ms_since(t0);
-    out.inliers = count;
-    if (count < m.options.min_inliers || !pose.R.allFinite() || !pose.t.allFinite())
-      return fallback("refined pose keeps " + std::to_string(count) + " inliers");
+    out.correspondences = pass.correspondences;
+    out.inliers = pass.inliers;
+    if (!pass.pose) return fallback(pass.why);
     out.status = "pnp";
-    out.cam_from_world = pose;
+    out.cam_from_world = *pass.pose;
     return finish(out);
   } catch (const std::exception& e) {
     // Bad content must not throw (e.g. OpenCV rejecting a degenerate image).

@@ -2,7 +2,8 @@
 // Query localisation against a reference model made by build_reference_model, two paths
 // behind one result type:
 //   Localizer::localize      in-process, real-time: global retrieval of the top-k references,
-//                            SIFT on the query, matching to those references' triangulated
+//                            SIFT on the query (a second pass where the first keeps few
+//                            inliers), matching to those references' triangulated
 //                            keypoints, P3P inside USAC (LO-RANSAC, MSAC score), LM refinement
 //                            on the inliers; the top-1 reference pose as fallback.
 //   localize_with_colmap     batch: the same features and matches, geometric verification and
@@ -25,6 +26,8 @@ struct LocalizerOptions {
   // Beyond the contract:
   int min_inliers = 15;              // fewer -> fallback (both paths; COLMAP's abs_pose_min_num_inliers)
   float ratio = 0.8f;                // Lowe's ratio test
+  int thorough_below_inliers = 40;   // in-process: a first pass keeping fewer -> features again at
+                                     // the references' contrast (sfm/features.hpp)
   int colmap_timeout_s = 900;        // per COLMAP command
   std::filesystem::path colmap_log;  // COLMAP path: where its output goes (default: a temporary folder, removed)
 };
@@ -35,10 +38,13 @@ struct Localization {
   int inliers = 0;
   Pose cam_from_world;               // OpenCV axes (valid unless failed)
   std::string message;               // why fallback/failed, empty otherwise
-  double ms = 0;                     // total; plus per-step:
+  double ms = 0;                     // total; plus per-step (retrieval includes preparing the
+                                     // image; the rest add up over feature passes, and matching
+                                     // includes waiting for the index built during SIFT):
   double features_ms = 0, retrieval_ms = 0, matching_ms = 0, pnp_ms = 0, refine_ms = 0;
   // Beyond the contract:
   int correspondences = 0;           // 2D-3D candidates given to RANSAC
+  int feature_passes = 0;            // in-process: 1, or 2 where the first kept few inliers
   std::string top_reference;         // name of the top-1 retrieved reference
   std::vector<Pose> retrieved;       // the retrieved references' poses, most similar first
   double photometric_ms = 0;         // photometric refinement, where it ran (not here: pose/refiner.hpp)

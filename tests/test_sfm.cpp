@@ -221,6 +221,42 @@ TEST(SfmConventions, KeypointsAreInContinuousPixelCoordinates) {
   EXPECT_LT(best, 0.1f) << "OpenCV's integer pixel centres must be shifted by +0.5";
 }
 
+// SIFT searches only the bounding box of the non-flat pixels (with a flat margin): a view on a
+// white canvas gives the features of the whole image. Two faint specks in the corners make the
+// box the whole image without adding a keypoint of their own.
+TEST_F(Sfm, SearchingTheContentBoxGivesTheWholeImagesFeatures) {
+  constexpr int kCanvas = 2 * kSize, kLeft = 101, kTop = 77;
+  for (size_t v = 0; v < object_->references.size(); v += 9) {
+    const Image view = load_rgb(*object_, object_->references[v].image_path);
+    Image cropped(kCanvas, kCanvas, 3, 1.0f);
+    for (int y = 0; y < kSize; ++y)
+      for (int x = 0; x < kSize; ++x)
+        for (int k = 0; k < 3; ++k) cropped.at(kLeft + x, kTop + y, k) = view.at(x, y, k);
+    Image whole = cropped;
+    for (int k = 0; k < 3; ++k) {
+      whole.at(0, 0, k) = 0.98f;
+      whole.at(kCanvas - 1, kCanvas - 1, k) = 0.98f;
+    }
+    const cv::Rect box = sfm::content_box(cropped);
+    EXPECT_LT(box.area(), kCanvas * kCanvas * 3 / 4) << "the crop is not exercised";
+    EXPECT_EQ(sfm::content_box(whole), cv::Rect(0, 0, kCanvas, kCanvas));
+    const sfm::Features a = sfm::extract_features(cropped, 4000), b = sfm::extract_features(whole, 4000);
+    ASSERT_GT(a.size(), 50u);
+    int same = 0;
+    for (size_t i = 0; i < a.size(); ++i)
+      for (size_t j = 0; j < b.size(); ++j)
+        if ((a.xy[i] - b.xy[j]).norm() < 1e-3f && std::abs(a.scale[i] - b.scale[j]) < 1e-3f &&
+            cv::norm(a.descriptors.row(int(i)), b.descriptors.row(int(j)), cv::NORM_L1) <= 128) {
+          ++same;
+          break;
+        }
+    std::printf("view %zu: box %dx%d at (%d, %d); %zu / %zu keypoints, %d the same\n", v, box.width, box.height, box.x,
+                box.y, a.size(), b.size(), same);
+    EXPECT_GE(same, int(0.97 * double(b.size())));
+    EXPECT_NEAR(double(a.size()), double(b.size()), 0.03 * double(b.size()));
+  }
+}
+
 // The reference poses of transforms.json (Blender camera-to-world) become OpenCV world-to-camera
 // poses, and a surface point seen through continuous pixel (u, v) projects back to (u, v) with
 // the principal point at (W/2, H/2).
@@ -303,6 +339,53 @@ TEST_F(Sfm, InProcessLocalisationMatchesTruePoses) {
   EXPECT_LT(median(rot), 0.5);
   EXPECT_LT(median(centre), 1.0);
   EXPECT_LT(*std::max_element(rot.begin(), rot.end()), 5.0);
+}
+
+// A first feature pass that keeps fewer than thorough_below_inliers inliers is followed by a
+// second at the references' contrast, and the pose with more inliers is kept.
+TEST_F(Sfm, ThoroughFeaturePassWhereTheFastOneKeepsFewInliers) {
+  sfm::LocalizerOptions fast_only, both;
+  fast_only.thorough_below_inliers = 0;
+  both.thorough_below_inliers = 1 << 30;
+  const sfm::Localizer one(sparse(), fast_only), two(sparse(), both);
+  int more = 0;
+  for (const QueryImage& q : object_->queries) {
+    const Image rgb = load_rgb(*object_, q.image_path);
+    const sfm::Localization a = one.localize(rgb), b = two.localize(rgb);
+    EXPECT_EQ(a.feature_passes, 1) << q.name;
+    EXPECT_EQ(b.feature_passes, 2) << q.name;
+    if (a.status != "pnp") continue;
+    ASSERT_EQ(b.status, "pnp") << q.name << ": " << b.message;
+    EXPECT_GE(b.inliers, a.inliers) << q.name;
+    EXPECT_LT(rotation_error_deg(b.cam_from_world, truth_->at(q.name)), 1.0) << q.name;
+    more += b.inliers > a.inliers;
+  }
+  EXPECT_GT(more, 0) << "the thorough pass never found more inliers: it did not run";
+}
+
+// The same query gives the same pose, bit for bit, whether localised again or on several
+// threads at once (RANSAC samples by index, the KD-trees are seeded, SIFT's keypoints sorted).
+TEST_F(Sfm, LocalisationRepeatsExactlyAcrossCallsAndThreads) {
+  const sfm::Localizer loc(sparse());
+  std::vector<Image> images;
+  for (const QueryImage& q : object_->queries) images.push_back(load_rgb(*object_, q.image_path));
+  std::vector<sfm::Localization> first;
+  for (const Image& im : images) first.push_back(loc.localize(im));
+  std::vector<std::vector<sfm::Localization>> again(3);
+  std::vector<std::thread> threads;
+  for (auto& out : again)
+    threads.emplace_back([&] {
+      for (const Image& im : images) out.push_back(loc.localize(im));
+    });
+  for (std::thread& t : threads) t.join();
+  for (const auto& run : again)
+    for (size_t i = 0; i < images.size(); ++i) {
+      EXPECT_EQ(run[i].status, first[i].status) << i;
+      EXPECT_EQ(run[i].inliers, first[i].inliers) << i;
+      EXPECT_EQ(run[i].correspondences, first[i].correspondences) << i;
+      EXPECT_TRUE(run[i].cam_from_world.R == first[i].cam_from_world.R) << i;
+      EXPECT_TRUE(run[i].cam_from_world.t == first[i].cam_from_world.t) << i;
+    }
 }
 
 // A query at twice the size (same aspect) is resized to the model's camera; grey works too.

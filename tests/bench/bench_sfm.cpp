@@ -59,6 +59,9 @@ static Accuracy score(const std::vector<sfm::Localization>& results, const std::
 }
 
 static void print_accuracy(const char* label, const Accuracy& a) {
+  int within = 0;
+  for (size_t i = 0; i < a.rot.size(); ++i) within += a.rot[i] <= 2.0 && a.centre[i] <= 2.0;
+  std::printf("%-10s within 2 deg / 2 %%: %d/%d = %.1f %%\n", label, within, a.n, 100.0 * within / std::max(1, a.n));
   std::printf("%-10s localised %d/%d = %.1f %% (fallback %d, failed %d); rotation error median %.4f deg (p90 %.4f, max %.3f);"
               " centre error median %.4f %% of distance (p90 %.4f, max %.3f)\n",
               label, a.pnp, a.n, 100.0 * a.pnp / std::max(1, a.n), a.fallback, a.failed, median(a.rot), pct(a.rot, 0.9),
@@ -140,6 +143,7 @@ int main(int argc, char** argv) {
                 std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_load).count());
     std::vector<sfm::Localization> in;
     std::vector<double> ms, fe, re, ma, pn, rf, inl, corr;
+    int thorough = 0;
     for (const QueryImage& q : object.queries) {
       const Image rgb = load_rgb(object, q.image_path);
       in.push_back(localizer.localize(rgb));
@@ -152,9 +156,14 @@ int main(int argc, char** argv) {
       rf.push_back(l.refine_ms);
       inl.push_back(l.inliers);
       corr.push_back(l.correspondences);
+      thorough += l.feature_passes > 1;
       if (l.status != "pnp") std::printf("  in-process %s: %s (%s)\n", q.name.c_str(), l.status.c_str(), l.message.c_str());
+      else if (rotation_error_deg(l.cam_from_world, truth[in.size() - 1]) > 2.0)
+        std::printf("  in-process %s: %.2f deg off with %d inliers of %d matches\n", q.name.c_str(),
+                    rotation_error_deg(l.cam_from_world, truth[in.size() - 1]), l.inliers, l.correspondences);
     }
     print_accuracy("inprocess", score(in, truth));
+    std::printf("inprocess: %d of %zu queries took the thorough second feature pass\n", thorough, in.size());
     std::printf("inprocess ms/query: median %.1f (p90 %.1f) = features %.1f + retrieval %.2f + matching %.1f + PnP %.1f"
                 " + refinement %.2f (medians); %.0f correspondences, %.0f inliers (medians)\n",
                 median(ms), pct(ms, 0.9), median(fe), median(re), median(ma), median(pn), median(rf), median(corr),
