@@ -7,7 +7,8 @@ target_link_libraries(bench_render PRIVATE splatpose_render)
 add_executable(bench_sfm bench_sfm.cpp)
 target_link_libraries(bench_sfm PRIVATE splatpose_sfm splatpose_synth)
 add_executable(bench_scoring bench_scoring.cpp)
-target_link_libraries(bench_scoring PRIVATE splatpose_scoring ${OpenCV_LIBS} Eigen3::Eigen)
+target_link_libraries(bench_scoring PRIVATE splatpose_scoring ${OpenCV_LIBS} Eigen3::Eigen nlohmann_json::nlohmann_json)
+target_compile_definitions(bench_scoring PRIVATE SPLATPOSE_PEER_CNN="${CMAKE_CURRENT_SOURCE_DIR}/peer_cnn.py")
 # The CPU GEMM the benchmark compares against, at the width x86 cores have; other
 # architectures (aarch64 boards with Vulkan) build it with their defaults.
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|amd64")

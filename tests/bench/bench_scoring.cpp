@@ -6,9 +6,13 @@
 //     machine's FMA peak (plain AVX2 loop, 1 and all threads) and against OpenCV's CPU
 //     matrix product (cv::gemm, the same [out x in] x [in x pixels] product; cv::dnn is not
 //     linked) and Eigen's, on the same layers;
-//   - the C++ reference forward for scale.
-//   build/tests/bench/bench_scoring [--runs N] [--weights FILE]
+//   - the C++ reference forward for scale;
+//   - the CPU peer, where python3-torch and python3-torchvision are installed: PyTorch's
+//     MobileNetV2 to the same tap (tests/bench/peer_cnn.py) in the same invocation, and our
+//     time over its per image, per pair and per layer class.
+//   build/tests/bench/bench_scoring [--runs N] [--weights FILE] [--no-peer]
 #include <immintrin.h>
+#include <unistd.h>
 
 #include <Eigen/Core>
 #include <algorithm>
@@ -16,6 +20,7 @@
 #include <cstdio>
 #include <cstring>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <random>
 #include <string>
@@ -36,6 +41,44 @@ namespace {
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v[v.size() / 2];
+}
+
+// tests/bench/peer_cnn.py, run now; prints our time over the peer's. Says why where it cannot run.
+void compare_with_peer(int runs, double backbone_wall, double pair_wall, const std::vector<gpu::StageTime>& stages) {
+  // Debian's python3-torch is importable from Debian's interpreter, not from another on PATH.
+  const std::string python = access("/usr/bin/python3", X_OK) == 0 ? "/usr/bin/python3" : "python3";
+  const std::string command = python + " '" + SPLATPOSE_PEER_CNN + "' --runs " + std::to_string(runs) +
+                              " --threads " + std::to_string(std::max(1u, std::thread::hardware_concurrency()));
+  std::printf("\nCPU peer (%s):\n", command.c_str());
+  std::string text;
+  if (FILE* pipe = popen(command.c_str(), "r")) {
+    char buf[4096];
+    while (std::fgets(buf, sizeof buf, pipe)) text += buf;
+    if (pclose(pipe) != 0) text.clear();
+  }
+  nlohmann::json peer;
+  try {
+    peer = nlohmann::json::parse(text);
+  } catch (const std::exception&) {
+    std::printf("  not run: it needs python3-torch and python3-torchvision (sudo apt install python3-torch "
+                "python3-torchvision)\n");
+    return;
+  }
+  const double p1 = peer.at("batch1_ms"), p2 = peer.at("batch2_ms");
+  std::printf("  PyTorch %s, %d threads, median of %d: batch 1 %.2f ms, batch 2 %.2f ms\n",
+              peer.at("torch").get<std::string>().c_str(), peer.at("threads").get<int>(), runs, p1, p2);
+  std::printf("  ours / peer: backbone, one image %.2f (%.2f / %.2f ms); anomaly map for a pair over the peer's "
+              "batch of 2 %.2f (%.2f / %.2f ms; ours includes the map)\n",
+              backbone_wall / p1, backbone_wall, p1, pair_wall / p2, pair_wall, p2);
+  for (const char* cls : {"pointwise", "depthwise", "conv2d"}) {
+    double ours = 0;
+    for (const gpu::StageTime& t : stages)
+      if (t.name == cls) ours += t.ms;
+    const double theirs = peer.at("per_class_ms").at(cls);
+    std::printf("  %-9s one image: ours %.2f ms (GPU, fused BN and activation) / peer %.2f ms (convolutions "
+                "alone) = %.2f\n",
+                cls, ours, theirs, theirs > 0 ? ours / theirs : 0.0);
+  }
 }
 
 double gpu_total(const std::vector<gpu::StageTime>& stages) {
@@ -87,9 +130,11 @@ double fma_gflops(unsigned threads, double seconds) {
 int main(int argc, char** argv) {
   int runs = 10;
   ScorerOptions options;
-  for (int i = 1; i + 1 < argc; i += 2) {
-    if (!std::strcmp(argv[i], "--runs")) runs = std::max(1, std::stoi(argv[i + 1]));
-    if (!std::strcmp(argv[i], "--weights")) options.weights = argv[i + 1];
+  bool peer = true;
+  for (int i = 1; i < argc; ++i) {
+    if (!std::strcmp(argv[i], "--no-peer")) peer = false;
+    else if (i + 1 < argc && !std::strcmp(argv[i], "--runs")) runs = std::max(1, std::stoi(argv[++i]));
+    else if (i + 1 < argc && !std::strcmp(argv[i], "--weights")) options.weights = argv[++i];
   }
   try {
     gpu::Context ctx;
@@ -124,6 +169,8 @@ int main(int argc, char** argv) {
     std::printf("  wall %.2f ms (median of %d; upload + one submission + tap downloads), GPU %.2f ms, %.2f GFLOP/s\n",
                 median(wall), runs, median(gpu), 2.0 * net.macs(s, s) / (median(gpu) * 1e6));
     print_stages(stages);
+    const double backbone_wall = median(wall);
+    const std::vector<gpu::StageTime> backbone_stages = stages;
 
     // --- features from an RGB image (device resize + normalise) ---
     Image big(800, 800, 3);
@@ -151,6 +198,8 @@ int main(int argc, char** argv) {
     std::printf("\nanomaly map, one %dx%d query/render pair (batch of 2 through the backbone; target <= 80 ms):\n", s, s);
     std::printf("  wall %.2f ms (median of %d), GPU %.2f ms\n", median(wall), runs, median(gpu));
     print_stages(stages);
+    const double pair_wall = median(wall);
+    if (peer) compare_with_peer(runs, backbone_wall, pair_wall, backbone_stages);
 
     // --- the same pair with the generic kernels (direct pointwise, one depthwise output per
     // invocation), runs interleaved with the default so machine load hits both alike ---
