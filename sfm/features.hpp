@@ -30,8 +30,8 @@ struct Features {
 // default is 0.04): synthetic prints have soft edges and the ranking by response keeps the best
 // max_features anyway. The localiser's first pass uses kQueryContrast: the keypoints between
 // the two rarely match, and skipping them is a third of SIFT's time.
-// Only the bounding box of the image's non-flat pixels is searched (see content_box in
-// features.cpp): the features are those of the whole image, found in less time.
+// Only content_box(rgb) is searched, the bounding box of the image's non-flat pixels with a
+// flat margin (why that keeps the whole image's features: features.cpp).
 constexpr double kReferenceContrast = 0.02, kQueryContrast = 0.03;
 Features extract_features(const Image& rgb, int max_features, double contrast = kReferenceContrast);
 cv::Rect content_box(const Image& rgb);  // the region extract_features searches

@@ -157,10 +157,11 @@ int main(int argc, char** argv) {
       inl.push_back(l.inliers);
       corr.push_back(l.correspondences);
       thorough += l.feature_passes > 1;
+      const double off_deg = rotation_error_deg(l.cam_from_world, truth[in.size() - 1]);
       if (l.status != "pnp") std::printf("  in-process %s: %s (%s)\n", q.name.c_str(), l.status.c_str(), l.message.c_str());
-      else if (rotation_error_deg(l.cam_from_world, truth[in.size() - 1]) > 2.0)
-        std::printf("  in-process %s: %.2f deg off with %d inliers of %d matches\n", q.name.c_str(),
-                    rotation_error_deg(l.cam_from_world, truth[in.size() - 1]), l.inliers, l.correspondences);
+      else if (off_deg > 2.0)
+        std::printf("  in-process %s: %.2f deg off with %d inliers of %d matches\n", q.name.c_str(), off_deg, l.inliers,
+                    l.correspondences);
     }
     print_accuracy("inprocess", score(in, truth));
     std::printf("inprocess: %d of %zu queries took the thorough second feature pass\n", thorough, in.size());
