@@ -53,11 +53,19 @@ static void refine_localizations(const fs::path& model, pipeline::RefineMode mod
   device_model.upload(gaussians);
   render::Renderer renderer(*ctx);
   pose::PoseRefiner refiner(*ctx, gaussians);
+  const pose::ViewBank bank =
+      pipeline::make_view_bank(renderer, device_model, info.camera, pose::object_centre(gaussians.positions),
+                               sfm::Localizer(pipeline::sparse_dir(model)).reference_poses());
+  double bank_ms = bank.build_ms();
   for (std::size_t i : todo) {
     try {
       Image query = pinhole_image(to_rgb_over(read_image(paths[i])), info.camera, distortion);
       pipeline::refine_localization(results[i], refiner, renderer, device_model, info.camera, query,
-                                    {.loss_limit = info.pose_loss_limit});
+                                    {.loss_limit = info.pose_loss_limit, .bank = &bank});
+      // The bank's one-off cost counts to the first refined query, as in detect.
+      results[i].photometric_ms += bank_ms;
+      results[i].ms += bank_ms;
+      bank_ms = 0;
     } catch (const Error& e) {
       spdlog::warn("{}: not refined: {}", paths[i].string(), e.what());
     }

@@ -242,6 +242,12 @@ Localizer::~Localizer() = default;
 
 const Intrinsics& Localizer::intrinsics() const { return impl_->index.intrinsics; }
 
+std::vector<Pose> Localizer::reference_poses() const {
+  std::vector<Pose> poses;
+  for (const IndexedReference& r : impl_->index.references) poses.push_back(r.cam_from_world);
+  return poses;
+}
+
 Localization Localizer::localize(const Image& input) const {
   const auto t_start = Clock::now();
   const Impl& m = *impl_;

@@ -64,6 +64,8 @@ class Localizer {
   // The model's camera. Images of another size with the same aspect are resized to it;
   // another aspect gives status "failed".
   const Intrinsics& intrinsics() const;
+  // The references' poses, in the model's order.
+  std::vector<Pose> reference_poses() const;
   // In-process path; never throws for bad image content (empty, blank, unrelated, wrong
   // aspect: a status and a message instead). Safe to call from several threads.
   Localization localize(const Image& rgb) const;

@@ -3,11 +3,13 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
 
 #include "engine/core/rng.hpp"
 #include "engine/pose/object_twist.hpp"
 #include "engine/pose/refiner.hpp"
+#include "engine/pose/view_bank.hpp"
 #include "engine/render/renderer.hpp"
 #include "engine/splat/model.hpp"
 #include "testkit/testkit.hpp"
@@ -209,4 +211,102 @@ TEST(PoseRefinerLevels, HalveToTheCapThenDownToTheCoarsestSide) {
   EXPECT_EQ(pose::pyramid_levels(testkit::camera_for(400, 300), o), (Sizes{{100, 75}, {200, 150}}));
   EXPECT_EQ(pose::pyramid_levels(testkit::camera_for(60, 45), o), (Sizes{{60, 45}}));
   EXPECT_EQ(pose::pyramid_levels(testkit::camera_for(1600, 1200), o), (Sizes{{100, 75}, {200, 150}}));
+}
+
+namespace {
+
+// A camera `distance` from `centre` looking at it from `from`, turned by `roll` degrees
+// about its axis.
+Pose looking_at(const Eigen::Vector3d& centre, const Eigen::Vector3d& from, double distance, double roll) {
+  Pose p = looking_at_origin(from);
+  p.R = Eigen::AngleAxisd(roll * M_PI / 180, Eigen::Vector3d::UnitZ()).toRotationMatrix() * p.R;
+  p.t = -p.R * (centre + distance * from.normalized());
+  return p;
+}
+
+double degrees_between(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  return std::acos(std::clamp(a.normalized().dot(b.normalized()), -1.0, 1.0)) * 180 / M_PI;
+}
+
+// A rig of n views whose directions from `centre` stay within max_polar degrees of `axis`,
+// at distances 3-4 and rolls within 10 degrees.
+std::vector<Pose> rig(std::uint64_t seed, int n, const Eigen::Vector3d& centre, const Eigen::Vector3d& axis,
+                      double max_polar) {
+  Rng rng = Rng::sequence(seed);
+  std::vector<Pose> out;
+  while (int(out.size()) < n) {
+    const Eigen::Vector3d d(rng.normal(), rng.normal(), rng.normal());
+    if (degrees_between(d, axis) > max_polar) continue;
+    out.push_back(looking_at(centre, d, rng.uniform(3, 4), rng.uniform(-10, 10)));
+  }
+  return out;
+}
+
+}  // namespace
+
+// Full-sphere, hemisphere and one-sided rigs: every virtual view is a reference orbited
+// about the centre (the centre where that reference sees it, at its distance), the views
+// cover the rig's side densely and none lies far outside what the rig saw.
+TEST(ViewBankPoses, OrbitTheReferencesOverWhatTheRigCovers) {
+  const Eigen::Vector3d centre(0.2, -0.1, 0.3);
+  const pose::ViewBankOptions options;
+  struct Case {
+    const char* name;
+    Eigen::Vector3d axis;
+    double max_polar;
+  };
+  for (const Case& c : {Case{"sphere", {0, 0, 1}, 180}, Case{"hemisphere", {0, 0, 1}, 90}, Case{"one side", {1, 0, 0}, 45}}) {
+    for (std::uint64_t seed : {1, 2}) {
+      SCOPED_TRACE(std::string(c.name) + ", seed " + std::to_string(seed));
+      const std::vector<Pose> refs = rig(seed, 40, centre, c.axis, c.max_polar);
+      const std::vector<Pose> views = pose::virtual_view_poses(refs, centre, options);
+      ASSERT_FALSE(views.empty());
+      for (const Pose& v : views) {
+        // Some reference sees the centre at the same camera coordinates.
+        double best = 1e9;
+        for (const Pose& r : refs) best = std::min(best, ((v.R * centre + v.t) - (r.R * centre + r.t)).norm());
+        EXPECT_LT(best, 1e-9);
+        EXPECT_NEAR(v.R.determinant(), 1.0, 1e-9);
+        EXPECT_LT(degrees_between(v.center() - centre, c.axis), c.max_polar + 45) << "a view far outside the rig";
+      }
+      // Directions inside the rig's span have a virtual view within the spacing.
+      Rng rng = Rng::sequence(100 + seed);
+      int probes = 0;
+      while (probes < 200) {
+        const Eigen::Vector3d d(rng.normal(), rng.normal(), rng.normal());
+        if (degrees_between(d, c.axis) > c.max_polar - 15) continue;
+        ++probes;
+        double nearest = 180;
+        for (const Pose& v : views) nearest = std::min(nearest, degrees_between(v.center() - centre, d));
+        EXPECT_LT(nearest, options.spacing_deg);
+      }
+    }
+  }
+}
+
+// The bank ranks a query by its render: a query seen from one of its views comes back as
+// that view, and one seen between views as a view a few degrees away.
+TEST_F(Pose6, ViewBankFindsTheViewAQueryWasSeenFrom) {
+  const Intrinsics cam = testkit::camera_for(96, 96);
+  Scene scene(ctx(), 9, 0);
+  pose::ViewBankOptions options;
+  options.spacing_deg = 12;
+  const std::vector<Pose> refs = rig(3, 16, Eigen::Vector3d::Zero(), {0, 0, 1}, 50);
+  const std::pair<int, int> size{48, 48};
+  const pose::ViewBank bank(scene.renderer, scene.device, cam, size, refs, Eigen::Vector3d::Zero(), options);
+  const std::vector<Pose> poses = pose::virtual_view_poses(refs, Eigen::Vector3d::Zero(), options);
+  ASSERT_EQ(bank.size(), poses.size());
+  const Intrinsics small = cam.scaled_to(size.first, size.second);
+  for (std::size_t i : {std::size_t(0), poses.size() / 2, poses.size() - 1}) {
+    const std::vector<Pose> top = bank.nearest(scene.view(small, poses[i]), 3);
+    ASSERT_EQ(top.size(), 3u);
+    EXPECT_LT(rotation_error_deg(top[0], poses[i]), 1e-9) << "view " << i;
+  }
+  Rng rng = Rng::sequence(4);
+  for (int q = 0; q < 4; ++q) {
+    const Pose truth = looking_at(Eigen::Vector3d::Zero(), {rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), 1},
+                                  rng.uniform(3.2, 3.8), rng.uniform(-5, 5));
+    const std::vector<Pose> top = bank.nearest(scene.view(cam, truth), 1);
+    EXPECT_LT(rotation_error_deg(top[0], truth), 2 * options.spacing_deg) << "query " << q;
+  }
 }

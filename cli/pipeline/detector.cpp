@@ -31,6 +31,16 @@ struct Detector::Stages {
   render::Renderer renderer;
   scoring::Scorer scorer;
   std::optional<pose::PoseRefiner> refiner;  // absent with RefineMode::never
+  Eigen::Vector3d centre;                    // the part's, for the view bank
+  std::optional<pose::ViewBank> bank;        // built where a query first needs refinement
+
+  // The bank, and the time it took to build where this call built it.
+  std::pair<const pose::ViewBank*, double> view_bank(const Intrinsics& camera) {
+    if (bank) return {&*bank, 0.0};
+    bank.emplace(make_view_bank(renderer, model, camera, centre, localizer.reference_poses()));
+    spdlog::debug("pose refinement: {} virtual views rendered in {:.0f} ms", bank->size(), bank->build_ms());
+    return {&*bank, bank->build_ms()};
+  }
 };
 
 std::map<std::string, Pose> load_given_poses(const fs::path& transforms_json) {
@@ -90,7 +100,10 @@ Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const Mod
   stages_ = std::make_unique<Stages>(ctx, model_dir, info_, stage_options);
   const splat::GaussianModel gaussians = splat::read_ply(point_cloud_path(model_dir));
   stages_->model.upload(gaussians);
-  if (options.refine != RefineMode::never) stages_->refiner.emplace(ctx, gaussians);
+  if (options.refine != RefineMode::never) {
+    stages_->refiner.emplace(ctx, gaussians);
+    stages_->centre = pose::object_centre(gaussians.positions);
+  }
 }
 
 Detector::~Detector() = default;
@@ -205,9 +218,13 @@ std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, con
     const auto t1 = Clock::now();
     d.query = at_size(d.query, info_.camera);  // refine, render and score at the 3DGS model's size
     if (!against && stages_->refiner && wants_refinement(d.pose, options_.refine)) {
+      const auto [bank, bank_ms] = stages_->view_bank(info_.camera);
       refine_localization(d.pose, *stages_->refiner, stages_->renderer, stages_->model, info_.camera, d.query,
-                          {.loss_limit = info_.pose_loss_limit});
-      d.localize_ms += d.pose.photometric_ms;  // part of localisation, on the device
+                          {.loss_limit = info_.pose_loss_limit, .bank = bank});
+      // Part of localisation, on the device; the bank's one-off cost counts to the query that built it.
+      d.pose.photometric_ms += bank_ms;
+      d.pose.ms += bank_ms;
+      d.localize_ms += d.pose.photometric_ms;
     }
     render_and_score(d);
     d.total_ms += matched_ms + ms_since(t1);

@@ -27,7 +27,7 @@ struct RefineOptions {
   // Given more starts than `race`, each is screened by one render at the coarsest level and
   // the first start plus the race - 1 lowest-loss others race: each takes start_iterations
   // steps there, and the lowest loss goes on.
-  int race = 3;
+  int race = 5;
   int start_iterations = 12;
   int iterations = 40;        // at most, per level, for the start that goes on
   int patience = 20;          // a level ends after this many steps without a lower loss

@@ -3,10 +3,12 @@
 // references' as detect runs it, against the true poses of OBJ/ground_truth/query_poses.json.
 // Prints per query the errors before and after, the losses at the result and at the true
 // pose (a result with a lower loss than the truth is the model's ambiguity, not the
-// optimiser's), and a summary.
+// optimiser's), how far from the truth the nearest of the retrieved references' and of the
+// virtual views' poses it was given lay (and its rank), and a summary.
 //   bench_pose OBJ MODEL [--queries N] [--mode auto|always] [--starts N] [--race N] [--iterations N]
 //              [--start-iterations N] [--rotation-step R] [--translation-step T] [--max-side PX]
 //              [--coarse-side PX] [--patience N] [--margin M | --loss-limit L]
+//              [--no-bank | --bank-first N] [--bank-second N] [--spacing DEG] [--reach R] [--thumb PX]
 // The second round's loss limit is model.json's pose_refinement.loss_limit, or the margin
 // (default the pipeline's) times the worst fit of the model's held-out views at their
 // known poses, computed here for models that predate it; --margin 0 turns it off.
@@ -38,6 +40,8 @@ int main(int argc, char** argv) {
   pose::RefineOptions ro;
   int max_queries = 1 << 30;
   pipeline::RefineStarts starts;
+  pose::ViewBankOptions bo;
+  bool use_bank = true;
   std::optional<double> margin, loss_limit;
   std::string mode_name = "auto";
   for (int i = 1; i < argc; ++i) {
@@ -56,6 +60,12 @@ int main(int argc, char** argv) {
     else if (a == "--max-side") ro.max_side = std::stoi(next());
     else if (a == "--coarse-side") ro.coarse_side = std::stoi(next());
     else if (a == "--patience") ro.patience = std::stoi(next());
+    else if (a == "--bank-first") starts.bank_first = std::stoul(next());
+    else if (a == "--bank-second") starts.bank_second = std::stoul(next());
+    else if (a == "--spacing") bo.spacing_deg = std::stod(next());
+    else if (a == "--reach") bo.reach = std::stod(next());
+    else if (a == "--thumb") bo.thumb_side = std::stoi(next());
+    else if (a == "--no-bank") use_bank = false;
     else pos.push_back(a);
   }
   if (pos.size() != 2) {
@@ -104,8 +114,15 @@ int main(int argc, char** argv) {
                         : info.pose_loss_limit ? info.pose_loss_limit
                                                : pipeline::pose_loss_limit(holdout);
     if (starts.loss_limit) std::printf("; second round above loss %.4f", *starts.loss_limit);
-    std::printf("\n%-22s %-8s %9s %9s %9s %9s %8s %8s %7s\n", "query", "status", "rot0 deg", "ctr0 %", "rot deg",
-                "ctr %", "loss", "at true", "ms");
+    std::optional<pose::ViewBank> bank;
+    if (use_bank) {
+      bank.emplace(renderer, model, info.camera, pose::pyramid_levels(info.camera, ro).front(),
+                   localizer.reference_poses(), pose::object_centre(gaussians.positions), bo);
+      starts.bank = &*bank;
+      std::printf("\nview bank: %zu virtual views in %.0f ms", bank->size(), bank->build_ms());
+    }
+    std::printf("\n%-22s %-8s %9s %9s %9s %9s %8s %8s %7s %13s %13s\n", "query", "status", "rot0 deg", "ctr0 %", "rot deg",
+                "ctr %", "loss", "at true", "ms", "nearest ret", "nearest bank");
     std::vector<double> rot0, rot1, ctr0, ctr1, ms;
     int within0 = 0, within1 = 0, refined = 0;
     for (const QueryImage& q : object.queries) {
@@ -116,7 +133,21 @@ int main(int argc, char** argv) {
         return std::pair{rotation_error_deg(p, t), centre_error_pct(p, t)};
       };
       const auto [r0, c0] = errors(l.cam_from_world);
+      // The retrieved reference closest to the truth: how good a start retrieval offered.
+      double nearest_deg = 1e9;
+      std::size_t nearest_rank = 0;
+      for (std::size_t k = 0; k < l.retrieved.size(); ++k)
+        if (const double d = rotation_error_deg(l.retrieved[k], t); d < nearest_deg) nearest_deg = d, nearest_rank = k + 1;
       const Image query = resize_image(rgb, info.camera.width, info.camera.height);
+      // And the closest among the virtual views the refinement is given.
+      double bank_deg = -1;
+      std::size_t bank_rank = 0;
+      if (bank) {
+        bank_deg = 1e9;
+        const auto views = bank->nearest(query, starts.bank_first + starts.bank_second);
+        for (std::size_t k = 0; k < views.size(); ++k)
+          if (const double d = rotation_error_deg(views[k], t); d < bank_deg) bank_deg = d, bank_rank = k + 1;
+      }
       double loss = 0, at_true = 0;
       if (pipeline::wants_refinement(l, *mode)) {
         pipeline::refine_localization(l, refiner, renderer, model, info.camera, query, starts);
@@ -129,8 +160,9 @@ int main(int argc, char** argv) {
       rot0.push_back(r0), ctr0.push_back(c0), rot1.push_back(r1), ctr1.push_back(c1);
       within0 += r0 <= 2 && c0 <= 2;
       within1 += r1 <= 2 && c1 <= 2;
-      std::printf("%-22s %-8s %9.3f %9.3f %9.3f %9.3f %8.4f %8.4f %7.0f\n", q.name.c_str(), l.status.c_str(), r0, c0, r1,
-                  c1, loss, at_true, l.photometric_ms);
+      std::printf("%-22s %-8s %9.3f %9.3f %9.3f %9.3f %8.4f %8.4f %7.0f %6.1f (#%2zu) %6.1f (#%2zu)\n",
+                  q.name.c_str(), l.status.c_str(), r0, c0, r1, c1, loss, at_true, l.photometric_ms, nearest_deg,
+                  nearest_rank, bank_deg, bank_rank);
     }
     const double n = double(object.queries.size());
     std::printf("before: %.1f %% within 2 deg / 2 %%, median %.3f deg, %.3f %%\n", 100 * within0 / n, median(rot0),
