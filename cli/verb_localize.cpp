@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <iostream>
 #include <memory>
+#include <optional>
 
 #include "cli/verbs.hpp"
 #include "engine/core/error.hpp"
@@ -53,15 +54,20 @@ static void refine_localizations(const fs::path& model, pipeline::RefineMode mod
   device_model.upload(gaussians);
   render::Renderer renderer(*ctx);
   pose::PoseRefiner refiner(*ctx, gaussians);
-  const pose::ViewBank bank =
-      pipeline::make_view_bank(renderer, device_model, info.camera, pose::object_centre(gaussians.positions),
-                               sfm::Localizer(pipeline::sparse_dir(model)).reference_poses());
-  double bank_ms = bank.build_ms();
+  // Without a bank the refinement still runs, from the retrieved references' poses alone.
+  std::optional<pose::ViewBank> bank;
+  try {
+    bank.emplace(pipeline::make_view_bank(renderer, device_model, info.camera, pose::object_centre(gaussians.positions),
+                                          sfm::Localizer(pipeline::sparse_dir(model)).reference_poses()));
+  } catch (const Error& e) {
+    spdlog::warn("localize: no virtual views for photometric refinement ({})", e.what());
+  }
+  double bank_ms = bank ? bank->build_ms() : 0.0;
   for (std::size_t i : todo) {
     try {
       Image query = pinhole_image(to_rgb_over(read_image(paths[i])), info.camera, distortion);
       pipeline::refine_localization(results[i], refiner, renderer, device_model, info.camera, query,
-                                    {.loss_limit = info.pose_loss_limit, .bank = &bank});
+                                    {.loss_limit = info.pose_loss_limit, .bank = bank ? &*bank : nullptr});
       // The bank's one-off cost counts to the first refined query, as in detect.
       results[i].photometric_ms += bank_ms;
       results[i].ms += bank_ms;

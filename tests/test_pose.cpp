@@ -262,10 +262,14 @@ TEST(ViewBankPoses, OrbitTheReferencesOverWhatTheRigCovers) {
       const std::vector<Pose> views = pose::virtual_view_poses(refs, centre, options);
       ASSERT_FALSE(views.empty());
       for (const Pose& v : views) {
-        // Some reference sees the centre at the same camera coordinates.
+        // Some reference sees the centre at the same camera coordinates, and the view turns
+        // from it by no more than the angle between their directions (its roll kept).
         double best = 1e9;
-        for (const Pose& r : refs) best = std::min(best, ((v.R * centre + v.t) - (r.R * centre + r.t)).norm());
+        const Pose* from = nullptr;
+        for (const Pose& r : refs)
+          if (const double d = ((v.R * centre + v.t) - (r.R * centre + r.t)).norm(); d < best) best = d, from = &r;
         EXPECT_LT(best, 1e-9);
+        EXPECT_NEAR(rotation_error_deg(v, *from), degrees_between(v.center() - centre, from->center() - centre), 1e-6);
         EXPECT_NEAR(v.R.determinant(), 1.0, 1e-9);
         EXPECT_LT(degrees_between(v.center() - centre, c.axis), c.max_polar + 45) << "a view far outside the rig";
       }
@@ -281,6 +285,17 @@ TEST(ViewBankPoses, OrbitTheReferencesOverWhatTheRigCovers) {
         EXPECT_LT(nearest, options.spacing_deg);
       }
     }
+  }
+}
+
+// One reference, or several from one direction: views around it, none behind the part.
+TEST(ViewBankPoses, ASingleDirectionGetsViewsAroundItNotBehind) {
+  const Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+  const Pose one = looking_at(centre, {0.2, 0.3, 1}, 3.5, 4);
+  for (const std::vector<Pose>& refs : {std::vector<Pose>{one}, std::vector<Pose>{one, one, one}}) {
+    const std::vector<Pose> views = pose::virtual_view_poses(refs, centre);
+    EXPECT_GT(views.size(), 1u);
+    for (const Pose& v : views) EXPECT_LE(degrees_between(v.center(), one.center()), 90.0 + 1e-9);
   }
 }
 

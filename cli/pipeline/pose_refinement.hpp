@@ -29,13 +29,14 @@ std::optional<double> pose_loss_limit(const std::vector<double>& holdout_losses,
 // Which poses refine_localization starts from.
 struct RefineStarts {
   // The first round: the localisation's own pose (PnP's, or the fallback's top-1
-  // reference) and the next references it retrieved, this many poses in all, and the
-  // bank's best bank_first.
+  // reference) and the next references it retrieved, this many poses in all; the bank's
+  // best bank_first come on top.
   std::size_t first_round = 3;
   // A first round that ends above this loss has most likely stopped in a wrong minimum (a
   // right pose fits about as well as the model fits held-out views: model.json's
-  // pose_loss_limit); a second round screens the rest of the retrieved references (see
-  // RefineOptions::race) and races the best of them against the first round's result.
+  // pose_loss_limit); a second round screens the rest of the retrieved references and the
+  // bank's next bank_second views (see RefineOptions::race) and races the best of them
+  // against the first round's result.
   std::optional<double> loss_limit;
   // Virtual views (pose/view_bank.hpp): the bank's `bank_first` best matches join the first
   // round, its next `bank_second` the second round's screening. None without a bank.

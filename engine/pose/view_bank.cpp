@@ -32,9 +32,11 @@ std::vector<Pose> virtual_view_poses(const std::vector<Pose>& references, const 
       if (j != i) g = std::min(g, angle(dirs[i], dirs[j]));
     widest_gap = std::max(widest_gap, g);
   }
-  const double reach = dirs.size() > 1 ? options.reach * widest_gap : M_PI;
-
   const double spacing = options.spacing_deg * M_PI / 180.0;
+  // At least the spacing (references all from one side still get views around them), at
+  // most a quarter turn (one reference does not stand for the far side of the part).
+  const double reach = std::clamp(options.reach * widest_gap, spacing, M_PI / 2);
+
   const int n = std::max(1, int(std::ceil(4 * M_PI / (spacing * spacing))));
   const double golden = M_PI * (3.0 - std::sqrt(5.0));
   std::vector<Pose> out;

@@ -22,7 +22,8 @@ namespace splatpose::pose {
 struct ViewBankOptions {
   double spacing_deg = 8.0;  // between neighbouring viewing directions
   // Directions kept: within this many times the widest angle between a reference and its
-  // nearest neighbour of some reference (views the model was trained near).
+  // nearest neighbour of some reference (views the model was trained near), clamped to
+  // between the spacing and 90 degrees.
   double reach = 1.5;
   int thumb_side = 24;       // the thumbnails' longer side, pixels
 };
