@@ -51,13 +51,17 @@ nlohmann::json read_json(const fs::path& p) {
 // One JSON value per line (serve's output).
 // Two scorings of one image (results.json or serve entries) agree exactly, except where
 // its pose was refined photometrically: the device sums the refinement's gradients with
-// atomics in no fixed order, so a refined pose, and the score at it, repeats only to about
-// 1e-6 relative on this model (more where the loss is flat along some direction).
+// atomics in no fixed order, so a refined pose, and the score at it, repeats only
+// approximately. On this short-trained model, where a refinement ends in a flat minimum
+// (loss 0.079), one image's raw score spread 0.09 % over five detect runs and differed by
+// 0.19 % between an eval and a detect run: kRefinedTolerance is five times that.
+constexpr double kRefinedTolerance = 1e-2;
 void expect_same_score(const nlohmann::json& a, const nlohmann::json& b, const std::string& what) {
   const bool refined = a["pose"]["status"] == "refined" || b["pose"]["status"] == "refined";
   for (const char* key : {"pred_score", "raw_score"}) {
     if (refined)
-      EXPECT_NEAR(a[key].get<double>(), b[key].get<double>(), 1e-3 * std::max(1.0, std::abs(b[key].get<double>())))
+      EXPECT_NEAR(a[key].get<double>(), b[key].get<double>(),
+                  kRefinedTolerance * std::max(1.0, std::abs(b[key].get<double>())))
           << key << ", " << what;
     else
       EXPECT_EQ(a[key], b[key]) << key << ", " << what << ": " << a.dump() << " vs " << b.dump();
@@ -781,9 +785,9 @@ TEST_F(Pipeline, DetectAndEvalGiveAnImageTheSamePredScore) {
     const auto it = eval_scores.find("test/" + j["name"].get<std::string>());
     if (it == eval_scores.end()) continue;
     ++compared;
-    const double tolerance = refined ? 1e-3 : 1e-6;
+    const double tolerance = refined ? kRefinedTolerance : 1e-6;
     EXPECT_NEAR(j["raw_score"].get<double>(), it->second.second, tolerance * std::max(1.0, it->second.second)) << it->first;
-    EXPECT_NEAR(j["pred_score"].get<double>(), it->second.first, refined ? 1e-3 : 1e-7) << it->first;
+    EXPECT_NEAR(j["pred_score"].get<double>(), it->second.first, refined ? kRefinedTolerance : 1e-7) << it->first;
   }
   EXPECT_EQ(compared, 4);
   EXPECT_EQ(summary["anomalous"].get<int>(), anomalous);
@@ -1043,7 +1047,7 @@ TEST_F(Pipeline, OverlappedLocalisationGivesTheSameResults) {
     ASSERT_TRUE(runs[0][i].scored && runs[1][i].scored) << names[i];
     EXPECT_EQ(runs[0][i].pose.status, runs[1][i].pose.status) << names[i];
     if (runs[0][i].pose.status == "refined")  // see expect_same_score
-      EXPECT_NEAR(runs[0][i].map.score, runs[1][i].map.score, 1e-3 * runs[1][i].map.score) << names[i];
+      EXPECT_NEAR(runs[0][i].map.score, runs[1][i].map.score, kRefinedTolerance * runs[1][i].map.score) << names[i];
     else
       EXPECT_EQ(runs[0][i].map.score, runs[1][i].map.score) << names[i];
   }
