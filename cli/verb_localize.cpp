@@ -53,25 +53,17 @@ static void refine_localizations(const fs::path& model, pipeline::RefineMode mod
   render::DeviceModel device_model(*ctx);
   device_model.upload(gaussians);
   render::Renderer renderer(*ctx);
-  pose::PoseRefiner refiner(*ctx, gaussians);
-  // Without a bank the refinement still runs, from the retrieved references' poses alone.
-  std::optional<pose::ViewBank> bank;
+  std::vector<Pose> references;  // without them the refinement starts from the retrieved poses alone
   try {
-    bank.emplace(pipeline::make_view_bank(renderer, device_model, info.camera, pose::object_centre(gaussians.positions),
-                                          sfm::Localizer(pipeline::sparse_dir(model)).reference_poses()));
+    references = sfm::Localizer(pipeline::sparse_dir(model)).reference_poses();
   } catch (const Error& e) {
     spdlog::warn("localize: no virtual views for photometric refinement ({})", e.what());
   }
-  double bank_ms = bank ? bank->build_ms() : 0.0;
+  pipeline::ModelRefinement refinement(*ctx, gaussians, std::move(references), info.pose_loss_limit, model);
   for (std::size_t i : todo) {
     try {
       Image query = pinhole_image(to_rgb_over(read_image(paths[i])), info.camera, distortion);
-      pipeline::refine_localization(results[i], refiner, renderer, device_model, info.camera, query,
-                                    {.loss_limit = info.pose_loss_limit, .bank = bank ? &*bank : nullptr});
-      // The bank's one-off cost counts to the first refined query, as in detect.
-      results[i].photometric_ms += bank_ms;
-      results[i].ms += bank_ms;
-      bank_ms = 0;
+      refinement.refine(results[i], renderer, device_model, info.camera, query);
     } catch (const Error& e) {
       spdlog::warn("{}: not refined: {}", paths[i].string(), e.what());
     }

@@ -135,6 +135,9 @@ TEST_F(Pipeline, TrainWritesACompleteModel) {
   ASSERT_EQ(train_->exit_code, 0) << train_->output;
   EXPECT_TRUE(fs::exists(model() / "point_cloud.ply"));
   EXPECT_TRUE(fs::is_directory(model() / "sparse"));
+  // Calibrating the threshold refined held-out views (this model's SfM places few views:
+  // LocalizeRefinesWhatFeatureMatchingCannotPlace), so it rendered the virtual views and kept them.
+  EXPECT_TRUE(fs::is_regular_file(pipeline::view_bank_path(model())));
   const pipeline::ModelInfo info = pipeline::read_model_info(model());
   EXPECT_EQ(info.camera.width, 128);
   EXPECT_EQ(info.iterations, 300);
@@ -546,6 +549,117 @@ TEST_F(Pipeline, RefinementAboveTheLossLimitTriesTheOtherRetrievedPoses) {
       EXPECT_GT(rotation_error_deg(one.cam_from_world, t), 2.0) << "the first round alone found the right side";
     }
   }
+}
+
+// Every pose the localisation offers looks at the part from the wrong side. Refinement as
+// detect and localize run it (pipeline::ModelRefinement) also starts from the virtual views
+// it renders from the references' poses on the first query, and one of those finds the
+// right side; given no references (no bank) it cannot. The bank's one-off time counts to
+// the query that built it.
+TEST_F(Pipeline, RefinementStartsFromVirtualViewsWhereNoOfferedPoseIsNear) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  const pipeline::ModelInfo info = pipeline::read_model_info(model());
+  gpu::Context& ctx = testkit::context();
+  const splat::GaussianModel gaussians = splat::read_ply(pipeline::point_cloud_path(model()));
+  render::DeviceModel device(ctx);
+  device.upload(gaussians);
+  render::Renderer renderer(ctx);
+  const std::vector<Pose> references = sfm::Localizer(pipeline::sparse_dir(model())).reference_poses();
+  ASSERT_FALSE(references.empty());
+  pipeline::ModelRefinement with_bank(ctx, gaussians, references, info.pose_loss_limit);
+  pipeline::ModelRefinement without(ctx, gaussians, {}, info.pose_loss_limit);
+  const MadSimObject object = open_madsim(obj());
+  const std::map<std::string, Pose> truth = pipeline::load_given_poses(obj() / "ground_truth" / "query_poses.json");
+  ASSERT_GE(object.queries.size(), 3u);
+  for (std::size_t i = 0; i < 3; ++i) {
+    const QueryImage& q = object.queries[i * (object.queries.size() / 3)];
+    SCOPED_TRACE(q.name);
+    const Pose& t = truth.at(q.name);
+    const Image query = resize_image(load_rgb(object, q.image_path), info.camera.width, info.camera.height);
+    const pose::ObjectFrame frame = pose::object_frame(t, pose::object_centre(gaussians.positions));
+    auto turned = [&](const Eigen::Vector3d& axis, double degrees) {
+      pose::Vector6d xi;
+      xi << axis.normalized() * degrees * M_PI / 180, Eigen::Vector3d::Zero();
+      return pose::apply_twist(t, frame, xi);
+    };
+    sfm::Localization wrong_side;
+    wrong_side.status = "fallback";
+    wrong_side.cam_from_world = turned({0, 1, 0}, 180);
+    wrong_side.retrieved = {turned({1, 0, 0}, 170), turned({1, 1, 0}, 160), turned({0, 1, 1}, 150)};
+    sfm::Localization l = wrong_side;
+    with_bank.refine(l, renderer, device, info.camera, query);
+    ASSERT_NE(with_bank.bank(), nullptr);
+    EXPECT_GT(with_bank.bank()->size(), 0u);
+    if (i == 0) {
+      EXPECT_GE(l.photometric_ms, with_bank.bank()->build_ms());
+    }
+    EXPECT_EQ(l.status, "refined");
+    EXPECT_NE(l.message.find("a virtual view's pose"), std::string::npos) << l.message;
+    // The right side (how close a descent gets there depends on how well this
+    // 300-iteration model fits), against the wrong side without the bank.
+    EXPECT_LT(rotation_error_deg(l.cam_from_world, t), 5.0) << l.message;
+    sfm::Localization alone = wrong_side;
+    without.refine(alone, renderer, device, info.camera, query);
+    EXPECT_EQ(without.bank(), nullptr);
+    EXPECT_GT(rotation_error_deg(alone.cam_from_world, t), 45.0) << "found without the bank: " << alone.message;
+  }
+}
+
+// Detect, eval, serve and localize read the view bank train kept instead of rendering it
+// again, but only for the model it was rendered from: a damaged bank, or one beside another
+// point_cloud.ply, is rendered again, and replaced only where the caller stores banks (train).
+TEST_F(Pipeline, TheViewBankIsReadBackOnlyForTheModelItWasRenderedFrom) {
+  ASSERT_EQ(train_->exit_code, 0) << train_->output;
+  ASSERT_TRUE(fs::is_regular_file(pipeline::view_bank_path(model())));
+  const fs::path dir = *root_ / "bank-model";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  fs::copy_file(pipeline::point_cloud_path(model()), pipeline::point_cloud_path(dir));
+  fs::copy_file(pipeline::view_bank_path(model()), pipeline::view_bank_path(dir));
+  const pipeline::ModelInfo info = pipeline::read_model_info(model());
+  gpu::Context& ctx = testkit::context();
+  const splat::GaussianModel gaussians = splat::read_ply(pipeline::point_cloud_path(dir));
+  render::DeviceModel device(ctx);
+  device.upload(gaussians);
+  render::Renderer renderer(ctx);
+  const std::vector<Pose> references = sfm::Localizer(pipeline::sparse_dir(model())).reference_poses();
+  const MadSimObject object = open_madsim(obj());
+  ASSERT_FALSE(object.queries.empty());
+  const Image query = resize_image(load_rgb(object, object.queries.front().image_path), info.camera.width,
+                                    info.camera.height);
+  struct Got {
+    bool read = false;
+    std::vector<Pose> nearest;
+  };
+  auto bank_in_dir = [&](bool store) {
+    pipeline::ModelRefinement r(ctx, gaussians, references, info.pose_loss_limit, dir, store);
+    const pose::ViewBank* bank = r.view_bank(renderer, device, info.camera);
+    EXPECT_NE(bank, nullptr);
+    return bank ? Got{r.bank_was_read(), bank->nearest(query, 3)} : Got{};
+  };
+  const Got trained = bank_in_dir(false);
+  EXPECT_TRUE(trained.read) << "the bank train wrote was not taken for this model";
+  ASSERT_EQ(trained.nearest.size(), 3u);
+
+  const std::string whole = read_text_file(pipeline::view_bank_path(dir));
+  write_text_atomically(pipeline::view_bank_path(dir), whole.substr(0, whole.size() / 2));
+  EXPECT_FALSE(bank_in_dir(false).read);
+  EXPECT_EQ(fs::file_size(pipeline::view_bank_path(dir)), whole.size() / 2) << "replaced without store";
+  const Got rendered = bank_in_dir(true);
+  EXPECT_FALSE(rendered.read);
+  const Got again = bank_in_dir(false);
+  EXPECT_TRUE(again.read) << "the damaged bank was not replaced";
+  ASSERT_EQ(again.nearest.size(), 3u);
+  for (std::size_t k = 0; k < 3; ++k) {  // the same views (1e-4 deg: acos's rounding near 1)
+    EXPECT_LT(rotation_error_deg(again.nearest[k], trained.nearest[k]), 1e-4) << k;
+    EXPECT_LT(rotation_error_deg(rendered.nearest[k], trained.nearest[k]), 1e-4) << k;
+    EXPECT_LT((again.nearest[k].t - trained.nearest[k].t).norm(), 1e-9) << k;
+  }
+
+  splat::GaussianModel moved = gaussians;
+  moved.positions[0] += 0.01f;
+  splat::write_ply(pipeline::point_cloud_path(dir), moved);
+  EXPECT_FALSE(bank_in_dir(false).read) << "a bank of another point_cloud.ply was used";
 }
 
 TEST_F(Pipeline, ColmapLocalizerWorksOnATrainedModel) {

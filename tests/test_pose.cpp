@@ -5,6 +5,9 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <cstring>
+#include <optional>
+#include <string>
 
 #include "engine/core/rng.hpp"
 #include "engine/pose/object_twist.hpp"
@@ -324,4 +327,50 @@ TEST_F(Pose6, ViewBankFindsTheViewAQueryWasSeenFrom) {
     const std::vector<Pose> top = bank.nearest(scene.view(cam, truth), 1);
     EXPECT_LT(rotation_error_deg(top[0], truth), 2 * options.spacing_deg) << "query " << q;
   }
+}
+
+// A bank written out and read back ranks queries exactly as the one rendered; bytes that
+// are not a whole bank made under the same key are refused, with the reason.
+TEST_F(Pose6, ViewBankReadsBackOnlyAWholeBankOfItsKey) {
+  const Intrinsics cam = testkit::camera_for(96, 96);
+  Scene scene(ctx(), 9, 0);
+  pose::ViewBankOptions options;
+  options.spacing_deg = 20;
+  const std::vector<Pose> refs = rig(3, 16, Eigen::Vector3d::Zero(), {0, 0, 1}, 50);
+  const pose::ViewBank bank(scene.renderer, scene.device, cam, {48, 48}, refs, Eigen::Vector3d::Zero(), options);
+  const std::string bytes = bank.to_bytes("key A");
+  std::string why;
+  const std::optional<pose::ViewBank> back = pose::ViewBank::from_bytes(bytes, "key A", why);
+  ASSERT_TRUE(back) << why;
+  ASSERT_EQ(back->size(), bank.size());
+  Rng rng = Rng::sequence(5);
+  for (int q = 0; q < 3; ++q) {
+    const Pose truth = looking_at(Eigen::Vector3d::Zero(), {rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), 1},
+                                  rng.uniform(3.2, 3.8), rng.uniform(-5, 5));
+    const Image query = scene.view(cam, truth);
+    const std::vector<Pose> a = bank.nearest(query, 4), b = back->nearest(query, 4);
+    ASSERT_EQ(a.size(), b.size());
+    for (std::size_t k = 0; k < a.size(); ++k) {
+      EXPECT_EQ(a[k].R, b[k].R) << "query " << q << " rank " << k;
+      EXPECT_EQ(a[k].t, b[k].t) << "query " << q << " rank " << k;
+    }
+  }
+  auto refused = [&](const std::string& bad, std::string_view key, std::string_view reason) {
+    std::string said;
+    EXPECT_FALSE(pose::ViewBank::from_bytes(bad, key, said)) << reason;
+    EXPECT_NE(said.find(reason), std::string::npos) << said;
+  };
+  refused(bytes, "key B", "another model");
+  refused(bytes.substr(0, bytes.size() - 1), "key A", "truncated");
+  refused(bytes.substr(0, 30), "key A", "truncated");
+  refused(bytes + "x", "key A", "trailing");
+  refused("x" + bytes.substr(1), "key A", "not a view bank");
+  refused("", "key A", "not a view bank");
+  std::string no_views = bytes;  // the view count follows the key
+  std::memset(no_views.data() + no_views.find("key A") + 5, 0, 4);
+  refused(no_views, "key A", "impossible sizes");
+  std::string nan = bytes;  // the last thumbnail's last value
+  const float not_a_number = std::nanf("");
+  std::memcpy(nan.data() + nan.size() - sizeof(float), &not_a_number, sizeof(float));
+  refused(nan, "key A", "not finite");
 }

@@ -30,17 +30,7 @@ struct Detector::Stages {
   render::DeviceModel model;
   render::Renderer renderer;
   scoring::Scorer scorer;
-  std::optional<pose::PoseRefiner> refiner;  // absent with RefineMode::never
-  Eigen::Vector3d centre;                    // the part's, for the view bank
-  std::optional<pose::ViewBank> bank;        // built where a query first needs refinement
-
-  // The bank, and the time it took to build where this call built it.
-  std::pair<const pose::ViewBank*, double> view_bank(const Intrinsics& camera) {
-    if (bank) return {&*bank, 0.0};
-    bank.emplace(make_view_bank(renderer, model, camera, centre, localizer.reference_poses()));
-    spdlog::debug("pose refinement: {} virtual views rendered in {:.0f} ms", bank->size(), bank->build_ms());
-    return {&*bank, bank->build_ms()};
-  }
+  std::optional<ModelRefinement> refinement;  // absent with RefineMode::never
 };
 
 std::map<std::string, Pose> load_given_poses(const fs::path& transforms_json) {
@@ -101,8 +91,8 @@ Detector::Detector(const gpu::Context& ctx, const fs::path& model_dir, const Mod
   const splat::GaussianModel gaussians = splat::read_ply(point_cloud_path(model_dir));
   stages_->model.upload(gaussians);
   if (options.refine != RefineMode::never) {
-    stages_->refiner.emplace(ctx, gaussians);
-    stages_->centre = pose::object_centre(gaussians.positions);
+    stages_->refinement.emplace(ctx, gaussians, stages_->localizer.reference_poses(), info_.pose_loss_limit,
+                                model_dir, options.store_view_bank);
   }
 }
 
@@ -148,8 +138,8 @@ void Detector::render_and_score(Detection& d) {
 }
 
 std::optional<double> Detector::fit_loss(const Image& query, const Pose& pose) {
-  if (!stages_->refiner) return std::nullopt;
-  return stages_->refiner->fit_loss(stages_->renderer, stages_->model, info_.camera, query, pose);
+  if (!stages_->refinement) return std::nullopt;
+  return stages_->refinement->refiner().fit_loss(stages_->renderer, stages_->model, info_.camera, query, pose);
 }
 
 Detection Detector::detect_one(const fs::path& image, const std::string& name) {
@@ -217,14 +207,9 @@ std::vector<Detection> Detector::detect(const std::vector<fs::path>& images, con
     const double matched_ms = d.localize_ms;
     const auto t1 = Clock::now();
     d.query = at_size(d.query, info_.camera);  // refine, render and score at the 3DGS model's size
-    if (!against && stages_->refiner && wants_refinement(d.pose, options_.refine)) {
-      const auto [bank, bank_ms] = stages_->view_bank(info_.camera);
-      refine_localization(d.pose, *stages_->refiner, stages_->renderer, stages_->model, info_.camera, d.query,
-                          {.loss_limit = info_.pose_loss_limit, .bank = bank});
-      // Part of localisation, on the device; the bank's one-off cost counts to the query that built it.
-      d.pose.photometric_ms += bank_ms;
-      d.pose.ms += bank_ms;
-      d.localize_ms += d.pose.photometric_ms;
+    if (!against && stages_->refinement && wants_refinement(d.pose, options_.refine)) {
+      stages_->refinement->refine(d.pose, stages_->renderer, stages_->model, info_.camera, d.query);
+      d.localize_ms += d.pose.photometric_ms;  // part of localisation, on the device
     }
     render_and_score(d);
     d.total_ms += matched_ms + ms_since(t1);

@@ -25,6 +25,9 @@ struct DetectorOptions {
   // Photometric refinement of the localised pose before the render (pose_refinement.hpp);
   // not for given poses or --against.
   RefineMode refine = RefineMode::automatic;
+  // Write the view bank refinement starts from into the model folder where this detector
+  // renders one (train, calibrating the threshold); otherwise it is only read from there.
+  bool store_view_bank = false;
   std::filesystem::path weights;       // CNN weights (empty: the default file)
   std::optional<double> threshold;     // overrides model.json's
   // Score at these poses instead of localising (status "given"), by query name; a name

@@ -15,6 +15,7 @@ namespace fs = std::filesystem;
 fs::path point_cloud_path(const fs::path& model_dir) { return model_dir / "point_cloud.ply"; }
 fs::path sparse_dir(const fs::path& model_dir) { return model_dir / "sparse"; }
 fs::path model_json_path(const fs::path& model_dir) { return model_dir / "model.json"; }
+fs::path view_bank_path(const fs::path& model_dir) { return model_dir / "view_bank.bin"; }
 
 void write_model_info(const fs::path& model_dir, const ModelInfo& info) {
   nlohmann::ordered_json j;

@@ -1,7 +1,8 @@
 #pragma once
 // A trained model directory (cli.md): MODEL/point_cloud.ply (standard 3DGS layout),
 // MODEL/sparse/ (the SfM model and everything localisation needs, see sfm/), and
-// MODEL/model.json with the settings it was trained with and the detection threshold.
+// MODEL/model.json with the settings it was trained with and the detection threshold;
+// MODEL/view_bank.bin where train rendered one (a cache).
 // model.json is written last: its presence marks a complete model.
 #include <filesystem>
 #include <optional>
@@ -52,6 +53,10 @@ struct ModelInfo {
 std::filesystem::path point_cloud_path(const std::filesystem::path& model_dir);
 std::filesystem::path sparse_dir(const std::filesystem::path& model_dir);
 std::filesystem::path model_json_path(const std::filesystem::path& model_dir);
+// The virtual views photometric refinement starts from (pose/view_bank.hpp), rendered
+// once: written by train where calibrating the threshold needed them, read by detect,
+// eval, serve and localize, and rendered again where it is missing or stale.
+std::filesystem::path view_bank_path(const std::filesystem::path& model_dir);
 
 void write_model_info(const std::filesystem::path& model_dir, const ModelInfo& info);
 // Throws Error("<MODEL>/model.json: ...") when the model is incomplete or the file is corrupt.

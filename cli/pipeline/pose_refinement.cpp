@@ -1,7 +1,14 @@
 #include "cli/pipeline/pose_refinement.hpp"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <cstdio>
+
+#include "cli/pipeline/model_dir.hpp"
+#include "engine/core/atomic_file.hpp"
+#include "engine/core/error.hpp"
+#include "engine/core/sha256.hpp"
 
 namespace splatpose::pipeline {
 
@@ -23,9 +30,95 @@ std::optional<double> pose_loss_limit(const std::vector<double>& holdout_losses,
 }
 
 pose::ViewBank make_view_bank(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
-                              const Eigen::Vector3d& centre, const std::vector<Pose>& references) {
-  return pose::ViewBank(renderer, model, camera, pose::pyramid_levels(camera, pose::RefineOptions{}).front(),
-                        references, centre);
+                              const pose::PoseRefiner& refiner, const std::vector<Pose>& references,
+                              const pose::ViewBankOptions& options) {
+  return pose::ViewBank(renderer, model, camera, pose::pyramid_levels(camera, refiner.options()).front(), references,
+                        refiner.centre(), options);
+}
+
+ModelRefinement::ModelRefinement(const gpu::Context& ctx, const splat::GaussianModel& gaussians,
+                                 std::vector<Pose> references, std::optional<double> loss_limit,
+                                 std::filesystem::path model_dir, bool store_bank)
+    : refiner_(ctx, gaussians),
+      references_(std::move(references)),
+      loss_limit_(loss_limit),
+      model_dir_(std::move(model_dir)),
+      store_bank_(store_bank) {}
+
+std::string ModelRefinement::bank_key(const Intrinsics& camera) const {
+  std::string key = "point_cloud.ply sha256 " + sha256_file_hex(point_cloud_path(model_dir_));
+  const auto [w, h] = pose::pyramid_levels(camera, refiner_.options()).front();
+  const pose::ViewBankOptions o;
+  char line[320];
+  std::snprintf(line, sizeof line, "\ncamera %d %d %.17g %.17g %.17g %.17g render %d %d spacing %.17g reach %.17g thumb %d",
+                camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, w, h, o.spacing_deg, o.reach,
+                o.thumb_side);
+  key += line;
+  for (const Pose& p : references_) {
+    key += "\nreference";
+    for (double v : {p.R(0, 0), p.R(0, 1), p.R(0, 2), p.R(1, 0), p.R(1, 1), p.R(1, 2), p.R(2, 0), p.R(2, 1), p.R(2, 2),
+                     p.t(0), p.t(1), p.t(2)}) {
+      std::snprintf(line, sizeof line, " %.17g", v);
+      key += line;
+    }
+  }
+  return sha256_hex(key);
+}
+
+double ModelRefinement::prepare_bank(render::Renderer& renderer, const render::DeviceModel& model,
+                                     const Intrinsics& camera) {
+  if (references_.empty()) return 0;
+  try {
+    const std::filesystem::path file = model_dir_.empty() ? std::filesystem::path() : view_bank_path(model_dir_);
+    const std::string key = file.empty() ? std::string() : bank_key(camera);
+    std::error_code ec;
+    if (!file.empty() && std::filesystem::exists(file, ec)) {
+      std::string why;
+      try {
+        bank_ = pose::ViewBank::from_bytes(read_text_file(file), key, why);
+      } catch (const Error& e) {
+        why = e.what();
+      }
+      if (bank_) {
+        bank_read_ = true;
+        spdlog::debug("pose refinement: {} virtual views read from {}", bank_->size(), file.string());
+        return bank_->build_ms();
+      }
+      spdlog::warn("{}: {}; rendering the virtual views again", file.string(), why);
+    }
+    bank_.emplace(make_view_bank(renderer, model, camera, refiner_, references_));
+    spdlog::debug("pose refinement: {} virtual views rendered in {:.0f} ms", bank_->size(), bank_->build_ms());
+    if (store_bank_ && !file.empty()) {
+      try {
+        write_text_atomically(file, bank_->to_bytes(key));
+      } catch (const Error& e) {
+        spdlog::warn("{}: not written ({}); detect will render the virtual views again", file.string(), e.what());
+      }
+    }
+    return bank_->build_ms();
+  } catch (const Error& e) {
+    bank_.reset();
+    spdlog::warn("pose refinement: no virtual views to start from ({}); starting from the retrieved poses", e.what());
+    return 0;
+  }
+}
+
+const pose::ViewBank* ModelRefinement::view_bank(render::Renderer& renderer, const render::DeviceModel& model,
+                                                  const Intrinsics& camera) {
+  if (!bank_tried_) {
+    bank_tried_ = true;
+    unbilled_ms_ = prepare_bank(renderer, model, camera);
+  }
+  return bank();
+}
+
+void ModelRefinement::refine(sfm::Localization& l, render::Renderer& renderer, const render::DeviceModel& model,
+                             const Intrinsics& camera, const Image& query) {
+  const pose::ViewBank* bank = view_bank(renderer, model, camera);
+  refine_localization(l, refiner_, renderer, model, camera, query, {.loss_limit = loss_limit_, .bank = bank});
+  l.photometric_ms += unbilled_ms_;
+  l.ms += unbilled_ms_;
+  unbilled_ms_ = 0;
 }
 
 void refine_localization(sfm::Localization& l, pose::PoseRefiner& refiner, render::Renderer& renderer,

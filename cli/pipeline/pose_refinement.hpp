@@ -1,6 +1,7 @@
 #pragma once
 // Where detect and localize refine a localisation photometrically (pose/refiner.hpp), and
 // what a refined localisation says.
+#include <filesystem>
 #include <optional>
 #include <string>
 #include <vector>
@@ -45,11 +46,11 @@ struct RefineStarts {
 };
 
 // The view bank refinement against a model starts from (pose/view_bank.hpp): the
-// references' poses orbited about the part's centre (pose::object_centre of the Gaussians),
-// rendered at the refinement's coarsest pyramid level. Built once per model, where a query
-// first needs refinement.
+// references' poses orbited about `refiner`'s centre, rendered at its coarsest pyramid
+// level.
 pose::ViewBank make_view_bank(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
-                              const Eigen::Vector3d& centre, const std::vector<Pose>& references);
+                              const pose::PoseRefiner& refiner, const std::vector<Pose>& references,
+                              const pose::ViewBankOptions& options = {});
 
 // Refines `l` against `query` (RGB at `camera`'s aspect): status "refined" where a pose
 // with a lower photometric loss was found, the reason in message; the time in
@@ -57,5 +58,47 @@ pose::ViewBank make_view_bank(render::Renderer& renderer, const render::DeviceMo
 void refine_localization(sfm::Localization& l, pose::PoseRefiner& refiner, render::Renderer& renderer,
                          const render::DeviceModel& model, const Intrinsics& camera, const Image& query,
                          const RefineStarts& starts = {});
+
+// Refinement against one trained model, as detect and localize run it: the refiner, the
+// model's loss limit (model.json's pose_refinement.loss_limit) and the view bank, read from
+// the model folder (view_bank_path) or rendered where a query first needs refinement, its
+// one-off time counted to that query. Where the bank cannot be had (or there are no
+// references) the refinement starts from the localisation's retrieved poses alone.
+class ModelRefinement {
+ public:
+  // `model_dir`: the folder `gaussians` were read from (its point_cloud.ply and the
+  // references are hashed into the bank's key, so a bank of another model is never used);
+  // empty: no bank file. With `store_bank`, a bank rendered here is written there.
+  ModelRefinement(const gpu::Context& ctx, const splat::GaussianModel& gaussians, std::vector<Pose> references,
+                  std::optional<double> loss_limit, std::filesystem::path model_dir = {}, bool store_bank = false);
+
+  // refine_localization() from the localisation's poses and the bank's.
+  void refine(sfm::Localization& l, render::Renderer& renderer, const render::DeviceModel& model,
+              const Intrinsics& camera, const Image& query);
+
+  pose::PoseRefiner& refiner() { return refiner_; }
+  // The bank: read or rendered on the first call (refine() makes it); null where it could
+  // not be had.
+  const pose::ViewBank* view_bank(render::Renderer& renderer, const render::DeviceModel& model,
+                                  const Intrinsics& camera);
+  const pose::ViewBank* bank() const { return bank_ ? &*bank_ : nullptr; }
+  // Whether that bank was read from the model folder rather than rendered.
+  bool bank_was_read() const { return bank_read_; }
+
+ private:
+  // Reads or renders the bank; the time it took.
+  double prepare_bank(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera);
+  // What the bank is made from: the model file, the references, the camera and the sizes.
+  std::string bank_key(const Intrinsics& camera) const;
+
+  pose::PoseRefiner refiner_;
+  std::vector<Pose> references_;
+  std::optional<double> loss_limit_;
+  std::filesystem::path model_dir_;
+  bool store_bank_ = false;
+  std::optional<pose::ViewBank> bank_;
+  bool bank_tried_ = false, bank_read_ = false;
+  double unbilled_ms_ = 0;  // the bank's time, not yet counted to a query
+};
 
 }  // namespace splatpose::pipeline

@@ -264,7 +264,8 @@ void replace_model(const fs::path& staging, const fs::path& out) {
   fs::remove(model_json_path(out), ec);
   if (ec) fail_file(model_json_path(out), "cannot be removed (" + ec.message() + ")");
   // Nothing of the old model may outlive it: a stale checkpoint would be resumed later.
-  for (const fs::path& old : {sparse_dir(out), point_cloud_path(out), out / kSfmMarkerName, out / kCheckpointName}) {
+  for (const fs::path& old :
+       {sparse_dir(out), point_cloud_path(out), view_bank_path(out), out / kSfmMarkerName, out / kCheckpointName}) {
     fs::remove_all(old, ec);
     if (ec) fail_file(old, "cannot be removed to make way for the new model (" + ec.message() + ")");
   }
@@ -400,6 +401,7 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   if (!split.holdout.empty()) {
     DetectorOptions dopt;
     dopt.weights = options.weights;
+    dopt.store_view_bank = true;  // where a held-out view needs refinement, detect need not render it again
     Detector detector(ctx, work, info, dopt);
     info.weights_sha256 = detector.weights_sha256();
     if (const std::string pinned = scoring::pinned_weights_sha256(info.backbone);

@@ -74,6 +74,10 @@ class PoseRefiner {
   double evaluate(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
                   const Image& query, const Pose& pose, Vector6d* gradient = nullptr);
 
+  const RefineOptions& options() const { return options_; }
+  // The part's centre (object_centre of the model's positions): the pivot of the steps.
+  const Eigen::Vector3d& centre() const { return centre_; }
+
  private:
   // The target of the loss: `query` resized to `camera`, uploaded once for every step
   // against it.

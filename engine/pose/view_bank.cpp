@@ -3,6 +3,8 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <numeric>
 
 #include "engine/core/error.hpp"
@@ -107,6 +109,99 @@ std::vector<Pose> ViewBank::nearest(const Image& query, std::size_t k) const {
   std::vector<Pose> out;
   for (std::size_t i = 0; i < k; ++i) out.push_back(poses_[order[i]]);
   return out;
+}
+
+// Layout: the magic line, the key's length and bytes, the view count and the render and
+// thumbnail sizes (int32), each pose's R (row-major) and t (float64), each thumbnail
+// (float32), all little-endian as the host writes them.
+static constexpr std::string_view kBankMagic = "splatpose view bank 1\n";
+
+template <class T>
+static void put(std::string& out, const T& v) {
+  out.append(reinterpret_cast<const char*>(&v), sizeof v);
+}
+
+std::string ViewBank::to_bytes(std::string_view key) const {
+  std::string out(kBankMagic);
+  put(out, std::int32_t(key.size()));
+  out.append(key);
+  for (std::int32_t v : {std::int32_t(poses_.size()), std::int32_t(render_w_), std::int32_t(render_h_),
+                         std::int32_t(thumb_w_), std::int32_t(thumb_h_)})
+    put(out, v);
+  for (const Pose& p : poses_) {
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) put(out, p.R(r, c));
+    for (int r = 0; r < 3; ++r) put(out, p.t(r));
+  }
+  for (const std::vector<float>& t : thumbs_) out.append(reinterpret_cast<const char*>(t.data()), t.size() * sizeof(float));
+  return out;
+}
+
+std::optional<ViewBank> ViewBank::from_bytes(std::string_view bytes, std::string_view key, std::string& why) {
+  const auto t0 = Clock::now();
+  std::size_t at = 0;
+  auto take = [&](void* dst, std::size_t n) {
+    if (bytes.size() - at < n) return false;
+    std::memcpy(dst, bytes.data() + at, n);
+    at += n;
+    return true;
+  };
+  if (bytes.substr(0, kBankMagic.size()) != kBankMagic) {
+    why = "not a view bank (or one of another version)";
+    return std::nullopt;
+  }
+  at = kBankMagic.size();
+  std::int32_t key_size = 0;
+  if (!take(&key_size, sizeof key_size) || key_size < 0 || bytes.size() - at < std::size_t(key_size)) {
+    why = "truncated";
+    return std::nullopt;
+  }
+  if (bytes.substr(at, std::size_t(key_size)) != key) {
+    why = "made from another model, camera or settings";
+    return std::nullopt;
+  }
+  at += std::size_t(key_size);
+  std::int32_t n = 0, rw = 0, rh = 0, tw = 0, th = 0;
+  for (std::int32_t* v : {&n, &rw, &rh, &tw, &th})
+    if (!take(v, sizeof *v)) {
+      why = "truncated";
+      return std::nullopt;
+    }
+  // Bounds far above any bank's, so that the size computed below cannot overflow.
+  constexpr std::int32_t kMaxViews = 1 << 20, kMaxSide = 1 << 15, kMaxThumbSide = 1 << 10;
+  if (n < 1 || n > kMaxViews || rw < 1 || rh < 1 || rw > kMaxSide || rh > kMaxSide || tw < 1 || th < 1 ||
+      tw > kMaxThumbSide || th > kMaxThumbSide) {
+    why = "holds impossible sizes";
+    return std::nullopt;
+  }
+  const std::size_t thumb_floats = std::size_t(tw) * std::size_t(th) * 3;
+  const std::size_t expected = at + std::size_t(n) * (12 * sizeof(double) + thumb_floats * sizeof(float));
+  if (bytes.size() != expected) {
+    why = bytes.size() < expected ? "truncated" : "has trailing bytes";
+    return std::nullopt;
+  }
+  ViewBank bank;
+  bank.render_w_ = rw, bank.render_h_ = rh, bank.thumb_w_ = tw, bank.thumb_h_ = th;
+  bank.poses_.resize(std::size_t(n));
+  for (Pose& p : bank.poses_) {
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) take(&p.R(r, c), sizeof(double));
+    for (int r = 0; r < 3; ++r) take(&p.t(r), sizeof(double));
+    if (!p.R.allFinite() || !p.t.allFinite()) {
+      why = "holds a pose that is not finite";
+      return std::nullopt;
+    }
+  }
+  bank.thumbs_.assign(std::size_t(n), std::vector<float>(thumb_floats));
+  for (std::vector<float>& t : bank.thumbs_) {
+    take(t.data(), thumb_floats * sizeof(float));
+    if (!std::all_of(t.begin(), t.end(), [](float x) { return std::isfinite(x); })) {
+      why = "holds a thumbnail that is not finite";
+      return std::nullopt;
+    }
+  }
+  bank.build_ms_ = ms_since(t0);
+  return bank;
 }
 
 }  // namespace splatpose::pose

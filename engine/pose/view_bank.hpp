@@ -10,6 +10,9 @@
 // refinement descends, compared without assuming a background colour.
 #include <Eigen/Core>
 #include <cstddef>
+#include <optional>
+#include <string>
+#include <string_view>
 #include <vector>
 
 #include "engine/dataset/camera.hpp"
@@ -48,9 +51,17 @@ class ViewBank {
   std::vector<Pose> nearest(const Image& query, std::size_t k) const;
 
   std::size_t size() const { return poses_.size(); }
+  // The time rendering it took, or reading it back (from_bytes).
   double build_ms() const { return build_ms_; }
 
+  // The bank as bytes, and back: `key` stands for what it was rendered from (the caller
+  // hashes the model, camera and options into it). from_bytes gives nullopt, the reason in
+  // `why`, for bytes that are not a whole bank or one made under another key.
+  std::string to_bytes(std::string_view key) const;
+  static std::optional<ViewBank> from_bytes(std::string_view bytes, std::string_view key, std::string& why);
+
  private:
+  ViewBank() = default;
   std::vector<Pose> poses_;
   std::vector<std::vector<float>> thumbs_;
   int render_w_ = 0, render_h_ = 0, thumb_w_ = 0, thumb_h_ = 0;

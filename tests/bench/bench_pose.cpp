@@ -116,8 +116,7 @@ int main(int argc, char** argv) {
     if (starts.loss_limit) std::printf("; second round above loss %.4f", *starts.loss_limit);
     std::optional<pose::ViewBank> bank;
     if (use_bank) {
-      bank.emplace(renderer, model, info.camera, pose::pyramid_levels(info.camera, ro).front(),
-                   localizer.reference_poses(), pose::object_centre(gaussians.positions), bo);
+      bank.emplace(pipeline::make_view_bank(renderer, model, info.camera, refiner, localizer.reference_poses(), bo));
       starts.bank = &*bank;
       std::printf("\nview bank: %zu virtual views in %.0f ms", bank->size(), bank->build_ms());
     }
