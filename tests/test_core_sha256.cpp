@@ -1,9 +1,12 @@
-// SHA-256 against the FIPS 180-4 example vectors, across block boundaries and for files.
+// SHA-256 against the FIPS 180-4 example vectors, across block boundaries and for files;
+// hash64 by its properties.
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <set>
 
 #include "engine/core/error.hpp"
+#include "engine/core/hash64.hpp"
 #include "engine/core/sha256.hpp"
 #include "testkit/testkit.hpp"
 
@@ -32,4 +35,22 @@ TEST(Sha256, FileDigestIsTheContentsDigestAndAMissingFileIsNamed) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("missing.bin"), std::string::npos) << e.what();
   }
+}
+
+// hash64, the caches' fingerprint and checksum: a flip of any bit, or a zero byte more or
+// less, changes it; the empty input (a null view too) hashes without reading anything.
+TEST(Hash64, EveryBitAndTheLengthCount) {
+  const std::string base = "seventeen bytes!!";
+  const std::uint64_t h = hash64(base);
+  EXPECT_EQ(hash64(base), h);
+  std::set<std::uint64_t> seen{h};
+  for (std::size_t i = 0; i < base.size(); ++i)
+    for (int b = 0; b < 8; ++b) {
+      std::string s = base;
+      s[i] = char(s[i] ^ (1 << b));
+      EXPECT_TRUE(seen.insert(hash64(s)).second) << "byte " << i << " bit " << b;
+    }
+  for (std::size_t n = 0; n <= 17; ++n) EXPECT_TRUE(seen.insert(hash64(std::string(n, '\0'))).second) << n << " zeros";
+  EXPECT_EQ(hash64(std::string_view()), hash64(""));
+  EXPECT_NE(hash64("b", hash64("a")), hash64("a", hash64("b")));
 }

@@ -606,8 +606,9 @@ TEST_F(Pipeline, RefinementStartsFromVirtualViewsWhereNoOfferedPoseIsNear) {
 }
 
 // Detect, eval, serve and localize read the view bank train kept instead of rendering it
-// again, but only for the model it was rendered from: a damaged bank, or one beside another
-// point_cloud.ply, is rendered again, and replaced only where the caller stores banks (train).
+// again, but only for the model it was rendered from: a damaged bank, or one made for other
+// Gaussians or references, is rendered again, and replaced only where the caller stores
+// banks (train).
 TEST_F(Pipeline, TheViewBankIsReadBackOnlyForTheModelItWasRenderedFrom) {
   ASSERT_EQ(train_->exit_code, 0) << train_->output;
   ASSERT_TRUE(fs::is_regular_file(pipeline::view_bank_path(model())));
@@ -631,8 +632,9 @@ TEST_F(Pipeline, TheViewBankIsReadBackOnlyForTheModelItWasRenderedFrom) {
     bool read = false;
     std::vector<Pose> nearest;
   };
-  auto bank_in_dir = [&](bool store) {
-    pipeline::ModelRefinement r(ctx, gaussians, references, info.pose_loss_limit, dir, store);
+  auto bank_in_dir = [&](bool store, const splat::GaussianModel& of = {}, std::vector<Pose> refs = {}) {
+    pipeline::ModelRefinement r(ctx, of.size() ? of : gaussians, refs.empty() ? references : refs,
+                                info.pose_loss_limit, dir, store);
     const pose::ViewBank* bank = r.view_bank(renderer, device, info.camera);
     EXPECT_NE(bank, nullptr);
     return bank ? Got{r.bank_was_read(), bank->nearest(query, 3)} : Got{};
@@ -658,8 +660,10 @@ TEST_F(Pipeline, TheViewBankIsReadBackOnlyForTheModelItWasRenderedFrom) {
 
   splat::GaussianModel moved = gaussians;
   moved.positions[0] += 0.01f;
-  splat::write_ply(pipeline::point_cloud_path(dir), moved);
-  EXPECT_FALSE(bank_in_dir(false).read) << "a bank of another point_cloud.ply was used";
+  EXPECT_FALSE(bank_in_dir(false, moved).read) << "a bank of other Gaussians was used";
+  EXPECT_FALSE(bank_in_dir(false, {}, {references.begin() + 1, references.end()}).read)
+      << "a bank of other references was used";
+  EXPECT_TRUE(bank_in_dir(false).read) << "rendering for another model replaced the bank";
 }
 
 TEST_F(Pipeline, ColmapLocalizerWorksOnATrainedModel) {

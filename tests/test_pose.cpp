@@ -9,6 +9,7 @@
 #include <optional>
 #include <string>
 
+#include "engine/core/hash64.hpp"
 #include "engine/core/rng.hpp"
 #include "engine/pose/object_twist.hpp"
 #include "engine/pose/refiner.hpp"
@@ -330,17 +331,19 @@ TEST_F(Pose6, ViewBankFindsTheViewAQueryWasSeenFrom) {
 }
 
 // A bank written out and read back ranks queries exactly as the one rendered; bytes that
-// are not a whole bank made under the same key are refused, with the reason.
+// are not a whole, intact bank made under the same key and sizes are refused, with the
+// reason.
 TEST_F(Pose6, ViewBankReadsBackOnlyAWholeBankOfItsKey) {
   const Intrinsics cam = testkit::camera_for(96, 96);
   Scene scene(ctx(), 9, 0);
   pose::ViewBankOptions options;
   options.spacing_deg = 20;
   const std::vector<Pose> refs = rig(3, 16, Eigen::Vector3d::Zero(), {0, 0, 1}, 50);
-  const pose::ViewBank bank(scene.renderer, scene.device, cam, {48, 48}, refs, Eigen::Vector3d::Zero(), options);
+  const std::pair<int, int> size{48, 48};
+  const pose::ViewBank bank(scene.renderer, scene.device, cam, size, refs, Eigen::Vector3d::Zero(), options);
   const std::string bytes = bank.to_bytes("key A");
   std::string why;
-  const std::optional<pose::ViewBank> back = pose::ViewBank::from_bytes(bytes, "key A", why);
+  const std::optional<pose::ViewBank> back = pose::ViewBank::from_bytes(bytes, "key A", size, options, why);
   ASSERT_TRUE(back) << why;
   ASSERT_EQ(back->size(), bank.size());
   Rng rng = Rng::sequence(5);
@@ -355,22 +358,44 @@ TEST_F(Pose6, ViewBankReadsBackOnlyAWholeBankOfItsKey) {
       EXPECT_EQ(a[k].t, b[k].t) << "query " << q << " rank " << k;
     }
   }
-  auto refused = [&](const std::string& bad, std::string_view key, std::string_view reason) {
+  auto refused = [&](const std::string& bad, std::string_view key, std::string_view reason,
+                     std::pair<int, int> at = {48, 48}) {
     std::string said;
-    EXPECT_FALSE(pose::ViewBank::from_bytes(bad, key, said)) << reason;
-    EXPECT_NE(said.find(reason), std::string::npos) << said;
+    EXPECT_FALSE(pose::ViewBank::from_bytes(bad, key, at, options, said)) << reason;
+    EXPECT_NE(said.find(reason), std::string::npos) << said << ", not " << reason;
   };
   refused(bytes, "key B", "another model");
-  refused(bytes.substr(0, bytes.size() - 1), "key A", "truncated");
-  refused(bytes.substr(0, 30), "key A", "truncated");
-  refused(bytes + "x", "key A", "trailing");
+  refused(bytes, "key A", "another render", {64, 48});
+  refused(bytes.substr(0, bytes.size() - 1), "key A", "damaged");
+  refused(bytes.substr(0, 30), "key A", "truncated");  // shorter than the magic and the checksum
+  refused(bytes + "x", "key A", "damaged");
+  std::string flipped = bytes;
+  flipped[flipped.size() / 2] ^= 1;
+  refused(flipped, "key A", "damaged");
   refused("x" + bytes.substr(1), "key A", "not a view bank");
   refused("", "key A", "not a view bank");
-  std::string no_views = bytes;  // the view count follows the key
-  std::memset(no_views.data() + no_views.find("key A") + 5, 0, 4);
-  refused(no_views, "key A", "impossible sizes");
+  // Damage the checksum does not see (resealed): each field is still checked.
+  const std::size_t fields = bytes.find("key A") + 5;  // view count, render w/h, thumbnail w/h, then poses
+  auto resealed = [](std::string b) {
+    const std::uint64_t sum = hash64(std::string_view(b).substr(0, b.size() - 8));
+    std::memcpy(b.data() + b.size() - 8, &sum, 8);
+    return b;
+  };
+  auto with_int = [&](std::size_t at, std::int32_t v) {
+    std::string b = bytes;
+    std::memcpy(b.data() + at, &v, 4);
+    return resealed(b);
+  };
+  refused(with_int(fields, 0), "key A", "impossible number of views");
+  refused(with_int(fields + 4, 4096), "key A", "another render");
+  refused(with_int(fields + 12, 7), "key A", "another render or thumbnail size");
+  refused(with_int(fields, std::int32_t(bank.size() + 1)), "key A", "truncated");
+  std::string not_rigid = bytes;  // the first pose's R(0, 0)
+  const double two = 2.0;
+  std::memcpy(not_rigid.data() + fields + 20, &two, sizeof two);
+  refused(resealed(not_rigid), "key A", "not a rigid motion");
   std::string nan = bytes;  // the last thumbnail's last value
   const float not_a_number = std::nanf("");
-  std::memcpy(nan.data() + nan.size() - sizeof(float), &not_a_number, sizeof(float));
-  refused(nan, "key A", "not finite");
+  std::memcpy(nan.data() + nan.size() - 8 - sizeof(float), &not_a_number, sizeof(float));
+  refused(resealed(nan), "key A", "not finite");
 }

@@ -8,7 +8,9 @@
 #include "cli/pipeline/model_dir.hpp"
 #include "engine/core/atomic_file.hpp"
 #include "engine/core/error.hpp"
+#include "engine/core/hash64.hpp"
 #include "engine/core/sha256.hpp"
+#include "engine/core/stopwatch.hpp"
 
 namespace splatpose::pipeline {
 
@@ -36,6 +38,14 @@ pose::ViewBank make_view_bank(render::Renderer& renderer, const render::DeviceMo
                         refiner.centre(), options);
 }
 
+// hash64 of every array of the Gaussians, as they are in memory.
+static std::uint64_t model_digest(const splat::GaussianModel& g) {
+  std::uint64_t h = hash64(std::to_string(g.sh_degree));
+  for (const std::vector<float>* a : {&g.positions, &g.log_scales, &g.rotations, &g.opacity_logits, &g.sh_dc, &g.sh_rest})
+    h = hash64({reinterpret_cast<const char*>(a->data()), a->size() * sizeof(float)}, h);
+  return h;
+}
+
 ModelRefinement::ModelRefinement(const gpu::Context& ctx, const splat::GaussianModel& gaussians,
                                  std::vector<Pose> references, std::optional<double> loss_limit,
                                  std::filesystem::path model_dir, bool store_bank)
@@ -43,17 +53,19 @@ ModelRefinement::ModelRefinement(const gpu::Context& ctx, const splat::GaussianM
       references_(std::move(references)),
       loss_limit_(loss_limit),
       model_dir_(std::move(model_dir)),
+      model_digest_(model_dir_.empty() ? 0 : model_digest(gaussians)),
       store_bank_(store_bank) {}
 
 std::string ModelRefinement::bank_key(const Intrinsics& camera) const {
-  std::string key = "point_cloud.ply sha256 " + sha256_file_hex(point_cloud_path(model_dir_));
   const auto [w, h] = pose::pyramid_levels(camera, refiner_.options()).front();
   const pose::ViewBankOptions o;
-  char line[320];
-  std::snprintf(line, sizeof line, "\ncamera %d %d %.17g %.17g %.17g %.17g render %d %d spacing %.17g reach %.17g thumb %d",
-                camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, w, h, o.spacing_deg, o.reach,
-                o.thumb_side);
-  key += line;
+  char line[400];
+  std::snprintf(line, sizeof line,
+                "splatpose %s\nGaussians %016llx\ncamera %d %d %.17g %.17g %.17g %.17g render %d %d spacing %.17g "
+                "reach %.17g thumb %d",
+                SPLATPOSE_VERSION, static_cast<unsigned long long>(model_digest_), camera.width, camera.height,
+                camera.fx, camera.fy, camera.cx, camera.cy, w, h, o.spacing_deg, o.reach, o.thumb_side);
+  std::string key = line;
   for (const Pose& p : references_) {
     key += "\nreference";
     for (double v : {p.R(0, 0), p.R(0, 1), p.R(0, 2), p.R(1, 0), p.R(1, 1), p.R(1, 2), p.R(2, 0), p.R(2, 1), p.R(2, 2),
@@ -65,41 +77,49 @@ std::string ModelRefinement::bank_key(const Intrinsics& camera) const {
   return sha256_hex(key);
 }
 
-double ModelRefinement::prepare_bank(render::Renderer& renderer, const render::DeviceModel& model,
-                                     const Intrinsics& camera) {
-  if (references_.empty()) return 0;
+void ModelRefinement::prepare_bank(render::Renderer& renderer, const render::DeviceModel& model,
+                                   const Intrinsics& camera) {
+  if (references_.empty()) return;
+  namespace fs = std::filesystem;
+  const fs::path file = model_dir_.empty() ? fs::path() : view_bank_path(model_dir_);
+  std::error_code ec;
+  const bool exists = !file.empty() && fs::exists(file, ec);
+  const std::string key = exists || (store_bank_ && !file.empty()) ? bank_key(camera) : std::string();
+  const std::pair<int, int> render_size = pose::pyramid_levels(camera, refiner_.options()).front();
+  if (exists) {
+    // A bank is a few MB; anything far larger is not one, and is not read into memory.
+    constexpr std::uintmax_t kMaxBankBytes = std::uintmax_t(1) << 28;
+    std::string why;
+    try {
+      const std::uintmax_t size = fs::file_size(file);
+      if (size > kMaxBankBytes)
+        why = "too large to be a view bank (" + std::to_string(size) + " bytes)";
+      else
+        bank_ = pose::ViewBank::from_bytes(read_text_file(file), key, render_size, pose::ViewBankOptions{}, why);
+    } catch (const std::exception& e) {
+      why = e.what();
+    }
+    if (bank_) {
+      bank_read_ = true;
+      spdlog::debug("pose refinement: {} virtual views read from {}", bank_->size(), file.string());
+      return;
+    }
+    spdlog::warn("{}: {}; rendering the virtual views again", file.string(), why);
+  }
   try {
-    const std::filesystem::path file = model_dir_.empty() ? std::filesystem::path() : view_bank_path(model_dir_);
-    const std::string key = file.empty() ? std::string() : bank_key(camera);
-    std::error_code ec;
-    if (!file.empty() && std::filesystem::exists(file, ec)) {
-      std::string why;
-      try {
-        bank_ = pose::ViewBank::from_bytes(read_text_file(file), key, why);
-      } catch (const Error& e) {
-        why = e.what();
-      }
-      if (bank_) {
-        bank_read_ = true;
-        spdlog::debug("pose refinement: {} virtual views read from {}", bank_->size(), file.string());
-        return bank_->build_ms();
-      }
-      spdlog::warn("{}: {}; rendering the virtual views again", file.string(), why);
-    }
     bank_.emplace(make_view_bank(renderer, model, camera, refiner_, references_));
-    spdlog::debug("pose refinement: {} virtual views rendered in {:.0f} ms", bank_->size(), bank_->build_ms());
-    if (store_bank_ && !file.empty()) {
-      try {
-        write_text_atomically(file, bank_->to_bytes(key));
-      } catch (const Error& e) {
-        spdlog::warn("{}: not written ({}); detect will render the virtual views again", file.string(), e.what());
-      }
-    }
-    return bank_->build_ms();
-  } catch (const Error& e) {
+  } catch (const std::exception& e) {
     bank_.reset();
     spdlog::warn("pose refinement: no virtual views to start from ({}); starting from the retrieved poses", e.what());
-    return 0;
+    return;
+  }
+  spdlog::debug("pose refinement: {} virtual views rendered in {:.0f} ms", bank_->size(), bank_->build_ms());
+  if (store_bank_ && !file.empty()) {
+    try {
+      write_text_atomically(file, bank_->to_bytes(key));
+    } catch (const std::exception& e) {
+      spdlog::warn("{}: not written ({}); detect will render the virtual views again", file.string(), e.what());
+    }
   }
 }
 
@@ -107,7 +127,9 @@ const pose::ViewBank* ModelRefinement::view_bank(render::Renderer& renderer, con
                                                   const Intrinsics& camera) {
   if (!bank_tried_) {
     bank_tried_ = true;
-    unbilled_ms_ = prepare_bank(renderer, model, camera);
+    const auto t0 = Clock::now();
+    prepare_bank(renderer, model, camera);
+    unbilled_ms_ = ms_since(t0);
   }
   return bank();
 }

@@ -1,6 +1,7 @@
 #pragma once
 // Where detect and localize refine a localisation photometrically (pose/refiner.hpp), and
 // what a refined localisation says.
+#include <cstdint>
 #include <filesystem>
 #include <optional>
 #include <string>
@@ -66,9 +67,11 @@ void refine_localization(sfm::Localization& l, pose::PoseRefiner& refiner, rende
 // references) the refinement starts from the localisation's retrieved poses alone.
 class ModelRefinement {
  public:
-  // `model_dir`: the folder `gaussians` were read from (its point_cloud.ply and the
-  // references are hashed into the bank's key, so a bank of another model is never used);
-  // empty: no bank file. With `store_bank`, a bank rendered here is written there.
+  // `model_dir`: the folder `gaussians` were read from, where the bank is kept; empty: no
+  // bank file. The bank's key hashes `gaussians` themselves (not the file, which a retrain
+  // may replace while a service runs), the references, the camera, the sizes and the
+  // tool's version, so a bank of another model is never used. With `store_bank`, a bank
+  // rendered here is written there.
   ModelRefinement(const gpu::Context& ctx, const splat::GaussianModel& gaussians, std::vector<Pose> references,
                   std::optional<double> loss_limit, std::filesystem::path model_dir = {}, bool store_bank = false);
 
@@ -86,19 +89,20 @@ class ModelRefinement {
   bool bank_was_read() const { return bank_read_; }
 
  private:
-  // Reads or renders the bank; the time it took.
-  double prepare_bank(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera);
-  // What the bank is made from: the model file, the references, the camera and the sizes.
+  // Reads or renders the bank (bank_ stays empty where neither works).
+  void prepare_bank(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera);
+  // What the bank is made from: the model, the references, the camera and the sizes.
   std::string bank_key(const Intrinsics& camera) const;
 
   pose::PoseRefiner refiner_;
   std::vector<Pose> references_;
   std::optional<double> loss_limit_;
   std::filesystem::path model_dir_;
+  std::uint64_t model_digest_ = 0;  // hash64 of the Gaussians
   bool store_bank_ = false;
   std::optional<pose::ViewBank> bank_;
   bool bank_tried_ = false, bank_read_ = false;
-  double unbilled_ms_ = 0;  // the bank's time, not yet counted to a query
+  double unbilled_ms_ = 0;  // the time reading or rendering the bank took, not yet counted to a query
 };
 
 }  // namespace splatpose::pipeline

@@ -297,8 +297,10 @@ TrainModelResult train_model(const gpu::Context& ctx, const TrainModelOptions& o
   const fs::path work = working_folder(options.out, options.resume);
   if (work != options.out)
     spdlog::info("{} holds a model: training in {}, which replaces it once complete", options.out.string(), work.string());
-  // A new run must not leave an older model.json claiming the new files.
+  // A new run must not leave an older model.json claiming the new files, nor an older
+  // view bank (never used for another model, but rendered again by every later process).
   fs::remove(model_json_path(work), ec);
+  fs::remove(view_bank_path(work), ec);
 
   std::vector<std::string> sfm_names;
   for (int i : split.sfm) sfm_names.push_back(object.references[i].name);

@@ -2,12 +2,15 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <numeric>
+#include <tuple>
 
 #include "engine/core/error.hpp"
+#include "engine/core/hash64.hpp"
 #include "engine/core/stopwatch.hpp"
 
 namespace splatpose::pose {
@@ -62,6 +65,12 @@ std::vector<Pose> virtual_view_poses(const std::vector<Pose>& references, const 
   return out;
 }
 
+// The thumbnails' size for renders of `w` x `h`: the longer side `side`.
+static std::pair<int, int> thumbnail_size(int w, int h, int side) {
+  const double s = double(side) / std::max(w, h);
+  return {std::max(1, int(std::lround(w * s))), std::max(1, int(std::lround(h * s)))};
+}
+
 std::vector<float> view_thumbnail(const Image& rgb, int width, int height) {
   if (rgb.channels != 3) throw Error("view_thumbnail needs an RGB image");
   const Image small = resize_image(rgb, width, height);
@@ -85,9 +94,7 @@ ViewBank::ViewBank(render::Renderer& renderer, const render::DeviceModel& model,
       render_w_(render_size.first),
       render_h_(render_size.second) {
   const auto t0 = Clock::now();
-  const double s = double(options.thumb_side) / std::max(render_w_, render_h_);
-  thumb_w_ = std::max(1, int(std::lround(render_w_ * s)));
-  thumb_h_ = std::max(1, int(std::lround(render_h_ * s)));
+  std::tie(thumb_w_, thumb_h_) = thumbnail_size(render_w_, render_h_, options.thumb_side);
   const Intrinsics small = camera.scaled_to(render_w_, render_h_);
   thumbs_.reserve(poses_.size());
   for (const Pose& p : poses_) thumbs_.push_back(view_thumbnail(renderer.render(model, small, p).rgb, thumb_w_, thumb_h_));
@@ -113,8 +120,9 @@ std::vector<Pose> ViewBank::nearest(const Image& query, std::size_t k) const {
 
 // Layout: the magic line, the key's length and bytes, the view count and the render and
 // thumbnail sizes (int32), each pose's R (row-major) and t (float64), each thumbnail
-// (float32), all little-endian as the host writes them.
-static constexpr std::string_view kBankMagic = "splatpose view bank 1\n";
+// (float32), in the host's byte order (the magic names it), then hash64 of all before it.
+static const std::string kBankMagic = std::string("splatpose view bank 2 ") +
+                                      (std::endian::native == std::endian::little ? "le" : "be") + "\n";
 
 template <class T>
 static void put(std::string& out, const T& v) {
@@ -134,52 +142,47 @@ std::string ViewBank::to_bytes(std::string_view key) const {
     for (int r = 0; r < 3; ++r) put(out, p.t(r));
   }
   for (const std::vector<float>& t : thumbs_) out.append(reinterpret_cast<const char*>(t.data()), t.size() * sizeof(float));
+  put(out, hash64(out));
   return out;
 }
 
-std::optional<ViewBank> ViewBank::from_bytes(std::string_view bytes, std::string_view key, std::string& why) {
+std::optional<ViewBank> ViewBank::from_bytes(std::string_view bytes, std::string_view key,
+                                             std::pair<int, int> render_size, const ViewBankOptions& options,
+                                             std::string& why) {
   const auto t0 = Clock::now();
-  std::size_t at = 0;
+  auto refuse = [&](const char* reason) {
+    why = reason;
+    return std::nullopt;
+  };
+  if (bytes.substr(0, kBankMagic.size()) != kBankMagic) return refuse("not a view bank (or one of another version)");
+  std::uint64_t sum = 0;
+  if (bytes.size() < kBankMagic.size() + sizeof sum) return refuse("truncated");
+  std::memcpy(&sum, bytes.data() + bytes.size() - sizeof sum, sizeof sum);
+  bytes.remove_suffix(sizeof sum);
+  if (hash64(bytes) != sum) return refuse("damaged (its checksum does not match)");
+  std::size_t at = kBankMagic.size();
   auto take = [&](void* dst, std::size_t n) {
     if (bytes.size() - at < n) return false;
     std::memcpy(dst, bytes.data() + at, n);
     at += n;
     return true;
   };
-  if (bytes.substr(0, kBankMagic.size()) != kBankMagic) {
-    why = "not a view bank (or one of another version)";
-    return std::nullopt;
-  }
-  at = kBankMagic.size();
   std::int32_t key_size = 0;
-  if (!take(&key_size, sizeof key_size) || key_size < 0 || bytes.size() - at < std::size_t(key_size)) {
-    why = "truncated";
-    return std::nullopt;
-  }
-  if (bytes.substr(at, std::size_t(key_size)) != key) {
-    why = "made from another model, camera or settings";
-    return std::nullopt;
-  }
+  if (!take(&key_size, sizeof key_size) || key_size < 0 || bytes.size() - at < std::size_t(key_size))
+    return refuse("truncated");
+  if (bytes.substr(at, std::size_t(key_size)) != key) return refuse("made from another model, camera or settings");
   at += std::size_t(key_size);
   std::int32_t n = 0, rw = 0, rh = 0, tw = 0, th = 0;
   for (std::int32_t* v : {&n, &rw, &rh, &tw, &th})
-    if (!take(v, sizeof *v)) {
-      why = "truncated";
-      return std::nullopt;
-    }
-  // Bounds far above any bank's, so that the size computed below cannot overflow.
-  constexpr std::int32_t kMaxViews = 1 << 20, kMaxSide = 1 << 15, kMaxThumbSide = 1 << 10;
-  if (n < 1 || n > kMaxViews || rw < 1 || rh < 1 || rw > kMaxSide || rh > kMaxSide || tw < 1 || th < 1 ||
-      tw > kMaxThumbSide || th > kMaxThumbSide) {
-    why = "holds impossible sizes";
-    return std::nullopt;
-  }
+    if (!take(v, sizeof *v)) return refuse("truncated");
+  const auto [want_tw, want_th] = thumbnail_size(render_size.first, render_size.second, options.thumb_side);
+  if (rw != render_size.first || rh != render_size.second || tw != want_tw || th != want_th)
+    return refuse("made at another render or thumbnail size");
+  constexpr std::int32_t kMaxViews = 1 << 20;  // far above any bank: the size below cannot overflow
+  if (n < 1 || n > kMaxViews) return refuse("holds an impossible number of views");
   const std::size_t thumb_floats = std::size_t(tw) * std::size_t(th) * 3;
   const std::size_t expected = at + std::size_t(n) * (12 * sizeof(double) + thumb_floats * sizeof(float));
-  if (bytes.size() != expected) {
-    why = bytes.size() < expected ? "truncated" : "has trailing bytes";
-    return std::nullopt;
-  }
+  if (bytes.size() != expected) return refuse(bytes.size() < expected ? "truncated" : "has trailing bytes");
   ViewBank bank;
   bank.render_w_ = rw, bank.render_h_ = rh, bank.thumb_w_ = tw, bank.thumb_h_ = th;
   bank.poses_.resize(std::size_t(n));
@@ -187,18 +190,15 @@ std::optional<ViewBank> ViewBank::from_bytes(std::string_view bytes, std::string
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 3; ++c) take(&p.R(r, c), sizeof(double));
     for (int r = 0; r < 3; ++r) take(&p.t(r), sizeof(double));
-    if (!p.R.allFinite() || !p.t.allFinite()) {
-      why = "holds a pose that is not finite";
-      return std::nullopt;
-    }
+    if (!p.R.allFinite() || !p.t.allFinite() || (p.R * p.R.transpose() - Eigen::Matrix3d::Identity()).norm() > 1e-6 ||
+        p.R.determinant() < 0)
+      return refuse("holds a pose that is not a rigid motion");
   }
   bank.thumbs_.assign(std::size_t(n), std::vector<float>(thumb_floats));
   for (std::vector<float>& t : bank.thumbs_) {
     take(t.data(), thumb_floats * sizeof(float));
-    if (!std::all_of(t.begin(), t.end(), [](float x) { return std::isfinite(x); })) {
-      why = "holds a thumbnail that is not finite";
-      return std::nullopt;
-    }
+    if (!std::all_of(t.begin(), t.end(), [](float x) { return std::isfinite(x); }))
+      return refuse("holds a thumbnail that is not finite");
   }
   bank.build_ms_ = ms_since(t0);
   return bank;

@@ -51,14 +51,17 @@ class ViewBank {
   std::vector<Pose> nearest(const Image& query, std::size_t k) const;
 
   std::size_t size() const { return poses_.size(); }
-  // The time rendering it took, or reading it back (from_bytes).
+  // The time rendering it took (from_bytes: parsing it).
   double build_ms() const { return build_ms_; }
 
   // The bank as bytes, and back: `key` stands for what it was rendered from (the caller
   // hashes the model, camera and options into it). from_bytes gives nullopt, the reason in
-  // `why`, for bytes that are not a whole bank or one made under another key.
+  // `why`, for bytes that are not a whole, intact bank made under that key at
+  // `render_size` with `options`' thumbnails.
   std::string to_bytes(std::string_view key) const;
-  static std::optional<ViewBank> from_bytes(std::string_view bytes, std::string_view key, std::string& why);
+  static std::optional<ViewBank> from_bytes(std::string_view bytes, std::string_view key,
+                                            std::pair<int, int> render_size, const ViewBankOptions& options,
+                                            std::string& why);
 
  private:
   ViewBank() = default;
