@@ -658,6 +658,13 @@ TEST_F(Pipeline, TheViewBankIsReadBackOnlyForTheModelItWasRenderedFrom) {
     EXPECT_LT((again.nearest[k].t - trained.nearest[k].t).norm(), 1e-9) << k;
   }
 
+  // Far too large to be a bank: refused without reading it (sparse on most file systems).
+  const fs::path kept = dir / "kept.bin";
+  fs::copy_file(pipeline::view_bank_path(dir), kept);
+  fs::resize_file(pipeline::view_bank_path(dir), (std::uintmax_t(1) << 28) + 1);
+  EXPECT_FALSE(bank_in_dir(false).read);
+  fs::rename(kept, pipeline::view_bank_path(dir));
+
   splat::GaussianModel moved = gaussians;
   moved.positions[0] += 0.01f;
   EXPECT_FALSE(bank_in_dir(false, moved).read) << "a bank of other Gaussians was used";

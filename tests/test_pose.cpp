@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <optional>
 #include <string>
 
@@ -386,7 +387,12 @@ TEST_F(Pose6, ViewBankReadsBackOnlyAWholeBankOfItsKey) {
     std::memcpy(b.data() + at, &v, 4);
     return resealed(b);
   };
+  refused(with_int(fields - 9, -1), "key A", "truncated");                 // the key's length
+  refused(with_int(fields - 9, 1 << 30), "key A", "truncated");
+  refused(resealed(bytes.substr(0, fields + 8) + std::string(8, '\0')), "key A", "truncated");  // in the sizes
+  refused(resealed(bytes.substr(0, bytes.size() - 8) + "x" + std::string(8, '\0')), "key A", "trailing bytes");
   refused(with_int(fields, 0), "key A", "impossible number of views");
+  refused(with_int(fields, 1 << 21), "key A", "impossible number of views");
   refused(with_int(fields + 4, 4096), "key A", "another render");
   refused(with_int(fields + 12, 7), "key A", "another render or thumbnail size");
   refused(with_int(fields, std::int32_t(bank.size() + 1)), "key A", "truncated");
@@ -394,6 +400,18 @@ TEST_F(Pose6, ViewBankReadsBackOnlyAWholeBankOfItsKey) {
   const double two = 2.0;
   std::memcpy(not_rigid.data() + fields + 20, &two, sizeof two);
   refused(resealed(not_rigid), "key A", "not a rigid motion");
+  std::string mirrored = bytes;  // the first pose's R negated: orthogonal, determinant -1
+  for (int k = 0; k < 9; ++k) {
+    double v;
+    std::memcpy(&v, mirrored.data() + fields + 20 + 8 * k, 8);
+    v = -v;
+    std::memcpy(mirrored.data() + fields + 20 + 8 * k, &v, 8);
+  }
+  refused(resealed(mirrored), "key A", "not a rigid motion");
+  std::string infinite = bytes;  // the first pose's t.x
+  const double inf = std::numeric_limits<double>::infinity();
+  std::memcpy(infinite.data() + fields + 20 + 72, &inf, sizeof inf);
+  refused(resealed(infinite), "key A", "not a rigid motion");
   std::string nan = bytes;  // the last thumbnail's last value
   const float not_a_number = std::nanf("");
   std::memcpy(nan.data() + nan.size() - 8 - sizeof(float), &not_a_number, sizeof(float));

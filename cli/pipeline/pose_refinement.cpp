@@ -56,15 +56,20 @@ ModelRefinement::ModelRefinement(const gpu::Context& ctx, const splat::GaussianM
       model_digest_(model_dir_.empty() ? 0 : model_digest(gaussians)),
       store_bank_(store_bank) {}
 
+// What a bank holds beyond its inputs: how the views are chosen, rendered and reduced to
+// thumbnails. Raise it with any change to virtual_view_poses, view_thumbnail or the
+// renderer's image, so that banks of an older build (of the same version) are not used.
+constexpr int kViewBankRevision = 1;
+
 std::string ModelRefinement::bank_key(const Intrinsics& camera) const {
   const auto [w, h] = pose::pyramid_levels(camera, refiner_.options()).front();
   const pose::ViewBankOptions o;
   char line[400];
   std::snprintf(line, sizeof line,
-                "splatpose %s\nGaussians %016llx\ncamera %d %d %.17g %.17g %.17g %.17g render %d %d spacing %.17g "
-                "reach %.17g thumb %d",
-                SPLATPOSE_VERSION, static_cast<unsigned long long>(model_digest_), camera.width, camera.height,
-                camera.fx, camera.fy, camera.cx, camera.cy, w, h, o.spacing_deg, o.reach, o.thumb_side);
+                "splatpose %s view bank revision %d\nGaussians %016llx\ncamera %d %d %.17g %.17g %.17g %.17g "
+                "render %d %d spacing %.17g reach %.17g thumb %d",
+                SPLATPOSE_VERSION, kViewBankRevision, static_cast<unsigned long long>(model_digest_), camera.width,
+                camera.height, camera.fx, camera.fy, camera.cx, camera.cy, w, h, o.spacing_deg, o.reach, o.thumb_side);
   std::string key = line;
   for (const Pose& p : references_) {
     key += "\nreference";

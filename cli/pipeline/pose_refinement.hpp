@@ -69,9 +69,9 @@ class ModelRefinement {
  public:
   // `model_dir`: the folder `gaussians` were read from, where the bank is kept; empty: no
   // bank file. The bank's key hashes `gaussians` themselves (not the file, which a retrain
-  // may replace while a service runs), the references, the camera, the sizes and the
-  // tool's version, so a bank of another model is never used. With `store_bank`, a bank
-  // rendered here is written there.
+  // may replace while a service runs), the references, the camera, the sizes, the tool's
+  // version and the bank's revision, so a bank of another model is never used. With
+  // `store_bank`, a bank rendered here is written there.
   ModelRefinement(const gpu::Context& ctx, const splat::GaussianModel& gaussians, std::vector<Pose> references,
                   std::optional<double> loss_limit, std::filesystem::path model_dir = {}, bool store_bank = false);
 
