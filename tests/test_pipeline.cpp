@@ -101,6 +101,49 @@ double brute_auroc(const std::vector<double>& s, const std::vector<int>& l) {
   return wins / pairs;
 }
 
+// A trained model on the device, as the refinement tests use it.
+struct ModelOnDevice {
+  ModelOnDevice(gpu::Context& ctx, const fs::path& model_dir)
+      : info(pipeline::read_model_info(model_dir)),
+        gaussians(splat::read_ply(pipeline::point_cloud_path(model_dir))),
+        device(ctx),
+        renderer(ctx) {
+    device.upload(gaussians);
+  }
+  pipeline::ModelInfo info;
+  splat::GaussianModel gaussians;
+  render::DeviceModel device;
+  render::Renderer renderer;
+};
+
+// A query at the model's size, with its true pose.
+struct PosedQuery {
+  std::string name;
+  Image image;
+  Pose truth;
+};
+
+// `count` queries spread over the object's list.
+std::vector<PosedQuery> spread_queries(const fs::path& obj, const Intrinsics& camera, std::size_t count) {
+  const MadSimObject object = open_madsim(obj);
+  const std::map<std::string, Pose> truth = pipeline::load_given_poses(obj / "ground_truth" / "query_poses.json");
+  EXPECT_GE(object.queries.size(), count);
+  std::vector<PosedQuery> out;
+  for (std::size_t i = 0; i < count && i < object.queries.size(); ++i) {
+    const QueryImage& q = object.queries[i * (object.queries.size() / count)];
+    const Image image = resize_image(load_rgb(object, q.image_path), camera.width, camera.height);
+    out.push_back({q.name, image, truth.at(q.name)});
+  }
+  return out;
+}
+
+// `pose` turned by `degrees` about `axis` (in its object frame) through the part's centre.
+Pose turned(const Pose& pose, const splat::GaussianModel& g, const Eigen::Vector3d& axis, double degrees) {
+  pose::Vector6d xi;
+  xi << axis.normalized() * degrees * M_PI / 180, Eigen::Vector3d::Zero();
+  return pose::apply_twist(pose, pose::object_frame(pose, pose::object_centre(g.positions)), xi);
+}
+
 // One object and one model for the whole file (training is the slow part), made once per
 // build of the CLI binary and shared by ctest's per-test processes (testkit::shared_once).
 class Pipeline : public ::testing::Test {
@@ -507,46 +550,31 @@ TEST_F(Pipeline, LocalizeRefinesWhatFeatureMatchingCannotPlace) {
 // as for a model from before it was recorded) there is no second round.
 TEST_F(Pipeline, RefinementAboveTheLossLimitTriesTheOtherRetrievedPoses) {
   ASSERT_EQ(train_->exit_code, 0) << train_->output;
-  const pipeline::ModelInfo info = pipeline::read_model_info(model());
   gpu::Context& ctx = testkit::context();
-  const splat::GaussianModel gaussians = splat::read_ply(pipeline::point_cloud_path(model()));
-  render::DeviceModel device(ctx);
-  device.upload(gaussians);
-  render::Renderer renderer(ctx);
-  pose::PoseRefiner refiner(ctx, gaussians);
-  const MadSimObject object = open_madsim(obj());
-  const std::map<std::string, Pose> truth = pipeline::load_given_poses(obj() / "ground_truth" / "query_poses.json");
-  ASSERT_GE(object.queries.size(), 3u);
-  for (std::size_t i = 0; i < 3; ++i) {
-    const QueryImage& q = object.queries[i * (object.queries.size() / 3)];
+  ModelOnDevice m(ctx, model());
+  pose::PoseRefiner refiner(ctx, m.gaussians);
+  for (const PosedQuery& q : spread_queries(obj(), m.info.camera, 3)) {
     SCOPED_TRACE(q.name);
-    const Pose& t = truth.at(q.name);
-    const Image query = resize_image(load_rgb(object, q.image_path), info.camera.width, info.camera.height);
-    const pose::ObjectFrame frame = pose::object_frame(t, pose::object_centre(gaussians.positions));
-    auto turned = [&](const Eigen::Vector3d& axis, double degrees) {
-      pose::Vector6d xi;
-      xi << axis.normalized() * degrees * M_PI / 180, Eigen::Vector3d::Zero();
-      return pose::apply_twist(t, frame, xi);
-    };
+    auto turn = [&](const Eigen::Vector3d& axis, double deg) { return turned(q.truth, m.gaussians, axis, deg); };
     sfm::Localization wrong_side;
     wrong_side.status = "fallback";
-    wrong_side.cam_from_world = turned({0, 1, 0}, 180);
-    wrong_side.retrieved = {turned({1, 0, 0}, 170), turned({1, 1, 0}, 160), turned({0, 1, 1}, 150),
-                            turned({1, 0, 1}, 175), turned({0, 1, 0.3}, 9)};
+    wrong_side.cam_from_world = turn({0, 1, 0}, 180);
+    wrong_side.retrieved = {turn({1, 0, 0}, 170), turn({1, 1, 0}, 160), turn({0, 1, 1}, 150), turn({1, 0, 1}, 175),
+                            turn({0, 1, 0.3}, 9)};
     auto refined = [&](std::optional<double> limit) {
       sfm::Localization l = wrong_side;
-      pipeline::refine_localization(l, refiner, renderer, device, info.camera, query, {.loss_limit = limit});
+      pipeline::refine_localization(l, refiner, m.renderer, m.device, m.info.camera, q.image, {.loss_limit = limit});
       return l;
     };
     const sfm::Localization second = refined(0.0);
     EXPECT_EQ(second.status, "refined");
     EXPECT_NE(second.message.find("a second round of 3 more starts found a better pose"), std::string::npos)
         << second.message;
-    EXPECT_LT(rotation_error_deg(second.cam_from_world, t), 2.0) << second.message;
+    EXPECT_LT(rotation_error_deg(second.cam_from_world, q.truth), 2.0) << second.message;
     for (std::optional<double> limit : {std::optional<double>(1.0), std::optional<double>()}) {
       const sfm::Localization one = refined(limit);
       EXPECT_EQ(one.message.find("second round"), std::string::npos) << one.message;
-      EXPECT_GT(rotation_error_deg(one.cam_from_world, t), 2.0) << "the first round alone found the right side";
+      EXPECT_GT(rotation_error_deg(one.cam_from_world, q.truth), 2.0) << "the first round alone found the right side";
     }
   }
 }
@@ -555,53 +583,46 @@ TEST_F(Pipeline, RefinementAboveTheLossLimitTriesTheOtherRetrievedPoses) {
 // detect and localize run it (pipeline::ModelRefinement) also starts from the virtual views
 // it renders from the references' poses on the first query, and one of those finds the
 // right side; given no references (no bank) it cannot. The bank's one-off time counts to
-// the query that built it.
+// the first query, and only to it.
 TEST_F(Pipeline, RefinementStartsFromVirtualViewsWhereNoOfferedPoseIsNear) {
   ASSERT_EQ(train_->exit_code, 0) << train_->output;
-  const pipeline::ModelInfo info = pipeline::read_model_info(model());
   gpu::Context& ctx = testkit::context();
-  const splat::GaussianModel gaussians = splat::read_ply(pipeline::point_cloud_path(model()));
-  render::DeviceModel device(ctx);
-  device.upload(gaussians);
-  render::Renderer renderer(ctx);
+  ModelOnDevice m(ctx, model());
   const std::vector<Pose> references = sfm::Localizer(pipeline::sparse_dir(model())).reference_poses();
   ASSERT_FALSE(references.empty());
-  pipeline::ModelRefinement with_bank(ctx, gaussians, references, info.pose_loss_limit);
-  pipeline::ModelRefinement without(ctx, gaussians, {}, info.pose_loss_limit);
-  const MadSimObject object = open_madsim(obj());
-  const std::map<std::string, Pose> truth = pipeline::load_given_poses(obj() / "ground_truth" / "query_poses.json");
-  ASSERT_GE(object.queries.size(), 3u);
-  for (std::size_t i = 0; i < 3; ++i) {
-    const QueryImage& q = object.queries[i * (object.queries.size() / 3)];
+  pipeline::ModelRefinement with_bank(ctx, m.gaussians, references, m.info.pose_loss_limit);
+  pipeline::ModelRefinement without(ctx, m.gaussians, {}, m.info.pose_loss_limit);
+  pose::PoseRefiner plain(ctx, m.gaussians);
+  bool first = true;
+  for (const PosedQuery& q : spread_queries(obj(), m.info.camera, 3)) {
     SCOPED_TRACE(q.name);
-    const Pose& t = truth.at(q.name);
-    const Image query = resize_image(load_rgb(object, q.image_path), info.camera.width, info.camera.height);
-    const pose::ObjectFrame frame = pose::object_frame(t, pose::object_centre(gaussians.positions));
-    auto turned = [&](const Eigen::Vector3d& axis, double degrees) {
-      pose::Vector6d xi;
-      xi << axis.normalized() * degrees * M_PI / 180, Eigen::Vector3d::Zero();
-      return pose::apply_twist(t, frame, xi);
-    };
+    auto turn = [&](const Eigen::Vector3d& axis, double deg) { return turned(q.truth, m.gaussians, axis, deg); };
     sfm::Localization wrong_side;
     wrong_side.status = "fallback";
-    wrong_side.cam_from_world = turned({0, 1, 0}, 180);
-    wrong_side.retrieved = {turned({1, 0, 0}, 170), turned({1, 1, 0}, 160), turned({0, 1, 1}, 150)};
+    wrong_side.cam_from_world = turn({0, 1, 0}, 180);
+    wrong_side.retrieved = {turn({1, 0, 0}, 170), turn({1, 1, 0}, 160), turn({0, 1, 1}, 150)};
     sfm::Localization l = wrong_side;
-    with_bank.refine(l, renderer, device, info.camera, query);
+    with_bank.refine(l, m.renderer, m.device, m.info.camera, q.image);
     ASSERT_NE(with_bank.bank(), nullptr);
     EXPECT_GT(with_bank.bank()->size(), 0u);
-    if (i == 0) {
-      EXPECT_GE(l.photometric_ms, with_bank.bank()->build_ms());
-    }
     EXPECT_EQ(l.status, "refined");
     EXPECT_NE(l.message.find("a virtual view's pose"), std::string::npos) << l.message;
     // The right side (how close a descent gets there depends on how well this
     // 300-iteration model fits), against the wrong side without the bank.
-    EXPECT_LT(rotation_error_deg(l.cam_from_world, t), 5.0) << l.message;
+    EXPECT_LT(rotation_error_deg(l.cam_from_world, q.truth), 5.0) << l.message;
+    // The same starts through the plain refinement: only the first query carries the bank.
+    sfm::Localization direct = wrong_side;
+    pipeline::refine_localization(direct, plain, m.renderer, m.device, m.info.camera, q.image,
+                                  {.loss_limit = m.info.pose_loss_limit, .bank = with_bank.bank()});
+    if (first)
+      EXPECT_GE(l.photometric_ms - direct.photometric_ms, 0.5 * with_bank.bank()->build_ms());
+    else
+      EXPECT_LT(l.photometric_ms, direct.photometric_ms + 0.5 * with_bank.bank()->build_ms());
+    first = false;
     sfm::Localization alone = wrong_side;
-    without.refine(alone, renderer, device, info.camera, query);
+    without.refine(alone, m.renderer, m.device, m.info.camera, q.image);
     EXPECT_EQ(without.bank(), nullptr);
-    EXPECT_GT(rotation_error_deg(alone.cam_from_world, t), 45.0) << "found without the bank: " << alone.message;
+    EXPECT_GT(rotation_error_deg(alone.cam_from_world, q.truth), 45.0) << "found without the bank: " << alone.message;
   }
 }
 
@@ -617,25 +638,18 @@ TEST_F(Pipeline, TheViewBankIsReadBackOnlyForTheModelItWasRenderedFrom) {
   fs::create_directories(dir);
   fs::copy_file(pipeline::point_cloud_path(model()), pipeline::point_cloud_path(dir));
   fs::copy_file(pipeline::view_bank_path(model()), pipeline::view_bank_path(dir));
-  const pipeline::ModelInfo info = pipeline::read_model_info(model());
   gpu::Context& ctx = testkit::context();
-  const splat::GaussianModel gaussians = splat::read_ply(pipeline::point_cloud_path(dir));
-  render::DeviceModel device(ctx);
-  device.upload(gaussians);
-  render::Renderer renderer(ctx);
+  ModelOnDevice m(ctx, model());
   const std::vector<Pose> references = sfm::Localizer(pipeline::sparse_dir(model())).reference_poses();
-  const MadSimObject object = open_madsim(obj());
-  ASSERT_FALSE(object.queries.empty());
-  const Image query = resize_image(load_rgb(object, object.queries.front().image_path), info.camera.width,
-                                    info.camera.height);
+  const Image query = spread_queries(obj(), m.info.camera, 1).at(0).image;
   struct Got {
     bool read = false;
     std::vector<Pose> nearest;
   };
   auto bank_in_dir = [&](bool store, const splat::GaussianModel& of = {}, std::vector<Pose> refs = {}) {
-    pipeline::ModelRefinement r(ctx, of.size() ? of : gaussians, refs.empty() ? references : refs,
-                                info.pose_loss_limit, dir, store);
-    const pose::ViewBank* bank = r.view_bank(renderer, device, info.camera);
+    pipeline::ModelRefinement r(ctx, of.size() ? of : m.gaussians, refs.empty() ? references : refs,
+                                m.info.pose_loss_limit, dir, store);
+    const pose::ViewBank* bank = r.view_bank(m.renderer, m.device, m.info.camera);
     EXPECT_NE(bank, nullptr);
     return bank ? Got{r.bank_was_read(), bank->nearest(query, 3)} : Got{};
   };
@@ -665,7 +679,7 @@ TEST_F(Pipeline, TheViewBankIsReadBackOnlyForTheModelItWasRenderedFrom) {
   EXPECT_FALSE(bank_in_dir(false).read);
   fs::rename(kept, pipeline::view_bank_path(dir));
 
-  splat::GaussianModel moved = gaussians;
+  splat::GaussianModel moved = m.gaussians;
   moved.positions[0] += 0.01f;
   EXPECT_FALSE(bank_in_dir(false, moved).read) << "a bank of other Gaussians was used";
   EXPECT_FALSE(bank_in_dir(false, {}, {references.begin() + 1, references.end()}).read)

@@ -171,6 +171,24 @@ TEST_F(Pose6, TheBestOfSeveralStartsGoesOn) {
   EXPECT_EQ(r.start, 1u);
   EXPECT_TRUE(r.improved);
   EXPECT_LT(rotation_error_deg(r.cam_from_world, truth), 0.5);
+
+  // Finalists go on through every level and the lowest at the finest wins, whatever the
+  // race said: with no race steps the first start, the wrong one, wins the race, and only
+  // a second finalist finds the near start's view.
+  for (int finalists : {1, 2}) {
+    SCOPED_TRACE(std::to_string(finalists) + " finalists");
+    pose::RefineOptions o;
+    o.start_iterations = 0;
+    o.finalists = finalists;
+    pose::PoseRefiner refiner(ctx(), scene.model, o);
+    const pose::Refinement f = refiner.refine(scene.renderer, scene.device, cam, target, {wrong, near});
+    if (finalists == 1) {
+      EXPECT_GT(rotation_error_deg(f.cam_from_world, truth), 30.0);
+    } else {
+      EXPECT_EQ(f.start, 1u);
+      EXPECT_LT(rotation_error_deg(f.cam_from_world, truth), 0.5);
+    }
+  }
 }
 
 // Given more starts than race, one render each screens them: a near start listed last,

@@ -31,10 +31,14 @@ std::optional<double> pose_loss_limit(const std::vector<double>& holdout_losses,
   return margin * *std::max_element(holdout_losses.begin(), holdout_losses.end());
 }
 
+std::pair<int, int> bank_render_size(const Intrinsics& camera, const pose::PoseRefiner& refiner) {
+  return pose::pyramid_levels(camera, refiner.options()).front();
+}
+
 pose::ViewBank make_view_bank(render::Renderer& renderer, const render::DeviceModel& model, const Intrinsics& camera,
                               const pose::PoseRefiner& refiner, const std::vector<Pose>& references,
                               const pose::ViewBankOptions& options) {
-  return pose::ViewBank(renderer, model, camera, pose::pyramid_levels(camera, refiner.options()).front(), references,
+  return pose::ViewBank(renderer, model, camera, bank_render_size(camera, refiner), references,
                         refiner.centre(), options);
 }
 
@@ -62,7 +66,7 @@ ModelRefinement::ModelRefinement(const gpu::Context& ctx, const splat::GaussianM
 constexpr int kViewBankRevision = 1;
 
 std::string ModelRefinement::bank_key(const Intrinsics& camera) const {
-  const auto [w, h] = pose::pyramid_levels(camera, refiner_.options()).front();
+  const auto [w, h] = bank_render_size(camera, refiner_);
   const pose::ViewBankOptions o;
   char line[400];
   std::snprintf(line, sizeof line,
@@ -90,7 +94,7 @@ void ModelRefinement::prepare_bank(render::Renderer& renderer, const render::Dev
   std::error_code ec;
   const bool exists = !file.empty() && fs::exists(file, ec);
   const std::string key = exists || (store_bank_ && !file.empty()) ? bank_key(camera) : std::string();
-  const std::pair<int, int> render_size = pose::pyramid_levels(camera, refiner_.options()).front();
+  const std::pair<int, int> render_size = bank_render_size(camera, refiner_);
   if (exists) {
     // A bank is a few MB; anything far larger is not one, and is not read into memory.
     constexpr std::uintmax_t kMaxBankBytes = std::uintmax_t(1) << 28;

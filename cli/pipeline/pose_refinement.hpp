@@ -46,6 +46,10 @@ struct RefineStarts {
   std::size_t bank_first = 2, bank_second = 8;
 };
 
+// The size the view bank's views are rendered at: `refiner`'s coarsest pyramid level, where
+// the starts race.
+std::pair<int, int> bank_render_size(const Intrinsics& camera, const pose::PoseRefiner& refiner);
+
 // The view bank refinement against a model starts from (pose/view_bank.hpp): the
 // references' poses orbited about `refiner`'s centre, rendered at its coarsest pyramid
 // level.

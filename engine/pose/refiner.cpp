@@ -146,29 +146,50 @@ Refinement PoseRefiner::refine(render::Renderer& renderer, const render::DeviceM
     }
   };
 
-  std::size_t chosen = 0;
-  Descent best;
+  // The race's `finalists` lowest go on through the finer levels, each from its own best pose;
+  // the lowest at the finest level wins. (A coarse level may not tell two sides of a part apart.)
+  struct Finalist {
+    Descent d;
+    std::size_t start;
+  };
+  std::vector<Finalist> finalists;
   Intrinsics cam;
   const gpu::Buffer* target = nullptr;
   for (std::size_t level = 0; level < sizes.size(); ++level) {
     cam = camera.scaled_to(sizes[level].first, sizes[level].second);
     target = &upload_target(query, cam);
     if (level == 0) {
-      // The starts race at the coarsest level; the lowest loss goes on, with its moments.
+      // The starts race at the coarsest level, the first start first (it wins ties).
       const std::vector<std::size_t> racing = screen(renderer, model, cam, *target, starts);
       for (std::size_t s : racing) {
         Descent d;
         d.pose = d.best = starts[s];
         descend(d, 0, cam, *target, racing.size() > 1 ? options_.start_iterations : 0);
-        if (s == 0 || clearly_lower(d.best_loss, best.best_loss)) best = d, chosen = s;
+        finalists.push_back({d, s});
       }
-    } else {
-      best.adam = {};  // the gradient's scale changes with the image size
+      // The race's winner first: the first start unless another is clearly lower (losses
+      // repeat only to about 1e-6); then the others, lowest first.
+      std::size_t won = 0;
+      for (std::size_t i = 1; i < finalists.size(); ++i)
+        if (clearly_lower(finalists[i].d.best_loss, finalists[won].d.best_loss)) won = i;
+      const auto at = finalists.begin() + std::ptrdiff_t(won);
+      std::rotate(finalists.begin(), at, at + 1);
+      std::stable_sort(finalists.begin() + 1, finalists.end(),
+                       [](const Finalist& a, const Finalist& b) { return a.d.best_loss < b.d.best_loss; });
+      finalists.resize(std::min(finalists.size(), std::size_t(std::max(1, options_.finalists))));
     }
-    best.pose = best.best;
-    best.best_loss = std::numeric_limits<double>::infinity();
-    descend(best, level, cam, *target, options_.iterations);
+    for (Finalist& f : finalists) {
+      if (level > 0) f.d.adam = {};  // the gradient's scale changes with the image size
+      f.d.pose = f.d.best;
+      f.d.best_loss = std::numeric_limits<double>::infinity();
+      descend(f.d, level, cam, *target, options_.iterations);
+    }
   }
+  const Finalist* winner = &finalists.front();
+  for (const Finalist& f : finalists)
+    if (clearly_lower(f.d.best_loss, winner->d.best_loss)) winner = &f;
+  const Descent& best = winner->d;
+  const std::size_t chosen = winner->start;
 
   // Judged at the finest level against the first start: the result must earn its place.
   // best_loss is already the finest level's loss of best.best.

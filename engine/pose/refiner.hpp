@@ -29,6 +29,9 @@ struct RefineOptions {
   // steps there, and the lowest loss goes on.
   int race = 5;
   int start_iterations = 12;
+  // How many of the race's lowest go on through the finer levels; the lowest at the finest
+  // level wins. Two recover a few starts a coarse level misjudges, at a third more time.
+  int finalists = 1;
   int iterations = 40;        // at most, per level, for the start that goes on
   int patience = 20;          // a level ends after this many steps without a lower loss
   // Adam step sizes at the coarsest level (halved at each finer one, and decaying to a

@@ -5,10 +5,11 @@
 // pose (a result with a lower loss than the truth is the model's ambiguity, not the
 // optimiser's), how far from the truth the nearest of the retrieved references' and of the
 // virtual views' poses it was given lay (and its rank), and a summary.
-//   bench_pose OBJ MODEL [--queries N] [--mode auto|always] [--starts N] [--race N] [--iterations N]
+//   bench_pose OBJ MODEL [--queries N] [--mode auto|always] [--starts N] [--race N] [--finalists N] [--iterations N]
 //              [--start-iterations N] [--rotation-step R] [--translation-step T] [--max-side PX]
 //              [--coarse-side PX] [--patience N] [--margin M | --loss-limit L]
 //              [--no-bank | --bank-first N] [--bank-second N] [--spacing DEG] [--reach R] [--thumb PX]
+//              [--only NAME-PART]...
 // The second round's loss limit is model.json's pose_refinement.loss_limit, or the margin
 // (default the pipeline's) times the worst fit of the model's held-out views at their
 // known poses, computed here for models that predate it; --margin 0 turns it off.
@@ -43,6 +44,7 @@ int main(int argc, char** argv) {
   pose::ViewBankOptions bo;
   bool use_bank = true;
   std::optional<double> margin, loss_limit;
+  std::vector<std::string> only;  // substrings of the query names to keep
   std::string mode_name = "auto";
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -51,6 +53,7 @@ int main(int argc, char** argv) {
     else if (a == "--mode") mode_name = next();
     else if (a == "--starts") starts.first_round = std::stoul(next());
     else if (a == "--race") ro.race = std::stoi(next());
+    else if (a == "--finalists") ro.finalists = std::stoi(next());
     else if (a == "--margin") margin = std::stod(next());
     else if (a == "--loss-limit") loss_limit = std::stod(next());
     else if (a == "--iterations") ro.iterations = std::stoi(next());
@@ -66,6 +69,7 @@ int main(int argc, char** argv) {
     else if (a == "--reach") bo.reach = std::stod(next());
     else if (a == "--thumb") bo.thumb_side = std::stoi(next());
     else if (a == "--no-bank") use_bank = false;
+    else if (a == "--only") only.push_back(next());
     else pos.push_back(a);
   }
   if (pos.size() != 2) {
@@ -81,6 +85,11 @@ int main(int argc, char** argv) {
     std::map<std::string, Pose> truth;
     for (const TransformsFrame& f : read_transforms(obj_dir / "ground_truth" / "query_poses.json").frames)
       truth[f.file_path] = f.pose();
+    if (!only.empty())
+      std::erase_if(object.queries, [&](const QueryImage& q) {
+        auto in = [&](const std::string& o) { return q.name.find(o) != std::string::npos; };
+        return std::none_of(only.begin(), only.end(), in);
+      });
     if (int(object.queries.size()) > max_queries) {
       std::vector<QueryImage> some;
       const double step = double(object.queries.size()) / max_queries;
