@@ -592,7 +592,6 @@ TEST_F(Pipeline, RefinementStartsFromVirtualViewsWhereNoOfferedPoseIsNear) {
   ASSERT_FALSE(references.empty());
   pipeline::ModelRefinement with_bank(ctx, m.gaussians, references, m.info.pose_loss_limit);
   pipeline::ModelRefinement without(ctx, m.gaussians, {}, m.info.pose_loss_limit);
-  pose::PoseRefiner plain(ctx, m.gaussians);
   bool first = true;
   for (const PosedQuery& q : spread_queries(obj(), m.info.camera, 3)) {
     SCOPED_TRACE(q.name);
@@ -610,14 +609,15 @@ TEST_F(Pipeline, RefinementStartsFromVirtualViewsWhereNoOfferedPoseIsNear) {
     // The right side (how close a descent gets there depends on how well this
     // 300-iteration model fits), against the wrong side without the bank.
     EXPECT_LT(rotation_error_deg(l.cam_from_world, q.truth), 5.0) << l.message;
-    // The same starts through the plain refinement: only the first query carries the bank.
-    sfm::Localization direct = wrong_side;
-    pipeline::refine_localization(direct, plain, m.renderer, m.device, m.info.camera, q.image,
-                                  {.loss_limit = m.info.pose_loss_limit, .bank = with_bank.bank()});
-    if (first)
-      EXPECT_GE(l.photometric_ms - direct.photometric_ms, 0.5 * with_bank.bank()->build_ms());
-    else
-      EXPECT_LT(l.photometric_ms, direct.photometric_ms + 0.5 * with_bank.bank()->build_ms());
+    // Only the first query carries the bank's time.
+    if (first) {
+      EXPECT_GT(with_bank.last_bank_ms(), 0.0);
+      EXPECT_GE(with_bank.last_bank_ms(), with_bank.bank()->build_ms());
+      EXPECT_GE(l.photometric_ms, with_bank.last_bank_ms());
+    } else {
+      EXPECT_EQ(with_bank.last_bank_ms(), 0.0);
+    }
+    EXPECT_GE(l.ms, l.photometric_ms);
     first = false;
     sfm::Localization alone = wrong_side;
     without.refine(alone, m.renderer, m.device, m.info.camera, q.image);

@@ -188,6 +188,10 @@ TEST_F(Pose6, TheBestOfSeveralStartsGoesOn) {
       EXPECT_EQ(f.start, 1u);
       EXPECT_LT(rotation_error_deg(f.cam_from_world, truth), 0.5);
     }
+    // The near start listed first wins either way (not merely the last finalist).
+    const pose::Refinement n = refiner.refine(scene.renderer, scene.device, cam, target, {near, wrong});
+    EXPECT_EQ(n.start, 0u);
+    EXPECT_LT(rotation_error_deg(n.cam_from_world, truth), 0.5);
   }
 }
 

@@ -149,6 +149,7 @@ void ModelRefinement::refine(sfm::Localization& l, render::Renderer& renderer, c
   refine_localization(l, refiner_, renderer, model, camera, query, {.loss_limit = loss_limit_, .bank = bank});
   l.photometric_ms += unbilled_ms_;
   l.ms += unbilled_ms_;
+  last_bank_ms_ = unbilled_ms_;
   unbilled_ms_ = 0;
 }
 

@@ -91,6 +91,8 @@ class ModelRefinement {
   const pose::ViewBank* bank() const { return bank_ ? &*bank_ : nullptr; }
   // Whether that bank was read from the model folder rather than rendered.
   bool bank_was_read() const { return bank_read_; }
+  // The bank's one-off time counted to the last refine(): all of it the first time, 0 after.
+  double last_bank_ms() const { return last_bank_ms_; }
 
  private:
   // Reads or renders the bank (bank_ stays empty where neither works).
@@ -107,6 +109,7 @@ class ModelRefinement {
   std::optional<pose::ViewBank> bank_;
   bool bank_tried_ = false, bank_read_ = false;
   double unbilled_ms_ = 0;  // the time reading or rendering the bank took, not yet counted to a query
+  double last_bank_ms_ = 0;
 };
 
 }  // namespace splatpose::pipeline

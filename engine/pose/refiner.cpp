@@ -146,8 +146,9 @@ Refinement PoseRefiner::refine(render::Renderer& renderer, const render::DeviceM
     }
   };
 
-  // The race's `finalists` lowest go on through the finer levels, each from its own best pose;
-  // the lowest at the finest level wins. (A coarse level may not tell two sides of a part apart.)
+  // The race's winner and the finalists - 1 lowest of the others go on through the finer
+  // levels, each from its own best pose; the lowest at the finest level wins (a coarse level
+  // may not tell two sides of a part apart).
   struct Finalist {
     Descent d;
     std::size_t start;

@@ -26,11 +26,12 @@ struct RefineOptions {
   int coarse_side = 40;
   // Given more starts than `race`, each is screened by one render at the coarsest level and
   // the first start plus the race - 1 lowest-loss others race: each takes start_iterations
-  // steps there, and the `finalists` lowest go on.
+  // steps there; its winner (the first start unless another is clearly lower) and the
+  // finalists - 1 lowest of the others go on.
   int race = 5;
   int start_iterations = 12;
-  // How many of the race's lowest go on through the finer levels; the lowest at the finest
-  // level wins. Two recover a few starts a coarse level misjudges, at a third more time.
+  // How many starts go on through the finer levels; the lowest at the finest level wins.
+  // Each one more repeats the finer levels' descent.
   int finalists = 1;
   int iterations = 40;        // at most, per level, for each start that goes on
   int patience = 20;          // a level ends after this many steps without a lower loss
